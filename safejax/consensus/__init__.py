@@ -1,5 +1,55 @@
 """Consensus over time-varying graphs: weight matrices, assumption checks, FODAC, max-consensus."""
 
-from safejax.consensus import fodac
+from safejax.consensus import bounds, fodac, graphs
+from safejax.consensus.bounds import disagreement_contraction, tracking_error_bound
+from safejax.consensus.graphs import (
+    check_product_invariance,
+    check_weights,
+    complete,
+    connectivity_period,
+    edge_sets,
+    has_product_invariance,
+    is_doubly_stochastic,
+    is_periodically_strongly_connected,
+    is_strongly_connected,
+    lidgpr_alternating,
+    lidgpr_pair_matrix,
+    lidgpr_ring_matrix,
+    lidgpr_sequence,
+    metropolis_hastings,
+    nondegeneracy_alpha,
+    periodic,
+    ring,
+    transition_products,
+    weights_at,
+)
+from safejax.consensus.max_consensus import floodset, max_consensus
 
-__all__ = ["fodac"]
+__all__ = [
+    "bounds",
+    "check_product_invariance",
+    "check_weights",
+    "complete",
+    "connectivity_period",
+    "disagreement_contraction",
+    "edge_sets",
+    "fodac",
+    "floodset",
+    "graphs",
+    "has_product_invariance",
+    "is_doubly_stochastic",
+    "is_periodically_strongly_connected",
+    "is_strongly_connected",
+    "lidgpr_alternating",
+    "lidgpr_pair_matrix",
+    "lidgpr_ring_matrix",
+    "lidgpr_sequence",
+    "max_consensus",
+    "metropolis_hastings",
+    "nondegeneracy_alpha",
+    "periodic",
+    "ring",
+    "tracking_error_bound",
+    "transition_products",
+    "weights_at",
+]

@@ -36,7 +36,7 @@ class FodacState(NamedTuple):
 
     Attributes:
       estimate: ``(n_agents, ...)`` the agents' estimates ``x_i(t)`` of the average signal.
-      reference: ``(n_agents, ...)`` the last reference signals ``r_i(t)`` (needed for the increment).
+      reference: ``(n_agents, ...)`` the last reference signals ``r_i(t)`` (for the increment).
     """
 
     estimate: jax.Array
