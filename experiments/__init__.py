@@ -1,0 +1,123 @@
+"""Reproductions of the seeds' experiments, and the runner that executes them.
+
+The library (``safejax``) stays pure; this package owns every file, progress bar, plot and report.
+
+Command line
+============
+
+::
+
+    python -m experiments run NAME [--quick] [--set key=value ...] [--out DIR] [--resume]
+                                   [--seeds N] [--sweep key=v1,v2,...] [--seed S]
+    python -m experiments reproduce [--quick]
+    python -m experiments list
+
+``NAME`` is ``configs/NAME.yaml`` (``configs/NAME_quick.yaml`` with ``--quick``) or a path to a
+YAML file. The configs directory is ``$SAFEJAX_CONFIGS`` if set, the results root
+``$SAFEJAX_RESULTS`` and the directory of ``reproduction.md`` ``$SAFEJAX_DOCS`` (defaults
+``<repo>/configs``, ``<repo>/results``, ``<repo>/docs``). A bad key, type or value exits with
+status 2 and one line on stderr that starts with the key.
+
+Config files
+============
+
+Flat YAML. ``experiment:`` names the module: a plain name is ``experiments.<name>``, a dotted name
+is an import path (``tests.experiments.toy_experiment``). Optional reserved keys: ``seed`` (int,
+default 0), ``seeds`` (number of vmapped Monte Carlo seeds) and ``sweep`` (``{key: [values]}``);
+the command-line options override them. Every other key must be a field of the module's
+``Config``; values are read with ``yaml.safe_load`` and checked against the field annotations:
+``int``, ``float`` (ints and strings such as ``1e-3`` accepted), ``bool``, ``str``,
+``Literal[...]``, ``tuple[T, ...]`` / ``tuple[T1, T2]`` (lists become tuples), ``X | None``.
+Range checks are the dataclass's ``__post_init__``, which raises ``ValueError("key: ...")``.
+
+Experiment protocol
+===================
+
+An experiment is a module ``experiments/<name>.py`` with::
+
+    DESCRIPTION = "one line shown by `python -m experiments list`"
+
+    @dataclasses.dataclass(frozen=True)
+    class Config:                      # typed fields with defaults, hashable (static under jit)
+        num_agents: int = 4
+        snr: float = 10.0
+        x64: bool = False              # optional: True runs simulate/summarize in float64
+        def __post_init__(self):       # range checks -> ValueError("num_agents: must be >= 1")
+            ...
+
+    TRACED = ("snr",)                  # fields simulate() reads from `traced`, may be ()
+
+    def num_chunks(config) -> int:     # optional (default 1): units of checkpointed work
+        ...
+
+    def simulate(config, key, chunk, traced):   # pure jax -> pytree of arrays
+        ...
+
+    def summarize(config, outputs, extras) -> experiments.Results:
+        ...
+
+    def measure(config) -> dict:       # optional: wall-clock timings etc., outside jit
+        ...
+
+``simulate(config, key, chunk, traced)``
+    Runs one chunk. It is jitted with ``config`` static; ``key`` is the chunk's PRNG key
+    (``fold_in(base_key, chunk)``, a raw ``uint32[2]`` key from ``jax.random.PRNGKey``);
+    ``chunk`` is the chunk index as a *traced* int32 scalar (use it in jax ops, not in Python
+    control flow); ``traced`` is ``{name: jax scalar}`` for every key of ``TRACED``. Read traced
+    keys from ``traced``, never from ``config``: in a vmapped sweep ``config`` holds the base
+    value. Everything else that sets array shapes or Python control flow comes from ``config``.
+    All chunks must return the same pytree structure, shapes and dtypes.
+
+``summarize(config, outputs, extras)``
+    Runs once, outside jit, after all chunks. ``outputs`` is the pytree of ``simulate`` with its
+    leaves stacked as numpy arrays of shape ``[seed?, chunk, ...]`` (the seed axis only with
+    ``--seeds N``). ``extras`` is a dict::
+
+        seed_axis  bool, True when outputs have the leading seed axis
+        num_seeds  N or None
+        seed       base seed (int)
+        quick      whether a _quick config is running
+        sweep      None, or {"key", "value", "index", "values"} for one value of a sweep
+        measure    what measure(config) returned ({} without measure)
+
+    It returns :class:`Results` (``metrics`` JSON-able dict, ``arrays`` name -> array,
+    ``figures`` name -> matplotlib ``Figure`` (use ``matplotlib.figure.Figure``, not pyplot
+    state), ``report`` markdown body with a table from :func:`paper_vs_ours_table`; refer to
+    figures as ``![caption](<name>.png)``).
+
+``measure(config)``
+    Optional; called after the simulation, outside jit, for wall-clock measurements (benchmark
+    timings). Its dict is passed to ``summarize`` as ``extras["measure"]``.
+
+What the runner does
+====================
+
+- Keys: ``key = PRNGKey(seed)``; chunk ``c`` gets ``fold_in(key, c)``. With ``--seeds N`` the
+  per-seed keys are ``split(key, N)`` and each chunk is ONE ``jit(vmap(simulate))`` call over
+  them. Same config and seed give the same numbers.
+- ``--sweep key=v1,v2``: a ``TRACED`` key is swept in one ``jit(vmap)`` over the values (same
+  keys for every value); any other key loops over configs with the value replaced. The run folder
+  gets ``sweep.json`` / ``sweep.md`` (value -> scalar metrics) and one subfolder per value with
+  the files of a single run.
+- After every chunk, its outputs are checkpointed with orbax in ``OUT/checkpoints/``.
+  ``--resume`` restores completed chunks and computes the rest; the result is bit-identical to
+  an uninterrupted run. Checkpoints are kept, so ``--resume`` of a finished run only re-runs
+  ``summarize`` (useful while working on plots).
+- Each run folder ``results/NAME/<UTC timestamp>-<config hash>/`` holds ``config.yaml``
+  (resolved, re-runnable), ``run.json`` (run id, seeds, commit, timings), ``metrics.json``,
+  ``arrays.npz``, ``<figure>.png`` and ``report.md`` (a header with experiment, config, run id,
+  seed, quick flag and commit, then the experiment's body). Every file is written atomically and
+  ``report.md`` comes last, so a folder with ``report.md`` is complete.
+- ``reproduce`` runs every ``configs/<name>.yaml`` (``_quick`` variants with ``--quick``) and
+  rebuilds ``docs/reproduction.md`` from the most recent run of each experiment.
+
+Python API: :func:`experiments.runner.run_experiment` (same arguments as the command line, plus
+``configs_dir``, ``results_root``, ``progress`` and ``on_chunk``, a callback after each computed
+chunk that tests use to interrupt a run) returns ``Run(out, run_id, results, sweep)``;
+:func:`experiments.runner.compute_outputs` runs the chunks of one config without any files;
+:func:`experiments.runner.reproduce` is ``python -m experiments reproduce``.
+"""
+
+from experiments.report import Results, paper_vs_ours_table
+
+__all__ = ["Results", "paper_vs_ours_table"]

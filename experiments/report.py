@@ -1,0 +1,270 @@
+"""Results of an experiment, markdown tables, run reports and ``docs/reproduction.md``."""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import functools
+import json
+import math
+import os
+import re
+import subprocess
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from experiments import io
+from experiments.config import REPO_ROOT
+
+# Separates the runner's header from the experiment's body in report.md.
+BODY_MARKER = "<!-- report body -->"
+
+
+@dataclasses.dataclass
+class Results:
+    """What an experiment's ``summarize`` returns.
+
+    Attributes:
+      metrics: JSON-able mapping (numbers, strings, lists, nested dicts), saved as metrics.json.
+      arrays: name -> array, saved together as arrays.npz.
+      figures: name -> matplotlib ``Figure``, each saved as ``<name>.png``.
+      report: markdown body of report.md, with a paper-vs-ours table
+        (:func:`paper_vs_ours_table`); figures are referenced as ``![title](<name>.png)``.
+    """
+
+    metrics: dict[str, Any]
+    arrays: dict[str, Any] = dataclasses.field(default_factory=dict)
+    figures: dict[str, Any] = dataclasses.field(default_factory=dict)
+    report: str = ""
+
+    def __post_init__(self):
+        if not isinstance(self.metrics, Mapping):
+            raise ValueError(f"metrics: expected a dict, got {type(self.metrics).__name__}")
+        for field in ("arrays", "figures"):
+            for name in getattr(self, field):
+                if not re.fullmatch(r"[A-Za-z0-9_.-]+", str(name)):
+                    raise ValueError(f"{field}: name {name!r} must match [A-Za-z0-9_.-]+")
+        if not isinstance(self.report, str):
+            raise ValueError(f"report: expected a markdown str, got {type(self.report).__name__}")
+
+
+def format_value(value: Any, digits: int = 4) -> str:
+    """Compact cell text: floats to ``digits`` significant digits, None as an em dash."""
+    if value is None:
+        return "—"
+    if isinstance(value, (bool, np.bool_)):
+        return str(bool(value))
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        value = float(value)
+        return str(value) if not math.isfinite(value) else f"{value:.{digits}g}"
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(format_value(v, digits) for v in np.asarray(value).ravel()) + "]"
+    return str(value)
+
+
+def markdown_table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
+    """A GitHub markdown table; cells through :func:`format_value`, ``|`` escaped."""
+
+    def cell(v):
+        return format_value(v).replace("|", "\\|").replace("\n", " ")
+
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def paper_vs_ours_table(rows: Iterable[Sequence[Any]]) -> str:
+    """Markdown table comparing the paper's numbers with ours.
+
+    Args:
+      rows: ``(quantity, paper, ours)`` or ``(quantity, paper, ours, note)``; ``paper`` may be
+        None where the paper gives no number.
+
+    Returns:
+      ``| Quantity | Paper | Ours | Note |`` table text.
+    """
+    full = []
+    for row in rows:
+        row = tuple(row)
+        if len(row) not in (3, 4):
+            raise ValueError(f"rows: expected (quantity, paper, ours[, note]), got {row!r}")
+        full.append(row if len(row) == 4 else (*row, ""))
+    return markdown_table(("Quantity", "Paper", "Ours", "Note"), full)
+
+
+def scalar_metrics(metrics: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Flatten nested metrics to ``{"a.b": scalar}``, keeping only numbers, bools and strings."""
+    out = {}
+    for key, value in metrics.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            out.update(scalar_metrics(value, f"{name}."))
+        elif isinstance(value, (bool, int, float, str, np.generic)) or (
+            isinstance(value, np.ndarray) and value.ndim == 0
+        ):
+            out[name] = io.to_jsonable(value)
+    return out
+
+
+def sweep_table(key: str, values: Sequence[Any], metrics: Sequence[Mapping[str, Any]]) -> str:
+    """Markdown table ``value -> scalar metrics`` for a sweep."""
+    flat = [scalar_metrics(m) for m in metrics]
+    columns = list(dict.fromkeys(c for f in flat for c in f))
+    rows = [(v, *(f.get(c) for c in columns)) for v, f in zip(values, flat, strict=True)]
+    return markdown_table((key, *columns), rows)
+
+
+def render_report(meta: Mapping[str, Any], body: str) -> str:
+    """report.md text: a header describing the run, the marker, then the experiment's body."""
+    title = meta.get("name", meta.get("experiment", "run"))
+    seeds = meta.get("seeds")
+    rows = [
+        ("experiment", f"`{meta.get('experiment')}`"),
+        ("config", f"`{meta.get('config_path')}`"),
+        ("quick", "yes" if meta.get("quick") else "no"),
+        ("run id", f"`{meta.get('run_id')}`"),
+        ("seed", f"{meta.get('seed')}" + (f" ({seeds} Monte Carlo seeds)" if seeds else "")),
+    ]
+    if meta.get("overrides"):
+        rows.append(("overrides", ", ".join(f"`{k}={v}`" for k, v in meta["overrides"].items())))
+    if meta.get("sweep"):
+        sw = meta["sweep"]
+        rows.append(("sweep", f"`{sw['key']}` over {sw['values']} ({sw['mode']})"))
+    rows.append(("commit", f"`{meta['commit']}`" if meta.get("commit") else "unknown"))
+    head = [f"# {title}", "", "| | |", "|---|---|"]
+    head += [f"| {k} | {v} |" for k, v in rows]
+    return "\n".join(head) + f"\n\n{BODY_MARKER}\n\n{body.strip()}\n"
+
+
+def report_body(text: str) -> str:
+    """The experiment's part of a report.md (everything after the header marker)."""
+    return text.split(BODY_MARKER, 1)[1].strip() if BODY_MARKER in text else text.strip()
+
+
+_LINK = re.compile(r"(!?\[[^\]]*\]\()([^)\s]+)(\))")
+
+
+def relink(body: str, run_dir: Path, doc_dir: Path) -> str:
+    """Rewrite relative markdown links of a run's report so they resolve from ``doc_dir``."""
+
+    def sub(m):
+        target = m.group(2)
+        if re.match(r"^[a-zA-Z][a-zA-Z0-9+.-]*:", target) or target.startswith(("/", "#")):
+            return m.group(0)
+        new = Path(os.path.relpath(run_dir / target, doc_dir)).as_posix()
+        return f"{m.group(1)}{new}{m.group(3)}"
+
+    return _LINK.sub(sub, body)
+
+
+def demote_headings(body: str) -> str:
+    """Add one ``#`` to every markdown heading outside code fences (nests a report in a doc)."""
+    out, fenced = [], False
+    for line in body.splitlines():
+        if line.lstrip().startswith("```"):
+            fenced = not fenced
+        out.append("#" + line if not fenced and re.match(r"^#{1,5} ", line) else line)
+    return "\n".join(out)
+
+
+def latest_runs(results_root: str | os.PathLike) -> dict[str, Path]:
+    """Experiment name -> its most recently finished run directory (one holding report.md)."""
+    root = Path(results_root)
+    latest: dict[str, tuple[str, Path]] = {}
+    if not root.is_dir():
+        return {}
+    for exp_dir in sorted(p for p in root.iterdir() if p.is_dir()):
+        for run_dir in exp_dir.iterdir():
+            if not (run_dir / "report.md").is_file() or not (run_dir / "run.json").is_file():
+                continue
+            finished = json.loads((run_dir / "run.json").read_text()).get("finished", "")
+            stamp = (str(finished), run_dir.name)
+            if exp_dir.name not in latest or stamp > latest[exp_dir.name][0]:
+                latest[exp_dir.name] = (stamp, run_dir)
+    return {name: run for name, (_, run) in sorted(latest.items())}
+
+
+def build_reproduction_doc(results_root: str | os.PathLike, doc_path: str | os.PathLike) -> Path:
+    """Regenerate ``docs/reproduction.md`` from the latest run of every experiment.
+
+    Args:
+      results_root: the ``results/`` directory (``<name>/<run-id>/report.md``).
+      doc_path: the markdown file to write (atomically).
+
+    Returns:
+      ``doc_path``.
+    """
+    doc_path = Path(doc_path)
+    doc_dir = doc_path.parent.resolve()
+    runs = latest_runs(results_root)
+    now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    parts = [
+        "# Reproduction: paper vs ours",
+        "",
+        f"Regenerated by `python -m experiments reproduce` on {now} from the most recent run of "
+        "each experiment under `results/`. Runs marked *quick* use the reduced `_quick` config "
+        "(minutes on a CPU); their numbers are indicative, not paper scale.",
+        "",
+    ]
+    if not runs:
+        parts.append("No completed runs yet.\n")
+    rows, sections = [], []
+    for name, run_dir in runs.items():
+        meta = json.loads((run_dir / "run.json").read_text())
+        link = Path(os.path.relpath(run_dir.resolve(), doc_dir)).as_posix() + "/"
+        quick = "quick" if meta.get("quick") else "full"
+        rows.append(
+            (
+                f"[{name}](#{name})",
+                f"`{meta.get('config_path')}`",
+                quick,
+                f"[`{run_dir.name}`]({link})",
+                meta.get("commit") or "unknown",
+            )
+        )
+        body = report_body((run_dir / "report.md").read_text())
+        body = demote_headings(relink(body, run_dir.resolve(), doc_dir))
+        sections.append(
+            f'<a id="{name}"></a>\n\n## {name}\n\n'
+            f"Config `{meta.get('config_path')}` ({quick}), seed {meta.get('seed')}, "
+            f"run [`{run_dir.name}`]({link}), commit {meta.get('commit') or 'unknown'}.\n\n"
+            f"{body}\n"
+        )
+    if rows:
+        parts.append(markdown_table(("Experiment", "Config", "Scale", "Run", "Commit"), rows))
+    text = "\n".join(parts) + "\n" + "\n".join(sections)
+    return io.write_text(doc_path, text)
+
+
+@functools.cache
+def git_commit() -> str | None:
+    """Short commit hash of the repository, ``+dirty`` with local changes; None without git."""
+    env = {**os.environ, "GIT_OPTIONAL_LOCKS": "0"}
+    cmd = ["git", "-C", str(REPO_ROOT)]
+    try:
+        head = subprocess.run(
+            [*cmd, "rev-parse", "--short=12", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            env=env,
+            check=False,
+        )
+        if head.returncode != 0:
+            return None
+        status = subprocess.run(
+            [*cmd, "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            env=env,
+            check=False,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return head.stdout.strip() + ("+dirty" if status.stdout.strip() else "")
