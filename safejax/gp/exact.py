@@ -1,0 +1,281 @@
+"""Exact Gaussian-process regression (Rasmussen & Williams 2006, Algorithm 2.1).
+
+Model: ``f ~ GP(m, k)``, ``y_i = f(x_i) + e_i`` with ``e_i ~ N(0, noise_i)``. With
+``K_y = K(X, X) + diag(noise)`` and its lower Cholesky factor ``L``:
+
+* ``alpha = K_y^{-1} (y - m(X)) = L^T \\ (L \\ (y - m(X)))``
+* posterior mean  ``mu(x*) = m(x*) + k(X, x*)^T alpha``                       (R&W eq. 2.25)
+* posterior cov   ``k(a, b) - v_a^T v_b`` with ``v = L \\ k(X, .)``            (R&W eq. 2.26)
+* log marginal likelihood
+  ``-1/2 (y - m)^T alpha - sum_i log L_ii - n/2 log(2 pi)``                    (R&W eq. 2.30)
+
+Fixed-capacity buffers pass ``mask`` (n,) bool: masked-out rows are removed by
+``K_pad = where(m_i m_j, K, 0) + diag(where(m, noise, 1))``, a zero residual and zero cross
+covariances on those rows, so a padded problem gives exactly the unpadded answer. The
+variance returned by ``predict`` is that of the latent ``f`` (no observation noise), as in
+scikit-learn's ``GaussianProcessRegressor.predict`` whose ``alpha`` is our ``noise``.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import jax.scipy.linalg as jsl
+
+from safejax import _checks
+from safejax.gp import means as _means
+from safejax.gp.kernels import Kernel
+
+__all__ = [
+    "Posterior",
+    "condition",
+    "predict",
+    "cross_covariance",
+    "sample",
+    "log_marginal_likelihood",
+]
+
+
+class Posterior(NamedTuple):
+    """A GP conditioned on data (a pytree; everything needed to predict)."""
+
+    kernel: Kernel  # prior covariance function
+    mean: Any  # prior mean function pytree, x (d,) -> ()
+    X: jax.Array  # (n, d) training inputs (zero on masked-out rows)
+    chol: jax.Array  # (n, n) lower Cholesky factor of the (padded) K + diag(noise)
+    alpha: jax.Array  # (n,) K_y^{-1} (y - m(X)), zero on masked-out rows
+    noise: jax.Array  # (n,) observation-noise variance per point
+    mask: jax.Array | None  # (n,) bool valid rows, or None when every row is valid
+
+
+# ----------------------------------------------------------------------------------------------
+# validation
+
+
+def _float(arr):
+    if not jnp.issubdtype(arr.dtype, jnp.inexact):
+        arr = arr.astype(jnp.asarray(1.0).dtype)
+    return arr
+
+
+def _check_kernel(kernel):
+    if not isinstance(kernel, Kernel):
+        raise ValueError(f"kernel: expected a safejax.gp.kernels.Kernel, got {type(kernel)}")
+
+
+def _validate(kernel, X, y, noise, mean, mask):
+    """Check and convert the arguments of condition / log_marginal_likelihood."""
+    _check_kernel(kernel)
+    X = _float(_checks.as_array("X", X, ndim=2))
+    _checks.nonempty("X", X)
+    if X.shape[1] == 0:
+        raise ValueError(f"X: expected at least one column, got shape {X.shape}")
+    y = _float(_checks.as_array("y", y, ndim=1))
+    _checks.same_leading("X", X, "y", y)
+    n = X.shape[0]
+    noise = _float(_checks.as_array("noise", noise, ndim=(0, 1)))
+    if noise.ndim == 1:
+        _checks.same_leading("X", X, "noise", noise)
+    if mask is not None:
+        mask = _checks.as_array("mask", mask, ndim=1)
+        if mask.dtype != jnp.bool_:
+            raise ValueError(f"mask: expected a bool array, got dtype {mask.dtype}")
+        _checks.same_leading("X", X, "mask", mask)
+    # noise > 0 where it is used (valid rows).
+    if _checks.is_concrete(noise) and (mask is None or _checks.is_concrete(mask)):
+        used = noise if (mask is None or noise.ndim == 0) else noise[mask]
+        _checks.positive("noise", used)
+    dtype = jnp.result_type(X, y)
+    X, y = X.astype(dtype), y.astype(dtype)
+    noise = jnp.broadcast_to(noise, (n,)).astype(dtype)
+    return X, y, noise, _means.as_mean(mean), mask
+
+
+def _check_test_inputs(name, Xs, d):
+    Xs = _float(_checks.as_array(name, Xs, ndim=2))
+    if Xs.shape[1] != d:
+        raise ValueError(f"{name}: expected {d} columns to match X, got shape {Xs.shape}")
+    return Xs
+
+
+def _check_posterior(post):
+    if not isinstance(post, Posterior):
+        raise ValueError(f"post: expected a Posterior, got {type(post).__name__}")
+
+
+# ----------------------------------------------------------------------------------------------
+# core (no validation; also used by fit and streaming under tracing)
+
+
+def _cholesky(A):
+    """Lower Cholesky factor of a matrix that is symmetric by construction."""
+    return jax.lax.linalg.cholesky(A, symmetrize_input=False)
+
+
+def _noisy_gram(kernel, X, noise, mask):
+    """K(X, X) + diag(noise), with masked-out rows/cols replaced by the identity."""
+    K = kernel.matrix(X, X)
+    if mask is None:
+        return K + jnp.diag(noise)
+    both = mask[:, None] & mask[None, :]
+    return jnp.where(both, K, 0.0) + jnp.diag(jnp.where(mask, noise, 1.0))
+
+
+def _residual(mean, X, y, mask):
+    r = y - _means.evaluate(mean, X)
+    return r if mask is None else jnp.where(mask, r, 0.0)
+
+
+def _clean_inputs(X, mask):
+    return X if mask is None else jnp.where(mask[:, None], X, 0.0)
+
+
+@jax.jit
+def _condition(kernel, X, y, noise, mean, mask) -> Posterior:
+    X = _clean_inputs(X, mask)
+    L = _cholesky(_noisy_gram(kernel, X, noise, mask))
+    alpha = jsl.cho_solve((L, True), _residual(mean, X, y, mask))
+    return Posterior(kernel, mean, X, L, alpha, noise, mask)
+
+
+@jax.jit
+def _lml(kernel, X, y, noise, mean, mask):
+    X = _clean_inputs(X, mask)
+    L = _cholesky(_noisy_gram(kernel, X, noise, mask))
+    r = _residual(mean, X, y, mask)
+    v = jsl.solve_triangular(L, r, lower=True)
+    n = X.shape[0] if mask is None else jnp.sum(mask)
+    return (
+        -0.5 * jnp.dot(v, v)
+        - jnp.sum(jnp.log(jnp.diagonal(L)))
+        - 0.5 * n * jnp.asarray(math.log(2.0 * math.pi), L.dtype)
+    )
+
+
+def _cross_to_train(post: Posterior, Xs):
+    """k(X, Xs) with masked-out training rows zeroed: (n, m)."""
+    Ks = post.kernel.matrix(post.X, Xs)
+    return Ks if post.mask is None else jnp.where(post.mask[:, None], Ks, 0.0)
+
+
+@functools.partial(jax.jit, static_argnums=2)
+def _predict(post: Posterior, Xs, full_cov: bool):
+    Ks = _cross_to_train(post, Xs)
+    mu = _means.evaluate(post.mean, Xs) + Ks.T @ post.alpha
+    V = jsl.solve_triangular(post.chol, Ks, lower=True)
+    if full_cov:
+        return mu, post.kernel.matrix(Xs, Xs) - V.T @ V
+    var = post.kernel.diag(Xs) - jnp.sum(V * V, axis=0)
+    return mu, jnp.maximum(var, 0.0)
+
+
+@jax.jit
+def _cross_covariance(post: Posterior, Xa, Xb):
+    Va = jsl.solve_triangular(post.chol, _cross_to_train(post, Xa), lower=True)
+    Vb = jsl.solve_triangular(post.chol, _cross_to_train(post, Xb), lower=True)
+    return post.kernel.matrix(Xa, Xb) - Va.T @ Vb
+
+
+@functools.partial(jax.jit, static_argnums=3)
+def _sample(key, post: Posterior, Xs, num_samples: int):
+    mu, cov = _predict(post, Xs, True)
+    scale = jnp.mean(post.kernel.diag(Xs))
+    eye = jnp.eye(Xs.shape[0], dtype=cov.dtype)
+    Lc = _cholesky(cov + _checks.jitter(cov.dtype) * scale * eye)
+    z = jax.random.normal(key, (num_samples, Xs.shape[0]), cov.dtype)
+    return mu + z @ Lc.T
+
+
+# ----------------------------------------------------------------------------------------------
+# public API
+
+
+def condition(kernel, X, y, noise, *, mean=None, mask=None) -> Posterior:
+    """Condition a GP prior on noisy observations (R&W Algorithm 2.1, lines 2-3).
+
+    Args:
+      kernel: prior covariance, a ``safejax.gp.kernels.Kernel``.
+      X: (n, d) training inputs, n >= 1.
+      y: (n,) observations.
+      noise: observation-noise variance (> 0), scalar or (n,) per point (heteroscedastic).
+      mean: prior mean: None (zero), a scalar, a ``means`` pytree or a callable x (d,) -> ().
+      mask: optional (n,) bool; False rows are padding and do not influence anything.
+
+    Returns:
+      A ``Posterior`` pytree.
+    """
+    X, y, noise, mean, mask = _validate(kernel, X, y, noise, mean, mask)
+    return _condition(kernel, X, y, noise, mean, mask)
+
+
+def predict(post: Posterior, Xs, full_cov: bool = False):
+    """Posterior mean and (co)variance of the latent f at test inputs (R&W eqs. 2.25-2.26).
+
+    Args:
+      post: a ``Posterior`` from ``condition`` (or ``streaming.posterior``).
+      Xs: (m, d) test inputs.
+      full_cov: if True return the full (m, m) covariance, else the (m,) diagonal.
+
+    Returns:
+      ``(mean (m,), var (m,))`` or ``(mean (m,), cov (m, m))``; no observation noise added.
+    """
+    _check_posterior(post)
+    Xs = _check_test_inputs("Xs", Xs, post.X.shape[1])
+    return _predict(post, Xs, bool(full_cov))
+
+
+def cross_covariance(post: Posterior, Xa, Xb):
+    """Posterior covariance ``k(Xa, Xb) - k(X, Xa)^T K_y^{-1} k(X, Xb)``.
+
+    Args:
+      post: a ``Posterior``.
+      Xa: (ma, d) first test set.
+      Xb: (mb, d) second test set.
+
+    Returns:
+      (ma, mb) posterior cross covariance of the latent f.
+    """
+    _check_posterior(post)
+    d = post.X.shape[1]
+    Xa = _check_test_inputs("Xa", Xa, d)
+    Xb = _check_test_inputs("Xb", Xb, d)
+    return _cross_covariance(post, Xa, Xb)
+
+
+def sample(key, post: Posterior, Xs, num_samples: int = 1):
+    """Joint samples of the latent f at ``Xs`` from the posterior.
+
+    ``f = mu + L_* z`` with ``L_* L_*^T = cov + jitter * s * I`` (``z ~ N(0, I)``; ``s`` the
+    mean prior variance at ``Xs``, jitter from ``safejax._checks.jitter``).
+
+    Args:
+      key: a ``jax.random`` key.
+      post: a ``Posterior``.
+      Xs: (m, d) test inputs.
+      num_samples: number of joint samples (>= 1, static).
+
+    Returns:
+      (num_samples, m) samples.
+    """
+    _check_posterior(post)
+    Xs = _check_test_inputs("Xs", Xs, post.X.shape[1])
+    if not isinstance(num_samples, int) or num_samples < 1:
+        raise ValueError(f"num_samples: expected an int >= 1, got {num_samples!r}")
+    return _sample(key, post, Xs, num_samples)
+
+
+def log_marginal_likelihood(kernel, X, y, noise, *, mean=None, mask=None):
+    """Log marginal likelihood ``log p(y | X)`` (R&W eq. 2.30), counting valid rows only.
+
+    Args:
+      kernel, X, y, noise, mean, mask: as in ``condition``.
+
+    Returns:
+      Scalar log marginal likelihood.
+    """
+    X, y, noise, mean, mask = _validate(kernel, X, y, noise, mean, mask)
+    return _lml(kernel, X, y, noise, mean, mask)
