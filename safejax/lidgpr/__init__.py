@@ -1,0 +1,39 @@
+"""Chapter 3: lightweight distributed GP regression (LiDGPR) with dynamic average consensus.
+
+* :mod:`~safejax.lidgpr.agpr` -- agent-based GPR (Algorithm 2; full-GPR variant),
+* :mod:`~safejax.lidgpr.dgpr` -- distributed GPR by FODAC on Z_agg (Algorithm 3),
+* :mod:`~safejax.lidgpr.fgpr` -- fused GPR (Algorithm 4),
+* :mod:`~safejax.lidgpr.lidgpr` -- LiDGPR (Algorithm 1): config, init, step, run,
+* :mod:`~safejax.lidgpr.baselines` -- agent full GPR, cNN-GPR, centralized full GPR (Sec. 3.5),
+* :mod:`~safejax.lidgpr.bounds` -- Theorems 3.3.3 and 3.3.8 and the steady-state closed form,
+* :mod:`~safejax.lidgpr.constants` -- problem parameters, derived constants, sigma_f^2 rules.
+"""
+
+from safejax.lidgpr import agpr, baselines, bounds, dgpr, fgpr
+from safejax.lidgpr.constants import (
+    Constants,
+    Params,
+    choose_sigma_f2,
+    constants,
+    make_params,
+)
+from safejax.lidgpr.lidgpr import LiDGPRConfig, LiDGPRState, StepOutput, init, run, step
+
+__all__ = [
+    "Constants",
+    "LiDGPRConfig",
+    "LiDGPRState",
+    "Params",
+    "StepOutput",
+    "agpr",
+    "baselines",
+    "bounds",
+    "choose_sigma_f2",
+    "constants",
+    "dgpr",
+    "fgpr",
+    "init",
+    "make_params",
+    "run",
+    "step",
+]
