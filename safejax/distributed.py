@@ -27,6 +27,7 @@ Example::
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 
@@ -164,8 +165,14 @@ def shard_agents(
         else:
             in_specs = (agent_spec(in_axes, axis_name),) * len(args)
         for k, (arg, spec) in enumerate(zip(args, in_specs, strict=True)):
-            for sub in jax.tree.leaves(spec, is_leaf=lambda s: isinstance(s, PartitionSpec)):
-                _check_divisible(f"args[{k}]", arg, sub, mesh)
+            # Each spec leaf applies to the matching subtree of the argument (pytree prefix).
+            check = functools.partial(_check_divisible, f"args[{k}]", m=mesh)
+            jax.tree.map(
+                lambda s, a, check=check: check(a, s),
+                spec,
+                arg,
+                is_leaf=lambda s: isinstance(s, PartitionSpec),
+            )
         mapped = jax.shard_map(
             local, mesh=mesh, in_specs=in_specs, out_specs=out_specs, check_vma=check_vma
         )

@@ -5,6 +5,7 @@ The device count is fixed when jax starts, so the multi-device checks run in a s
 prints the measured differences as JSON and the tests assert on them.
 """
 
+import functools
 import json
 import os
 import subprocess
@@ -15,10 +16,23 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from safejax import distributed
+from safejax import distributed, lidgpr
 from safejax.consensus import fodac, graphs, max_consensus
+from safejax.lidgpr import scenario
 
 N_AGENTS, T, M, N_SEEDS = 8, 12, 3, 16
+LI_FIELDS = lidgpr.StepOutput._fields
+LI_CASES = {  # name -> config
+    "theory": lidgpr.LiDGPRConfig(fusion_weight="theory"),
+    "unit": lidgpr.LiDGPRConfig(fusion_weight="unit"),
+    "gated_unit": lidgpr.LiDGPRConfig(fusion_weight="gated_unit"),
+    "gated_unit_full_delay1": lidgpr.LiDGPRConfig(
+        fusion_weight="gated_unit", fodac_delay=1, local="full", capacity=T
+    ),
+}
+# Cases per device count (the three fusion weights over both runs; kept short for the run time).
+LI_CASES_BY_NDEV = {8: ("theory", "unit"), 4: ("gated_unit_full_delay1",)}
+N_MC = 8
 
 
 def _graph_sequence():
@@ -74,6 +88,126 @@ def _maxdiff(a, b) -> float:
     return float(np.abs(np.asarray(a) - np.asarray(b)).max())
 
 
+def _li_graphs():
+    """``(T, 8, 8)`` alternating Metropolis-Hastings weights of a ring and of a chorded path."""
+    ring = np.roll(np.eye(N_AGENTS), 1, axis=1)
+    ring = ring + ring.T
+    path = np.zeros((N_AGENTS, N_AGENTS))
+    for i, j in [(0, 4), (4, 1), (1, 5), (5, 2), (2, 6), (6, 3), (3, 7), (0, 7), (2, 5)]:
+        path[i, j] = path[j, i] = 1.0
+    a = np.asarray(graphs.metropolis_hastings(ring, jnp.float64))
+    b = np.asarray(graphs.metropolis_hastings(path, jnp.float64))
+    return np.stack([a if k % 2 == 0 else b for k in range(T)])
+
+
+def _li_problem():
+    """10 x 10 grid Z*, Z_agg every other point, 8 random-walk agents, random noise variances.
+
+    Returns ``(params, Z_traj (T, n, 2), Y (T, n), signal, W_seq (T, n, n))``.
+    """
+    rng = np.random.default_rng(5)
+    noise_var = rng.uniform(0.05, 0.6, N_AGENTS)
+    ZS = scenario.grid(10, dtype=jnp.float64)
+    params = lidgpr.make_params(ZS, scenario.subgrid_indices(10), 1.0, 1.0, noise_var)
+    Z0 = rng.uniform(1.0, 10.0, (1, N_AGENTS, 2))
+    Z_traj = np.clip(Z0 + np.cumsum(rng.normal(0.0, 0.8, (T, N_AGENTS, 2)), axis=0), 1.0, 10.0)
+    # A Sec. 3.5 sine signal with mean square 0.25 over Z* (drawn in NumPy: no extra compiles).
+    alpha, w = 0.1 * rng.normal(size=10), rng.normal(size=(10, 2))
+    raw = np.sin(np.asarray(ZS) @ w.T) @ alpha
+    signal = scenario.SineSignal(
+        jnp.asarray(alpha), jnp.asarray(w), jnp.asarray(np.sqrt(0.25 / np.mean(raw**2)))
+    )
+    Y = np.sin(Z_traj @ w.T) @ alpha * float(signal.beta)
+    Y = Y + rng.normal(size=Y.shape) * np.sqrt(noise_var)
+    return params, jnp.asarray(Z_traj), jnp.asarray(Y), signal, jnp.asarray(_li_graphs())
+
+
+def _li_errors(out, eta):
+    """Readout: per-agent mean squared error of the fused mean over Z*, ``(n,)``."""
+    return jnp.mean((out.mu - eta) ** 2, axis=-1)
+
+
+def _li_mc_run(key, params, Z_traj, signal, W_seq):
+    """One Monte Carlo run: fresh noise, LiDGPR, per-step per-agent errors ``(T, n)``."""
+    Y = scenario.observations(key, signal, Z_traj, params.noise_var)
+    cfg = LI_CASES["theory"]
+    _, err = lidgpr.run(params, Z_traj, Y, W_seq, cfg, _li_errors, readout_args=signal(params.ZS))
+    return err
+
+
+def _lidgpr_checks() -> dict:
+    """Sharded LiDGPR (agents over devices) and LiDGPR Monte Carlo (seeds over devices)."""
+    ndev = jax.device_count()
+    out = {}
+    params, Z_traj, Y, signal, W_seq = _li_problem()
+    m = distributed.mesh(("agents",))
+    cases = LI_CASES_BY_NDEV.get(ndev, tuple(LI_CASES))
+    for name in cases:
+        cfg = LI_CASES[name]
+        with jax.default_device(jax.devices()[0]):
+            ref_final, ref = lidgpr.run(params, Z_traj, Y, W_seq, cfg)
+        got_final, got = lidgpr.run_sharded(params, Z_traj, Y, W_seq, cfg, m)
+        res = {}
+        for field in LI_FIELDS:
+            a, b = np.asarray(getattr(got, field)), np.asarray(getattr(ref, field))
+            if a.dtype.kind == "f":
+                res[field] = _maxdiff(a, b)
+            else:
+                res[field] = (
+                    int(np.sum(a != b)) + (a.shape != b.shape) + 10**6 * (a.dtype != b.dtype)
+                )
+        res["state_rel_diff"] = max(  # relative: the states hold precisions 1/var
+            _maxdiff(x, y) / max(float(np.abs(np.asarray(y)).max()), 1.0)
+            for x, y in zip(jax.tree.leaves(got_final), jax.tree.leaves(ref_final), strict=True)
+        )
+        res["t_final"] = int(got_final.t)
+        # Spread: every field lives on every device, each holding n / ndev agents (axis 1).
+        res["devices"] = min(len(getattr(got, f).sharding.device_set) for f in LI_FIELDS)
+        res["local_agents"] = sorted(
+            {getattr(got, f).sharding.shard_shape(getattr(got, f).shape)[1] for f in LI_FIELDS}
+        )
+        # The compared outputs are not degenerate.
+        q = np.asarray(ref.qualified)
+        res["qualified_frac"] = float(q.mean())
+        res["fused_frac"] = float((np.asarray(ref.nearest) >= 0).mean())
+        res["w_range"] = [float(np.min(ref.w)), float(np.max(ref.w))]
+        res["mu_fused_change"] = _maxdiff(ref.mu, ref.mu_local)
+        if name == cases[0]:  # a readout with traced arguments, sharded the same way
+            eta = signal(params.ZS)
+            _, err = lidgpr.run_sharded(params, Z_traj, Y, W_seq, cfg, m, _li_errors, eta)
+            res["readout_diff"] = _maxdiff(err, ((np.asarray(ref.mu) - eta) ** 2).mean(-1))
+            res["readout_devices"] = len(err.sharding.device_set)
+        out[name] = res
+
+    # 6 agents do not split over 4 or 8 devices: a clear error naming the noise variances' axis.
+    W6 = jnp.broadcast_to(graphs.ring(6, 0.5, jnp.float64), (T, 6, 6))
+    p6 = params._replace(noise_var=params.noise_var[:6])
+    try:
+        lidgpr.run_sharded(p6, Z_traj[:, :6], Y[:, :6], W6, LI_CASES["theory"], m)
+        out["indivisible_error"] = ""
+    except ValueError as err:
+        out["indivisible_error"] = str(err)
+
+    # Monte Carlo: jit(vmap) over N_MC seeds of a LiDGPR run, the seed axis over the devices.
+    keys = jax.random.split(jax.random.key(11), N_MC)
+    mc = jax.jit(jax.vmap(_li_mc_run, in_axes=(0, None, None, None, None)))
+    with jax.default_device(jax.devices()[0]):
+        ref_mc = mc(keys, params, Z_traj, signal, W_seq)
+    seeds_mesh = distributed.mesh(("seeds",))
+    rep = distributed.replicate((params, Z_traj, signal, W_seq), seeds_mesh)
+    got_mc = mc(distributed.shard_seeds(keys, seeds_mesh), *rep)
+    out["mc"] = {
+        "max_diff": _maxdiff(got_mc, ref_mc),
+        "devices": len(got_mc.sharding.device_set),
+        "local_seeds": got_mc.sharding.shard_shape(got_mc.shape)[0],
+        "ref_devices": len(ref_mc.sharding.device_set),
+        "seed_spread": float(np.ptp(np.asarray(ref_mc)[:, -1].mean(-1))),
+        "shape": list(got_mc.shape),
+        "ndev": ndev,
+    }
+    return out
+
+
 def _worker() -> dict:
     """The multi-device checks (run in the subprocess)."""
     ndev = jax.device_count()
@@ -113,10 +247,13 @@ def _worker() -> dict:
         out["mc_max_diff"] = _maxdiff(got_mc, ref_mc)
         out["mc_out_devices"] = len(got_mc.sharding.device_set)
         out["mc_scale"] = float(np.abs(np.asarray(ref_mc)).max())
+        out["lidgpr"] = _lidgpr_checks()
     return out
 
 
+@functools.cache
 def _run_worker(ndev: int) -> dict:
+    """Run the checks in a subprocess with ``ndev`` CPU devices (once per count per session)."""
     env = dict(os.environ)
     env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={ndev}"
     env["JAX_PLATFORMS"] = "cpu"
@@ -145,6 +282,48 @@ def test_sharded_equals_unsharded(ndev):
     assert res["mc_scale"] > 1e-3  # the compared numbers are not trivially zero
 
 
+@pytest.mark.parametrize("ndev", [8, 4])
+def test_lidgpr_sharded_equals_unsharded(ndev):
+    """LiDGPR with the agents over ``ndev`` devices equals the one-device run, step by step."""
+    res = _run_worker(ndev)["lidgpr"]
+    cases = LI_CASES_BY_NDEV[ndev]
+    assert set(res) == {*cases, "mc", "indivisible_error"}
+    assert res["indivisible_error"].startswith("args[0]: expected axis 0 divisible by the")
+    for name in cases:
+        r = res[name]
+        for field in LI_FIELDS:
+            tol = 1e-12 if field not in ("qualified", "nearest") else 0
+            assert r[field] <= tol, (name, field, r[field])
+        assert r["state_rel_diff"] <= 1e-12, name
+        assert r["t_final"] == T
+        assert r["devices"] == ndev
+        assert r["local_agents"] == [N_AGENTS // ndev]
+        # Non-degenerate comparison: some points qualify and get fused, the fusion acts.
+        assert 0.0 < r["qualified_frac"] < 1.0, name
+        assert r["fused_frac"] > 0.1, name
+        assert r["mu_fused_change"] > 1e-3, name
+    assert res[cases[0]]["readout_diff"] <= 1e-12
+    assert res[cases[0]]["readout_devices"] == ndev
+    # The weights act as designed (noise variances spread on both sides of s_h^2).
+    if ndev == 4:
+        assert res["gated_unit_full_delay1"]["w_range"] == [0.0, 1.0]
+    else:
+        assert res["unit"]["w_range"] == [1.0, 1.0]
+        lo, hi = res["theory"]["w_range"]
+        assert lo == 0.0 and 0.0 < hi < 1.0
+
+
+@pytest.mark.parametrize("ndev", [8, 4])
+def test_lidgpr_monte_carlo_seeds_sharded(ndev):
+    """jit(vmap) of a LiDGPR run over 8 seeds sharded over the devices equals the plain run."""
+    mc = _run_worker(ndev)["lidgpr"]["mc"]
+    assert mc["shape"] == [N_MC, T, N_AGENTS]
+    assert mc["devices"] == ndev and mc["local_seeds"] == N_MC // ndev
+    assert mc["ref_devices"] == 1
+    assert mc["max_diff"] <= 1e-12
+    assert mc["seed_spread"] > 1e-4  # the seeds give different runs
+
+
 def test_bad_arguments():
     m = distributed.mesh(("agents",))
     with pytest.raises(ValueError, match="axis_name"):
@@ -159,6 +338,12 @@ def test_bad_arguments():
         )
     with pytest.raises(ValueError, match="axis"):
         distributed.agent_spec(-1)
+    params = lidgpr.make_params(jnp.zeros((2, 2)), jnp.arange(1), 1.0, 1.0, jnp.ones(2))
+    args = (params, jnp.zeros((1, 2, 2)), jnp.zeros((1, 2)))
+    with pytest.raises(ValueError, match="mesh"):
+        lidgpr.run_sharded(*args, jnp.eye(2)[None], lidgpr.LiDGPRConfig(), "agents")
+    with pytest.raises(ValueError, match="W_seq"):  # not doubly stochastic, checked whole
+        lidgpr.run_sharded(*args, jnp.ones((1, 2, 2)), lidgpr.LiDGPRConfig(), m)
 
 
 def test_single_device_mesh_matches_plain(x64):

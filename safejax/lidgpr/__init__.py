@@ -4,6 +4,7 @@
 * :mod:`~safejax.lidgpr.dgpr` -- distributed GPR by FODAC on Z_agg (Algorithm 3),
 * :mod:`~safejax.lidgpr.fgpr` -- fused GPR (Algorithm 4),
 * :mod:`~safejax.lidgpr.lidgpr` -- LiDGPR (Algorithm 1): config, init, step, run,
+* :mod:`~safejax.lidgpr.sharded` -- :func:`run_sharded`, the agents split over devices,
 * :mod:`~safejax.lidgpr.baselines` -- agent full GPR, cNN-GPR, centralized full GPR (Sec. 3.5),
 * :mod:`~safejax.lidgpr.bounds` -- Theorems 3.3.3 and 3.3.8 and the steady-state closed form,
 * :mod:`~safejax.lidgpr.constants` -- problem parameters, derived constants, sigma_f^2 rules.
@@ -18,6 +19,7 @@ from safejax.lidgpr.constants import (
     make_params,
 )
 from safejax.lidgpr.lidgpr import LiDGPRConfig, LiDGPRState, StepOutput, init, run, step
+from safejax.lidgpr.sharded import run_sharded
 
 __all__ = [
     "Constants",
@@ -35,5 +37,6 @@ __all__ = [
     "init",
     "make_params",
     "run",
+    "run_sharded",
     "step",
 ]
