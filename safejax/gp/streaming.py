@@ -17,7 +17,14 @@ gains the row ``w = (k(x, Xs) - l^T V_s) / d``; then ``mean(Xs) += w v_i`` and
 
 The factor is stored transposed (``R = L^T``, row-major) and exposed as ``state.L``: LAPACK's
 triangular solve reads ``R`` as the column-major ``L`` without copying, so an append never
-moves the O(capacity^2) factor (with buffer donation under ``jit`` it is updated in place).
+moves the O(capacity^2) factor. Without donation every append still copies the whole state
+(factor and ``V_s``, O(capacity^2 + capacity m) memory traffic, several times the update
+itself); donate the state so that XLA updates its buffers in place (CPU included)::
+
+    step = jax.jit(streaming.append, donate_argnums=0)
+    state = step(state, x, y)  # the old ``state`` is consumed; use only the returned one
+
+(``extend`` scans inside one jitted call, so its carry is updated in place already).
 
 All shapes are fixed, so ``append`` compiles once for every ``count``. Appending to a full
 buffer raises ``ValueError`` when ``count`` is concrete; under ``jit`` the observation is
