@@ -60,6 +60,12 @@ class Experiment:
     def summarize(self) -> Callable[..., Any]:
         return self.module.summarize
 
+    @property
+    def jit_simulate(self) -> bool:
+        """False when the module sets ``JIT_SIMULATE = False``: its ``simulate`` jits its own
+        pieces and the runner only vmaps it (one executable per piece instead of one per chunk)."""
+        return bool(getattr(self.module, "JIT_SIMULATE", True))
+
     def num_chunks(self, config) -> int:
         fn = getattr(self.module, "num_chunks", None)
         n = 1 if fn is None else fn(config)

@@ -63,7 +63,13 @@ def _log(msg: str) -> None:
 
 
 @functools.cache
-def _compiled(simulate: Callable, seed_axis: bool, sweep_key: str | None, traced: tuple[str, ...]):
+def _compiled(
+    simulate: Callable,
+    seed_axis: bool,
+    sweep_key: str | None,
+    traced: tuple[str, ...],
+    jit_whole: bool = True,
+):
     """``jit`` of one chunk: fold the chunk into the key(s), vmap over seeds and sweep values."""
 
     def call(config, key, chunk, traced_values):
@@ -77,7 +83,7 @@ def _compiled(simulate: Callable, seed_axis: bool, sweep_key: str | None, traced
             f = jax.vmap(f, in_axes=(None, {k: 0 if k == sweep_key else None for k in traced}))
         return f(key, traced_values)
 
-    return jax.jit(call, static_argnums=0)
+    return jax.jit(call, static_argnums=0) if jit_whole else call
 
 
 def traced_inputs(experiment: Experiment, config, sweep=None) -> dict[str, jax.Array]:
@@ -132,6 +138,7 @@ def compute_outputs(
         seeds is not None,
         sweep[0] if sweep else None,
         tuple(experiment.traced),
+        experiment.jit_simulate,
     )
     done = set(store.completed()) if (store is not None and resume) else set()
     abstract = None

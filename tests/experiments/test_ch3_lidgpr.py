@@ -1,0 +1,74 @@
+"""The Sec. 3.5 reproduction, reduced: the spec's experiment-level checks E1-E4, E6, E7."""
+
+import json
+
+import numpy as np
+import pytest
+
+from experiments import runner
+
+SMALL = {
+    "n_signals": 2,
+    "n_reps": 3,
+    "T": 25,
+    "grid_per_side": 20,
+    "timing_points": (50, 200),
+    "timing_full_points": (10, 20),
+    "timing_reps": 2,
+}
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ch3")
+    return runner.run_experiment("ch3_lidgpr", quick=True, overrides=SMALL, out=out, progress=False)
+
+
+def test_metrics_keys_and_files(run):
+    metrics = json.loads((run.out / "metrics.json").read_text())
+    for key in ("mse", "variance", "pareto", "bounds", "predictions_per_second", "timing_fit"):
+        assert key in metrics
+    methods = {"lidgpr_nn", "lidgpr_nn_unit", "agent_nn", "agent_full", "lidgpr_full", "cnn"}
+    assert methods | {"central_full"} == set(metrics["mse"]["robot1"])
+    assert len(metrics["mse"]["robot1"]["lidgpr_nn"]) == SMALL["T"]
+    assert (run.out / "fig3_5a_errors_variances.png").stat().st_size > 10_000
+    assert "| quantity |" in (run.out / "report.md").read_text()
+
+
+def test_e1_variance_never_above_agent_nn(run):
+    m = run.results.metrics
+    assert m["checks"]["E1_lidgpr_var_le_agent_nn_every_run_and_t"]
+    assert all(v == 1.0 for v in m["pareto"].values())
+    # and the fusion does something: strictly smaller somewhere for the noisier robots
+    assert max(m["pareto_strict"].values()) > 0.0
+
+
+def test_e2_e3_orderings(run):
+    m = run.results.metrics
+    assert m["checks"]["E2_lidgpr_err_le_agent_nn_all_t"]
+    assert m["checks"]["E3_central_le_cnn_le_agent_nn_final"]
+    f = m["final_robot1"]["err"]
+    assert f["central_full"] <= f["cnn"] <= f["agent_nn"]
+
+
+def test_e4_gain_concentrated_near_other_robots(run):
+    e4 = run.results.metrics["checks"]["E4_gain_near_other_robots_vs_elsewhere"]
+    for weight in ("theory", "unit"):
+        near, elsewhere = e4[weight]
+        assert near > elsewhere
+
+
+def test_e6_sigma_f2_recorded_and_eq34_above_paper_range(run):
+    s = run.results.metrics["sigma_f2"]
+    assert s["used_range"] == [3.0, 3.0]
+    # (3.4) as printed forces sigma_f^2 >= 17 for n = 4 (spec 3.1): above the paper's 1.1-5.8
+    assert s["eq3.4_range"][0] >= 17.0
+
+
+def test_e7_timing_fit_and_thm333_part1(run):
+    m = run.results.metrics
+    assert np.isfinite(m["timing_fit"]["slope_s_per_point_per_datum"])
+    assert all(p > 0 for p in m["predictions_per_second"]["by_t"].values())
+    b = m["bounds"]["thm333_part1"]
+    lo, up, var = (np.asarray(b[k]) for k in ("lower", "upper", "measured_agent_nn_variance"))
+    assert np.all(lo <= var + 1e-6) and np.all(var <= up + 1e-6)
