@@ -59,6 +59,9 @@ An experiment is a module ``experiments/<name>.py`` with::
     def measure(config) -> dict:       # optional: wall-clock timings etc., outside jit
         ...
 
+    JIT_SIMULATE = False               # optional (default True): simulate jits its own pieces and
+                                       # the runner only vmaps it over seeds / sweep values
+
 ``simulate(config, key, chunk, traced)``
     Runs one chunk. It is jitted with ``config`` static; ``key`` is the chunk's PRNG key
     (``fold_in(base_key, chunk)``, a raw ``uint32[2]`` key from ``jax.random.PRNGKey``);

@@ -32,7 +32,7 @@ def test_metrics_keys_and_files(run):
     assert methods | {"central_full"} == set(metrics["mse"]["robot1"])
     assert len(metrics["mse"]["robot1"]["lidgpr_nn"]) == SMALL["T"]
     assert (run.out / "fig3_5a_errors_variances.png").stat().st_size > 10_000
-    assert "| quantity |" in (run.out / "report.md").read_text()
+    assert "| Quantity | Paper | Ours |" in (run.out / "report.md").read_text()
 
 
 def test_e1_variance_never_above_agent_nn(run):
