@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.linalg as sla
 
+from benchmarks import row
 from safejax import gp
 
 NOISE = 0.01
@@ -45,17 +46,6 @@ def _median_times(fns: dict, reps: int) -> dict:
             jax.block_until_ready(fn())
             times[name].append(time.perf_counter() - t0)
     return {name: statistics.median(ts) for name, ts in times.items()}
-
-
-def _row(benchmark, case, ours_s, peer, peer_s):
-    return {
-        "benchmark": benchmark,
-        "case": case,
-        "ours_s": ours_s,
-        "peer": peer,
-        "peer_s": peer_s,
-        "ratio": peer_s / ours_s,
-    }
 
 
 def _problem(n, m, dtype, seed=0):
@@ -134,7 +124,7 @@ def _exact_rows(sizes, m, reps, dtypes):
                     fns["sklearn"] = lambda: _sklearn_fit_predict(X, y, Xs)  # noqa: B023
                 t = _median_times(fns, reps)
                 for peer in list(fns)[1:]:
-                    rows.append(_row("exact_fit_predict", case, t["ours"], peer, t[peer]))
+                    rows.append(row("exact_fit_predict", case, t["ours"], peer, t[peer]))
     return rows
 
 
@@ -165,8 +155,8 @@ def _batch_rows(batch, n, m, reps):
             reps,
         )
         for peer in ("tinygp loop", "lapack_floor loop", "sklearn loop"):
-            rows.append(_row("exact_batch_vmap", case, t["ours"], peer, t[peer]))
-            rows.append(_row("exact_batch_map8", case, t["ours_chunked"], peer, t[peer]))
+            rows.append(row("exact_batch_vmap", case, t["ours"], peer, t[peer]))
+            rows.append(row("exact_batch_map8", case, t["ours_chunked"], peer, t[peer]))
     return rows
 
 
@@ -206,7 +196,7 @@ def _streaming_rows(n, m, reps, dtypes, block=4):
                     jax.block_until_ready(refit(Xr, yr, Xs))
                     t_refit.append(time.perf_counter() - t0)
             rows.append(
-                _row(
+                row(
                     "streaming_append",
                     f"n={n} m={m} {name}",
                     statistics.median(t_append),

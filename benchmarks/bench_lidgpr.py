@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from benchmarks import row
 from safejax import lidgpr
 from safejax.consensus import graphs
 from safejax.lidgpr import fgpr, scenario
@@ -165,17 +166,6 @@ def _median_times(ours, peer, reps: int, inner: int) -> tuple[float, float]:
     return statistics.median(t_ours), statistics.median(t_peer)
 
 
-def _row(benchmark, case, ours_s, peer, peer_s):
-    return {
-        "benchmark": benchmark,
-        "case": case,
-        "ours_s": ours_s,
-        "peer": peer,
-        "peer_s": peer_s,
-        "ratio": peer_s / ours_s,
-    }
-
-
 def _rows(dtype, reps_ref, inner, rtol, atol):
     name = "f64" if dtype == np.float64 else "f32"
     params, Z, Y, W = _problem(T_LOCAL, dtype)
@@ -210,8 +200,8 @@ def _rows(dtype, reps_ref, inner, rtol, atol):
     per_agent = t_ours / N_AGENTS
     case = f"t={T_LOCAL} S={S} M={M} n={N_AGENTS} {name}, per agent"
     return [
-        _row("lidgpr_nn_step", case, per_agent, "numpy brute-force NN", t_ref / N_AGENTS),
-        _row("lidgpr_nn_predictions", case, per_agent, "paper (1 kHz, Xeon)", S / PAPER_RATE),
+        row("lidgpr_nn_step", case, per_agent, "numpy brute-force NN", t_ref / N_AGENTS),
+        row("lidgpr_nn_predictions", case, per_agent, "paper (1 kHz, Xeon)", S / PAPER_RATE),
     ]
 
 

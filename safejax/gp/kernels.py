@@ -132,40 +132,38 @@ class Constant(Kernel):
         return jnp.asarray(self.value, jnp.result_type(x, x2, self.value))
 
 
-class Sum(Kernel):
+class _Combination(Kernel):
+    """``op(k1(x, x'), k2(x, x'))`` for an elementwise ``op`` (shared by Sum and Product)."""
+
+    _fields = ("k1", "k2")
+
+    @staticmethod
+    def op(a, b):
+        raise NotImplementedError
+
+    def __init__(self, k1: Kernel, k2: Kernel):
+        for name, k in (("k1", k1), ("k2", k2)):
+            if not isinstance(k, Kernel):
+                raise ValueError(f"{name}: expected a Kernel, got {type(k).__name__}")
+        self._set(k1=k1, k2=k2)
+
+    def evaluate(self, x, x2):
+        return self.op(self.k1.evaluate(x, x2), self.k2.evaluate(x, x2))
+
+    def matrix(self, X1, X2):
+        return self.op(self.k1.matrix(X1, X2), self.k2.matrix(X1, X2))
+
+
+class Sum(_Combination):
     """Sum kernel ``k1(x, x') + k2(x, x')``."""
 
-    _fields = ("k1", "k2")
-
-    def __init__(self, k1: Kernel, k2: Kernel):
-        for name, k in (("k1", k1), ("k2", k2)):
-            if not isinstance(k, Kernel):
-                raise ValueError(f"{name}: expected a Kernel, got {type(k).__name__}")
-        self._set(k1=k1, k2=k2)
-
-    def evaluate(self, x, x2):
-        return self.k1.evaluate(x, x2) + self.k2.evaluate(x, x2)
-
-    def matrix(self, X1, X2):
-        return self.k1.matrix(X1, X2) + self.k2.matrix(X1, X2)
+    op = staticmethod(jnp.add)
 
 
-class Product(Kernel):
+class Product(_Combination):
     """Product kernel ``k1(x, x') * k2(x, x')``."""
 
-    _fields = ("k1", "k2")
-
-    def __init__(self, k1: Kernel, k2: Kernel):
-        for name, k in (("k1", k1), ("k2", k2)):
-            if not isinstance(k, Kernel):
-                raise ValueError(f"{name}: expected a Kernel, got {type(k).__name__}")
-        self._set(k1=k1, k2=k2)
-
-    def evaluate(self, x, x2):
-        return self.k1.evaluate(x, x2) * self.k2.evaluate(x, x2)
-
-    def matrix(self, X1, X2):
-        return self.k1.matrix(X1, X2) * self.k2.matrix(X1, X2)
+    op = staticmethod(jnp.multiply)
 
 
 _UNROLL_MAX_DIM = 32
