@@ -12,5 +12,5 @@ sigma_f2_rule: fixed
 lengthscale: 0.5
 fodac_delay: 0
 timing_points: [100, 500, 1000]
-timing_full_points: [25, 50, 100]
+timing_full_points: [10, 25, 50, 100]
 timing_reps: 5

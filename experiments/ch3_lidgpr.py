@@ -287,7 +287,7 @@ def measure(config: Config) -> dict:
     step_full = _step_time(
         config, lidgpr.LiDGPRConfig(local="full", capacity=1), config.timing_full_points, key
     )
-    cubic = np.polyfit(t_full, step_full * 1e3, 3)
+    cubic = np.polyfit(t_full, step_full * 1e3, min(3, len(t_full) - 1))
     return {
         "t_points": t_nn.tolist(),
         "step_seconds_nn": step_nn.tolist(),
