@@ -2,7 +2,7 @@
 
 Four robots on spiral trajectories learn a sum-of-sines signal on [1, 10]^2 over the alternating
 graph of Sec. 3.5; 10 signals x 10 noise draws = 100 simulations (one chunk per signal, the noise
-draws vmapped). Methods (spec 2.6): LiDGPR (NN) with the printed fusion weight and with the unit
+draws vmapped). Methods: LiDGPR (NN) with the printed fusion weight and with the unit
 weight, agent-based GPR (NN), agent-based GPR (full), LiDGPR (full), cNN-GPR, centralized full
 GPR. Per iteration we keep, for every robot, the mean over Z* of the latent variance and the
 squared error, the gains of LiDGPR (NN) over agent-based GPR (NN) and the bound terms of Theorems
@@ -34,7 +34,7 @@ NN_WEIGHTS = ("theory", "unit")
 
 @dataclasses.dataclass(frozen=True)
 class Config:
-    """Configuration of the Sec. 3.5 study (defaults = paper scale, T per spec A6).
+    """Configuration of the Sec. 3.5 study (defaults = paper scale, T per choices A6).
 
     Attributes:
       n_signals: number of random signals (chunks).
@@ -42,12 +42,12 @@ class Config:
       T: horizon (iterations = local data size).
       grid_per_side: Z* is a grid_per_side^2 grid on [1, 10]^2 (40 -> 1600 points).
       agg_stride: Z_agg = Z*[::agg_stride, ::agg_stride] (2 -> 400 points).
-      snr: signal-to-noise ratio (spec A7).
-      noise_max: noise variances ~ U(0, noise_max) per agent and run (spec A5).
-      sigma_f2: signal variance (rule "fixed", spec A4).
+      snr: signal-to-noise ratio (choices A7).
+      noise_max: noise variances ~ U(0, noise_max) per agent and run (choices A5).
+      sigma_f2: signal variance (rule "fixed", choices A4).
       sigma_f2_rule: "fixed" uses sigma_f2; "eq3.4" / "eq3.4_minus" choose it per run by (3.4).
       lengthscale: RBF length scale (0.5: k = sigma_f2 exp(-2|z - z'|^2)).
-      fodac_delay: 0 or 1 (spec A1).
+      fodac_delay: 0 or 1 (choices A1).
       timing_points: local data sizes t at which the step time of LiDGPR (NN) is measured.
       timing_full_points: local data sizes for the LiDGPR (full) timing (cubic growth).
       timing_reps: repetitions per timing point (median taken).

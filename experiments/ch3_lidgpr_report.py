@@ -105,7 +105,7 @@ def summarize(config, outputs, extras) -> Results:
             "measured_error_gain": r1(th["err_gain"]),
         },
     }
-    # checks of spec 5.2
+    # checks of its derivation
     ZS = np.asarray(scenario.grid(config.grid_per_side))
     Z_traj = np.asarray(scenario.spiral_trajectories(config.T))
     e1 = bool(
@@ -277,7 +277,7 @@ def _report(config, metrics) -> str:
             "1.1 - 5.8 (by (3.4))",
             f"{metrics['sigma_f2']['used_range']} (rule {config.sigma_f2_rule}); (3.4) as printed "
             f"would give {[round(v, 1) for v in metrics['sigma_f2']['eq3.4_range']]}",
-            "spec A4: neither reading of (3.4) gives the printed range",
+            "choices A4: neither reading of (3.4) gives the printed range",
         ),
         (
             "LiDGPR (NN) variance <= agent-based (NN), every t",

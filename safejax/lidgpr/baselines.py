@@ -1,11 +1,11 @@
-"""Benchmarks of Sec. 3.5 (spec 2.6), with fixed shapes so they scan and vmap.
+"""Benchmarks of Sec. 3.5, with fixed shapes so they scan and vmap.
 
 * agent-based GPR (full): full GPR (2.1) on each agent's own data, padded buffer of capacity
   ``T_max`` (O(T_max^3) per step; fine for ``T <= 100``).
 * cNN-GPR: 1-NN GPR on the pooled data of all agents; the selected point's noise variance is that
-  of the agent that collected it (spec A13).
+  of the agent that collected it (choices A13).
 * centralized full GPR: full GPR on the pooled ``n T_max`` buffer, heteroscedastic diagonal
-  ``K + diag(s^2 per point)`` (spec A13).
+  ``K + diag(s^2 per point)`` (choices A13).
 
 Agent-based GPR (NN) is the ``(mu_local, var_local)`` of :func:`safejax.lidgpr.step`, and
 LiDGPR (full) is ``LiDGPRConfig(local="full")``. Every ``*_step`` returns ``(state, (mu, var))``

@@ -1,17 +1,17 @@
-"""Performance guarantees of LiDGPR (Sec. 3.3.5) and the steady-state closed form (spec 3.6).
+"""Performance guarantees of LiDGPR (Sec. 3.3.5) and the steady-state closed form.
 
 * Theorem 3.3.3 Part I (uncertainty of aGPR):
   ``f2(s_i^2) <= var(z*) <= sf2 - kappa(d_i(t))^2 / (sf2 + s_i^2)``.
 * Theorem 3.3.3 Part II, the explicit lower bound of the variance reduction (proof, lines
-  6330-6385, with the ``beta_psi^2`` correction of spec 3.2):
+  6330-6385; ``beta_psi`` to the first power as printed, choices A19):
   ``gamma_LB = kappa(rho(z*, z_a))^2 s_i^8 / (phi_i^3 phi_max) [phi_i mean_j kappa(rho(z_a, Z^j))^2
   - phi_max kappa(rho(z_a, Z^i))^2 - phi_max phi_i h(t)] beta_psi_i``.
 * Theorem 3.3.8 Part I (accuracy of aGPR, probability ``>= 1 - s_max^2 / eps^2`` per point):
   ``|mu(z*) - eta(z*)| <= (1 - kappa(d_i)/(sf2 + s_i^2)) |eta|_Z + ell_eta d_i + eps``.
-* Theorem 3.3.8 Part II proxy (spec A9): ``v (2 q1 + v q2)`` with
+* Theorem 3.3.8 Part II proxy (choices A9): ``v (2 q1 + v q2)`` with
   ``q1 = (psi_i - 1)(c - psi_i) k(z*, z_a)`` and
   ``q2 = (c - psi_i)^2 sf2 + f2(s_i^2)(c sf2 - psi_i)`` (the (3.35) bound).
-* Steady state (spec 3.6): every agent has observed every grid point once and FODAC has converged;
+* Steady state: every agent has observed every grid point once and FODAC has converged;
   closed forms of the fused variance and of the expected squared-error change ``Delta E``.
 
 All functions are pure and traceable; ``n`` agents, ``S`` test points, ``M`` aggregation points.
@@ -80,7 +80,7 @@ def thm333_part2_lb(nn_d2, nearest, params: Params, h=0.0):
         (``StepOutput.nn_d2``).
       nearest: ``(n, S)`` index into Z_agg of ``z_a`` (``StepOutput.nearest``; -1: none).
       params: the problem.
-      h: FODAC error bound ``h(t)`` (3.15); 0 by default (spec A9).
+      h: FODAC error bound ``h(t)`` (3.15); 0 by default (choices A9).
 
     Returns:
       ``(n, S)`` the bound, 0 where ``Zagg^i(t)`` is empty. Positive only for ``beta_psi_i > 0``.
@@ -105,7 +105,7 @@ def thm338_part1(noise_var, sigma_f2, lengthscale, dispersion, eps, ell_eta, nor
     Args:
       noise_var: ``(n,)``; sigma_f2, lengthscale: ``()``.
       dispersion: ``(..., n)`` dispersion ``d_i(t)``.
-      eps: ``()`` the confidence radius ``eps > s_max`` (spec A8: ``2 s_max``).
+      eps: ``()`` the confidence radius ``eps > s_max`` (choices A8: ``2 s_max``).
       ell_eta: ``()`` Lipschitz constant of ``eta``.
       norm_eta: ``()`` ``sup_Z |eta|``.
 
@@ -117,7 +117,7 @@ def thm338_part1(noise_var, sigma_f2, lengthscale, dispersion, eps, ell_eta, nor
 
 
 def thm338_part2_proxy(v, nearest, params: Params):
-    """Theorem 3.3.8 Part II proxy ``v (2 q1 + v q2)`` of the squared-error change (spec A9).
+    """Theorem 3.3.8 Part II proxy ``v (2 q1 + v q2)`` of the squared-error change (choices A9).
 
     Args:
       v: ``(n, S)`` correction gains (``StepOutput.v``).
@@ -136,7 +136,7 @@ def thm338_part2_proxy(v, nearest, params: Params):
 
 
 class SteadyState(NamedTuple):
-    """Closed-form steady state (spec 3.6); agents on axis 0.
+    """Closed-form steady state; agents on axis 0.
 
     Attributes:
       var_local: ``(n,)`` aGPR variance ``f2(s_i^2)``.
@@ -158,7 +158,7 @@ class SteadyState(NamedTuple):
 
 
 def steady_state(noise_var, sigma_f2, u, same_point, fusion_weight: str = "theory"):
-    """Steady state of LiDGPR on a fully visited grid (spec 3.6).
+    """Steady state of LiDGPR on a fully visited grid.
 
     Args:
       noise_var: ``(n,)`` noise variances.

@@ -130,7 +130,7 @@ def f2(x, sigma_f2):
 
 
 class Constants(NamedTuple):
-    """Derived constants (spec 1.5); ``(n,)`` per agent, ``()`` global.
+    """Derived constants; ``(n,)`` per agent, ``()`` global.
 
     Attributes:
       phi, psi, chi, f2, beta_psi, beta_r: ``(n,)``.
@@ -208,7 +208,7 @@ def default_grid(dtype=None):
 def choose_sigma_f2(
     noise_var, rule: str = "fixed", *, value=3.0, grid=None, Z=None, y=None, lengthscale=0.5
 ):
-    """Signal variance ``sigma_f^2`` by one of the rules of spec A4.
+    """Signal variance ``sigma_f^2`` by one of the rules of choices A4.
 
     * ``"eq3.4"``: smallest grid value ``>= 1`` satisfying (3.4) as printed (``+`` in
       ``sigma_chi^2``); ``nan`` if no grid value does.

@@ -12,7 +12,7 @@ reference signals per aggregation point (Alg. 3 lines 4, 6, 8):
 stacked as ``R (n, 3, M)``; the network update is ``X(t) = A(t-1) X(t-1) + R(t) - R(t-1)``, and the
 readout (lines 9-11) is ``var_hat = 1/xi``, ``mu_hat = theta/xi``, ``var_ave = lambda``.
 
-Time index (spec A1): ``delay = 0`` (default, the proofs' form) starts from ``X(0) = R(0)``, the
+Time index (choices A1): ``delay = 0`` (default, the proofs' form) starts from ``X(0) = R(0)``, the
 prior references ``(mu/sf2, 1/sf2, sf2) = (0, 1/sf2, sf2)``; ``delay = 1`` is the literal Alg. 3,
 ``X(t) = A(t-1) X(t-1) + R(t-1) - R(t-2)`` with ``X(0) = R(-1) = 0``, i.e. FODAC fed the delayed
 signal. Only the mixing ``A X`` communicates (3 |Z_agg| floats per neighbour).

@@ -11,7 +11,7 @@ ties), the cross-covariance surrogate and the Kalman-like correction (lines 8-12
     mu~  = mu(z*)  + v (mu_hat(z_a) - mu(z_a)),
     var~ = var(z*) + v^2 (var_hat(z_a) - var(z_a)),
 
-with the fusion weight ``w`` (spec A2): ``"theory"`` ``max{0, c - psi_i}`` as printed,
+with the fusion weight ``w`` (choices A2): ``"theory"`` ``max{0, c - psi_i}`` as printed,
 ``"gated_unit"`` ``1[c > psi_i]``, ``"unit"`` 1. If ``Zagg^i(t)`` is empty the aGPR output is
 returned unchanged (lines 3-4). The strict comparisons of line 2 are taken beyond a rounding
 margin (:func:`qualify_tol`).
@@ -66,7 +66,7 @@ class FusedOutput(NamedTuple):
 
 
 def weight(kind: str, c, psi):
-    """Fusion weight ``w`` replacing ``max{0, c - psi_i}`` of Alg. 4 (spec A2); in [0, 1]."""
+    """Fusion weight ``w`` replacing ``max{0, c - psi_i}`` of Alg. 4 (choices A2); in [0, 1]."""
     if kind == "theory":
         return jnp.maximum(0.0, c - psi)
     if kind == "gated_unit":

@@ -40,7 +40,7 @@ class LiDGPRConfig:
 
     Attributes:
       fusion_weight: ``"theory"`` (``max{0, c - psi_i}`` as printed, default), ``"gated_unit"``
-        (``1[c > psi_i]``) or ``"unit"`` (1, as in the author code) -- spec A2.
+        (``1[c > psi_i]``) or ``"unit"`` (1, as in the author code) -- choices A2.
       fodac_delay: 0 (default, ``X(t) = A X(t-1) + R(t) - R(t-1)``) or 1 (literal Alg. 3) -- A1.
       local: ``"nn"`` (Alg. 2, default) or ``"full"`` (full GPR on all local data: the
         "LiDGPR (full)" baseline).
@@ -164,7 +164,7 @@ def _mean_over_agents(x, axis_name):
 def _step(state: LiDGPRState, z_t, y_t, W, params: Params, cfg: LiDGPRConfig, axis_name):
     noise_var = params.noise_var
     sf2 = params.sigma_f2
-    # Constants (spec 1.5): psi_i local, c = sf2 / (sf2 + s_h^2) from the network mean.
+    # Constants: psi_i local, c = sf2 / (sf2 + s_h^2) from the network mean.
     psi = sf2 / (sf2 + noise_var)
     c = sf2 / (sf2 + 1.0 / _mean_over_agents(1.0 / noise_var, axis_name))
     w = fgpr.weight(cfg.fusion_weight, c, psi)

@@ -7,7 +7,7 @@ Everything here is a pure function of keys and static sizes, so a Monte Carlo st
   with ``alpha_m ~ N(0, 0.01)`` (variance 0.01) and ``w_m ~ N(0, I_2)``; ``beta`` sets the SNR.
   The printed SNR ``int eta^2 dz / sigma_e^2 = 2`` is read as
   ``mean_{Z*} eta^2 = snr * E[sigma_e^2]`` with ``E[sigma_e^2] = 0.125`` for
-  ``sigma_e^2 ~ U(0, 0.25)`` (docs/choices.md, spec A7).
+  ``sigma_e^2 ~ U(0, 0.25)`` (docs/choices.md, choices A7).
 * Trajectories (Sec. 3.5, Fig. 3.2a): ``z(t) = z(t-1) + 0.05 t [sin(0.5 t), cos(0.5 t)]`` from
   (2.5, 2.5), (2.5, 7.5), (7.5, 7.5), (7.5, 2.5); samples are taken at ``t >= 1``.
 * Test set ``Z*``: a 40 x 40 uniform grid on [1, 10]^2; ``Z_agg = Z*[::2, ::2]`` (400 points).
