@@ -81,10 +81,7 @@ def _validate(kernel, X, y, noise, mean, mask):
     if noise.ndim == 1:
         _checks.same_leading("X", X, "noise", noise)
     if mask is not None:
-        mask = _checks.as_array("mask", mask, ndim=1)
-        if mask.dtype != jnp.bool_:
-            raise ValueError(f"mask: expected a bool array, got dtype {mask.dtype}")
-        _checks.same_leading("X", X, "mask", mask)
+        mask = _check_mask(mask, X)
     # noise > 0 where it is used (valid rows).
     if _checks.is_concrete(noise) and (mask is None or _checks.is_concrete(mask)):
         used = noise if (mask is None or noise.ndim == 0) else noise[mask]
@@ -93,6 +90,15 @@ def _validate(kernel, X, y, noise, mean, mask):
     X, y = X.astype(dtype), y.astype(dtype)
     noise = jnp.broadcast_to(noise, (n,)).astype(dtype)
     return X, y, noise, _means.as_mean(mean), mask
+
+
+def _check_mask(mask, X):
+    """Validate a ``(n,)`` bool validity mask matching the rows of ``X``."""
+    mask = _checks.as_array("mask", mask, ndim=1)
+    if mask.dtype != jnp.bool_:
+        raise ValueError(f"mask: expected a bool array, got dtype {mask.dtype}")
+    _checks.same_leading("X", X, "mask", mask)
+    return mask
 
 
 def _check_test_inputs(name, Xs, d):

@@ -99,10 +99,7 @@ def update(state: RecursiveState, X, y, mask=None) -> RecursiveState:
     y = _checks.as_array("y", y, ndim=1).astype(state.mu.dtype)
     _checks.same_leading("X", X, "y", y)
     if mask is not None:
-        mask = _checks.as_array("mask", mask, ndim=1)
-        if mask.dtype != jnp.bool_:
-            raise ValueError(f"mask: expected a bool array, got dtype {mask.dtype}")
-        _checks.same_leading("X", X, "mask", mask)
+        mask = exact._check_mask(mask, X)
     return _update(state, X, y, mask)
 
 
