@@ -28,7 +28,8 @@ from safejax.lidgpr import bounds, scenario
 DESCRIPTION = "Ch.3 Sec. 3.5: LiDGPR (NN) vs five benchmarks, 4 robots, Figs. 3.2-3.5"
 TRACED = ("sigma_f2", "snr")
 
-# method name -> (LiDGPR config or baseline name); "agent_nn"/"agent_full" are the local parts.
+# fusion weights of the LiDGPR (NN) runs; agent-based GPR (NN) / (full) are the local parts of the
+# LiDGPR (NN) / (full) runs.
 NN_WEIGHTS = ("theory", "unit")
 
 
@@ -219,8 +220,8 @@ def simulate(config: Config, key, chunk, traced):
             cfg = lidgpr.LiDGPRConfig(fusion_weight=w, fodac_delay=config.fodac_delay)
             out[f"lidgpr_nn_{w}"], last = _lidgpr_piece(params, Z_traj, Y, W_seq, eta, consts, cfg)
             maps[f"lidgpr_nn_{w}"] = (last.mu, last.var)
-            maps["agent_nn"] = (last.mu_local, last.var_local)
             maps[f"qualified_{w}"] = last.qualified
+        maps["agent_nn"] = (last.mu_local, last.var_local)  # the same for every weight
         cfg = lidgpr.LiDGPRConfig(local="full", capacity=config.T, fodac_delay=config.fodac_delay)
         out["lidgpr_full"], last = _lidgpr_piece(params, Z_traj, Y, W_seq, eta, consts, cfg)
         maps["lidgpr_full"] = (last.mu, last.var)
@@ -257,19 +258,15 @@ def _step_time(config: Config, cfg: lidgpr.LiDGPRConfig, t_points, key):
     ZS, agg, _, _ = _problem(config)
     noise_var = jnp.array([0.05, 0.1, 0.15, 0.2], ZS.dtype)
     params = lidgpr.make_params(ZS, agg, config.sigma_f2, config.lengthscale, noise_var)
-    step = jax.jit(lambda s, z, y, W: lidgpr.step(s, z, y, W, params, cfg)[1].var)
     out = []
     for t in t_points:
         kz, ky = jax.random.split(jax.random.fold_in(key, t))
         Z = jax.random.uniform(kz, (t + 1, 4, 2), ZS.dtype, 1.0, 10.0)
         Y = jax.random.normal(ky, (t + 1, 4), ZS.dtype)
         W = jnp.broadcast_to(graphs.lidgpr_ring_matrix(ZS.dtype), (t, 4, 4))
-        if cfg.local == "full":
-            cfg_t = dataclasses.replace(cfg, capacity=t + 1)
-            step = jax.jit(lambda s, z, y, W, c=cfg_t: lidgpr.step(s, z, y, W, params, c)[1].var)
-            state, _ = lidgpr.run(params, Z[:-1], Y[:-1], W, cfg_t)
-        else:
-            state, _ = lidgpr.run(params, Z[:-1], Y[:-1], W, cfg)
+        cfg_t = dataclasses.replace(cfg, capacity=t + 1) if cfg.local == "full" else cfg
+        state, _ = lidgpr.run(params, Z[:-1], Y[:-1], W, cfg_t)
+        step = jax.jit(lambda s, z, y, W, c=cfg_t: lidgpr.step(s, z, y, W, params, c)[1].var)
         out.append(_timed(step, state, Z[-1], Y[-1], W[-1], reps=config.timing_reps))
     return np.asarray(out)
 
