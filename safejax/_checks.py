@@ -93,3 +93,10 @@ def jitter(dtype) -> float:
     """Diagonal jitter tied to the dtype: ~1e-6 relative in float32, ~1e-12 in float64."""
     eps = float(jnp.finfo(dtype).eps)
     return 10.0 * eps if jnp.dtype(dtype) == jnp.float32 else 1e4 * eps
+
+
+def count(name: str, value, minimum: int = 1) -> int:
+    """Check a Python integer option (a size, a count) is an int >= ``minimum``; return it."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name}: expected an int >= {minimum}, got {value!r}")
+    return int(value)

@@ -1,0 +1,89 @@
+"""A straightforward NumPy implementation of Algorithm 1 of seed 2, one path at a time.
+
+This is the reference the JAX estimator is tested against (same standard normals in, same
+points and estimate out) and timed against in ``bench_planning`` (the paper's own implementation
+was NumPy on a laptop). It is written for clarity, not speed: float64 throughout, the GP
+posterior by Cholesky solves, Algorithm 1 as a Python loop over iterations.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import cho_solve, solve_triangular
+
+
+def rbf(A, B, variance, lengthscale):
+    """Squared-exponential kernel matrix (n, m)."""
+    d2 = np.sum((A[:, None, :] - B[None, :, :]) ** 2, axis=-1)
+    return variance * np.exp(-0.5 * d2 / lengthscale**2)
+
+
+class NumpyGP:
+    """Exact GP posterior with the Cholesky factor of ``K + noise I`` cached (seed 2, A.4.1)."""
+
+    def __init__(self, X, y, variance, lengthscale, noise):
+        self.X, self.variance, self.lengthscale = np.asarray(X, float), variance, lengthscale
+        K = rbf(self.X, self.X, variance, lengthscale) + noise * np.eye(len(self.X))
+        self.L = np.linalg.cholesky(K)
+        self.alpha = cho_solve((self.L, True), np.asarray(y, float))
+
+    def joint(self, P):
+        """Posterior mean (m,) and covariance (m, m) of the latent field at points P (m, d)."""
+        Ks = rbf(self.X, P, self.variance, self.lengthscale)
+        V = solve_triangular(self.L, Ks, lower=True)
+        return Ks.T @ self.alpha, rbf(P, P, self.variance, self.lengthscale) - V.T @ V
+
+
+def adaptive(mean, cov, E, eps, max_points=64):
+    """Algorithm 1 (greedy selection, indicator estimator, point stop rule).
+
+    Args:
+      mean: (K,) joint mean at the candidates; cov: (K, K) joint covariance.
+      E: (N, K) standard normals: candidate k's value in sample s is drawn with ``E[s, k]``.
+      eps: tolerance of Eq. (5).
+      max_points: capacity.
+
+    Returns:
+      ``(prob, order, residuals)``: the estimate, the selected candidates in order, and the
+      largest residual risk seen after each added point (from 2 points on).
+    """
+    N, K = E.shape
+    C = np.array(cov, float)
+    M = np.tile(np.asarray(mean, float), (N, 1))
+    allpos = np.ones(N, bool)
+    selected = np.zeros(K, bool)
+    order, residuals = [], []
+
+    def add(j):
+        nonlocal C, M, allpos
+        c = C[:, j].copy()
+        z = M[:, j] + np.sqrt(max(c[j], 0.0)) * E[:, j]
+        if c[j] > 1e3 * np.finfo(float).eps * np.max(np.abs(np.diag(C))):
+            M = M + np.outer(z - M[:, j], c / c[j])
+            C = C - np.outer(c, c) / c[j]
+            np.fill_diagonal(C, np.maximum(np.diag(C), 0.0))
+        allpos &= z > 0
+        selected[j] = True
+        order.append(j)
+
+    add(0)
+    add(K - 1)
+    while True:
+        sd = np.sqrt(np.maximum(np.diag(C), 0.0))
+        below = (M + sd * E) <= 0
+        r = np.mean(allpos[:, None] & below, axis=0)
+        r[selected] = -np.inf
+        j = int(np.argmax(r))
+        residuals.append(max(r[j], 0.0))
+        if residuals[-1] < eps or len(order) >= max_points or selected.all():
+            break
+        add(j)
+    return float(np.mean(allpos)), order, residuals
+
+
+def edge_safety(gp, a, b, E, eps, max_points=64):
+    """Algorithm 1 on the straight edge a -> b with K = E.shape[1] candidates."""
+    t = np.linspace(0.0, 1.0, E.shape[1])
+    P = a[None, :] + t[:, None] * (b - a)[None, :]
+    mean, cov = gp.joint(P)
+    return adaptive(mean, cov, E, eps, max_points)

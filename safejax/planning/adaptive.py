@@ -1,0 +1,257 @@
+"""Algorithm 1 (Adaptive Cost Evaluation) of seed 2 on a fixed candidate set.
+
+Given the joint posterior ``N(mean, cov)`` of the safety field at K candidate points ordered
+along a path, start from the two end points and repeatedly add the candidate of largest
+residual risk (Eq. 4)
+
+    t_{m+1} = argmax_t P(z_t <= 0 | z_1 > 0, ..., z_m > 0) P(z_1 > 0, ..., z_m > 0),
+
+until the largest residual risk is below ``eps`` (Eq. 5, "eps-safe"). By Theorem 1 the safety
+estimate ``xi_m = P(z_1 > 0, ..., z_m > 0)`` then drops by exactly the residual risk of the
+added point, so the greedy choice lowers ``xi`` the most.
+
+``selection="greedy"`` takes the argmax over all candidates every iteration.
+``selection="intervals"`` is the scheme of Fig. A.2: the maximum of each interval between
+selected points is cached and only the two intervals next to the new point are recomputed; before
+a cached maximum is used it is re-checked ("lazy greedy"): while the best cached value belongs to
+an interval that was not recomputed since the last point was added, that interval is refreshed.
+By Lemma 1 (``r_{m+1} <= r_m``) stale values are upper bounds, so in exact arithmetic the lazy
+scheme selects exactly the greedy point and stops exactly when the greedy rule does; under Monte
+Carlo noise the two can differ slightly.
+
+Everything has fixed shapes (``max_points`` is static) and runs in one ``lax.while_loop``, so
+``adaptive`` jits and vmaps over edges and keys.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Literal, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from safejax.planning import sequential
+
+StopRule = Literal["point", "ucb"]
+Selection = Literal["greedy", "intervals"]
+
+__all__ = ["AdaptiveResult", "adaptive_orthant", "sequential_orthant"]
+
+
+class AdaptiveResult(NamedTuple):
+    """Outcome of Algorithm 1 on one candidate set.
+
+    Attributes:
+      prob: the in-loop estimate ``xi_hat`` at termination (the path's safety probability p).
+      stderr: its binomial Monte Carlo standard error ``sqrt(p (1 - p) / N)``.
+      n_points: m, the number of discretization points used (>= 2).
+      order: (max_points,) int32 candidate indices in the order they were added; -1 past m.
+      selected: (K,) bool, the candidates used.
+      xi_trace: (max_points,) ``xi_hat`` after 1, 2, ..., m points; NaN past m.
+      residual_trace: (max_points,) the largest residual risk seen with 1, ..., m points (the
+        value of Eq. 5 at each stage; entry 0 is NaN: with one point the algorithm has not yet
+        scored anything); NaN past m.
+      residual: the largest residual risk at termination.
+      converged: True when it stopped by Eq. 5 (``residual < eps``), False when it hit
+        ``max_points`` or ran out of candidates first.
+    """
+
+    prob: jax.Array
+    stderr: jax.Array
+    n_points: jax.Array
+    order: jax.Array
+    selected: jax.Array
+    xi_trace: jax.Array
+    residual_trace: jax.Array
+    residual: jax.Array
+    converged: jax.Array
+
+
+def _stop_value(r, n_samples: int, stop_rule: StopRule):
+    if stop_rule == "point":
+        return r
+    if stop_rule == "ucb":  # Fig. A.15: the estimate plus two Monte Carlo standard errors
+        return r + 2.0 * jnp.sqrt(jnp.clip(r * (1.0 - r), 0.0) / n_samples)
+    raise ValueError(f"stop_rule: expected 'point' or 'ucb', got {stop_rule!r}")
+
+
+def _neighbours(selected, j):
+    """Indices of the nearest selected candidates left and right of candidate ``j``."""
+    idx = jnp.arange(selected.shape[0])
+    left = jnp.max(jnp.where(selected & (idx < j), idx, -1))
+    right = jnp.min(jnp.where(selected & (idx > j), idx, selected.shape[0]))
+    return left, right
+
+
+def _interval(selected, j):
+    """(K,) bool: the unselected candidates of the interval around candidate ``j``."""
+    left, right = _neighbours(selected, j)
+    idx = jnp.arange(selected.shape[0])
+    return (idx > left) & (idx < right) & ~selected
+
+
+def _lazy_refresh(cache, fresh, r, selected):
+    """Refresh stale intervals until the best cached value is fresh (lazy greedy)."""
+
+    def stale_top(c):
+        cache, fresh = c
+        return ~fresh[jnp.argmax(cache)]
+
+    def refresh(c):
+        cache, fresh = c
+        mask = _interval(selected, jnp.argmax(cache))
+        return jnp.where(mask, r, cache), fresh | mask
+
+    return jax.lax.while_loop(stale_top, refresh, (cache, fresh))
+
+
+class _Carry(NamedTuple):
+    state: sequential.State
+    m: jax.Array
+    order: jax.Array
+    xi_trace: jax.Array
+    residual_trace: jax.Array
+    cache: jax.Array  # intervals mode: cached residual risk per candidate
+    fresh: jax.Array  # intervals mode: cache entry recomputed since the last added point
+    residual: jax.Array
+    done: jax.Array
+    converged: jax.Array
+
+
+def _add(carry: _Carry, j) -> _Carry:
+    state = sequential.select(carry.state, j)
+    return carry._replace(
+        state=state,
+        m=carry.m + 1,
+        order=carry.order.at[carry.m].set(j.astype(jnp.int32)),
+        xi_trace=carry.xi_trace.at[carry.m].set(sequential.xi(state)),
+    )
+
+
+@functools.partial(
+    jax.jit, static_argnames=("n_samples", "max_points", "stop_rule", "selection", "estimator")
+)
+def adaptive_orthant(
+    key,
+    mean,
+    cov,
+    eps,
+    *,
+    n_samples: int = 3000,
+    max_points: int = 64,
+    stop_rule: StopRule = "point",
+    selection: Selection = "greedy",
+    estimator: sequential.Estimator = "indicator",
+    initial=None,
+) -> AdaptiveResult:
+    """Algorithm 1 on K ordered candidates (no input checks; see ``path_safety.adaptive``).
+
+    Args:
+      key: PRNG key.
+      mean: (K,) joint posterior mean of the safety field at the candidates, in path order.
+      cov: (K, K) joint posterior covariance (latent f, positive semi-definite).
+      eps: tolerance of Eq. (5), a scalar in (0, 1) (may be traced).
+      n_samples: N, Monte Carlo samples.
+      max_points: capacity of the discretization (m never exceeds it).
+      stop_rule: "point" (``r_hat < eps``, the paper) or "ucb" (``r_hat + 2 se < eps``).
+      selection: "greedy" or "intervals" (Fig. A.2 cache with the lazy re-check).
+      estimator: "indicator" (the paper) or "rao_blackwell".
+      initial: optional (n0,) int candidate indices to start with (distinct, n0 <= max_points);
+        default the two end points ``(0, K - 1)``.
+
+    Returns:
+      An ``AdaptiveResult``.
+    """
+    K = mean.shape[0]
+    dtype = mean.dtype
+    initial = jnp.asarray([0, K - 1] if initial is None else initial, jnp.int32)
+    nan = jnp.full((max_points,), jnp.nan, dtype)
+    carry = _Carry(
+        state=sequential.init(key, mean, cov, n_samples),
+        m=jnp.asarray(0, jnp.int32),
+        order=jnp.full((max_points,), -1, jnp.int32),
+        xi_trace=nan,
+        residual_trace=nan,
+        cache=jnp.zeros((K,), dtype),
+        fresh=jnp.ones((K,), bool),
+        residual=jnp.asarray(jnp.nan, dtype),
+        done=jnp.asarray(False),
+        converged=jnp.asarray(False),
+    )
+
+    carry = jax.lax.fori_loop(0, initial.shape[0], lambda i, c: _add(c, initial[i]), carry)
+
+    def body(c: _Carry) -> _Carry:
+        r = sequential.residual_risk(c.state, estimator)
+        if selection == "greedy":
+            score, cache, fresh = r, c.cache, c.fresh
+        elif selection == "intervals":
+            # entries marked fresh (all at first, then the two intervals next to the last added
+            # point, Fig. A.2) take the current values; stale tops are re-checked lazily
+            cache = jnp.where(c.fresh, r, c.cache)
+            cache, fresh = _lazy_refresh(cache, c.fresh, r, c.state.selected)
+            score = cache
+        else:
+            raise ValueError(f"selection: expected 'greedy' or 'intervals', got {selection!r}")
+        score = jnp.where(c.state.selected, -jnp.inf, score)
+        j = jnp.argmax(score)
+        rmax = jnp.maximum(score[j], 0.0)
+        converged = _stop_value(rmax, n_samples, stop_rule) < eps
+        done = converged | (c.m >= max_points) | jnp.all(c.state.selected)
+        c = c._replace(
+            residual_trace=c.residual_trace.at[c.m - 1].set(rmax),
+            residual=rmax,
+            done=done,
+            converged=converged,
+        )
+
+        def grow(c):
+            left, right = _neighbours(c.state.selected, j)
+            c = _add(c, j)
+            if selection == "intervals":  # Fig. A.2: the two intervals next to t* are recomputed
+                idx = jnp.arange(K)
+                c = c._replace(cache=cache, fresh=(idx > left) & (idx < right))
+            return c
+
+        return jax.lax.cond(done, lambda c: c, grow, c)
+
+    carry = jax.lax.while_loop(lambda c: ~c.done, body, carry)
+    prob = sequential.xi(carry.state)
+    return AdaptiveResult(
+        prob=prob,
+        stderr=jnp.sqrt(prob * (1.0 - prob) / n_samples),
+        n_points=carry.m,
+        order=carry.order,
+        selected=carry.state.selected,
+        xi_trace=carry.xi_trace,
+        residual_trace=carry.residual_trace,
+        residual=carry.residual,
+        converged=carry.converged,
+    )
+
+
+@functools.partial(jax.jit, static_argnames=("n_samples",))
+def sequential_orthant(key, mean, cov, order, *, n_samples: int = 3000):
+    """``xi_hat_m`` for m = 1..len(order) when the candidates are added in a fixed ``order``.
+
+    The same machinery as Algorithm 1 with the argmax replaced by a given order, e.g. the
+    bisection grid of A.4.3; all m share the same draws (common random numbers), so the trace is
+    non-increasing (Theorem 1).
+
+    Args:
+      key: PRNG key.
+      mean: (K,) joint mean; cov: (K, K) joint covariance.
+      order: (m,) int candidate indices, distinct.
+      n_samples: N.
+
+    Returns:
+      (m,) the estimates after each added point.
+    """
+    state = sequential.init(key, mean, cov, n_samples)
+
+    def step(state, j):
+        state = sequential.select(state, j)
+        return state, sequential.xi(state)
+
+    return jax.lax.scan(step, state, order)[1]

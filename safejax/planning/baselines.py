@@ -1,0 +1,99 @@
+"""Baselines of seed 2 against which Algorithm 1 is compared.
+
+* ``bisection_fractions``: the bisection grid of A.4.3 (t1, t2, midpoint, quarter points, ...);
+  pair it with ``adaptive.sequential_orthant`` for the estimate after every added point.
+* ``until_indefinite``: the equidistant evaluation of Table A.1 that refines until the
+  predictive covariance is numerically indefinite, then reports the last valid estimate.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from safejax import _checks
+from safejax import gp as _gp
+from safejax.planning import paths as _paths
+
+__all__ = ["bisection_fractions", "until_indefinite"]
+
+
+def bisection_fractions(num_points: int) -> np.ndarray:
+    """The bisection grid of A.4.3 as fractions of the path: 0, 1, 1/2, 1/4, 3/4, 1/8, ...
+
+    Args:
+      num_points: how many points (>= 2).
+
+    Returns:
+      (num_points,) float64 numpy array (every dyadic level left to right).
+    """
+    num_points = _checks.count("num_points", num_points, 2)
+    out = [0.0, 1.0]
+    level = 1
+    while len(out) < num_points:
+        out.extend((2 * i + 1) / 2**level for i in range(2 ** (level - 1)))
+        level += 1
+    return np.asarray(out[:num_points])
+
+
+@functools.partial(jax.jit, static_argnames=("num", "n_samples"))
+def _level(key, post, path, mask, *, num, n_samples):
+    s = jnp.linspace(0.0, 1.0, num, dtype=path.dtype) * _paths.length(path, mask)
+    mean, cov = _gp.predict(post, _paths.points_at(path, s, mask), full_cov=True)
+    L = jnp.linalg.cholesky(cov)  # no jitter: failing is the stopping signal
+    ok = jnp.all(jnp.isfinite(L)) & jnp.all(jnp.diagonal(L) > 0)
+    e = jax.random.normal(key, (n_samples, num), jnp.float32).astype(mean.dtype)
+    z = mean + e @ jnp.where(ok, L, 0.0).T
+    return ok, jnp.mean(jnp.all(z > 0, axis=1).astype(mean.dtype))
+
+
+def until_indefinite(key, post, paths, masks=None, *, n_samples: int = 3000, max_level: int = 10):
+    """Equidistant baseline of Table A.1: refine until the predictive covariance is indefinite.
+
+    Level l uses ``2**l + 1`` equally spaced points (nested designs, so by Theorem 1 each level
+    can only lower the estimate; choices B3). A path stops at the first level whose covariance has
+    no Cholesky factor in the working precision and reports the estimate of the last level that
+    had one. Runs on the host level by level, each level vmapped over the paths.
+
+    Args:
+      key: PRNG key (level l of path b uses ``fold_in(fold_in(key, b), l)``).
+      post: ``gp.Posterior``.
+      paths: (B, P, d) padded polylines; masks: optional (B, P) bool.
+      n_samples: Monte Carlo samples per estimate.
+      max_level: last level tried (``2**max_level + 1`` points).
+
+    Returns:
+      dict of numpy arrays: ``prob`` (B,), ``stderr`` (B,), ``n_points`` (B,) of the last valid
+      level (0 and NaN if even two points failed), ``levels`` (B,) number of valid levels.
+    """
+    if not isinstance(post, _gp.Posterior):
+        raise ValueError(f"post: expected a safejax.gp.Posterior, got {type(post).__name__}")
+    paths = _checks.as_array("paths", paths, ndim=3)
+    if paths.shape[1] < 2:
+        raise ValueError(f"paths: expected at least two points per path, got {paths.shape}")
+    n_samples = _checks.count("n_samples", n_samples)
+    max_level = _checks.count("max_level", max_level, 1)
+    B = paths.shape[0]
+    masks = jnp.ones(paths.shape[:2], bool) if masks is None else jnp.asarray(masks)
+    keys = jax.vmap(lambda b: jax.random.fold_in(key, b))(jnp.arange(B))
+    prob = np.full(B, np.nan)
+    n_points = np.zeros(B, np.int64)
+    levels = np.zeros(B, np.int64)
+    alive = np.ones(B, bool)
+    for level in range(max_level + 1):
+        num = 2**level + 1 if level > 0 else 2
+        lk = jax.vmap(lambda k, lv=level: jax.random.fold_in(k, lv))(keys)
+        fn = functools.partial(_level, num=num, n_samples=n_samples)
+        ok, p = jax.vmap(fn, in_axes=(0, None, 0, 0))(lk, post, paths, masks)
+        ok, p = np.asarray(ok) & alive, np.asarray(p)
+        prob = np.where(ok, p, prob)
+        n_points = np.where(ok, num, n_points)
+        levels = np.where(ok, level + 1, levels)
+        alive = ok
+        if not alive.any():
+            break
+    stderr = np.sqrt(prob * (1.0 - prob) / n_samples)
+    return {"prob": prob, "stderr": stderr, "n_points": n_points, "levels": levels}

@@ -1,0 +1,442 @@
+"""Safety of a path under a GP safety field (seed 2, Sections 4-5 and A.4).
+
+The safety field g is a GP; a point is safe when ``g(x) > 0``. For discretization points
+``t_1..t_m`` of a path tau with joint posterior values ``z_i = g(tau(t_i))`` (latent f, not
+noisy observations), the safety cost is
+
+    xi_m(tau) = P(z_1 > 0, ..., z_m > 0)                                 (seed 2, Sec. 4)
+
+under the joint posterior, correlations along the path included. Estimators, one result type:
+
+* ``mc_orthant``: the Monte Carlo orthant probability of a Gaussian vector (a fixed
+  discretization); the building block everything else calls.
+* ``union_bound`` / ``confidence_tube``: the conservative marginal checks of the dissertation
+  (Ch. 4, Lemma 4.4.1): ``1 - sum_i Phi(-mu_i / sigma_i) <= xi`` and
+  ``min_i mu_i - gamma sigma_i > 0``.
+* ``path_safety(..., method="equidistant")``: the points at a given maximum spacing (Table 1's
+  "equidistant coarse / fine" at 0.012 / 0.006).
+* ``path_safety(..., method="adaptive")``: Algorithm 1 (``safejax.planning.adaptive``) on a
+  dense candidate grid in arc length.
+* ``bisection_fractions`` + ``adaptive.sequential_orthant``: the bisection-grid benchmark of A.4.3.
+* ``until_indefinite``: the equidistant baseline of Table A.1 that refines until the predictive
+  covariance is numerically indefinite and reports the last valid estimate.
+
+Random draws come from ``key``; vmap over keys and paths (``jax.vmap`` of ``path_safety`` with the
+options fixed). Inputs are checked at this boundary when they are concrete.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Literal, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.scipy.special import ndtr
+
+from safejax import _checks
+from safejax import gp as _gp
+from safejax.planning import adaptive as _adaptive
+from safejax.planning import paths as _paths
+from safejax.planning import sequential
+from safejax.planning.baselines import bisection_fractions, until_indefinite
+
+Method = Literal["adaptive", "equidistant", "union_bound", "tube"]
+
+__all__ = [
+    "PathSafety",
+    "mc_orthant",
+    "union_bound",
+    "confidence_tube",
+    "gaussian_tail_factor",
+    "adaptive",
+    "path_safety",
+    "path_posterior",
+    "bisection_fractions",
+    "until_indefinite",
+]
+
+# Relative diagonal jitter for sampling from a joint covariance (as in the authors' earlier MC
+# code: 1e-6; choices B2); Algorithm 1 adds the same nugget.
+SAMPLING_JITTER = sequential.JITTER
+
+
+class PathSafety(NamedTuple):
+    """Safety estimate of one path (every method fills every field).
+
+    Attributes:
+      prob: estimated ``xi(tau)`` (for "tube": 1.0 if the tube test passes, else 0.0).
+      stderr: Monte Carlo standard error of ``prob`` (0 for the deterministic methods).
+      n_points: number of discretization points used.
+      s: (capacity,) arc-length positions of the points in the order they were used; NaN padding.
+      residual: the largest residual risk at termination ("adaptive"; NaN otherwise).
+      converged: "adaptive": stopped by Eq. (5); "equidistant": the spacing fit in ``max_points``;
+        deterministic methods: True.
+    """
+
+    prob: jax.Array
+    stderr: jax.Array
+    n_points: jax.Array
+    s: jax.Array
+    residual: jax.Array
+    converged: jax.Array
+
+
+# ----------------------------------------------------------------------------------------------
+# validation
+
+
+def _check_eps(eps):
+    eps = jnp.asarray(eps)
+    if eps.ndim != 0:
+        raise ValueError(f"eps: expected a scalar in (0, 1), got shape {eps.shape}")
+    if _checks.is_concrete(eps) and not 0.0 < float(eps) < 1.0:
+        raise ValueError(f"eps: expected a value in (0, 1), got {float(eps)}")
+    return eps
+
+
+def _check_gaussian(mean, cov, *, definite: bool):
+    """Shapes, finiteness, symmetry and (semi-)definiteness of a joint Gaussian."""
+    mean = _checks.as_array("mean", mean, ndim=1)
+    cov = _checks.as_array("cov", cov, ndim=2)
+    m = mean.shape[0]
+    if m < 1:
+        raise ValueError("mean: expected at least one coordinate, got shape (0,)")
+    if cov.shape != (m, m):
+        raise ValueError(f"cov: expected shape ({m}, {m}) to match mean, got {cov.shape}")
+    dtype = jnp.result_type(mean.dtype, cov.dtype, jnp.float32)
+    mean, cov = mean.astype(dtype), cov.astype(dtype)
+    if _checks.is_concrete(cov):
+        c = np.asarray(cov, np.float64)
+        scale = max(float(np.max(np.abs(np.diag(c)))), float(np.finfo(np.float64).tiny))
+        tol = 1e-5 if dtype == jnp.float32 else 1e-8
+        if np.max(np.abs(c - c.T)) > tol * scale:
+            raise ValueError("cov: expected a symmetric matrix")
+        if definite:
+            try:
+                np.linalg.cholesky(c + SAMPLING_JITTER * scale * np.eye(m))
+            except np.linalg.LinAlgError:
+                raise ValueError("cov: expected a positive-definite matrix") from None
+        else:
+            try:
+                np.linalg.cholesky(c + tol * scale * np.eye(m))
+            except np.linalg.LinAlgError:
+                raise ValueError("cov: expected a positive semi-definite matrix") from None
+    return mean, cov
+
+
+def _check_path(path, mask):
+    path = _checks.as_array("path", path, ndim=2)
+    if path.shape[0] < 2:
+        raise ValueError(f"path: expected at least two points, got shape {path.shape}")
+    if mask is not None:
+        mask = jnp.asarray(mask)
+        if mask.shape != path.shape[:1] or mask.dtype != jnp.bool_:
+            raise ValueError(f"mask: expected a ({path.shape[0]},) bool array, got {mask.shape}")
+        if _checks.is_concrete(mask) and int(np.sum(np.asarray(mask))) < 2:
+            raise ValueError("path: expected at least two valid points under mask")
+    return path.astype(jnp.result_type(path.dtype, jnp.float32)), mask
+
+
+def _check_posterior(post):
+    if not isinstance(post, _gp.Posterior):
+        raise ValueError(f"post: expected a safejax.gp.Posterior, got {type(post).__name__}")
+
+
+# ----------------------------------------------------------------------------------------------
+# fixed discretizations
+
+
+@functools.partial(jax.jit, static_argnames=("n_samples",))
+def _mc_orthant(key, mean, cov, n_samples: int, mask=None):
+    m = mean.shape[0]
+    valid = jnp.ones((m,), bool) if mask is None else mask
+    pair = valid[:, None] & valid[None, :]
+    cov = jnp.where(pair, cov, 0.0)
+    scale = jnp.maximum(jnp.max(jnp.abs(jnp.diagonal(cov))), jnp.finfo(cov.dtype).tiny)
+    cov = cov + jnp.diag(jnp.where(valid, SAMPLING_JITTER * scale, 1.0))
+    L = jnp.linalg.cholesky(cov)
+    e = jax.random.normal(key, (n_samples, m), jnp.float32).astype(mean.dtype)
+    z = mean + e @ L.T
+    safe = jnp.all((z > 0) | ~valid, axis=1)
+    p = jnp.mean(safe.astype(mean.dtype))
+    return p, jnp.sqrt(p * (1.0 - p) / n_samples)
+
+
+def mc_orthant(key, mean, cov, n_samples: int):
+    """Monte Carlo estimate of the orthant probability ``P(z_1 > 0, ..., z_m > 0)``.
+
+    ``z ~ N(mean, cov)`` is sampled as ``mean + chol(cov + j I) e`` with ``e ~ N(0, I)`` and a
+    relative jitter ``j = 1e-6 max_i cov_ii`` (choices B2); the estimate is the fraction of
+    samples with every coordinate positive (seed 2, Sec. 4 / A.4.1).
+
+    Args:
+      key: PRNG key.
+      mean: (m,) mean.
+      cov: (m, m) covariance, symmetric positive definite (up to the jitter).
+      n_samples: N >= 1, a Python int (static).
+
+    Returns:
+      ``(p, stderr)``: the estimate and its binomial standard error ``sqrt(p (1 - p) / N)``.
+    """
+    n_samples = _checks.count("n_samples", n_samples)
+    mean, cov = _check_gaussian(mean, cov, definite=True)
+    return _mc_orthant(key, mean, cov, n_samples)
+
+
+def _marginal_sd(var):
+    return jnp.sqrt(jnp.maximum(var, 0.0))
+
+
+def union_bound(mean, var):
+    """Lower bound ``max(0, 1 - sum_i P(z_i <= 0))`` on ``P(all z_i > 0)`` (Boole).
+
+    Args:
+      mean: (m,) marginal means; var: (m,) marginal variances (0 = deterministic).
+
+    Returns:
+      The bound, a scalar in [0, 1].
+    """
+    mean = _checks.as_array("mean", mean, ndim=1)
+    var = _checks.as_array("var", var, ndim=1)
+    _checks.same_leading("mean", mean, "var", var)
+    sd = _marginal_sd(var)
+    fail = jnp.where(sd > 0, ndtr(-mean / jnp.where(sd > 0, sd, 1.0)), (mean <= 0) * 1.0)
+    return jnp.clip(1.0 - jnp.sum(fail), 0.0, 1.0)
+
+
+def gaussian_tail_factor(eps):
+    """``alpha(eps) = sqrt(2 log(1/eps))``: ``2 Phi(-alpha) <= eps`` (seed 2, Lemma 6).
+
+    The same Gaussian tail as the dissertation's confidence factor: with ``gamma = alpha(eps)``
+    the per-point failure probability ``e^{-gamma^2 / 2}`` of Lemma 4.4.1 is ``eps``.
+    """
+    eps = _check_eps(eps)
+    return jnp.sqrt(2.0 * jnp.log(1.0 / eps))
+
+
+def confidence_tube(mean, var, gamma):
+    """Deterministic tube test ``min_i (mu_i - gamma sigma_i) > 0`` (dissertation Ch. 4).
+
+    Args:
+      mean: (m,) marginal means; var: (m,) marginal variances; gamma: confidence factor >= 0.
+
+    Returns:
+      bool scalar: every point's lower confidence bound is positive.
+    """
+    mean = _checks.as_array("mean", mean, ndim=1)
+    var = _checks.as_array("var", var, ndim=1)
+    _checks.same_leading("mean", mean, "var", var)
+    gamma = _checks.positive("gamma", gamma, allow_zero=True)
+    return jnp.all(mean - gamma * _marginal_sd(var) > 0)
+
+
+# ----------------------------------------------------------------------------------------------
+# Algorithm 1 on a given joint Gaussian
+
+
+def adaptive(
+    key,
+    mean,
+    cov,
+    eps,
+    *,
+    n_samples: int = 3000,
+    max_points: int = 64,
+    stop_rule: _adaptive.StopRule = "point",
+    selection: _adaptive.Selection = "greedy",
+    estimator: str = "indicator",
+) -> _adaptive.AdaptiveResult:
+    """Algorithm 1 (adaptive cost evaluation) on K ordered candidates of a path.
+
+    Args:
+      key: PRNG key.
+      mean: (K,) joint posterior mean of the safety field at the candidates, in path order
+        (K >= 2; the end points are candidates 0 and K - 1).
+      cov: (K, K) joint covariance, positive semi-definite (singular allowed).
+      eps: tolerance of Eq. (5) in (0, 1).
+      n_samples: Monte Carlo samples N (static).
+      max_points: capacity m_max of the discretization (static).
+      stop_rule: "point" (``r_hat < eps``) or "ucb" (``r_hat + 2 se < eps``, Fig. A.15).
+      selection: "greedy" (argmax over all candidates) or "intervals" (Fig. A.2 cache).
+      estimator: "indicator" (the paper) or "rao_blackwell" (lower variance).
+
+    Returns:
+      ``adaptive.AdaptiveResult`` (probability, points, residual-risk trace, MC standard error,
+      converged flag).
+    """
+    n_samples = _checks.count("n_samples", n_samples)
+    eps = _check_eps(eps)
+    mean, cov = _check_gaussian(mean, cov, definite=False)
+    if mean.shape[0] < 2:
+        raise ValueError(f"mean: expected at least two candidates, got {mean.shape[0]}")
+    max_points = _checks.count("max_points", max_points, 2)
+    if estimator not in ("indicator", "rao_blackwell"):
+        raise ValueError(f"estimator: expected 'indicator' or 'rao_blackwell', got {estimator!r}")
+    return _adaptive.adaptive_orthant(
+        key,
+        mean,
+        cov,
+        eps,
+        n_samples=n_samples,
+        max_points=max_points,
+        stop_rule=stop_rule,
+        selection=selection,
+        estimator=estimator,
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# paths under a GP posterior
+
+
+def path_posterior(post, path, s, mask=None):
+    """Joint posterior of the latent safety field at arc-length positions ``s`` of a path.
+
+    Returns:
+      ``(points (k, d), mean (k,), cov (k, k))``.
+    """
+    pts = _paths.points_at(path, s, mask)
+    mean, cov = _gp.predict(post, pts, full_cov=True)
+    return pts, mean, cov
+
+
+def _equidistant_positions(path, mask, spacing, capacity):
+    L = _paths.length(path, mask)
+    need = jnp.ceil(L / spacing - 1e-9).astype(jnp.int32) + 1  # (rounding of L / spacing)
+    m = jnp.clip(need, 2, capacity)
+    i = jnp.arange(capacity)
+    s = L * i / jnp.maximum(m - 1, 1)
+    return jnp.where(i < m, s, jnp.nan), m, need <= capacity
+
+
+@functools.partial(
+    jax.jit,
+    static_argnames=(
+        "method",
+        "n_samples",
+        "num_candidates",
+        "max_points",
+        "stop_rule",
+        "selection",
+        "estimator",
+    ),
+)
+def _path_safety(
+    key,
+    post,
+    path,
+    mask,
+    eps,
+    spacing,
+    gamma,
+    *,
+    method,
+    n_samples,
+    num_candidates,
+    max_points,
+    stop_rule,
+    selection,
+    estimator,
+):
+    dtype = path.dtype
+    zero, nan = jnp.zeros((), dtype), jnp.asarray(jnp.nan, dtype)
+    if method == "equidistant":
+        s, m, fits = _equidistant_positions(path, mask, spacing, max_points)
+        valid = ~jnp.isnan(s)
+        _, mean, cov = path_posterior(post, path, jnp.where(valid, s, 0.0), mask)
+        p, se = _mc_orthant(key, mean, cov, n_samples, valid)
+        return PathSafety(p, se, m, s, nan, fits)
+    s, _ = _paths.uniform(path, num_candidates, mask)
+    _, mean, cov = path_posterior(post, path, s, mask)
+    if method == "adaptive":
+        res = _adaptive.adaptive_orthant(
+            key,
+            mean,
+            cov,
+            eps,
+            n_samples=n_samples,
+            max_points=max_points,
+            stop_rule=stop_rule,
+            selection=selection,
+            estimator=estimator,
+        )
+        s_used = jnp.where(res.order >= 0, s[jnp.maximum(res.order, 0)], jnp.nan)
+        return PathSafety(res.prob, res.stderr, res.n_points, s_used, res.residual, res.converged)
+    var = jnp.diagonal(cov)
+    if method == "union_bound":
+        prob = union_bound(mean, var)
+    elif method == "tube":
+        prob = confidence_tube(mean, var, gamma).astype(dtype)
+    else:
+        raise ValueError(
+            f"method: expected 'adaptive', 'equidistant', 'union_bound' or 'tube', got {method!r}"
+        )
+    n = jnp.asarray(num_candidates, jnp.int32)
+    return PathSafety(prob, zero, n, s, nan, jnp.asarray(True))
+
+
+def path_safety(
+    key,
+    post,
+    path,
+    *,
+    method: Method = "adaptive",
+    mask=None,
+    eps=0.01,
+    n_samples: int = 3000,
+    num_candidates: int = 256,
+    max_points: int = 64,
+    spacing=0.012,
+    gamma=None,
+    stop_rule: _adaptive.StopRule = "point",
+    selection: _adaptive.Selection = "greedy",
+    estimator: str = "indicator",
+) -> PathSafety:
+    """Safety probability of a polyline path under a GP safety field (safe <=> g > 0).
+
+    Args:
+      key: PRNG key (unused by the deterministic methods).
+      post: ``safejax.gp.Posterior`` of the safety field.
+      path: (P, d) vertices, P >= 2 (a straight edge is ``paths.segment(a, b)``).
+      method: "adaptive" (Algorithm 1 on ``num_candidates`` points equally spaced in arc
+        length), "equidistant" (points at most ``spacing`` apart, at most ``max_points``),
+        "union_bound" or "tube" (marginals at the candidates; tube factor ``gamma``, default
+        ``gaussian_tail_factor(eps)``).
+      mask: optional (P,) bool of valid vertices (padded paths; valid ones first).
+      eps: Eq. (5) tolerance in (0, 1).
+      n_samples: Monte Carlo samples N.
+      num_candidates: K, candidate grid of the adaptive and marginal methods.
+      max_points: capacity of the adaptive / equidistant discretization.
+      spacing: maximum distance between neighbouring points for "equidistant".
+      stop_rule, selection, estimator: options of Algorithm 1 (see ``adaptive``).
+
+    Returns:
+      ``PathSafety``.
+    """
+    _check_posterior(post)
+    path, mask = _check_path(path, mask)
+    n_samples = _checks.count("n_samples", n_samples)
+    eps = _check_eps(eps)
+    num_candidates = _checks.count("num_candidates", num_candidates, 2)
+    max_points = _checks.count("max_points", max_points, 2)
+    spacing = _checks.positive("spacing", spacing)
+    gamma = gaussian_tail_factor(eps) if gamma is None else gamma
+    gamma = _checks.positive("gamma", gamma, allow_zero=True)
+    return _path_safety(
+        key,
+        post,
+        path,
+        mask,
+        eps,
+        spacing,
+        gamma,
+        method=method,
+        n_samples=n_samples,
+        num_candidates=num_candidates,
+        max_points=max_points,
+        stop_rule=stop_rule,
+        selection=selection,
+        estimator=estimator,
+    )
