@@ -15,6 +15,7 @@ from safejax.gp.exact import (
     cross_covariance,
     log_marginal_likelihood,
     predict,
+    predict_blocks,
     sample,
 )
 from safejax.gp.fit import FitResult, fit
@@ -35,6 +36,7 @@ __all__ = [
     "log_marginal_likelihood",
     "means",
     "predict",
+    "predict_blocks",
     "recursive",
     "sample",
     "streaming",

@@ -34,6 +34,7 @@ __all__ = [
     "Posterior",
     "condition",
     "predict",
+    "predict_blocks",
     "cross_covariance",
     "sample",
     "log_marginal_likelihood",
@@ -180,6 +181,17 @@ def _predict(post: Posterior, Xs, full_cov: bool):
 
 
 @jax.jit
+def _predict_blocks(post: Posterior, Xs):
+    B, m, d = Xs.shape
+    flat = Xs.reshape(B * m, d)
+    Ks = _cross_to_train(post, flat)
+    mu = (_means.evaluate(post.mean, flat) + Ks.T @ post.alpha).reshape(B, m)
+    V = jsl.solve_triangular(post.chol, Ks, lower=True).reshape(-1, B, m)
+    prior = jax.vmap(lambda x: post.kernel.matrix(x, x))(Xs)
+    return mu, prior - jnp.einsum("nbi,nbj->bij", V, V)
+
+
+@jax.jit
 def _cross_covariance(post: Posterior, Xa, Xb):
     Va = jsl.solve_triangular(post.chol, _cross_to_train(post, Xa), lower=True)
     Vb = jsl.solve_triangular(post.chol, _cross_to_train(post, Xb), lower=True)
@@ -232,6 +244,24 @@ def predict(post: Posterior, Xs, full_cov: bool = False):
     _check_posterior(post)
     Xs = _check_test_inputs("Xs", Xs, post.X.shape[1])
     return _predict(post, Xs, bool(full_cov))
+
+
+def predict_blocks(post: Posterior, Xs):
+    """Joint posteriors of B separate point sets (e.g. the points of B paths): ``vmap`` of
+    ``predict(..., full_cov=True)`` computed with a single triangular solve.
+
+    Args:
+      post: a ``Posterior``.
+      Xs: (B, m, d) B sets of m test inputs.
+
+    Returns:
+      ``(mean (B, m), cov (B, m, m))``, latent f, no cross-set covariances.
+    """
+    _check_posterior(post)
+    Xs = _checks.as_array("Xs", Xs, ndim=3)
+    if Xs.shape[2] != post.X.shape[1]:
+        raise ValueError(f"Xs: expected {post.X.shape[1]} input dimensions, got shape {Xs.shape}")
+    return _predict_blocks(post, Xs.astype(post.X.dtype))
 
 
 def cross_covariance(post: Posterior, Xa, Xb):

@@ -302,65 +302,38 @@ def path_posterior(post, path, s, mask=None):
     return pts, mean, cov
 
 
-def _equidistant_positions(path, mask, spacing, capacity):
+def _positions(path, mask, spacing, *, method, num_candidates, max_points):
+    """Arc-length positions (C,) a method evaluates, their validity mask and "fits" flag.
+
+    "equidistant": ``max_points`` slots, the first m at most ``spacing`` apart (NaN after);
+    every other method: ``num_candidates`` equally spaced candidates.
+    """
     L = _paths.length(path, mask)
+    if method != "equidistant":
+        s = jnp.linspace(0.0, 1.0, num_candidates, dtype=path.dtype) * L
+        return s, jnp.ones((num_candidates,), bool), jnp.asarray(True)
     need = jnp.ceil(L / spacing - 1e-9).astype(jnp.int32) + 1  # (rounding of L / spacing)
-    m = jnp.clip(need, 2, capacity)
-    i = jnp.arange(capacity)
-    s = L * i / jnp.maximum(m - 1, 1)
-    return jnp.where(i < m, s, jnp.nan), m, need <= capacity
+    m = jnp.clip(need, 2, max_points)
+    i = jnp.arange(max_points)
+    valid = i < m
+    s = jnp.where(valid, L * i / jnp.maximum(m - 1, 1), jnp.nan)
+    return s, valid, need <= max_points
 
 
-@functools.partial(
-    jax.jit,
-    static_argnames=(
-        "method",
-        "n_samples",
-        "num_candidates",
-        "max_points",
-        "stop_rule",
-        "selection",
-        "estimator",
-    ),
-)
-def _path_safety(
-    key,
-    post,
-    path,
-    mask,
-    eps,
-    spacing,
-    gamma,
-    *,
-    method,
-    n_samples,
-    num_candidates,
-    max_points,
-    stop_rule,
-    selection,
-    estimator,
-):
-    dtype = path.dtype
-    zero, nan = jnp.zeros((), dtype), jnp.asarray(jnp.nan, dtype)
+_STATIC = ("method", "n_samples", "num_candidates", "max_points", "stop_rule", "selection")
+_STATIC = (*_STATIC, "estimator")
+
+
+def _estimate(key, s, valid, fits, mean, cov, eps, gamma, *, method, n_samples, max_points, **kw):
+    """One method on the joint posterior (mean (C,), cov (C, C)) at positions ``s``."""
+    dtype = mean.dtype
+    nan = jnp.asarray(jnp.nan, dtype)
     if method == "equidistant":
-        s, m, fits = _equidistant_positions(path, mask, spacing, max_points)
-        valid = ~jnp.isnan(s)
-        _, mean, cov = path_posterior(post, path, jnp.where(valid, s, 0.0), mask)
         p, se = _mc_orthant(key, mean, cov, n_samples, valid)
-        return PathSafety(p, se, m, s, nan, fits)
-    s, _ = _paths.uniform(path, num_candidates, mask)
-    _, mean, cov = path_posterior(post, path, s, mask)
+        return PathSafety(p, se, jnp.sum(valid).astype(jnp.int32), s, nan, fits)
     if method == "adaptive":
         res = _adaptive.adaptive_orthant(
-            key,
-            mean,
-            cov,
-            eps,
-            n_samples=n_samples,
-            max_points=max_points,
-            stop_rule=stop_rule,
-            selection=selection,
-            estimator=estimator,
+            key, mean, cov, eps, n_samples=n_samples, max_points=max_points, **kw
         )
         s_used = jnp.where(res.order >= 0, s[jnp.maximum(res.order, 0)], jnp.nan)
         return PathSafety(res.prob, res.stderr, res.n_points, s_used, res.residual, res.converged)
@@ -373,8 +346,22 @@ def _path_safety(
         raise ValueError(
             f"method: expected 'adaptive', 'equidistant', 'union_bound' or 'tube', got {method!r}"
         )
-    n = jnp.asarray(num_candidates, jnp.int32)
-    return PathSafety(prob, zero, n, s, nan, jnp.asarray(True))
+    n = jnp.asarray(s.shape[0], jnp.int32)
+    return PathSafety(prob, jnp.zeros((), dtype), n, s, nan, jnp.asarray(True))
+
+
+@functools.partial(jax.jit, static_argnames=_STATIC)
+def _path_safety(key, post, path, mask, eps, spacing, gamma, *, num_candidates, **kw):
+    s, valid, fits = _positions(
+        path,
+        mask,
+        spacing,
+        method=kw["method"],
+        num_candidates=num_candidates,
+        max_points=kw["max_points"],
+    )
+    _, mean, cov = path_posterior(post, path, jnp.where(valid, s, 0.0), mask)
+    return _estimate(key, s, valid, fits, mean, cov, eps, gamma, **kw)
 
 
 def path_safety(

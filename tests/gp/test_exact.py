@@ -226,3 +226,17 @@ def test_bad_inputs_raise_naming_argument():
     for make, name in cases:
         with pytest.raises(ValueError, match=f"^{name}"):
             make()
+
+
+def test_predict_blocks_equals_predict_per_block(x64):
+    rng = np.random.default_rng(0)
+    X, y = rng.uniform(0, 1, (30, 2)), rng.normal(size=30)
+    post = gp.condition(gp.kernels.Matern52(1.3, 0.4), X, y, 0.05)
+    Xs = rng.uniform(0, 1, (3, 7, 2))
+    mean, cov = gp.predict_blocks(post, Xs)
+    for b in range(3):
+        m, c = gp.predict(post, Xs[b], full_cov=True)
+        np.testing.assert_allclose(mean[b], m, atol=1e-12)
+        np.testing.assert_allclose(cov[b], c, atol=1e-12)
+    with pytest.raises(ValueError, match="^Xs"):
+        gp.predict_blocks(post, Xs[..., :1])
