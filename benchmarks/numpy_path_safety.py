@@ -34,6 +34,9 @@ class NumpyGP:
         return Ks.T @ self.alpha, rbf(P, P, self.variance, self.lengthscale) - V.T @ V
 
 
+JITTER = 1e-6  # relative nugget, as in safejax.planning.sequential
+
+
 def adaptive(mean, cov, E, eps, max_points=64):
     """Algorithm 1 (greedy selection, indicator estimator, point stop rule).
 
@@ -49,6 +52,7 @@ def adaptive(mean, cov, E, eps, max_points=64):
     """
     N, K = E.shape
     C = np.array(cov, float)
+    C += JITTER * np.max(np.abs(np.diag(C))) * np.eye(K)
     M = np.tile(np.asarray(mean, float), (N, 1))
     allpos = np.ones(N, bool)
     selected = np.zeros(K, bool)

@@ -129,8 +129,15 @@ def _add(carry: _Carry, j) -> _Carry:
     )
 
 
+# The marginal certificate stops when max_t P(z_t <= 0) < eps / CERTIFICATE_MARGIN: then r_m(t)
+# <= P(z_t <= 0) makes Eq. (5) hold for every m, and the Monte Carlo rule would stop as well
+# except with a negligible probability (choices B7).
+CERTIFICATE_MARGIN = 10.0
+
+
 @functools.partial(
-    jax.jit, static_argnames=("n_samples", "max_points", "stop_rule", "selection", "estimator")
+    jax.jit,
+    static_argnames=("n_samples", "max_points", "stop_rule", "selection", "estimator", "certify"),
 )
 def adaptive_orthant(
     key,
@@ -144,6 +151,7 @@ def adaptive_orthant(
     selection: Selection = "greedy",
     estimator: sequential.Estimator = "indicator",
     initial=None,
+    certify: bool = True,
 ) -> AdaptiveResult:
     """Algorithm 1 on K ordered candidates (no input checks; see ``path_safety.adaptive``).
 
@@ -159,6 +167,10 @@ def adaptive_orthant(
       estimator: "indicator" (the paper) or "rao_blackwell".
       initial: optional (n0,) int candidate indices to start with (distinct, n0 <= max_points);
         default the two end points ``(0, K - 1)``.
+      certify: skip the loop when the marginals already guarantee Eq. (5) (``max_t
+        P(z_t <= 0) < eps / CERTIFICATE_MARGIN``); the initial points use the same draws either
+        way, so only the MC decision can differ (choices B7). Under ``vmap`` both branches run;
+        ``lax.map`` without a batch size skips the loop for real.
 
     Returns:
       An ``AdaptiveResult``.
@@ -166,9 +178,62 @@ def adaptive_orthant(
     K = mean.shape[0]
     dtype = mean.dtype
     initial = jnp.asarray([0, K - 1] if initial is None else initial, jnp.int32)
+    cov = cov + sequential.JITTER * jnp.max(jnp.abs(jnp.diagonal(cov))) * jnp.eye(K, dtype=dtype)
+    k_init, k_rest = jax.random.split(key)
+    E_init = jax.random.normal(k_init, (n_samples, initial.shape[0]), jnp.float32).astype(dtype)
+    sd = jnp.sqrt(jnp.maximum(jnp.diagonal(cov), 0.0))
+    marginal = jnp.max(jax.scipy.special.ndtr(-mean / sd))  # >= r_m(t) for every m and t
+    certified = _stop_value(marginal, n_samples, stop_rule) < eps / CERTIFICATE_MARGIN
+    run = functools.partial(
+        _run,
+        n_samples=n_samples,
+        max_points=max_points,
+        stop_rule=stop_rule,
+        selection=selection,
+        estimator=estimator,
+    )
+    if not certify:
+        return run(k_rest, mean, cov, eps, initial, E_init)
+    return jax.lax.cond(
+        certified,
+        lambda: _initial_only(mean, cov, initial, E_init, marginal, n_samples, max_points, K),
+        lambda: run(k_rest, mean, cov, eps, initial, E_init),
+    )
+
+
+def _initial_only(mean, cov, initial, E_init, marginal, n_samples, max_points, K):
+    """Algorithm 1 when Eq. (5) holds before any point is added: only the initial points."""
+    state = sequential.init(None, mean[initial], cov[initial][:, initial], n_samples, 0.0, E_init)
+    n0 = initial.shape[0]
+    xi = []
+    for i in range(n0):
+        state = sequential.select(state, i)
+        xi.append(sequential.xi(state))
+    nan = jnp.full((max_points,), jnp.nan, mean.dtype)
+    prob = xi[-1]
+    return AdaptiveResult(
+        prob=prob,
+        stderr=jnp.sqrt(prob * (1.0 - prob) / n_samples),
+        n_points=jnp.asarray(n0, jnp.int32),
+        order=jnp.full((max_points,), -1, jnp.int32).at[:n0].set(initial),
+        selected=jnp.zeros((K,), bool).at[initial].set(True),
+        xi_trace=nan.at[:n0].set(jnp.stack(xi)),
+        residual_trace=nan.at[n0 - 1].set(marginal),
+        residual=marginal,
+        converged=jnp.asarray(True),
+    )
+
+
+def _run(
+    key, mean, cov, eps, initial, E_init, *, n_samples, max_points, stop_rule, selection, estimator
+):
+    """The loop of Algorithm 1 (``cov`` already carries the nugget)."""
+    K = mean.shape[0]
+    dtype = mean.dtype
+    E = jax.random.normal(key, (n_samples, K), jnp.float32).astype(dtype).at[:, initial].set(E_init)
     nan = jnp.full((max_points,), jnp.nan, dtype)
     carry = _Carry(
-        state=sequential.init(key, mean, cov, n_samples),
+        state=sequential.init(None, mean, cov, n_samples, 0.0, E),
         m=jnp.asarray(0, jnp.int32),
         order=jnp.full((max_points,), -1, jnp.int32),
         xi_trace=nan,

@@ -40,26 +40,53 @@ def bisection_fractions(num_points: int) -> np.ndarray:
 
 
 @functools.partial(jax.jit, static_argnames=("num", "n_samples"))
-def _level(key, post, path, mask, *, num, n_samples):
-    s = jnp.linspace(0.0, 1.0, num, dtype=path.dtype) * _paths.length(path, mask)
-    mean, cov = _gp.predict(post, _paths.points_at(path, s, mask), full_cov=True)
+def _level(keys, post, paths, masks, *, num, n_samples):
+    """One refinement level for B paths: Cholesky without jitter, then the MC estimate."""
+    s = (
+        jnp.linspace(0.0, 1.0, num, dtype=paths.dtype)[None]
+        * jax.vmap(_paths.length)(paths, masks)[:, None]
+    )
+    pts = jax.vmap(_paths.points_at)(paths, s, masks)
+    mean, cov = _gp.exact._predict_blocks(post, pts)
     L = jnp.linalg.cholesky(cov)  # no jitter: failing is the stopping signal
-    ok = jnp.all(jnp.isfinite(L)) & jnp.all(jnp.diagonal(L) > 0)
-    e = jax.random.normal(key, (n_samples, num), jnp.float32).astype(mean.dtype)
-    z = mean + e @ jnp.where(ok, L, 0.0).T
-    return ok, jnp.mean(jnp.all(z > 0, axis=1).astype(mean.dtype))
+    ok = jnp.all(jnp.isfinite(L), axis=(1, 2)) & jnp.all(
+        jnp.diagonal(L, axis1=1, axis2=2) > 0, axis=1
+    )
+
+    def estimate(args):
+        key, m, L, ok = args
+        e = jax.random.normal(key, (n_samples, num), jnp.float32).astype(m.dtype)
+        z = m + e @ jnp.where(ok, L, 0.0).T
+        return jnp.mean(jnp.all(z > 0, axis=1).astype(m.dtype))
+
+    return ok, jax.lax.map(estimate, (keys, mean, L, ok))
 
 
-def until_indefinite(key, post, paths, masks=None, *, n_samples: int = 3000, max_level: int = 10):
+def _bucket(n: int) -> int:
+    """Batch sizes are padded to powers of two so that few shapes get compiled."""
+    return 1 << max(n - 1, 0).bit_length()
+
+
+def until_indefinite(
+    key,
+    post,
+    paths,
+    masks=None,
+    *,
+    n_samples: int = 3000,
+    max_level: int = 10,
+    keys_per_path: bool = False,
+):
     """Equidistant baseline of Table A.1: refine until the predictive covariance is indefinite.
 
     Level l uses ``2**l + 1`` equally spaced points (nested designs, so by Theorem 1 each level
     can only lower the estimate; choices B3). A path stops at the first level whose covariance has
     no Cholesky factor in the working precision and reports the estimate of the last level that
-    had one. Runs on the host level by level, each level vmapped over the paths.
+    had one. Runs on the host level by level, each level batched over the paths still refining.
 
     Args:
-      key: PRNG key (level l of path b uses ``fold_in(fold_in(key, b), l)``).
+      key: PRNG key (level l of path b uses ``fold_in(fold_in(key, b), l)``), or with
+        ``keys_per_path`` a (B, 2) array of keys, path b using ``fold_in(key[b], l)``.
       post: ``gp.Posterior``.
       paths: (B, P, d) padded polylines; masks: optional (B, P) bool.
       n_samples: Monte Carlo samples per estimate.
@@ -78,21 +105,25 @@ def until_indefinite(key, post, paths, masks=None, *, n_samples: int = 3000, max
     max_level = _checks.count("max_level", max_level, 1)
     B = paths.shape[0]
     masks = jnp.ones(paths.shape[:2], bool) if masks is None else jnp.asarray(masks)
-    keys = jax.vmap(lambda b: jax.random.fold_in(key, b))(jnp.arange(B))
+    if keys_per_path:
+        keys = jnp.asarray(key)
+    else:
+        keys = jax.vmap(lambda b: jax.random.fold_in(key, b))(jnp.arange(B))
     prob = np.full(B, np.nan)
     n_points = np.zeros(B, np.int64)
     levels = np.zeros(B, np.int64)
     alive = np.ones(B, bool)
     for level in range(max_level + 1):
         num = 2**level + 1 if level > 0 else 2
-        lk = jax.vmap(lambda k, lv=level: jax.random.fold_in(k, lv))(keys)
-        fn = functools.partial(_level, num=num, n_samples=n_samples)
-        ok, p = jax.vmap(fn, in_axes=(0, None, 0, 0))(lk, post, paths, masks)
-        ok, p = np.asarray(ok) & alive, np.asarray(p)
-        prob = np.where(ok, p, prob)
-        n_points = np.where(ok, num, n_points)
-        levels = np.where(ok, level + 1, levels)
-        alive = ok
+        idx = np.flatnonzero(alive)  # only paths still refining, padded to a power of two
+        pad = np.concatenate([idx, np.full(_bucket(idx.size) - idx.size, idx[0])])
+        lk = jax.vmap(lambda k, lv=level: jax.random.fold_in(k, lv))(keys[pad])
+        ok, p = _level(lk, post, paths[pad], masks[pad], num=num, n_samples=n_samples)
+        ok, p = np.asarray(ok)[: idx.size], np.asarray(p)[: idx.size]
+        prob[idx[ok]] = p[ok]
+        n_points[idx[ok]] = num
+        levels[idx[ok]] = level + 1
+        alive[idx[~ok]] = False
         if not alive.any():
             break
     stderr = np.sqrt(prob * (1.0 - prob) / n_samples)

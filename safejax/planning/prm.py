@@ -186,10 +186,13 @@ def evaluate_paths(key, post, polylines, masks=None, ids=None, *, batch_size=Non
         paths are batched.
       post: ``gp.Posterior`` of the safety field.
       polylines: (B, P, d); masks: optional (B, P) bool; ids: optional (B,) int (default 0..B-1).
-      batch_size: paths vmapped together; default 1 on CPU (the vmapped random draws and
-        while loops are slower than a sequential map there), 32 on accelerators.
+      batch_size: paths vmapped together; default: none on CPU (a sequential map, where each
+        path's loop stops on its own and the marginal certificate of ``adaptive_orthant`` skips
+        the loop for real), 32 on accelerators.
       **opts: options of ``path_safety.path_safety`` (method, eps, n_samples, num_candidates,
-        max_points, spacing, stop_rule, selection, estimator); defaults of Sec. 7.1/7.2.
+        max_points, spacing, stop_rule, selection, estimator); defaults of Sec. 7.1/7.2. With
+        ``method="until_indefinite"`` the Table A.1 baseline ``path_safety.until_indefinite``
+        (options n_samples, max_level) runs instead; ``s`` then holds the final spacing.
 
     Returns:
       ``path_safety.PathSafety`` with a leading (B,) axis.
@@ -200,13 +203,42 @@ def evaluate_paths(key, post, polylines, masks=None, ids=None, *, batch_size=Non
     B = polylines.shape[0]
     masks = jnp.ones(polylines.shape[:2], bool) if masks is None else jnp.asarray(masks, bool)
     ids = jnp.arange(B) if ids is None else jnp.asarray(ids)
-    if batch_size is None:
-        batch_size = 1 if jax.default_backend() == "cpu" else 32
+    if batch_size is None and jax.default_backend() != "cpu":
+        batch_size = 32
+    if opts.get("method") == "until_indefinite":
+        return _until_indefinite(key, post, polylines, masks, ids, opts)
     opts = _safety_options(opts)
     _ps._check_eps(opts["eps"])
     _checks.count("n_samples", opts["n_samples"])
     frozen = tuple(sorted((k, float(v) if k == "eps" else v) for k, v in opts.items()))
     return _evaluate(key, post, polylines, masks, ids, opts=frozen, batch_size=batch_size)
+
+
+def _until_indefinite(key, post, polylines, masks, ids, opts):
+    """The Table A.1 equidistant baseline in the ``PathSafety`` layout (s holds the spacing)."""
+    unknown = set(opts) - {"method", "n_samples", "max_level", "num_candidates"}
+    if unknown:
+        raise ValueError(f"opts: 'until_indefinite' takes n_samples and max_level, got {unknown}")
+    keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(ids)
+    out = _ps.until_indefinite(
+        keys,
+        post,
+        polylines,
+        masks,
+        n_samples=opts.get("n_samples", 3000),
+        max_level=opts.get("max_level", 10),
+        keys_per_path=True,
+    )
+    length = np.asarray(jax.vmap(_paths.length)(polylines, masks))
+    spacing = length / np.maximum(out["n_points"] - 1, 1)
+    return _ps.PathSafety(
+        jnp.asarray(out["prob"]),
+        jnp.asarray(out["stderr"]),
+        jnp.asarray(out["n_points"]),
+        jnp.asarray(spacing)[:, None],
+        jnp.full(len(length), jnp.nan),
+        jnp.asarray(out["levels"] > 0),
+    )
 
 
 def build(

@@ -58,7 +58,7 @@ class State(NamedTuple):
 JITTER = 1e-6
 
 
-def init(key, mean, cov, n_samples: int, jitter: float = JITTER) -> State:
+def init(key, mean, cov, n_samples: int, jitter: float = JITTER, E=None) -> State:
     """Nothing selected yet: ``M`` is the prior mean in every sample, ``C`` the covariance.
 
     Args:
@@ -68,6 +68,7 @@ def init(key, mean, cov, n_samples: int, jitter: float = JITTER) -> State:
       n_samples: N, the number of Monte Carlo samples.
       jitter: relative nugget added to the diagonal, ``jitter * max_k cov_kk`` (the same as
         the Cholesky jitter of ``path_safety.mc_orthant``, so both estimate the same thing).
+      E: optional (N, K) standard normals to use instead of drawing them from ``key``.
 
     The normals are drawn in float32 and cast (drawing float64 normals costs twice as much on CPU
     and adds nothing to an indicator's accuracy).
@@ -75,7 +76,8 @@ def init(key, mean, cov, n_samples: int, jitter: float = JITTER) -> State:
     K = mean.shape[0]
     scale = jnp.max(jnp.abs(jnp.diagonal(cov)))
     cov = cov + jitter * scale * jnp.eye(K, dtype=cov.dtype)
-    E = jax.random.normal(key, (n_samples, K), jnp.float32).astype(mean.dtype)
+    if E is None:
+        E = jax.random.normal(key, (n_samples, K), jnp.float32).astype(mean.dtype)
     M = jnp.broadcast_to(mean, (n_samples, K))
     return State(
         C=cov,

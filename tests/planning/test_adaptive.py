@@ -32,12 +32,15 @@ def test_same_points_and_estimate_as_numpy_transcription(x64, toy_problem):
     t, mean, cov = toy_problem
     key, N = jax.random.PRNGKey(3), 800
     res = ps.adaptive(key, mean, cov, 1e-2, n_samples=N)
-    E = np.asarray(jax.random.normal(key, (N, mean.shape[0]), jnp.float32), np.float64)
+    K = mean.shape[0]
+    k_init, k_rest = jax.random.split(key)  # the end points' normals come from their own key
+    E = np.asarray(jax.random.normal(k_rest, (N, K), jnp.float32), np.float64)
+    E[:, [0, K - 1]] = np.asarray(jax.random.normal(k_init, (N, 2), jnp.float32), np.float64)
     p, order, residuals = ref.adaptive(mean, cov, E, 1e-2)
     m = int(res.n_points)
     assert m == len(order) >= 3
     np.testing.assert_array_equal(np.asarray(res.order[:m]), order)
-    assert float(res.prob) == p
+    assert float(res.prob) == pytest.approx(p, rel=1e-12)  # same draws, same count
     np.testing.assert_allclose(np.asarray(res.residual_trace[1:m]), residuals, atol=1e-15)
 
 
@@ -195,3 +198,15 @@ def test_jit_and_vmap_over_keys_and_problems(x64):
         np.testing.assert_array_equal(np.asarray(out.order[b]), np.asarray(one.order))
         assert float(out.prob[b]) == float(one.prob)
     assert float(out.prob[0]) < 0.05 < 0.95 < float(out.prob[1])
+
+
+def test_marginal_certificate_equals_the_full_loop_on_a_safe_path(x64, toy_problem):
+    _, mean, cov = toy_problem
+    safe = mean + 1.0  # every candidate far above the threshold
+    key = jax.random.PRNGKey(7)
+    a = ad.adaptive_orthant(key, safe, cov, 0.01, n_samples=1000)
+    b = ad.adaptive_orthant(key, safe, cov, 0.01, n_samples=1000, certify=False)
+    assert int(a.n_points) == int(b.n_points) == 2 and bool(a.converged) and bool(b.converged)
+    assert float(a.prob) == float(b.prob)
+    np.testing.assert_allclose(np.asarray(a.xi_trace[:2]), np.asarray(b.xi_trace[:2]), atol=0)
+    assert float(b.residual) <= float(a.residual) < 1e-3  # the certificate bounds the residual
