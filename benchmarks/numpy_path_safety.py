@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.linalg import cho_solve, solve_triangular
+from scipy.special import ndtr
 
 
 def rbf(A, B, variance, lengthscale):
@@ -37,7 +38,7 @@ class NumpyGP:
 JITTER = 1e-6  # relative nugget, as in safejax.planning.sequential
 
 
-def adaptive(mean, cov, E, eps, max_points=64):
+def adaptive(mean, cov, E, eps, max_points=64, E_ends=None):
     """Algorithm 1 (greedy selection, indicator estimator, point stop rule).
 
     Args:
@@ -45,6 +46,9 @@ def adaptive(mean, cov, E, eps, max_points=64):
       E: (N, K) standard normals: candidate k's value in sample s is drawn with ``E[s, k]``.
       eps: tolerance of Eq. (5).
       max_points: capacity.
+      E_ends: optional (N, 2) normals of the two end points; when given, the marginal
+        certificate of ``safejax.planning.adaptive`` is applied (stop before the loop when
+        ``max_t P(z_t <= 0) < eps / 10``) and these replace the end points' columns of ``E``.
 
     Returns:
       ``(prob, order, residuals)``: the estimate, the selected candidates in order, and the
@@ -70,6 +74,14 @@ def adaptive(mean, cov, E, eps, max_points=64):
         selected[j] = True
         order.append(j)
 
+    if E_ends is not None:
+        E = E.copy()
+        E[:, [0, K - 1]] = E_ends
+        sd = np.sqrt(np.maximum(np.diag(C), 0.0))
+        if np.max(ndtr(-np.asarray(mean, float) / sd)) < eps / 10:
+            add(0)
+            add(K - 1)
+            return float(np.mean(allpos)), order, residuals
     add(0)
     add(K - 1)
     while True:
@@ -85,9 +97,30 @@ def adaptive(mean, cov, E, eps, max_points=64):
     return float(np.mean(allpos)), order, residuals
 
 
-def edge_safety(gp, a, b, E, eps, max_points=64):
+def direct(mean, cov, rng, n_samples, eps, max_points=64):
+    """Algorithm 1 read literally: every iteration draws fresh joint samples of all candidates
+    (Cholesky of the jittered K x K covariance, computed once) and scores Eq. (4) from them."""
+    K = len(mean)
+    L = np.linalg.cholesky(cov + JITTER * np.max(np.abs(np.diag(cov))) * np.eye(K))
+    selected = [0, K - 1]
+    while True:
+        Z = mean + rng.standard_normal((n_samples, K)) @ L.T
+        allpos = np.all(Z[:, selected] > 0, axis=1)
+        r = np.mean(allpos[:, None] & (Z <= 0), axis=0)
+        r[selected] = -np.inf
+        j = int(np.argmax(r))
+        if r[j] < eps or len(selected) >= max_points:
+            return float(np.mean(allpos)), selected
+        selected.append(j)
+
+
+def edge_points(a, b, K):
+    """K candidates equally spaced on the straight edge a -> b."""
+    t = np.linspace(0.0, 1.0, K)
+    return a[None, :] + t[:, None] * (b - a)[None, :]
+
+
+def edge_safety(gp, a, b, E, eps, max_points=64, E_ends=None):
     """Algorithm 1 on the straight edge a -> b with K = E.shape[1] candidates."""
-    t = np.linspace(0.0, 1.0, E.shape[1])
-    P = a[None, :] + t[:, None] * (b - a)[None, :]
-    mean, cov = gp.joint(P)
-    return adaptive(mean, cov, E, eps, max_points)
+    mean, cov = gp.joint(edge_points(a, b, E.shape[1]))
+    return adaptive(mean, cov, E, eps, max_points, E_ends)

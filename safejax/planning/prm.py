@@ -49,6 +49,10 @@ __all__ = [
 PATH_CANDIDATES = 128
 
 
+# Batches of paths are padded to a multiple of this.
+PAD = 32
+
+
 class Roadmap(NamedTuple):
     """A GP-PRM (host-side numpy arrays).
 
@@ -211,7 +215,13 @@ def evaluate_paths(key, post, polylines, masks=None, ids=None, *, batch_size=Non
     _ps._check_eps(opts["eps"])
     _checks.count("n_samples", opts["n_samples"])
     frozen = tuple(sorted((k, float(v) if k == "eps" else v) for k, v in opts.items()))
-    return _evaluate(key, post, polylines, masks, ids, opts=frozen, batch_size=batch_size)
+    # pad the batch to a multiple of PAD so that roadmaps of similar size share one compilation
+    extra = -B % PAD
+    pad = lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)])  # noqa: E731
+    out = _evaluate(
+        key, post, pad(polylines), pad(masks), pad(ids), opts=frozen, batch_size=batch_size
+    )
+    return jax.tree.map(lambda x: x[:B], out)
 
 
 def _until_indefinite(key, post, polylines, masks, ids, opts):
@@ -317,7 +327,7 @@ def _nearest(roadmap: Roadmap, x) -> int:
 
 
 def _pad(paths_v, vertices):
-    P = max(len(p) for p in paths_v)
+    P = -(-max(len(p) for p in paths_v) // 16) * 16  # a multiple of 16: fewer compilations
     polys = np.repeat(vertices[[p[-1] for p in paths_v]][:, None], P, axis=1)
     masks = np.zeros((len(paths_v), P), bool)
     for b, p in enumerate(paths_v):

@@ -1,0 +1,122 @@
+"""Path safety / GP-PRM benchmark (seed 2, Sec. 7.2 setting: the "fig2b" scenario).
+
+Problem: the implicit-surface GP of ``scenarios.fig2_scenarios()[0]`` (A.4.1 hyper-parameters:
+sigma_g^2 0.5, l 0.08, noise std 0.1), a 100-vertex farthest-point roadmap with k_NN = 5
+(about 280 distinct edges), Algorithm 1 with eps = 0.01, N = 3000 and 64 candidates per edge.
+
+Ours: ``prm.evaluate_paths`` on all edges at once (float64; one triangular solve for every
+edge's posterior, then the adaptive loop per edge).
+
+Peers, both NumPy float64 and run edge by edge (the paper's own setup was NumPy on a laptop):
+(a) ``numpy_path_safety.adaptive``: the same estimator and the same algorithm (sequential exact
+conditioning, the marginal certificate); checked to give the same probabilities as ours on the
+same normals before timing; (b) ``numpy_path_safety.direct``: Algorithm 1 read literally, fresh
+joint samples of all candidates in every iteration.
+
+Row (iii) times roadmap creation plus waypoint planning (Algorithm 3) from start to goal
+against the paper's Table A.1 (7.8 s + 51 s for Fig. 2b on an i7-6500U laptop): a ratio of
+absolute times on different machines, shown for scale only.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from benchmarks import numpy_path_safety as ref
+from benchmarks import row
+from safejax.planning import prm, scenarios, surface
+
+OPTS = dict(eps=0.01, n_samples=3000, num_candidates=64, max_points=64)
+PAPER_FIG2B_S = 7.8 + 51.0  # Table A.1, adaptive creation + planning
+
+
+def _problem(n_vertices=100, k_nn=5, seed=0):
+    sc = scenarios.fig2_scenarios()[0]
+    X, z = scenarios.scenario_data(sc, seed)
+    post = surface.fit_surface(sc.model, X, z)
+    pool = np.random.default_rng(seed).uniform(0, 1, (4000, 2))
+    pool = pool[np.asarray(surface.posterior_mean(post, pool)) > 0]
+    V = pool[prm.farthest_point_sampling(pool, n_vertices)]
+    pairs = prm.knn_pairs(V, k_nn)
+    segs = np.stack([V[pairs[:, 0]], V[pairs[:, 1]]], axis=1)
+    model = ref.NumpyGP(X, z, sc.model.variance, sc.model.lengthscale, sc.model.noise_variance)
+    return sc, post, pool, segs, pairs[:, 0] * n_vertices + pairs[:, 1], model
+
+
+def _normals(key, edge_id, K, N):
+    """The normals ours draws for an edge: the end points from their own key (adaptive_orthant)."""
+    k_init, k_rest = jax.random.split(jax.random.fold_in(key, edge_id))
+    E = np.asarray(jax.random.normal(k_rest, (N, K), jnp.float32), np.float64)
+    ends = np.asarray(jax.random.normal(k_init, (N, 2), jnp.float32), np.float64)
+    return E, ends
+
+
+def _timed(fn, reps):
+    times = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn())
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def run(quick: bool = False) -> list[dict]:
+    with jax.enable_x64(True):
+        return _run(quick)
+
+
+def _run(quick: bool) -> list[dict]:
+    sc, post, pool, segs, ids, model = _problem()
+    key = jax.random.PRNGKey(0)
+    K, N, eps = OPTS["num_candidates"], OPTS["n_samples"], OPTS["eps"]
+    ours = prm.evaluate_paths(key, post, segs, ids=ids, **OPTS)
+    p_ours = np.asarray(ours.prob)
+    # parity on the same normals (a few edges, including some that run the loop)
+    risky = np.flatnonzero(np.asarray(ours.n_points) > 2)[:4].tolist()
+    for e in risky + [0, 1, 2]:
+        E, ends = _normals(key, int(ids[e]), K, N)
+        p, order, _ = ref.edge_safety(model, segs[e, 0], segs[e, 1], E, eps, E_ends=ends)
+        if abs(p - p_ours[e]) > 1e-9 or len(order) != int(ours.n_points[e]):
+            raise AssertionError(f"edge {e}: numpy reference {p} ({len(order)} points) != ours")
+
+    n_edges = len(segs)
+    reps = 2 if quick else 5
+    t_ours = _timed(lambda: prm.evaluate_paths(key, post, segs, ids=ids, **OPTS).prob, reps)
+    sub = n_edges if not quick else min(n_edges, 80)  # the NumPy loops on a subset when quick
+
+    def numpy_seq():  # timed with NumPy's own generator (the parity check above used ours)
+        rng = np.random.default_rng(0)
+        for e in range(sub):
+            E, ends = rng.standard_normal((N, K)), rng.standard_normal((N, 2))
+            ref.edge_safety(model, segs[e, 0], segs[e, 1], E, eps, E_ends=ends)
+
+    def numpy_direct():
+        rng = np.random.default_rng(0)
+        for e in range(sub):
+            mean, cov = model.joint(ref.edge_points(segs[e, 0], segs[e, 1], K))
+            ref.direct(mean, cov, rng, N, eps)
+
+    t_seq = _timed(numpy_seq, 1 if quick else 2) * n_edges / sub
+    t_dir = _timed(numpy_direct, 1) * n_edges / sub
+    case = f"{n_edges} edges, K={K}, N={N}"
+    rows = [
+        row("edge_safety", case, t_ours, "numpy same algorithm (edge by edge)", t_seq),
+        row("edge_safety", case, t_ours, "numpy literal Alg. 1 (edge by edge)", t_dir),
+    ]
+
+    def creation_and_planning():
+        rm = prm.build(key, post, pool, n_vertices=100, k_nn=5, p_min=0.7, **OPTS)
+        plan = prm.plan_waypoint(key, post, rm, sc.start, sc.goal, eps=eps, n_samples=N)
+        return plan.p
+
+    creation_and_planning()
+    t_total = _timed(creation_and_planning, reps)
+    rows.append(
+        row("gp_prm_fig2b", "create + plan, n_V=100", t_total, "paper Table A.1", PAPER_FIG2B_S)
+    )
+    return rows
