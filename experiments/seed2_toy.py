@@ -1,0 +1,210 @@
+"""Reproduction of the toy example of seed 2 (A.4.3, Figs. A.13-A.15): Algorithm 1 vs bisection.
+
+Ground truth ``g(x) = 0.3 + (x - 5) / 80 + sin(1000 / x^2) / 4``, 1000 noisy observations
+(noise variance 0.05, choices B4), a GP with the fixed hyper-parameters ``toy.HYPERPARAMETERS``
+and the path ``t1 = 8 -> t2 = 17``. One data draw (``data_seed``), many Monte Carlo seeds, one
+chunk per seed. Per seed:
+
+* Algorithm 1 (``path_safety.adaptive``) with tolerance ``eps`` and N = ``n_samples`` on
+  ``num_candidates`` equally spaced candidates: the in-loop estimate ``xi_hat``, the number of
+  points, the points, the xi and residual-risk traces;
+* a fresh re-estimate at the final points with ``n_fresh`` new samples (``mc_orthant`` on the
+  selected sub-covariance, spec §5 B.11);
+* the bisection benchmark of A.4.3: the points ``8 + 9 * bisection_fractions(bisection_points)``
+  (posterior at exactly those points) added in bisection order, ``xi_hat`` after every point from
+  one set of draws (``adaptive.sequential_orthant``);
+* a dense-grid reference: ``mc_orthant`` on every ``reference_stride``-th candidate with
+  ``n_reference`` samples. Every seed draws its own reference samples; the reported reference
+  pools them (``n_seeds * n_reference`` samples).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+
+from experiments import seed2_toy_report
+from safejax.planning import adaptive as ad
+from safejax.planning import path_safety as ps
+from safejax.planning import toy
+
+DESCRIPTION = "Seed 2 A.4.3: toy path, Algorithm 1 vs bisection grid, Figs. A.13-A.15"
+TRACED = ("eps",)
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """Configuration of the A.4.3 toy study (defaults = paper scale).
+
+    Attributes:
+      data_seed: PRNG seed of the training data draw (seed 2 gives xi_ref ~ 0.80; seeds 1 and 3
+        an almost safe path, ~0.97).
+      n_train: number of noisy training points (paper: 1000).
+      noise_var: observation noise variance (the appendix's N(0, 0.05), read as a variance).
+      n_seeds: Monte Carlo seeds (chunks).
+      eps: tolerance of Eq. (5) (paper: 1e-3).
+      n_samples: N of Algorithm 1 and of the bisection benchmark (paper: 3000).
+      n_fresh: samples of the fresh re-estimate at the final adaptive points.
+      num_candidates: equally spaced candidates on [8, 17] for Algorithm 1.
+      max_points: capacity of Algorithm 1's discretization.
+      bisection_points: m_max of the bisection benchmark (paper: 1000 iterations).
+      reference_stride: the reference uses every stride-th candidate.
+      n_reference: samples of the reference estimate per seed.
+      match_tol: |xi_bisection(m) - xi_ref| tolerance for ``bisection_points_to_match``.
+      stop_rule, selection, estimator: options of Algorithm 1 (``path_safety.adaptive``).
+      x64: run in float64.
+    """
+
+    data_seed: int = 2
+    n_train: int = 1000
+    noise_var: float = 0.05
+    n_seeds: int = 20
+    eps: float = 1e-3
+    n_samples: int = 3000
+    n_fresh: int = 20000
+    num_candidates: int = 2049
+    max_points: int = 64
+    bisection_points: int = 1000
+    reference_stride: int = 2
+    n_reference: int = 20000
+    match_tol: float = 0.005
+    stop_rule: Literal["point", "ucb"] = "point"
+    selection: Literal["greedy", "intervals"] = "greedy"
+    estimator: Literal["indicator", "rao_blackwell"] = "indicator"
+    x64: bool = True
+
+    def __post_init__(self):
+        for name in ("n_train", "n_seeds", "n_samples", "n_fresh", "n_reference"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name}: expected an integer >= 1, got {getattr(self, name)}")
+        if self.data_seed < 0:
+            raise ValueError(f"data_seed: expected an integer >= 0, got {self.data_seed}")
+        for name in ("num_candidates", "max_points", "bisection_points"):
+            if getattr(self, name) < 2:
+                raise ValueError(f"{name}: expected an integer >= 2, got {getattr(self, name)}")
+        if self.max_points > self.num_candidates:
+            raise ValueError(
+                f"max_points: expected at most num_candidates = {self.num_candidates}, "
+                f"got {self.max_points}"
+            )
+        if not 1 <= self.reference_stride < self.num_candidates:
+            raise ValueError(
+                f"reference_stride: expected 1..num_candidates - 1, got {self.reference_stride}"
+            )
+        if not 0.0 < self.eps < 1.0:
+            raise ValueError(f"eps: expected a value in (0, 1), got {self.eps}")
+        for name in ("noise_var", "match_tol"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}: expected a value > 0, got {getattr(self, name)}")
+
+
+def num_chunks(config: Config) -> int:
+    return config.n_seeds
+
+
+def _edge(dtype):
+    return jnp.asarray([[toy.PATH[0]], [toy.PATH[1]]], dtype)
+
+
+def problem(config: Config):
+    """The data draw, its GP posterior and the candidates of Algorithm 1.
+
+    Returns:
+      ``(X (n, 1), z (n,), post, t (K,), mean (K,), cov (K, K))`` with ``t`` equally spaced on
+      the path [8, 17] and the joint latent posterior at ``t``.
+    """
+    X, z = toy.data(jax.random.PRNGKey(config.data_seed), config.n_train, config.noise_var)
+    post = toy.posterior(X, z)
+    t = jnp.linspace(*toy.PATH, config.num_candidates, dtype=X.dtype)
+    _, mean, cov = ps.path_posterior(post, _edge(X.dtype), t - toy.PATH[0])
+    return X, z, post, t, mean, cov
+
+
+def bisection_positions(config: Config, dtype=None):
+    """(bisection_points,) the bisection grid 8, 17, 12.5, 10.25, 14.75, ... of A.4.3."""
+    frac = jnp.asarray(ps.bisection_fractions(config.bisection_points), dtype)
+    return toy.PATH[0] + (toy.PATH[1] - toy.PATH[0]) * frac
+
+
+def fresh_estimate(key, mean, cov, order, n_samples: int):
+    """``mc_orthant`` at the points ``order`` (-1 = padding) with fresh draws.
+
+    Padding coordinates become independent, unit-variance and far positive (they never fail),
+    so the padded problem has the orthant probability of the selected sub-vector.
+
+    Args:
+      key: PRNG key; mean: (K,); cov: (K, K); order: (P,) int, -1 past the used points.
+
+    Returns:
+      ``(p, stderr)``.
+    """
+    valid = order >= 0
+    idx = jnp.maximum(order, 0)
+    scale = jnp.max(jnp.diagonal(cov))
+    sub_mean = jnp.where(valid, mean[idx], 1e3 * jnp.sqrt(scale))
+    pair = valid[:, None] & valid[None, :]
+    sub_cov = jnp.where(pair, cov[idx][:, idx], 0.0)
+    sub_cov = sub_cov + jnp.diag(jnp.where(valid, 0.0, scale))
+    return ps.mc_orthant(key, sub_mean, sub_cov, n_samples)
+
+
+def simulate(config: Config, key, chunk, traced):
+    """One Monte Carlo seed: Algorithm 1, its fresh re-estimate, the bisection trace, reference."""
+    del chunk  # the runner already folded it into the key
+    eps = traced.get("eps", config.eps)
+    k_ad, k_fresh, k_bis, k_ref = jax.random.split(key, 4)
+    X, z, post, t, mean, cov = problem(config)
+
+    res = ps.adaptive(
+        k_ad,
+        mean,
+        cov,
+        eps,
+        n_samples=config.n_samples,
+        max_points=config.max_points,
+        stop_rule=config.stop_rule,
+        selection=config.selection,
+        estimator=config.estimator,
+    )
+    fresh, fresh_se = fresh_estimate(k_fresh, mean, cov, res.order, config.n_fresh)
+
+    tb = bisection_positions(config, t.dtype)
+    _, mean_b, cov_b = ps.path_posterior(post, _edge(t.dtype), tb - toy.PATH[0])
+    order_b = jnp.arange(config.bisection_points)
+    bis = ad.sequential_orthant(k_bis, mean_b, cov_b, order_b, n_samples=config.n_samples)
+
+    sl = slice(None, None, config.reference_stride)
+    ref, ref_se = ps.mc_orthant(k_ref, mean[sl], cov[sl, sl], config.n_reference)
+
+    points = jnp.where(res.order >= 0, t[jnp.maximum(res.order, 0)], jnp.nan)
+    return {
+        "adaptive": {
+            "prob": res.prob,
+            "stderr": res.stderr,
+            "n_points": res.n_points,
+            "order": res.order,
+            "points": points,
+            "xi_trace": res.xi_trace,
+            "residual_trace": res.residual_trace,
+            "residual": res.residual,
+            "converged": res.converged,
+        },
+        "fresh": {"prob": fresh, "stderr": fresh_se},
+        "bisection": {"xi_trace": bis},
+        "reference": {"prob": ref, "stderr": ref_se},
+        # the same in every chunk (one data draw); kept for the figures
+        "model": {
+            "t": t,
+            "mean": mean,
+            "sd": jnp.sqrt(jnp.maximum(jnp.diagonal(cov), 0.0)),
+            "X": X[:, 0],
+            "z": z,
+        },
+    }
+
+
+def summarize(config: Config, outputs, extras) -> seed2_toy_report.Results:
+    return seed2_toy_report.summarize(config, outputs, extras)

@@ -1,0 +1,135 @@
+"""The Sec. 7.3 exploration reproduction (seed 2), reduced: a tiny config through the runner,
+checked against the true geometry, brute-force thinning and networkx shortest paths."""
+
+import json
+
+import networkx as nx
+import numpy as np
+import pytest
+
+from experiments import runner
+from experiments import seed2_exploration as ex
+from safejax.planning import geometry, prm, scenarios
+
+TINY = {
+    "n_runs": 1,
+    "n_iterations": 3,
+    "n_vertices": 30,
+    "n_samples": 300,
+    "num_candidates": 32,
+    "path_candidates": 64,
+    "pool_size": 600,
+    "bucket": 64,
+    "max_data": 256,
+}
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("seed2_exploration")
+    return runner.run_experiment(
+        "seed2_exploration", quick=True, overrides=TINY, out=out, progress=False
+    )
+
+
+@pytest.fixture(scope="module")
+def arrays(run):
+    with np.load(run.out / "arrays.npz") as f:
+        return dict(f)
+
+
+def _on_polyline(p, path, tol=1e-9):
+    a, b = path[:-1], path[1:]
+    d = b - a
+    t = np.clip(np.sum((p - a) * d, 1) / np.maximum(np.sum(d * d, 1), 1e-300), 0, 1)
+    return np.min(np.linalg.norm(a + t[:, None] * d - p, axis=1)) < tol
+
+
+def test_metrics_and_counts(run, arrays):
+    m = json.loads((run.out / "metrics.json").read_text())
+    cf, planned = np.asarray(m["collision_free_paths"]), np.asarray(m["planned_paths"])
+    assert cf.shape == (1, 3) and np.all((0 <= cf) & (cf <= planned) & (planned <= 36))
+    # a path counts when it was planned and misses the true obstacles
+    np.testing.assert_array_equal(cf, planned - arrays["target_collides"].sum(-1))
+    np.testing.assert_array_equal(planned, np.isfinite(arrays["target_p"]).sum(-1))
+    p = arrays["target_p"][np.isfinite(arrays["target_p"])]
+    assert np.all((0 <= p) & (p <= 1))
+    for name in ("fig_a4a_data", "fig_a4b_roadmap", "fig_a4c_success", "fig_a4d_safety"):
+        assert (run.out / f"{name}.png").stat().st_size > 5_000
+
+
+def test_data_grows_by_the_traversed_paths(run, arrays):
+    obs = scenarios.exploration_world().obstacles
+    X, z, added = arrays["X"][0], arrays["z"][0], arrays["added"][0]
+    n = arrays["n_data"][0]
+    assert n[0] == ex.Config().n_start and np.all(np.diff(n) > 0)
+    for k in range(len(n)):
+        assert n[k] == np.sum((added >= 0) & (added <= k))
+    sd = geometry.host_signed_distance(obs, X[added >= 0])
+    touched = z[added >= 0] < 0
+    assert np.all(np.abs(sd[touched]) < 1e-9)  # touched points lie on obstacle surfaces
+    assert np.all(sd[~touched] > 0)  # free observations are free
+    for k in range(len(n) - 1):
+        path = arrays["moves"][0, k]
+        path = path[np.isfinite(path[:, 0])]
+        new = X[added == k + 1]
+        assert len(new) >= 1 and all(_on_polyline(p, path) for p in new)
+        assert np.allclose(path[0], arrays["robot"][0, k])
+    # thinning: stored free points of the moves are >= min_separation from earlier data
+    sep = ex.Config().min_separation
+    for i in np.flatnonzero((added > 0) & (z > 0)):
+        earlier = np.flatnonzero((np.arange(len(z)) < i) & (added >= 0))
+        assert np.min(np.linalg.norm(X[earlier] - X[i], axis=1)) >= sep - 1e-12
+
+
+def test_final_paths_collision_flags_match_geometry(arrays):
+    obs = scenarios.exploration_world().obstacles
+    flags = arrays["target_collides"][0, -1]
+    for b, path in enumerate(arrays["final_paths"][0]):
+        if np.isfinite(path).all():
+            assert bool(geometry.polyline_collides(obs, path)) == flags[b]
+
+
+def test_collides_hand_cases():
+    obs = scenarios.exploration_world().obstacles
+    # (0.1, 0.1) -> (0.5, 0.2) passes 0.109 from the disc of radius 0.08 at (0.25, 0.25)
+    safe = np.array([[0.1, 0.1], [0.5, 0.2], [0.5, 0.2]])
+    # (0.1, 0.45) -> (0.75, 0.45) crosses the table [0.38, 0.62] x [0.4, 0.58]
+    hit = np.array([[0.1, 0.45], [0.3, 0.45], [0.75, 0.45]])
+    masks = np.array([[True, True, False], [True, True, True]])
+    np.testing.assert_array_equal(ex.collides(obs, np.stack([safe, hit]), masks), [False, True])
+
+
+def test_thin_hand_worked():
+    pts = np.array([[0.0, 0.0], [0.01, 0.0], [0.05, 0.0], [0.9, 0.9]])
+    kept = ex.thin(pts, np.array([[0.91, 0.9]]), 0.03)
+    np.testing.assert_array_equal(kept, [[0.0, 0.0], [0.05, 0.0]])
+
+
+def test_target_paths_match_networkx():
+    rng = np.random.default_rng(3)
+    V = rng.uniform(0, 1, (25, 2))
+    pairs = prm.knn_pairs(V, 4)
+    p = rng.uniform(0.5, 1.0, len(pairs))
+    rm = ex.threshold(V, pairs, p, 0.6)
+    assert np.all(rm.p > 0.6) and len(rm.edges) == np.sum(p > 0.6)
+    G = nx.Graph()
+    G.add_nodes_from(range(25))
+    for (i, j), d, q in zip(rm.edges, rm.length, rm.p):
+        G.add_edge(int(i), int(j), w=d + 10.0 * (1 - q))
+    ids = np.arange(1, 10)
+    for (a, b), path in zip(ex.PAIRS, ex.target_paths(rm, 10.0, ids)):
+        s, t = int(ids[a]), int(ids[b])
+        if not nx.has_path(G, s, t):
+            assert path == []
+            continue
+        assert path[0] == s and path[-1] == t
+        cost = sum(G[u][v]["w"] for u, v in zip(path[:-1], path[1:]))
+        assert cost == pytest.approx(nx.dijkstra_path_length(G, s, t, weight="w"), rel=1e-12)
+
+
+@pytest.mark.parametrize("bad", [{"n_vertices": 5}, {"eps": 0.0}, {"leg_length": -1.0}])
+def test_config_range_checks(bad):
+    key = next(iter(bad))
+    with pytest.raises(ValueError, match=f"^{key}:"):
+        ex.Config(**bad)
