@@ -82,7 +82,8 @@ class Plan(NamedTuple):
         (empty when no path exists).
       path: (k, d) the corresponding configurations.
       p: joint safety probability of the whole path (0.0 when none).
-      candidates: number of distinct simple candidate paths that were scored.
+      candidates: number of distinct simple candidate paths that were scored (fewer than all
+        with an early exit).
     """
 
     vertices: np.ndarray
@@ -337,7 +338,16 @@ def _pad(paths_v, vertices):
 
 
 def plan_waypoint(
-    key, post, roadmap: Roadmap, start, goal, *, shuffle_seed=0, batch_size=None, **opts
+    key,
+    post,
+    roadmap: Roadmap,
+    start,
+    goal,
+    *,
+    shuffle_seed=0,
+    p_target=None,
+    batch_size=None,
+    **opts,
 ) -> Plan:
     """Algorithm 3: waypoint planning; every waypoint's simple path scored jointly.
 
@@ -350,6 +360,9 @@ def plan_waypoint(
       key: PRNG key; post: ``gp.Posterior``; roadmap: from ``build``.
       start, goal: (d,) configurations; x'_s / x'_g are their nearest roadmap vertices.
       shuffle_seed: seed of Shuffle(V).
+      p_target: optional early exit (A.3): candidates are scored in blocks of ``PAD`` in
+        shuffled order and the first one with ``p >= p_target`` is returned; default (as in the
+        experiments) every candidate is scored.
       batch_size, **opts: as in ``evaluate_paths``; for whole paths ``num_candidates`` is the
         candidate grid of every candidate path (default ``PATH_CANDIDATES``).
 
@@ -378,11 +391,19 @@ def plan_waypoint(
     cands = [c for c in cands if len(c) > 1]
     polys, masks = _pad(cands, roadmap.vertices)
     opts = {"num_candidates": PATH_CANDIDATES, **opts}
-    res = evaluate_paths(key, post, polys, masks, batch_size=batch_size, **opts)
-    p = np.asarray(res.prob)
+    step = len(cands) if p_target is None else PAD
+    p = np.zeros(0)
+    for lo in range(0, len(cands), step):
+        ids = np.arange(lo, min(lo + step, len(cands)))
+        res = evaluate_paths(key, post, polys[ids], masks[ids], ids, batch_size=batch_size, **opts)
+        p = np.concatenate([p, np.asarray(res.prob)])
+        if p_target is not None and np.any(p >= p_target):
+            first = int(np.flatnonzero(p >= p_target)[0])
+            v = np.asarray(cands[first])
+            return Plan(v, roadmap.vertices[v], float(p[first]), len(p))
     best = int(np.argmax(p))
     v = np.asarray(cands[best])
-    return Plan(v, roadmap.vertices[v], float(p[best]), len(cands))
+    return Plan(v, roadmap.vertices[v], float(p[best]), len(p))
 
 
 def plan_weighted(key, post, roadmap: Roadmap, start, goal, *, rho=10.0, **opts) -> Plan:

@@ -210,3 +210,19 @@ def test_marginal_certificate_equals_the_full_loop_on_a_safe_path(x64, toy_probl
     assert float(a.prob) == float(b.prob)
     np.testing.assert_allclose(np.asarray(a.xi_trace[:2]), np.asarray(b.xi_trace[:2]), atol=0)
     assert float(b.residual) <= float(a.residual) < 1e-3  # the certificate bounds the residual
+
+
+def test_bisection_grid_stays_above_adaptive_at_equal_m(x64):
+    # spec §5 B.8: the bisection grid finds the dip late, so at equal m its estimate is higher
+    X, z = toy.data(jax.random.PRNGKey(2), 1000, 0.05)
+    post = toy.posterior(X, z)
+    t = 8.0 + 9.0 * ps.bisection_fractions(17)
+    ends = jnp.asarray([[toy.PATH[0]], [toy.PATH[1]]])
+    _, mean, cov = ps.path_posterior(post, ends, jnp.asarray(t - 8.0))
+    bis = np.asarray(ad.sequential_orthant(jax.random.PRNGKey(0), mean, cov, jnp.arange(17)))
+    _, cm, cc = _toy()
+    res = ps.adaptive(jax.random.PRNGKey(1), cm, cc, 1e-3, n_samples=3000)
+    m = min(17, int(res.n_points))
+    ada = np.asarray(res.xi_trace[:m])
+    assert np.all(bis[2:m] >= ada[2:m] - 0.02)
+    assert bis[8] > 0.95 > 0.9 > ada[2]  # 9 grid points miss the dip; one adaptive point finds it

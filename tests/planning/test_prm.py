@@ -146,3 +146,12 @@ def test_bad_inputs():
         prm.farthest_point_sampling(np.zeros((3, 2)), 4)
     with pytest.raises(ValueError, match="^k"):
         prm.knn_pairs(np.zeros((3, 2)), 3)
+
+
+def test_waypoint_early_exit_returns_a_path_above_the_target(x64, world):
+    _, post, _, rm = world
+    start, goal = np.array([0.1, 0.5]), np.array([0.9, 0.5])
+    full = prm.plan_waypoint(jax.random.PRNGKey(4), post, rm, start, goal, **OPTS)
+    early = prm.plan_waypoint(jax.random.PRNGKey(4), post, rm, start, goal, p_target=0.5, **OPTS)
+    assert early.p >= 0.5 and early.candidates <= full.candidates
+    assert len(set(early.vertices)) == len(early.vertices)
