@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments import ch3_lidgpr_report
+from experiments.config import check_at_least
 from safejax import lidgpr
 from safejax.consensus import graphs
 from safejax.lidgpr import bounds, scenario
@@ -70,9 +71,7 @@ class Config:
     timing_reps: int = 20
 
     def __post_init__(self):
-        for name in ("n_signals", "n_reps", "T", "timing_reps"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name}: expected an integer >= 1, got {getattr(self, name)}")
+        check_at_least(self, ("n_signals", "n_reps", "T", "timing_reps"))
         if self.T < 2:
             raise ValueError(f"T: expected at least 2 iterations, got {self.T}")
         if self.grid_per_side < 2:

@@ -293,3 +293,12 @@ def fingerprint(resolved: Mapping[str, Any]) -> str:
     """Short stable hash of a resolved config (8 hex digits)."""
     text = json.dumps(resolved, sort_keys=True, default=str)
     return hashlib.sha1(text.encode("utf-8")).hexdigest()[:8]
+
+
+def check_at_least(config, names: Sequence[str], minimum: int = 1) -> None:
+    """``ValueError("name: ...")`` unless every named field of ``config`` is >= ``minimum``
+    (for a ``Config.__post_init__``)."""
+    for name in names:
+        value = getattr(config, name)
+        if value < minimum:
+            raise ValueError(f"{name}: expected an integer >= {minimum}, got {value}")

@@ -38,10 +38,10 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from experiments import seed2_exploration_report
+from experiments.config import check_at_least
 from safejax import gp
 from safejax.planning import geometry, prm, scenarios, surface
 
@@ -102,9 +102,9 @@ class Config:
     x64: bool = True
 
     def __post_init__(self):
-        for name in ("n_runs", "n_iterations", "n_samples", "n_start", "n_directions", "bucket"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name}: expected an integer >= 1, got {getattr(self, name)}")
+        check_at_least(
+            self, ("n_runs", "n_iterations", "n_samples", "n_start", "n_directions", "bucket")
+        )
         if self.n_vertices < N_TARGETS + 3:
             raise ValueError(f"n_vertices: expected >= {N_TARGETS + 3}, got {self.n_vertices}")
         if not 1 <= self.k_nn < self.n_vertices:
@@ -196,33 +196,13 @@ def threshold(vertices, pairs, p, p_min: float) -> prm.Roadmap:
     return prm.Roadmap(vertices, e, p[keep], length, np.zeros(len(e), int), evaluated)
 
 
-def graph(roadmap: prm.Roadmap, rho: float):
-    """Symmetric scipy sparse graph with the weighted-planner weights ``d + rho (1 - p)``."""
-    n = len(roadmap.vertices)
-    w = prm.edge_weights(roadmap, rho)
-    i, j = roadmap.edges[:, 0], roadmap.edges[:, 1]
-    return csr_matrix((np.r_[w, w], (np.r_[i, j], np.r_[j, i])), shape=(n, n))
-
-
-def tree_path(pred, source: int, target: int) -> list[int]:
-    """Vertex list source -> target from a scipy predecessor row ([] if unreachable)."""
-    if source == target:
-        return [source]
-    if pred[target] < 0:
-        return []
-    out = [target]
-    while out[-1] != source:
-        out.append(int(pred[out[-1]]))
-    return out[::-1]
-
-
 def target_paths(roadmap: prm.Roadmap, rho: float, target_ids) -> list[list[int]]:
     """Weighted-planner vertex paths for every target pair of ``PAIRS`` (one Dijkstra per target,
     the trees serve all pairs); ``[]`` where no path exists."""
     _, pred = dijkstra(
-        graph(roadmap, rho), directed=False, indices=target_ids, return_predecessors=True
+        prm.graph(roadmap, rho), directed=False, indices=target_ids, return_predecessors=True
     )
-    return [tree_path(pred[i], target_ids[i], target_ids[j]) for i, j in PAIRS]
+    return [prm.tree_path(pred[i], target_ids[i], target_ids[j]) for i, j in PAIRS]
 
 
 def collides(obs, polylines, masks) -> np.ndarray:
@@ -248,7 +228,7 @@ def pad_paths(paths, vertices, width: int):
 
 def exploration_goal(config: Config, post, roadmap: prm.Roadmap):
     """Goal of the next move: ``(vertex path robot -> v, probe q (2,))`` (module docstring)."""
-    g = graph(roadmap, config.rho)
+    g = prm.graph(roadmap, config.rho)
     cost, pred = dijkstra(g, directed=False, indices=0, return_predecessors=True)
     reach = np.flatnonzero(np.isfinite(cost))
     ang = 2 * np.pi * np.arange(config.n_directions) / config.n_directions
@@ -263,7 +243,7 @@ def exploration_goal(config: Config, post, roadmap: prm.Roadmap):
     tie = var >= var.max() - 0.01 * var.max()
     best = np.flatnonzero(tie)[np.argmin(vcost[tie])]
     v = int(reach[best // config.n_directions])
-    return tree_path(pred, 0, v), q[best]
+    return prm.tree_path(pred, 0, v), q[best]
 
 
 # ----------------------------------------------------------------------------------------------

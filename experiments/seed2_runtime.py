@@ -25,6 +25,7 @@ import jax
 import numpy as np
 
 from experiments import seed2_runtime_report
+from experiments.config import check_at_least
 from safejax.planning import geometry, prm, scenarios, surface
 
 DESCRIPTION = "Seed 2 Table A.1: GP-PRM creation and planning time, adaptive vs equidistant"
@@ -71,9 +72,9 @@ class Config:
             raise ValueError(
                 f"scenarios: expected names from {sorted(known)}, got {self.scenarios}"
             )
-        for name in ("n_runs", "n_vertices", "k_nn", "n_samples", "pool_size", "max_level"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name}: expected an integer >= 1, got {getattr(self, name)}")
+        check_at_least(
+            self, ("n_runs", "n_vertices", "k_nn", "n_samples", "pool_size", "max_level")
+        )
         if self.warmup < 0:
             raise ValueError(f"warmup: expected an integer >= 0, got {self.warmup}")
         if self.k_nn >= self.n_vertices:

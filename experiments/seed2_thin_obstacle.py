@@ -39,6 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments import seed2_thin_obstacle_report
+from experiments.config import check_at_least
 from safejax.planning import geometry, prm, scenarios, surface
 from safejax.planning import path_safety as ps
 
@@ -101,9 +102,7 @@ class Config:
     x64: bool = True
 
     def __post_init__(self):
-        for name in ("pool_size", "n_samples", "n_offsets"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name}: expected an integer >= 1, got {getattr(self, name)}")
+        check_at_least(self, ("pool_size", "n_samples", "n_offsets"))
         for name in ("data_seed", "pool_seed", "shuffle_seed"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name}: expected an integer >= 0, got {getattr(self, name)}")

@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 
 from experiments import seed2_toy_report
+from experiments.config import check_at_least
 from safejax.planning import adaptive as ad
 from safejax.planning import path_safety as ps
 from safejax.planning import toy
@@ -77,9 +78,7 @@ class Config:
     x64: bool = True
 
     def __post_init__(self):
-        for name in ("n_train", "n_seeds", "n_samples", "n_fresh", "n_reference"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name}: expected an integer >= 1, got {getattr(self, name)}")
+        check_at_least(self, ("n_train", "n_seeds", "n_samples", "n_fresh", "n_reference"))
         if self.data_seed < 0:
             raise ValueError(f"data_seed: expected an integer >= 0, got {self.data_seed}")
         for name in ("num_candidates", "max_points", "bisection_points"):

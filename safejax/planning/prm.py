@@ -40,6 +40,8 @@ __all__ = [
     "plan_waypoint",
     "plan_weighted",
     "edge_weights",
+    "graph",
+    "tree_path",
     "to_networkx",
 ]
 
@@ -301,15 +303,18 @@ def edge_weights(roadmap: Roadmap, rho: float | None = None) -> np.ndarray:
     return roadmap.length + float(_checks.positive("rho", rho, allow_zero=True)) * (1 - roadmap.p)
 
 
-def _graph(roadmap: Roadmap, weights):
+def graph(roadmap: Roadmap, rho: float | None = None):
+    """The roadmap as a scipy sparse matrix of ``edge_weights`` (upper triangle; search it with
+    ``scipy.sparse.csgraph.dijkstra(..., directed=False)``)."""
+    weights = edge_weights(roadmap, rho)
     n = roadmap.vertices.shape[0]
     i, j = roadmap.edges[:, 0], roadmap.edges[:, 1]
     # csgraph treats explicit zeros as missing edges; edge lengths are > 0 for distinct vertices
     return csr_matrix((weights, (i, j)), shape=(n, n))
 
 
-def _tree_path(pred, source, target):
-    """Vertex list source -> target from a predecessor row (empty if unreachable)."""
+def tree_path(pred, source: int, target: int) -> list[int]:
+    """Vertex list source -> target from a csgraph predecessor row (empty if unreachable)."""
     if source == target:
         return [source]
     if pred[target] < 0:
@@ -370,12 +375,12 @@ def plan_waypoint(
       ``Plan``.
     """
     s, g = _nearest(roadmap, start), _nearest(roadmap, goal)
-    graph = _graph(roadmap, roadmap.length)
-    _, pred = dijkstra(graph, directed=False, indices=[s, g], return_predecessors=True)
+    G = graph(roadmap)
+    _, pred = dijkstra(G, directed=False, indices=[s, g], return_predecessors=True)
     order = np.random.default_rng(shuffle_seed).permutation(roadmap.vertices.shape[0])
     seen, cands = set(), []
     for w in order:
-        a, b = _tree_path(pred[0], s, int(w)), _tree_path(pred[1], g, int(w))
+        a, b = tree_path(pred[0], s, int(w)), tree_path(pred[1], g, int(w))
         if not a or not b:
             continue
         path = a + b[::-1][1:]
@@ -413,9 +418,9 @@ def plan_weighted(key, post, roadmap: Roadmap, start, goal, *, rho=10.0, **opts)
     ``evaluate_paths``) so that both planners report comparable probabilities.
     """
     s, g = _nearest(roadmap, start), _nearest(roadmap, goal)
-    graph = _graph(roadmap, edge_weights(roadmap, rho))
-    _, pred = dijkstra(graph, directed=False, indices=s, return_predecessors=True)
-    path = _tree_path(pred, s, g)
+    G = graph(roadmap, rho)
+    _, pred = dijkstra(G, directed=False, indices=s, return_predecessors=True)
+    path = tree_path(pred, s, g)
     if not path:
         return Plan(np.zeros(0, np.int64), np.zeros((0, roadmap.vertices.shape[1])), 0.0, 0)
     v = np.asarray(path)
