@@ -39,3 +39,10 @@ def test_seed_sweep_vmap_equals_loop():
         np.testing.assert_allclose(out["mse_agent"][i], agent, rtol=1e-5)
     # fusion never makes the printed-weight variance larger; the error moves little
     assert np.all(np.asarray(out["mse_fused"]) <= np.asarray(out["mse_agent"]) + 1e-3)
+
+
+def test_gp_prm_plans_around_the_discs():
+    out = _load("gp_prm").main(n_vertices=40)
+    assert out["edges"] > 20
+    assert out["plan_p"] > 0.7 and not out["plan_collides"]
+    assert out["straight_p"] < 0.05 and out["straight_points"] >= 3  # the line hits a disc
