@@ -29,6 +29,7 @@ from safejax import _checks
 from safejax import gp as _gp
 from safejax.planning import path_safety as _ps
 from safejax.planning import paths as _paths
+from safejax.planning import screen as _screen
 
 __all__ = [
     "Roadmap",
@@ -200,6 +201,9 @@ def evaluate_paths(key, post, polylines, masks=None, ids=None, *, batch_size=Non
         max_points, spacing, stop_rule, selection, estimator); defaults of Sec. 7.1/7.2. With
         ``method="until_indefinite"`` the Table A.1 baseline ``path_safety.until_indefinite``
         (options n_samples, max_level) runs instead; ``s`` then holds the final spacing.
+        ``screen=True`` (adaptive only): paths certified by ``screen.screen`` (their marginals,
+        bounded cheaply, already prove Eq. 5) skip the full posterior; the others run the full
+        Algorithm 1.
 
     Returns:
       ``path_safety.PathSafety`` with a leading (B,) axis.
@@ -217,14 +221,41 @@ def evaluate_paths(key, post, polylines, masks=None, ids=None, *, batch_size=Non
     opts = _safety_options(opts)
     _ps._check_eps(opts["eps"])
     _checks.count("n_samples", opts["n_samples"])
+    screen_paths = opts.pop("screen", True) and opts["method"] == "adaptive"
     frozen = tuple(sorted((k, float(v) if k == "eps" else v) for k, v in opts.items()))
+    run = functools.partial(_evaluate_padded, key, post, opts=frozen, batch_size=batch_size)
+    if not screen_paths:
+        return run(polylines, masks, ids)
+    certified, short = _screened(key, post, polylines, masks, ids, opts)
+    todo = np.flatnonzero(~certified)
+    if todo.size == 0:
+        return short
+    full = run(polylines[todo], masks[todo], ids[todo])
+    return jax.tree.map(lambda a, b: a.at[todo].set(b.astype(a.dtype)), short, full)
+
+
+def _evaluate_padded(key, post, polylines, masks, ids, *, opts, batch_size):
     # pad the batch to a multiple of PAD so that roadmaps of similar size share one compilation
+    B = polylines.shape[0]
     extra = -B % PAD
     pad = lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)])  # noqa: E731
     out = _evaluate(
-        key, post, pad(polylines), pad(masks), pad(ids), opts=frozen, batch_size=batch_size
+        key, post, pad(polylines), pad(masks), pad(ids), opts=opts, batch_size=batch_size
     )
     return jax.tree.map(lambda x: x[:B], out)
+
+
+def _screened(key, post, polylines, masks, ids, opts):
+    """``screen.screen`` on every path; certified results in the ``PathSafety`` layout."""
+    K, cap = opts["num_candidates"], opts["max_points"]
+    s, pts = jax.vmap(lambda p, m: _paths.uniform(p, K, m))(polylines, masks)
+    certified, res = _screen.screen(
+        key, post, pts, ids, opts["eps"], n_samples=opts["n_samples"], stop_rule=opts["stop_rule"]
+    )
+    B = polylines.shape[0]
+    s_used = jnp.full((B, cap), jnp.nan, s.dtype).at[:, 0].set(s[:, 0]).at[:, 1].set(s[:, -1])
+    out = _ps.PathSafety(res.prob, res.stderr, res.n_points, s_used, res.residual, res.converged)
+    return np.asarray(certified), out
 
 
 def _until_indefinite(key, post, polylines, masks, ids, opts):
