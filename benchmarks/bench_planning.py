@@ -4,14 +4,16 @@ Problem: the implicit-surface GP of ``scenarios.fig2_scenarios()[0]`` (A.4.1 hyp
 sigma_g^2 0.5, l 0.08, noise std 0.1), a 100-vertex farthest-point roadmap with k_NN = 5
 (about 280 distinct edges), Algorithm 1 with eps = 0.01, N = 3000 and 64 candidates per edge.
 
-Ours: ``prm.evaluate_paths`` on all edges at once (float64; one triangular solve for every
-edge's posterior, then the adaptive loop per edge).
+Ours: ``prm.evaluate_paths`` on all edges at once (float64): the screen of
+``planning.screen`` (an exact marginal certificate with a local variance bound), then one
+triangular solve for the posteriors of the remaining edges and the adaptive loop per edge.
 
 Peers, both NumPy float64 and run edge by edge (the paper's own setup was NumPy on a laptop):
-(a) ``numpy_path_safety.adaptive``: the same estimator and the same algorithm (sequential exact
-conditioning, the marginal certificate); checked to give the same probabilities as ours on the
-same normals before timing; (b) ``numpy_path_safety.direct``: Algorithm 1 read literally, fresh
-joint samples of all candidates in every iteration.
+(a) ``numpy_path_safety.adaptive``: the same estimator and the same loop (sequential exact
+conditioning, the marginal certificate on the exact variances, but no local screen), checked to
+give the same probabilities as ours on the same normals before timing; (b)
+``numpy_path_safety.direct``: Algorithm 1 read literally, fresh joint samples of all candidates in
+every iteration.
 
 Row (iii) times roadmap creation plus waypoint planning (Algorithm 3) from start to goal
 against the paper's Table A.1 (7.8 s + 51 s for Fig. 2b on an i7-6500U laptop): a ratio of
