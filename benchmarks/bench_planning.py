@@ -94,8 +94,7 @@ def _run(quick: bool) -> list[dict]:
     def numpy_seq():  # timed with NumPy's own generator (the parity check above used ours)
         rng = np.random.default_rng(0)
         for e in range(sub):
-            E, ends = rng.standard_normal((N, K)), rng.standard_normal((N, 2))
-            ref.edge_safety(model, segs[e, 0], segs[e, 1], E, eps, E_ends=ends)
+            ref.edge_safety_rng(model, segs[e, 0], segs[e, 1], rng, K, N, eps)
 
     def numpy_direct():
         rng = np.random.default_rng(0)

@@ -120,6 +120,19 @@ def edge_points(a, b, K):
     return a[None, :] + t[:, None] * (b - a)[None, :]
 
 
+def edge_safety_rng(gp, a, b, rng, num_candidates, n_samples, eps, max_points=64):
+    """``edge_safety`` with NumPy's generator; the N x K normals are drawn only when the marginal
+    certificate does not already stop the algorithm (as a careful NumPy port would)."""
+    mean, cov = gp.joint(edge_points(a, b, num_candidates))
+    ends = rng.standard_normal((n_samples, 2))
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    if np.max(ndtr(-mean / sd)) < eps / 10:
+        E = np.empty((n_samples, num_candidates))  # only the end points' columns are used
+    else:
+        E = rng.standard_normal((n_samples, num_candidates))
+    return adaptive(mean, cov, E, eps, max_points, ends)
+
+
 def edge_safety(gp, a, b, E, eps, max_points=64, E_ends=None):
     """Algorithm 1 on the straight edge a -> b with K = E.shape[1] candidates."""
     mean, cov = gp.joint(edge_points(a, b, E.shape[1]))
