@@ -13,12 +13,12 @@ SMALL = {
     "scenarios": ("fig2e",),
     "n_runs": 2,
     "warmup": 0,
-    "n_vertices": 30,
-    "k_nn": 4,
-    "n_samples": 400,
+    "n_vertices": 20,
+    "k_nn": 3,
+    "n_samples": 300,
     "num_candidates": 32,
-    "max_level": 5,
-    "pool_size": 1500,
+    "max_level": 4,
+    "pool_size": 800,
 }
 
 
