@@ -234,11 +234,15 @@ def evaluate_paths(key, post, polylines, masks=None, ids=None, *, batch_size=Non
     return jax.tree.map(lambda a, b: a.at[todo].set(b.astype(a.dtype)), short, full)
 
 
+def _pad_batch(x, extra):
+    """Repeat the last row ``extra`` times (batches padded to a multiple of ``PAD``)."""
+    return jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)])
+
+
 def _evaluate_padded(key, post, polylines, masks, ids, *, opts, batch_size):
     # pad the batch to a multiple of PAD so that roadmaps of similar size share one compilation
     B = polylines.shape[0]
-    extra = -B % PAD
-    pad = lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)])  # noqa: E731
+    pad = functools.partial(_pad_batch, extra=-B % PAD)
     out = _evaluate(
         key, post, pad(polylines), pad(masks), pad(ids), opts=opts, batch_size=batch_size
     )
@@ -248,11 +252,20 @@ def _evaluate_padded(key, post, polylines, masks, ids, *, opts, batch_size):
 def _screened(key, post, polylines, masks, ids, opts):
     """``screen.screen`` on every path; certified results in the ``PathSafety`` layout."""
     K, cap = opts["num_candidates"], opts["max_points"]
-    s, pts = jax.vmap(lambda p, m: _paths.uniform(p, K, m))(polylines, masks)
-    certified, res = _screen.screen(
-        key, post, pts, ids, opts["eps"], n_samples=opts["n_samples"], stop_rule=opts["stop_rule"]
-    )
     B = polylines.shape[0]
+    pad = functools.partial(_pad_batch, extra=-B % PAD)  # one compilation per size class
+    s, pts = jax.vmap(lambda p, m: _paths.uniform(p, K, m))(pad(polylines), pad(masks))
+    certified, res = _screen.screen(
+        key,
+        post,
+        pts,
+        pad(ids),
+        opts["eps"],
+        n_samples=opts["n_samples"],
+        stop_rule=opts["stop_rule"],
+    )
+    certified, s = certified[:B], s[:B]
+    res = jax.tree.map(lambda x: x[:B], res)
     s_used = jnp.full((B, cap), jnp.nan, s.dtype).at[:, 0].set(s[:, 0]).at[:, 1].set(s[:, -1])
     out = _ps.PathSafety(res.prob, res.stderr, res.n_points, s_used, res.residual, res.converged)
     return np.asarray(certified), out
