@@ -19,7 +19,8 @@ METHODS = ("adaptive", "equidistant")
 
 
 def _stats(x):
-    return {"mean": float(np.mean(x)), "std": float(np.std(x, ddof=1)) if len(x) > 1 else 0.0}
+    std = float(np.std(x, ddof=1)) if len(x) > 1 else 0.0
+    return {"mean": float(np.mean(x)), "std": std, "median": float(np.median(x))}
 
 
 def _fmt(ms):
@@ -60,7 +61,7 @@ def metrics(config, outputs) -> dict:
     }
     out["edges_evaluated_mean"] = float(np.mean(outputs["edges_evaluated"]))
     out["total_s_adaptive"] = {
-        n: float(np.mean(outputs["creation_s"][c, :, 0] + outputs["planning_s"][c, :, 0]))
+        n: _stats(outputs["creation_s"][c, :, 0] + outputs["planning_s"][c, :, 0])
         for c, n in enumerate(names)
     }
     out["paper"] = {n: PAPER[n] for n in names}
@@ -186,9 +187,11 @@ def summarize(config, outputs, extras) -> Results:
             "",
             paper_vs_ours_table(rows),
             "",
-            "Adaptive creation + planning per scenario (s): "
-            + ", ".join(f"{n} {v:.2f}" for n, v in total.items())
-            + " (paper 55-61 s on its laptop).",
+            "Adaptive creation + planning per scenario, mean / median (s): "
+            + ", ".join(f"{n} {v['mean']:.2f} / {v['median']:.2f}" for n, v in total.items())
+            + " (paper 55-61 s on its laptop). Runs that meet a new array shape (the number of "
+            "edges or candidate paths changes with the roadmap) compile once more, which is "
+            "what spreads the times; the median is the steady-state cost.",
             "",
             "![Creation and planning times, ours (bars) and the paper (triangles)](times.png)",
             "",

@@ -52,8 +52,15 @@ __all__ = [
 PATH_CANDIDATES = 128
 
 
-# Batches of paths are padded to a multiple of this.
+# Batches of paths are padded to a power of two from PAD up to 128 rows, then to a multiple of
+# 128, so that roadmaps of similar size share their compilations.
 PAD = 32
+
+
+def _padded_size(n: int) -> int:
+    if n <= 128:
+        return max(PAD, 1 << max(n - 1, 0).bit_length())
+    return -(-n // 128) * 128
 
 
 class Roadmap(NamedTuple):
@@ -235,14 +242,14 @@ def evaluate_paths(key, post, polylines, masks=None, ids=None, *, batch_size=Non
 
 
 def _pad_batch(x, extra):
-    """Repeat the last row ``extra`` times (batches padded to a multiple of ``PAD``)."""
+    """Repeat the last row ``extra`` times (batches padded by ``_padded_size``)."""
     return jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)])
 
 
 def _evaluate_padded(key, post, polylines, masks, ids, *, opts, batch_size):
-    # pad the batch to a multiple of PAD so that roadmaps of similar size share one compilation
+    # pad the batch (``_padded_size``) so that roadmaps of similar size share one compilation
     B = polylines.shape[0]
-    pad = functools.partial(_pad_batch, extra=-B % PAD)
+    pad = functools.partial(_pad_batch, extra=_padded_size(B) - B)
     out = _evaluate(
         key, post, pad(polylines), pad(masks), pad(ids), opts=opts, batch_size=batch_size
     )
@@ -253,7 +260,7 @@ def _screened(key, post, polylines, masks, ids, opts):
     """``screen.screen`` on every path; certified results in the ``PathSafety`` layout."""
     K, cap = opts["num_candidates"], opts["max_points"]
     B = polylines.shape[0]
-    pad = functools.partial(_pad_batch, extra=-B % PAD)  # one compilation per size class
+    pad = functools.partial(_pad_batch, extra=_padded_size(B) - B)  # as _evaluate_padded
     s, pts = jax.vmap(lambda p, m: _paths.uniform(p, K, m))(pad(polylines), pad(masks))
     certified, res = _screen.screen(
         key,
