@@ -39,7 +39,7 @@ class ChunkStore:
     """
 
     def __init__(self, directory: str | os.PathLike, fingerprint: str):
-        self.directory = Path(directory)
+        self.directory = Path(directory).absolute()  # orbax needs absolute paths
         self.fingerprint = fingerprint
         self._checkpointer = ocp.Checkpointer(ocp.StandardCheckpointHandler())
 
@@ -76,7 +76,8 @@ class ChunkStore:
 
         Args:
           chunk: chunk index.
-          abstract: pytree of ``jax.ShapeDtypeStruct`` with the output's structure.
+          abstract: pytree of ``jax.ShapeDtypeStruct`` with the output's structure, or None to
+            read the saved structure as it is (dicts, lists and arrays).
         """
         tree = self._checkpointer.restore(self._path(chunk), abstract)
         return jax.tree.map(np.asarray, tree)

@@ -149,8 +149,9 @@ def compute_outputs(
     for c in tqdm(range(n), desc=label, unit="chunk", disable=not progress, file=sys.stderr):
         chunk = np.int32(c)
         if c in done:
-            if abstract is None:
+            if abstract is None and experiment.jit_simulate:
                 abstract = jax.eval_shape(functools.partial(fn, config), keys, chunk, traced)
+            # a host-side simulate cannot be traced: its chunks come back as saved
             outs.append(store.restore(c, abstract))
             continue
         out = jax.tree.map(np.asarray, jax.device_get(fn(config, keys, chunk, traced)))

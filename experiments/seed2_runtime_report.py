@@ -189,9 +189,10 @@ def summarize(config, outputs, extras) -> Results:
             "",
             "Adaptive creation + planning per scenario, mean / median (s): "
             + ", ".join(f"{n} {v['mean']:.2f} / {v['median']:.2f}" for n, v in total.items())
-            + " (paper 55-61 s on its laptop). Runs that meet a new array shape (the number of "
-            "edges or candidate paths changes with the roadmap) compile once more, which is "
-            "what spreads the times; the median is the steady-state cost.",
+            + " (paper 55-61 s on its laptop). Every run builds a new roadmap, and a run whose "
+            "roadmap has a new number of edges or candidate paths compiles again, which spreads "
+            "the times; the warm cost of one roadmap (same shapes, `python -m benchmarks`) is "
+            "lower, 1.2 s for fig2b.",
             "",
             "![Creation and planning times, ours (bars) and the paper (triangles)](times.png)",
             "",

@@ -353,3 +353,33 @@ def test_cli_subprocess_run_and_empty_reproduce(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "nothing to reproduce" in proc.stdout
     assert not (tmp_path / "results").exists()
+
+
+def test_resume_of_a_host_side_experiment(tmp_path):
+    root = tmp_path / "results"
+    kw = dict(configs_dir=CONFIGS, results_root=root, progress=False)
+    reference = runner.run_experiment("host", **kw)
+
+    def stop_after_chunk_1(c):
+        if c == 1:
+            raise Interrupt
+
+    root2 = tmp_path / "results2"
+    with pytest.raises(Interrupt):
+        runner.run_experiment("host", **{**kw, "results_root": root2}, on_chunk=stop_after_chunk_1)
+    computed = []
+    resumed = runner.run_experiment(
+        "host", **{**kw, "results_root": root2}, resume=True, on_chunk=computed.append
+    )
+    assert computed == [2]
+    np.testing.assert_array_equal(resumed.results.arrays["x"], reference.results.arrays["x"])
+    np.testing.assert_array_equal(resumed.results.arrays["n"], [0, 10, 20])
+
+
+def test_chunk_store_with_a_relative_directory(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # `--out results/...` is relative
+    store = ChunkStore("run/checkpoints", "abc")
+    store.reset()
+    store.save(0, {"a": np.arange(3)})
+    assert store.completed() == [0]
+    np.testing.assert_array_equal(store.restore(0, None)["a"], np.arange(3))
