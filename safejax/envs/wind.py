@@ -1,0 +1,176 @@
+"""Static 2-D wind fields from the Von Karman spectrum (dissertation Sec. 4.5).
+
+"We randomly generate 2D spatial wind fields, with average speed nu = r_w v ... and standard
+deviation 2% of the robots' speed, using the Von Karman power spectral density function." The
+field is a random-phase spectral sum over spatial frequencies ``Omega_i`` and directions
+``theta_j`` (Cole & Wickenheiser 2019; spec ch4 §4.5):
+
+    nu~(x) = sum_ij A_ij cos(Omega_i (x_1 cos theta_j + x_2 sin theta_j) + phi_ij),
+    A_ij = sqrt(2 Phi_u(Omega_i) dOmega D(theta_j) dtheta),
+
+with the longitudinal Von Karman PSD
+``Phi_u(Omega) = sigma^2 (2 L / pi) / (1 + (1.339 L Omega)^2)^(5/6)`` (MIL-HDBK-1797, sigma = 1)
+and a directional spreading ``D(theta) ~ cos^{2s}(theta)`` normalised
+to ``sum_j D(theta_j) dtheta = 1`` (or isotropic). It is then standardised on the 101 x 101
+lattice of the domain, ``nu(x) = r_w v + 0.02 v (nu~(x) - mean) / std``, so the domain mean is
+exactly ``r_w v`` and the standard deviation exactly ``0.02 v`` there.
+
+A field is a small pytree (phases plus the standardisation), so a batch of 600 fields is one
+array and ``nu`` is a closed-form differentiable function of position (``jax.grad`` gives the
+Lipschitz constant the planner needs).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import Literal, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from safejax import _checks
+
+__all__ = ["WindSpec", "WindField", "von_karman_psd", "sample", "speed", "gradient", "lipschitz"]
+
+
+class WindSpec(NamedTuple):
+    """Static description of the spectral sum (hashable; shapes depend on it).
+
+    Attributes:
+      n_omega, n_theta: frequency and direction bins.
+      omega_min, omega_max: spatial frequency range (rad / m).
+      length_scale: Von Karman scale L_u (m).
+      spreading: "cos2s" (directional, exponent ``s``) or "isotropic" (theta over [-pi, pi)).
+      s: spreading exponent (11.5 (U / c_p)^-2.5 with U = 15, c_p = 7.5).
+      domain: side of the square domain [0, domain]^2 (m).
+      lattice: points per side of the standardisation lattice.
+    """
+
+    n_omega: int = 64
+    n_theta: int = 32
+    omega_min: float = 2 * math.pi / 200
+    omega_max: float = 2 * math.pi / 4
+    length_scale: float = 30.0
+    spreading: Literal["cos2s", "isotropic"] = "cos2s"
+    s: float = 11.5 * (15.0 / 7.5) ** -2.5
+    domain: float = 100.0
+    lattice: int = 101
+
+
+class WindField(NamedTuple):
+    """One field (a pytree; leading batch axes allowed on every leaf).
+
+    Attributes:
+      phases: (n_omega, n_theta) random phases in [0, 2 pi).
+      offset, raw_mean, raw_std: ``nu = offset + scale (nu~ - raw_mean) / raw_std``.
+      scale: the target standard deviation (0.02 v).
+    """
+
+    phases: jax.Array
+    offset: jax.Array
+    raw_mean: jax.Array
+    raw_std: jax.Array
+    scale: jax.Array
+
+
+def von_karman_psd(omega, length_scale, sigma=1.0):
+    """Longitudinal Von Karman PSD ``sigma^2 (2 L / pi) / (1 + (1.339 L Omega)^2)^(5/6)``."""
+    omega = jnp.asarray(omega)
+    return (
+        sigma**2
+        * (2 * length_scale / math.pi)
+        / (1 + (1.339 * length_scale * omega) ** 2) ** (5 / 6)
+    )
+
+
+def _grid(spec: WindSpec):
+    d_omega = (spec.omega_max - spec.omega_min) / spec.n_omega
+    omega = spec.omega_min + (jnp.arange(spec.n_omega) + 0.5) * d_omega
+    if spec.spreading == "isotropic":
+        d_theta = 2 * math.pi / spec.n_theta
+        theta = -math.pi + (jnp.arange(spec.n_theta) + 0.5) * d_theta
+        D = jnp.full((spec.n_theta,), 1.0 / (2 * math.pi))
+    elif spec.spreading == "cos2s":
+        d_theta = math.pi / spec.n_theta
+        theta = -math.pi / 2 + (jnp.arange(spec.n_theta) + 0.5) * d_theta
+        D = jnp.cos(theta) ** (2 * spec.s)
+        D = D / (jnp.sum(D) * d_theta)
+    else:
+        raise ValueError(f"spreading: expected 'cos2s' or 'isotropic', got {spec.spreading!r}")
+    amp = jnp.sqrt(
+        2 * von_karman_psd(omega, spec.length_scale)[:, None] * d_omega * D[None, :] * d_theta
+    )
+    return omega, theta, amp
+
+
+def _raw(spec: WindSpec, phases, x):
+    """The unstandardised sum nu~ at positions x (..., 2)."""
+    omega, theta, amp = _grid(spec)
+    proj = x[..., 0, None] * jnp.cos(theta) + x[..., 1, None] * jnp.sin(theta)  # (..., n_theta)
+    arg = omega[:, None] * proj[..., None, :] + phases  # (..., n_omega, n_theta)
+    return jnp.sum(amp * jnp.cos(arg), axis=(-2, -1))
+
+
+def _lattice(spec: WindSpec, dtype):
+    g = jnp.linspace(0.0, spec.domain, spec.lattice, dtype=dtype)
+    return jnp.stack(jnp.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2)
+
+
+@functools.partial(jax.jit, static_argnames=("spec",))
+def _sample(key, r_w, v, spec: WindSpec):
+    dtype = jnp.result_type(float)
+    phases = jax.random.uniform(key, (spec.n_omega, spec.n_theta), dtype, 0.0, 2 * math.pi)
+    raw = jax.lax.map(lambda x: _raw(spec, phases, x), _lattice(spec, dtype), batch_size=1024)
+    return WindField(
+        phases=phases,
+        offset=jnp.asarray(r_w * v, dtype),
+        raw_mean=jnp.mean(raw),
+        raw_std=jnp.std(raw),
+        scale=jnp.asarray(0.02 * v, dtype),
+    )
+
+
+def sample(key, r_w, *, v: float = 0.5, spec: WindSpec = WindSpec()) -> WindField:
+    """Draw one field with domain mean ``r_w v`` and standard deviation ``0.02 v``.
+
+    Args:
+      key: PRNG key (vmap over keys for a batch of fields).
+      r_w: mean wind speed as a ratio of the robot speed, > 0 (may be traced).
+      v: robot speed (m/s); the dissertation's boat has 0.5.
+      spec: the spectral discretisation (static).
+
+    Returns:
+      ``WindField``.
+    """
+    if not isinstance(spec, WindSpec):
+        raise ValueError(f"spec: expected a WindSpec, got {type(spec).__name__}")
+    for name in ("n_omega", "n_theta", "lattice"):
+        _checks.count(f"spec.{name}", getattr(spec, name), 2 if name == "lattice" else 1)
+    if not 0 < spec.omega_min < spec.omega_max:
+        raise ValueError(f"spec: expected 0 < omega_min < omega_max, got {spec[2:4]}")
+    r_w = _checks.positive("r_w", r_w)
+    v = float(_checks.positive("v", v))
+    return _sample(key, r_w, v, spec)
+
+
+def speed(field: WindField, x, spec: WindSpec = WindSpec()):
+    """Wind speed nu(x) along x_1 at positions x (..., 2) (m/s); one field (no batch axes)."""
+    x = jnp.asarray(x)
+    return field.offset + field.scale * (_raw(spec, field.phases, x) - field.raw_mean) / (
+        field.raw_std
+    )
+
+
+def gradient(field: WindField, x, spec: WindSpec = WindSpec()):
+    """``grad nu`` at positions x (..., 2): (..., 2), by automatic differentiation."""
+    g = jax.grad(lambda p: speed(field, p, spec))
+    flat = jnp.reshape(jnp.asarray(x), (-1, 2))
+    return jax.vmap(g)(flat).reshape(jnp.shape(x))
+
+
+def lipschitz(field: WindField, spec: WindSpec = WindSpec(), points: int = 101):
+    """max ||grad nu||_2 over a ``points x points`` lattice of the domain (a Lipschitz estimate)."""
+    g = jnp.linspace(0.0, spec.domain, points)
+    x = jnp.stack(jnp.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2)
+    return jnp.max(jnp.linalg.norm(gradient(field, x, spec), axis=-1))
