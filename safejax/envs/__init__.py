@@ -1,5 +1,5 @@
-"""Environments of the dissertation's robot experiments (Ch. 4 wind fields, ...)."""
+"""Environments of the dissertation's robot experiments: Ch. 4 wind fields and Zermelo boats."""
 
-from safejax.envs import wind
+from safejax.envs import wind, zermelo
 
-__all__ = ["wind"]
+__all__ = ["wind", "zermelo"]
