@@ -1,0 +1,69 @@
+"""The boat as a brax Env: brax's training wrappers, batched rollouts, rewards by hand."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from brax.envs.wrappers import training
+
+from safejax.envs import brax_boat, wind, zermelo
+
+SPEC = wind.WindSpec(n_omega=8, n_theta=4, lattice=21)
+PARAMS = zermelo.Params(wind_spec=SPEC)
+
+
+def _env(substeps=20):
+    fields = jax.vmap(lambda k: wind.sample(k, 0.2, spec=SPEC))(
+        jax.random.split(jax.random.PRNGKey(0), 4)
+    )
+    return brax_boat.BoatEnv(fields, PARAMS, substeps=substeps)
+
+
+def test_step_is_the_zermelo_physics_and_rewards_progress():
+    env = _env()
+    state = env.reset(jax.random.PRNGKey(1))
+    team, index = state.pipeline_state["team"], state.pipeline_state["field"]
+    nxt = env.step(state, jnp.array([0.5]))
+    field = jax.tree.map(lambda a: a[index], env._fields)
+    want = team
+    for _ in range(20):
+        want = zermelo.step(PARAMS, want, jnp.array([0.15 * math.pi]), field)[0]
+    np.testing.assert_allclose(
+        np.asarray(nxt.pipeline_state["team"].x), np.asarray(want.x), atol=1e-5
+    )
+    goal = np.array([90.0, 50.0])
+    progress = np.linalg.norm(np.asarray(team.x[0, :2]) - goal) - np.linalg.norm(
+        np.asarray(want.x[0, :2]) - goal
+    )
+    assert abs(float(nxt.reward) - progress) < 1e-4
+    obs = np.asarray(nxt.obs)
+    np.testing.assert_allclose(obs[:2], np.asarray(want.x[0, :2]) / 100, atol=1e-6)
+    np.testing.assert_allclose(obs[4:], (goal - np.asarray(want.x[0, :2])) / 100, atol=1e-6)
+
+
+def test_brax_training_wrappers_and_batched_rollouts():
+    env = training.wrap(_env(), episode_length=50, action_repeat=1)
+    keys = jax.random.split(jax.random.PRNGKey(2), 8)
+    state = jax.jit(env.reset)(keys)
+    assert state.obs.shape == (8, 6)
+    step = jax.jit(env.step)
+    total = jnp.zeros(8)
+    for _ in range(10):
+        state = step(state, jnp.zeros((8, 1)))  # steer straight
+        total = total + state.reward
+    # heading straight for 10 x 1 s at 0.5 m/s plus wind: |progress| <= 10 (0.5 + 0.2 + 0.05) m
+    assert np.all(np.abs(np.asarray(total)) <= 10 * 0.76 + 1e-6)
+    assert np.all(np.asarray(state.info["steps"]) == 10)
+
+
+def test_collision_ends_the_episode_with_a_penalty():
+    env = _env(substeps=200)  # 10 s per step
+    state = env.reset(jax.random.PRNGKey(3))
+    team = zermelo.reset(PARAMS, jnp.array([[44.0, 50.0, 0.0]]), jnp.array([[90.0, 50.0]]))
+    state = state.replace(pipeline_state={"team": team, "field": state.pipeline_state["field"]})
+    nxt = env.step(state, jnp.zeros(1))  # straight into the box at x = 47.5
+    assert float(nxt.done) == 1.0 and float(nxt.metrics["collided"]) == 1.0
+    progress = float(nxt.pipeline_state["team"].x[0, 0]) - 44.0  # stopped at the box face
+    assert abs(progress - 3.5) < 0.05
+    assert abs(float(nxt.reward) - (progress - 10.0)) < 1e-4
