@@ -1,0 +1,125 @@
+"""The multi-grid of dSLAP (dissertation Sec. 4.3.2) and box queries on boolean grids.
+
+States are scaled (spec ch4 §6 A2): ``s = (x_q1 / 100, x_q2 / 100, x_r / pi)`` in
+``[0, 1]^2 x [-1, 1)``. Level p has spacing ``h_p = 2^-p`` in every scaled coordinate, so the
+position axes have ``2^p + 1`` points (both borders included) and the periodic heading axis
+``2^(p+1)`` points. The forward-reachable set of a cell is a box ``[c - R, c + R]``; its grid
+points are the index box ``lo..hi`` with ``lo = ceil((c - R - origin) / h - tol)`` and
+``hi = floor((c + R - origin) / h + tol)`` (outward rounding, conservative; spec §2.3).
+
+Set operations never materialise edge lists: "does the box of (x, u) contain an unsafe cell" is
+an 8-corner inclusion-exclusion lookup in a summed-area table of the unsafe mask, padded by
+wrapping on the heading axis and by a constant (``exit_value``: outside the domain counts as
+unsafe, spec §6 A7) on the position axes.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from safejax import _checks
+
+__all__ = ["Grid", "make_grid", "points", "box_bounds", "summed_area", "box_count"]
+
+
+class Grid(NamedTuple):
+    """Static description of one grid level (hashable).
+
+    Attributes:
+      p: level; h = 2^-p.
+      shape: (N1, N2, N3) = (2^p + 1, 2^p + 1, 2^(p+1)).
+      origin: scaled coordinates of index (0, 0, 0): (0, 0, -1).
+      periodic: which axes wrap: (False, False, True).
+    """
+
+    p: int
+    shape: tuple
+    origin: tuple = (0.0, 0.0, -1.0)
+    periodic: tuple = (False, False, True)
+
+    @property
+    def h(self) -> float:
+        return 2.0**-self.p
+
+
+def make_grid(p: int) -> Grid:
+    """The level-p grid of the scaled state space (p >= 1)."""
+    p = _checks.count("p", p)
+    n = 2**p
+    return Grid(p=p, shape=(n + 1, n + 1, 2 * n))
+
+
+def points(grid: Grid):
+    """Scaled states of every cell, shape ``grid.shape + (3,)``."""
+    axes = [o + grid.h * jnp.arange(n) for o, n in zip(grid.origin, grid.shape)]
+    return jnp.stack(jnp.meshgrid(*axes, indexing="ij"), axis=-1)
+
+
+def box_bounds(grid: Grid, centre, radius, tol: float = 1e-9):
+    """Index boxes ``lo, hi`` (..., 3) int32 of the grid points in ``[centre - R, centre + R]``.
+
+    Position bounds may fall outside ``0..N-1`` (the box leaves the domain); the heading bounds
+    are left unwrapped (``box_count`` wraps them).
+    """
+    o = jnp.asarray(grid.origin)
+    lo = jnp.ceil((centre - radius - o) / grid.h - tol).astype(jnp.int32)
+    hi = jnp.floor((centre + radius - o) / grid.h + tol).astype(jnp.int32)
+    return lo, hi
+
+
+def summed_area(mask, pad, exit_value: bool = True):
+    """Summed-area table of a boolean grid, padded for box queries.
+
+    Args:
+      mask: (N1, N2, N3) bool.
+      pad: (P1, P2, P3) cells of padding per axis: constant ``exit_value`` on the two position
+        axes, wrap-around on the heading axis.
+      exit_value: whether cells outside the domain count (True: leaving X is unsafe).
+
+    Returns:
+      int32 table ``S`` of shape ``(N1 + 2 P1 + 1, N2 + 2 P2 + 1, N3 + 2 P3 + 1)`` with
+      ``S[i, j, k] = sum(padded[:i, :j, :k])``.
+    """
+    m = mask.astype(jnp.int32)
+    P1, P2, P3 = (int(x) for x in pad)
+    m = jnp.pad(m, ((0, 0), (0, 0), (P3, P3)), mode="wrap")
+    m = jnp.pad(m, ((P1, P1), (P2, P2), (0, 0)), constant_values=int(bool(exit_value)))
+    S = m.cumsum(0).cumsum(1).cumsum(2)
+    return jnp.pad(S, ((1, 0), (1, 0), (1, 0)))
+
+
+def box_count(table, pad, shape, lo, hi):
+    """Number of set cells in the index boxes ``lo..hi`` (..., 3) (inclusive) of the padded grid.
+
+    Boxes wider than the padding are clipped to it (a position box reaching further than ``P``
+    cells outside the domain is clipped to the padding, which only matters for ``exit_value``);
+    a heading box spanning a full turn or more is treated as the full circle.
+    """
+    P = jnp.asarray([int(x) for x in pad])
+    N = jnp.asarray(shape)
+    full = (hi[..., 2] - lo[..., 2] + 1) >= N[2]
+    lo = lo.at[..., 2].set(jnp.where(full, 0, lo[..., 2]))
+    hi = hi.at[..., 2].set(jnp.where(full, N[2] - 1, hi[..., 2]))
+    # shift the heading box so that lo lies in [0, N3): the padding then covers hi
+    shift = jnp.floor_divide(lo[..., 2], N[2]) * N[2]
+    lo = lo.at[..., 2].add(-shift)
+    hi = hi.at[..., 2].add(-shift)
+    a = jnp.clip(lo + P, 0, N + 2 * P - 1)
+    b = jnp.clip(hi + P, -1, N + 2 * P - 1) + 1
+    empty = jnp.any(b <= a, axis=-1)
+    i0, j0, k0 = a[..., 0], a[..., 1], a[..., 2]
+    i1, j1, k1 = b[..., 0], b[..., 1], b[..., 2]
+    S = table
+    total = (
+        S[i1, j1, k1]
+        - S[i0, j1, k1]
+        - S[i1, j0, k1]
+        - S[i1, j1, k0]
+        + S[i0, j0, k1]
+        + S[i0, j1, k0]
+        + S[i1, j0, k0]
+        - S[i0, j0, k0]
+    )
+    return jnp.where(empty, 0, total)
