@@ -1,0 +1,97 @@
+"""Forward-reachability boxes (Discrete, Sec. 4.3.2) and the OCA / UnsafeUpdate fixed point
+(Algorithms 6 and 7 of the dissertation) on boolean grids.
+
+For every cell x and control u the one-step forward-reachable set is the box
+``FR(x, u) = [c - R, c + R]`` with ``c = x + eps (f(x, u) + mu(x, u))`` (Discrete, spec §2.3).
+Algorithm 6 (OCA) seeds the unsafe set with the cells closer than ``m eps + h`` to an obstacle;
+Algorithm 7 (UnsafeUpdate) then removes from ``U(x)`` every control whose box meets an unsafe
+cell and declares x unsafe when no control is left, until nothing changes. The result is the
+least fixed point (Lemma 4.4.15)
+
+    W = S  union  { x : for all u, FR(x, u) meets W },     U(x) = { u : FR(x, u) misses W },
+
+which is order independent, so it is computed here as one ``lax.while_loop`` of whole-grid
+passes, each pass a summed-area box query per (cell, control) (``grid.box_count``); no edge
+list is ever built. The number of passes is the number of BFS layers of Lemma 4.4.15.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from safejax.planning import grid as _grid
+
+__all__ = ["SafeSet", "fr_boxes", "oca_unsafe_update"]
+
+
+class SafeSet(NamedTuple):
+    """Outcome of OCA + UnsafeUpdate.
+
+    Attributes:
+      unsafe: (N1, N2, N3) bool, the least fixed point W.
+      ok: (N1, N2, N3, U) bool, the remaining controls U(x) (all False on unsafe cells).
+      layers: number of passes until nothing changed.
+    """
+
+    unsafe: jax.Array
+    ok: jax.Array
+    layers: jax.Array
+
+
+def fr_boxes(g: _grid.Grid, centre_fn, controls, radius, tol: float = 1e-9):
+    """Index boxes of FR(x, u) for every cell and control.
+
+    Args:
+      g: the grid level.
+      centre_fn: ``(s (3,), u) -> c (3,)``, the box centre ``s + eps (f(s, u) + mu(s, u))`` in
+        scaled coordinates (heading not wrapped: ``box_count`` wraps).
+      controls: (U,) control values.
+      radius: (3,) half widths R (or broadcastable to (N1, N2, N3, U, 3)).
+
+    Returns:
+      ``lo, hi`` int32 of shape (N1, N2, N3, U, 3).
+    """
+    s = _grid.points(g)
+    c = jax.vmap(lambda u: jax.vmap(jax.vmap(jax.vmap(lambda p: centre_fn(p, u))))(s))(
+        jnp.asarray(controls)
+    )
+    c = jnp.moveaxis(c, 0, 3)  # (N1, N2, N3, U, 3)
+    return _grid.box_bounds(g, c, radius, tol)
+
+
+@functools.partial(jax.jit, static_argnames=("g", "pad", "exit_value"))
+def oca_unsafe_update(g: _grid.Grid, lo, hi, seed, *, pad, exit_value: bool = True) -> SafeSet:
+    """Algorithms 6 + 7: the least unsafe fixed point containing ``seed``.
+
+    Args:
+      g: grid level (static).
+      lo, hi: (N1, N2, N3, U, 3) FR index boxes (``fr_boxes``).
+      seed: (N1, N2, N3) bool initial unsafe cells (obstacle margin of Alg. 6, ICA seeds, ...).
+      pad: (P1, P2, P3) padding of the summed-area table, at least the boxes' reach outside
+        the grid (static).
+      exit_value: cells outside the domain count as unsafe (spec §6 A7).
+
+    Returns:
+      ``SafeSet``.
+    """
+
+    def hits(unsafe):
+        table = _grid.summed_area(unsafe, pad, exit_value)
+        return _grid.box_count(table, pad, g.shape, lo, hi) > 0
+
+    def body(c):
+        unsafe, _, it = c
+        ok = ~hits(unsafe) & ~seed[..., None]
+        new = seed | ~jnp.any(ok, axis=-1)
+        return new, jnp.any(new != unsafe), it + 1
+
+    n_cells = g.shape[0] * g.shape[1] * g.shape[2]
+    unsafe, _, layers = jax.lax.while_loop(
+        lambda c: c[1] & (c[2] < n_cells), body, (seed, jnp.asarray(True), jnp.asarray(0))
+    )
+    ok = ~hits(unsafe) & ~unsafe[..., None]
+    return SafeSet(unsafe, ok, layers)

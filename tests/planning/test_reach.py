@@ -1,0 +1,100 @@
+"""OCA + UnsafeUpdate (Algorithms 6, 7) against a literal transcription on sets (C1, C3, C4)."""
+
+import itertools
+
+import jax.numpy as jnp
+import numpy as np
+
+from safejax.planning import grid, reach
+
+
+def _literal_alg6_alg7(shape, lo, hi, seed, exit_value):
+    """Algorithms 6-7 as written: BR lists, U(x) sets, the Flag loop of UnsafeUpdate."""
+    N1, N2, N3, U = lo.shape[:4]
+    cells = list(itertools.product(range(N1), range(N2), range(N3)))
+    OUT = "out"  # one virtual cell for "outside the domain"
+    BR, Uset = {}, {}
+    unsafe = {x for x in cells if seed[x]}
+    if exit_value:
+        unsafe.add(OUT)
+    for x in cells:
+        if seed[x]:
+            continue
+        Uset[x] = set(range(U))
+        for u in range(U):
+            a, b = lo[x + (u,)], hi[x + (u,)]
+            heads = {k % N3 for k in range(a[2], b[2] + 1)}
+            for i, j in itertools.product(range(a[0], b[0] + 1), range(a[1], b[1] + 1)):
+                for k in heads:
+                    y = (i, j, k) if 0 <= i < N1 and 0 <= j < N2 else OUT
+                    BR.setdefault((y, u), set()).add(x)
+    flag = True
+    while flag:
+        flag = False
+        for y in list(unsafe):
+            for u in range(U):
+                for x in BR.get((y, u), ()):
+                    Uset[x].discard(u)
+                    if not Uset[x] and x not in unsafe:
+                        unsafe.add(x)
+                        flag = True
+    unsafe.discard(OUT)
+    ok = np.zeros(lo.shape[:4], bool)
+    for x, us in Uset.items():
+        if x not in unsafe:
+            for u in us:
+                ok[x + (u,)] = True
+    mask = np.zeros(shape, bool)
+    for x in unsafe:
+        mask[x] = True
+    return mask, ok
+
+
+def _random_problem(rng, g, U):
+    shape = g.shape
+    centre = (
+        rng.integers(-1, 1, shape + (U, 3)) + np.indices(shape).transpose(1, 2, 3, 0)[..., None, :]
+    )
+    lo = centre - rng.integers(0, 2, shape + (U, 3))
+    hi = centre + rng.integers(0, 2, shape + (U, 3))
+    seed = rng.random(shape) < 0.08
+    return lo, hi, seed
+
+
+def test_fixed_point_equals_literal_algorithms_6_7_c4():
+    rng = np.random.default_rng(0)
+    g = grid.make_grid(1)  # 3 x 3 x 4
+    grown = 0
+    for trial in range(12):
+        lo, hi, seed = _random_problem(rng, g, U=3)
+        exit_value = bool(trial % 2)
+        got = reach.oca_unsafe_update(
+            g,
+            jnp.asarray(lo),
+            jnp.asarray(hi),
+            jnp.asarray(seed),
+            pad=(3, 3, 4),
+            exit_value=exit_value,
+        )
+        mask, ok = _literal_alg6_alg7(g.shape, lo, hi, seed, exit_value)
+        np.testing.assert_array_equal(np.asarray(got.unsafe), mask)
+        np.testing.assert_array_equal(np.asarray(got.ok), ok)
+        grown += int(mask.sum() > seed.sum()) * int(mask.sum() < mask.size)
+    assert grown >= 3  # the propagation is exercised, not only the seeds
+
+
+def test_invariance_and_maximality_c1_c3():
+    rng = np.random.default_rng(1)
+    g = grid.make_grid(2)  # 5 x 5 x 8
+    lo, hi, seed = _random_problem(rng, g, U=5)
+    pad = (3, 3, 4)
+    res = reach.oca_unsafe_update(g, jnp.asarray(lo), jnp.asarray(hi), jnp.asarray(seed), pad=pad)
+    unsafe, ok = np.asarray(res.unsafe), np.asarray(res.ok)
+    table = grid.summed_area(jnp.asarray(unsafe), pad, True)
+    hit = np.asarray(grid.box_count(table, pad, g.shape, jnp.asarray(lo), jnp.asarray(hi))) > 0
+    safe = ~unsafe
+    # C1: every safe cell keeps a control, and every kept control's box stays in the safe set
+    assert np.all(ok.any(-1)[safe]) and not np.any(hit & ok)
+    # C3: every unsafe cell that is not a seed has no control whose box avoids the unsafe set
+    assert np.all(hit[unsafe & ~seed].all(-1))
+    assert int(res.layers) >= 1 and seed.sum() <= unsafe.sum() < unsafe.size
