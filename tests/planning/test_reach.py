@@ -98,3 +98,19 @@ def test_invariance_and_maximality_c1_c3():
     # C3: every unsafe cell that is not a seed has no control whose box avoids the unsafe set
     assert np.all(hit[unsafe & ~seed].all(-1))
     assert int(res.layers) >= 1 and seed.sum() <= unsafe.sum() < unsafe.size
+
+
+def test_fr_boxes_of_a_drift_by_hand():
+    g = grid.make_grid(2)  # h = 1/4
+    controls = jnp.array([-1.0, 0.0, 1.0])
+
+    def centre(s, u):  # drift 0.25 in x_1, turn u * 0.25 in heading
+        return s + jnp.array([0.25, 0.0, 0.25 * u])
+
+    lo, hi = reach.fr_boxes(g, centre, controls, jnp.array([0.1, 0.1, 0.1]))
+    assert lo.shape == (5, 5, 8, 3, 3)
+    # cell (1, 2, 3) is s = (0.25, 0.5, -0.25); control +1: c = (0.5, 0.5, 0.0)
+    np.testing.assert_array_equal(np.asarray(lo[1, 2, 3, 2]), [2, 2, 4])
+    np.testing.assert_array_equal(np.asarray(hi[1, 2, 3, 2]), [2, 2, 4])
+    # control -1 from the last heading cell wraps below: c_3 = 0.75 - 0.25 = 0.5 -> index 6
+    np.testing.assert_array_equal(np.asarray(lo[0, 0, 7, 0]), [1, 0, 6])
