@@ -25,7 +25,7 @@ import jax.numpy as jnp
 
 from safejax.planning import grid as _grid
 
-__all__ = ["SafeSet", "fr_boxes", "oca_unsafe_update"]
+__all__ = ["SafeSet", "fr_boxes", "obstacle_seed", "ica_seed", "oca_unsafe_update"]
 
 
 class SafeSet(NamedTuple):
@@ -61,6 +61,30 @@ def fr_boxes(g: _grid.Grid, centre_fn, controls, radius, tol: float = 1e-9):
     )
     c = jnp.moveaxis(c, 0, 3)  # (N1, N2, N3, U, 3)
     return _grid.box_bounds(g, c, radius, tol)
+
+
+def _positions(g: _grid.Grid):
+    return _grid.points(g)[..., :2]
+
+
+def obstacle_seed(g: _grid.Grid, rect_lo, rect_hi, margin):
+    """Alg. 6 line 3: cells with ``rho_inf(x_q, X_O) <= m eps + h`` (every heading).
+
+    ``X_O`` is the axis-aligned rectangle ``[rect_lo, rect_hi]`` in scaled position coordinates
+    (position only), ``rho_inf(q, X_O) = max_d (|q_d - centre_d| - w_d / 2)_+``.
+    """
+    lo, hi = jnp.asarray(rect_lo), jnp.asarray(rect_hi)
+    q = _positions(g)
+    gap = jnp.maximum(jnp.abs(q - (lo + hi) / 2) - (hi - lo) / 2, 0.0)
+    return jnp.max(gap, axis=-1) <= margin
+
+
+def ica_seed(g: _grid.Grid, centres, radii, mask):
+    """Alg. 8 seeds: cells within ``rho_inf <= radius_j`` of the broadcast position of an
+    active, higher-priority robot j (``mask`` (n,) selects them; radii ``beta_1^j + beta_2^i``)."""
+    q = _positions(g)
+    d = jnp.max(jnp.abs(q[..., None, :] - jnp.asarray(centres)), axis=-1)  # (..., n)
+    return jnp.any((d <= jnp.asarray(radii)) & jnp.asarray(mask), axis=-1)
 
 
 @functools.partial(jax.jit, static_argnames=("g", "pad", "exit_value"))

@@ -114,3 +114,24 @@ def test_fr_boxes_of_a_drift_by_hand():
     np.testing.assert_array_equal(np.asarray(hi[1, 2, 3, 2]), [2, 2, 4])
     # control -1 from the last heading cell wraps below: c_3 = 0.75 - 0.25 = 0.5 -> index 6
     np.testing.assert_array_equal(np.asarray(lo[0, 0, 7, 0]), [1, 0, 6])
+
+
+def test_obstacle_and_ica_seeds_by_hand_and_clearance_c2():
+    g = grid.make_grid(3)  # h = 1/8, positions 0, 0.125, ..., 1
+    seed = np.asarray(reach.obstacle_seed(g, [0.45, 0.4], [0.55, 0.6], 0.1))
+    q = np.asarray(grid.points(g))[..., :2]
+    gap = np.maximum(np.abs(q - [0.5, 0.5]) - [0.05, 0.1], 0).max(-1)
+    np.testing.assert_array_equal(seed, gap <= 0.1)
+    assert seed[4, 4].all() and not seed[2, 4].any()  # (0.5, 0.5) inside; (0.25, 0.5) 0.2 away
+    assert seed[3, 4].all()  # (0.375, 0.5): 0.075 from the box
+    ica = np.asarray(reach.ica_seed(g, [[0.25, 0.25], [0.75, 0.75]], [0.125, 0.3], [True, False]))
+    assert ica[2, 2].all() and ica[3, 3].all() and not ica[4, 4].any()  # robot 2 is inactive
+    # C2: after the fixed point, safe cells keep the clearance of the seed margin
+    lo = hi = np.broadcast_to(
+        np.indices(g.shape).transpose(1, 2, 3, 0)[..., None, :], g.shape + (1, 3)
+    )
+    res = reach.oca_unsafe_update(
+        g, jnp.asarray(lo), jnp.asarray(hi), jnp.asarray(seed | ica), pad=(1, 1, 1)
+    )
+    safe = ~np.asarray(res.unsafe)
+    assert np.all(gap[safe] > 0.1)
