@@ -25,7 +25,16 @@ import jax.numpy as jnp
 
 from safejax.planning import grid as _grid
 
-__all__ = ["SafeSet", "fr_boxes", "obstacle_seed", "ica_seed", "oca_unsafe_update"]
+__all__ = [
+    "SafeSet",
+    "fr_radius",
+    "oca_margin",
+    "ica_radius",
+    "fr_boxes",
+    "obstacle_seed",
+    "ica_seed",
+    "oca_unsafe_update",
+]
 
 
 class SafeSet(NamedTuple):
@@ -61,6 +70,30 @@ def fr_boxes(g: _grid.Grid, centre_fn, controls, radius, tol: float = 1e-9):
     )
     c = jnp.moveaxis(c, 0, 3)  # (N1, N2, N3, U, 3)
     return _grid.box_bounds(g, c, radius, tol)
+
+
+def fr_radius(h, eps, gamma, sigma_bar, m, Lam):
+    """Per-dimension FR half widths ``R_d = eps gamma sigma_bar_d + alpha_d + h`` (spec §6 A1).
+
+    ``alpha_d = 2 h + 2 eps h sum_e Lam_de + eps^2 sum_e Lam_de m_e`` bounds the flow's deviation
+    over ``eps`` (Lipschitz constants ``Lam`` (3, 3), rate bounds ``m`` (3,), scaled units);
+    ``sigma_bar`` (3,) is the GP's sup predictive std per dimension (0 where nothing is learned).
+    With equal rates this is the isotropic radius of Discrete (Sec. 4.3.2).
+    """
+    Lam, m = jnp.asarray(Lam), jnp.asarray(m)
+    alpha = 2 * h + 2 * eps * h * jnp.sum(Lam, axis=1) + eps**2 * Lam @ m
+    return eps * gamma * jnp.asarray(sigma_bar) + alpha + h
+
+
+def oca_margin(h, eps, m_q):
+    """Alg. 6 obstacle margin ``m eps + h`` (position rate bound ``m_q``)."""
+    return m_q * eps + h
+
+
+def ica_radius(h, eps, xi, m_q, zeta):
+    """Alg. 8 broadcast radius ``beta_1 = 2 xi m + 2 zeta + m eps + 2 h`` (reach over two
+    iterations of length ``xi`` plus the robot radii and the grid margin)."""
+    return 2 * xi * m_q + 2 * zeta + m_q * eps + 2 * h
 
 
 def _positions(g: _grid.Grid):

@@ -4,6 +4,7 @@ import itertools
 
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from safejax.planning import grid, reach
 
@@ -135,3 +136,22 @@ def test_obstacle_and_ica_seeds_by_hand_and_clearance_c2():
     )
     safe = ~np.asarray(res.unsafe)
     assert np.all(gap[safe] > 0.1)
+
+
+def test_radii_and_margins_reproduce_the_spec_numbers():
+    # spec ch4 §6 A1 (scaled units): h = 1/32, eps = 2 s, m_q = 1.05 / 100, m_theta = 0.146,
+    # Lam_q,theta = 0.5 pi / 100, wind gradient 1e-3, sigma_bar = 0.05 m/s on x_q1 only
+    h, eps = 1 / 32, 2.0
+    m = np.array([1.05 / 100, 1.05 / 100, 0.146])
+    Lam = np.zeros((3, 3))
+    Lam[0, :2] = 1e-3
+    Lam[0, 2] = Lam[1, 2] = 0.5 * np.pi / 100
+    R = np.asarray(reach.fr_radius(h, eps, 1.0, [0.05 / 100, 0, 0], m, Lam))
+    assert abs(R[0] - 0.106) < 5e-4 and R[2] == 3 * h  # 10.6 m; 3h = 0.295 rad
+    # by hand: 2h + 2 eps h (2e-3 + 0.0157) + eps^2 (2e-3 * 0.0105 + 0.0157 * 0.146) + eps sigma + h
+    want = (
+        2 * h + 2 * eps * h * (2e-3 + 0.005 * np.pi) + 4 * (2e-3 * 0.0105 + 0.005 * np.pi * 0.146)
+    )
+    assert R[0] == pytest.approx(want + eps * 0.0005 + h, rel=1e-12)
+    assert float(reach.oca_margin(h, eps, 0.0105)) * 100 == pytest.approx(5.225)  # "5.2 m"
+    assert float(reach.ica_radius(h, eps, 8.0, 0.0105, 0.015)) * 100 == pytest.approx(28.15)
