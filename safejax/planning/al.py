@@ -1,0 +1,87 @@
+"""Active learning (Algorithm 9, the MPC (4.3) of the dissertation) as an exact dynamic program.
+
+Within an iteration ``w = e^{-psi k}``, ``U_k``, the FR boxes and the reward ``r = -sigma`` are
+frozen, so (4.3) — minimise ``(1 - w) rho(x(t + phi eps), X_G) + w sum_tau r(x(tau), u(tau))``
+over controls ``u(tau) in U_k(x(tau))`` and optimistic successors ``x(tau + eps) in FR_k`` — is
+the backward recursion (spec ch4 §2.7)
+
+    V_phi(x) = (1 - w) rho(x, X_G) + w min_{u in U_k(x)} r(x, u),
+    V_j(x)   = min_{u in U_k(x)} [ w r(x, u) + min_{y in FR_k(x, u)} V_{j+1}(y) ],
+
+and the policy table is the argmin of the j = 0 bracket (first control on ties). Cells without
+controls (unsafe) carry +inf. The inner ``min over the box`` runs over the offsets of the widest
+box with masking, on a copy of V padded with +inf outside the domain and wrapped in heading.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+
+import jax
+import jax.numpy as jnp
+
+from safejax.planning import grid as _grid
+
+__all__ = ["goal_distance_inf", "box_min", "al_dynamic_program"]
+
+
+def goal_distance_inf(q, goal, radius):
+    """``rho_inf(q, X_G)`` to the disk ``{||p - goal||_2 <= radius}`` (spec §2.7), q (..., 2)."""
+    d = jnp.abs(jnp.asarray(q) - jnp.asarray(goal))
+    a, b = jnp.max(d, axis=-1), jnp.min(d, axis=-1)
+    inside = a**2 + b**2 <= radius**2
+    edge = a - radius >= b
+    corner = ((a + b) - jnp.sqrt(jnp.maximum(2 * radius**2 - (a - b) ** 2, 0.0))) / 2
+    return jnp.where(inside, 0.0, jnp.where(edge, a - radius, corner))
+
+
+def box_min(g: _grid.Grid, V, lo, hi, width):
+    """``min_{y in box(lo, hi)} V(y)`` for index boxes (..., 3) no wider than ``width`` (3,).
+
+    Cells outside the domain count as +inf; the heading wraps.
+    """
+    N1, N2, N3 = g.shape
+    best = jnp.full(lo.shape[:-1], jnp.inf, V.dtype)
+    for o in itertools.product(*(range(int(w)) for w in width)):
+        idx = lo + jnp.asarray(o)
+        inside = jnp.all(idx <= hi, axis=-1)
+        valid = inside & (idx[..., 0] >= 0) & (idx[..., 0] < N1) & (idx[..., 1] >= 0)
+        valid = valid & (idx[..., 1] < N2)
+        v = V[
+            jnp.clip(idx[..., 0], 0, N1 - 1),
+            jnp.clip(idx[..., 1], 0, N2 - 1),
+            jnp.mod(idx[..., 2], N3),
+        ]
+        best = jnp.minimum(best, jnp.where(valid, v, jnp.inf))
+    return best
+
+
+@functools.partial(jax.jit, static_argnames=("g", "phi", "width"))
+def al_dynamic_program(g: _grid.Grid, rho_goal, reward, ok, lo, hi, w, *, phi: int, width):
+    """Value and policy of (4.3).
+
+    Args:
+      g: grid level (static).
+      rho_goal: (N1, N2, N3) distance of every cell to the goal set.
+      reward: (N1, N2, N3, U) ``r_k(x, u)`` (``-sigma_k`` in the simulations).
+      ok: (N1, N2, N3, U) bool, ``U_k(x)``.
+      lo, hi: (N1, N2, N3, U, 3) FR index boxes.
+      w: the exploration weight ``e^{-psi k}``.
+      phi: MPC horizon (static, >= 1).
+      width: (3,) static bound on the box widths ``hi - lo + 1``.
+
+    Returns:
+      ``(V0 (N1, N2, N3), policy (N1, N2, N3) int32)``; +inf / -1 where ``U_k(x)`` is empty.
+    """
+    inf = jnp.asarray(jnp.inf, rho_goal.dtype)
+    r = jnp.where(ok, w * reward, inf)
+    V = (1 - w) * rho_goal + jnp.min(r, axis=-1)
+    q = r
+    for _ in range(phi):
+        q = r + box_min(g, V, lo, hi, width)
+        q = jnp.where(ok, q, inf)
+        V = jnp.min(q, axis=-1)
+    any_ok = jnp.any(ok, axis=-1)
+    policy = jnp.where(any_ok, jnp.argmin(q, axis=-1), -1).astype(jnp.int32)
+    return jnp.where(any_ok, V, inf), policy

@@ -1,0 +1,85 @@
+"""Active learning (Alg. 9, the MPC (4.3)) as a dynamic program against brute-force enumeration."""
+
+import itertools
+
+import jax.numpy as jnp
+import numpy as np
+
+from safejax.planning import al, grid
+
+
+def test_goal_distance_inf_equals_brute_force():
+    rng = np.random.default_rng(0)
+    goal, r = np.array([0.6, 0.4]), 0.15
+    ang = np.linspace(0, 2 * np.pi, 20001)
+    rim = goal + r * np.stack([np.cos(ang), np.sin(ang)], 1)
+    q = rng.uniform(0, 1, (300, 2))
+    got = np.asarray(al.goal_distance_inf(q, goal, r))
+    inside = np.linalg.norm(q - goal, axis=1) <= r
+    brute = np.where(inside, 0.0, np.abs(q[:, None] - rim[None]).max(-1).min(1))
+    np.testing.assert_allclose(got, brute, atol=1e-4)
+
+
+def _successors(g, lo, hi):
+    N1, N2, N3 = g.shape
+    out = []
+    for i, j, k in itertools.product(*(range(a, b + 1) for a, b in zip(lo, hi))):
+        if 0 <= i < N1 and 0 <= j < N2:
+            out.append((i, j, k % N3))
+    return sorted(set(out))
+
+
+def _enumerate(g, rho, r, ok, lo, hi, w, phi, x0, first=None):
+    """min over controls and optimistic successors of (4.3), by exhaustive search (the first
+    control fixed to ``first`` when given)."""
+    best = np.inf
+
+    def rec(x, depth, acc):
+        nonlocal best
+        controls = np.flatnonzero(ok[x])
+        if depth == 0 and first is not None:
+            controls = [first] if ok[x + (first,)] else []
+        for u in controls:
+            cost = acc + w * r[x + (u,)]
+            if depth == phi:
+                best = min(best, cost + (1 - w) * rho[x])
+                continue
+            for y in _successors(g, lo[x + (u,)], hi[x + (u,)]):
+                if ok[y].any():
+                    rec(y, depth + 1, cost)
+
+    rec(x0, 0, 0.0)
+    return best
+
+
+def test_dynamic_program_equals_enumeration_of_the_mpc():
+    rng = np.random.default_rng(1)
+    g = grid.make_grid(1)  # 3 x 3 x 4
+    U = 3
+    base = np.indices(g.shape).transpose(1, 2, 3, 0)[..., None, :]
+    lo = base + rng.integers(-1, 1, g.shape + (U, 3))
+    hi = lo + rng.integers(0, 2, g.shape + (U, 3))
+    ok = rng.random(g.shape + (U,)) < 0.8
+    rho = rng.uniform(0, 1, g.shape)
+    r = -rng.uniform(0, 0.2, g.shape + (U,))
+    for phi, w in ((1, 0.368), (2, 0.135), (2, 0.0)):
+        V, policy = al.al_dynamic_program(
+            g,
+            jnp.asarray(rho),
+            jnp.asarray(r),
+            jnp.asarray(ok),
+            jnp.asarray(lo),
+            jnp.asarray(hi),
+            w,
+            phi=phi,
+            width=(2, 2, 2),
+        )
+        V, policy = np.asarray(V), np.asarray(policy)
+        for x0 in itertools.product(*(range(n) for n in g.shape)):
+            want = _enumerate(g, rho, r, ok, lo, hi, w, phi, x0)
+            assert np.isclose(V[x0], want) or (np.isinf(V[x0]) and np.isinf(want)), x0
+            if np.isfinite(want):  # the policy's first control attains the optimum
+                first = int(policy[x0])
+                assert np.isclose(_enumerate(g, rho, r, ok, lo, hi, w, phi, x0, first), want)
+            if not ok[x0].any():
+                assert policy[x0] == -1
