@@ -23,7 +23,7 @@ import jax.numpy as jnp
 
 from safejax.planning import grid as _grid
 
-__all__ = ["goal_distance_inf", "box_min", "al_dynamic_program"]
+__all__ = ["goal_distance_inf", "box_min", "al_dynamic_program", "nearest_safe"]
 
 
 def goal_distance_inf(q, goal, radius):
@@ -85,3 +85,19 @@ def al_dynamic_program(g: _grid.Grid, rho_goal, reward, ok, lo, hi, w, *, phi: i
     any_ok = jnp.any(ok, axis=-1)
     policy = jnp.where(any_ok, jnp.argmin(q, axis=-1), -1).astype(jnp.int32)
     return jnp.where(any_ok, V, inf), policy
+
+
+def nearest_safe(g: _grid.Grid, safe, s):
+    """Execute's ``Nearest(x, X_safe)``: the safe cell of least infinity-norm distance to the
+    scaled state ``s`` (3,) (heading distance wrapped; first cell in index order on ties).
+
+    Returns:
+      ``(index (3,) int32, distance)``; distance +inf when no cell is safe.
+    """
+    pts = _grid.points(g)
+    d = jnp.abs(pts - s)
+    period = g.shape[2] * g.h
+    d = d.at[..., 2].set(jnp.minimum(d[..., 2], period - d[..., 2]))
+    dist = jnp.where(safe, jnp.max(d, axis=-1), jnp.inf)
+    flat = jnp.argmin(dist)
+    return jnp.stack(jnp.unravel_index(flat, g.shape)).astype(jnp.int32), dist.reshape(-1)[flat]

@@ -83,3 +83,23 @@ def test_dynamic_program_equals_enumeration_of_the_mpc():
                 assert np.isclose(_enumerate(g, rho, r, ok, lo, hi, w, phi, x0, first), want)
             if not ok[x0].any():
                 assert policy[x0] == -1
+
+
+def test_nearest_safe_cell_with_heading_wrap(x64):
+    rng = np.random.default_rng(2)
+    g = grid.make_grid(2)  # h = 1/4, headings -1, -0.75, ..., 0.75
+    pts = np.asarray(grid.points(g)).reshape(-1, 3)
+    for _ in range(20):
+        safe = rng.random(g.shape) < 0.2
+        s = np.array([rng.uniform(0, 1), rng.uniform(0, 1), rng.uniform(-1, 1)])
+        idx, dist = al.nearest_safe(g, jnp.asarray(safe), jnp.asarray(s))
+        d = np.abs(pts - s)
+        d[:, 2] = np.minimum(d[:, 2], 2 - d[:, 2])
+        d = np.where(safe.ravel(), d.max(1), np.inf)
+        assert float(dist) == d.min()
+        assert np.ravel_multi_index(tuple(np.asarray(idx)), g.shape) == int(np.argmin(d))
+    # a heading of 0.95 is 0.05 from the cell at -1 (wrap), not 0.2 from 0.75
+    safe = np.zeros(g.shape, bool)
+    safe[0, 0, 0] = safe[0, 0, 7] = True
+    idx, dist = al.nearest_safe(g, jnp.asarray(safe), jnp.array([0.0, 0.0, 0.95]))
+    assert list(np.asarray(idx)) == [0, 0, 0] and abs(float(dist) - 0.05) < 1e-12
