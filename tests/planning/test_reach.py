@@ -155,3 +155,24 @@ def test_radii_and_margins_reproduce_the_spec_numbers():
     assert R[0] == pytest.approx(want + eps * 0.0005 + h, rel=1e-12)
     assert float(reach.oca_margin(h, eps, 0.0105)) * 100 == pytest.approx(5.225)  # "5.2 m"
     assert float(reach.ica_radius(h, eps, 8.0, 0.0105, 0.015)) * 100 == pytest.approx(28.15)
+
+
+def test_sequential_ica_equals_one_fixed_point_with_the_union_of_seeds():
+    """Alg. 8 adds each higher-priority robot's set and runs UnsafeUpdate again on the same U
+    sets; by order independence (Lemma 4.4.15) that equals one fixed point of the union."""
+    rng = np.random.default_rng(5)
+    g = grid.make_grid(1)
+    for _ in range(6):
+        lo, hi, seed0 = _random_problem(rng, g, U=3)
+        robots = [rng.random(g.shape) < 0.1 for _ in range(3)]
+        # literal and sequential: the set form of UnsafeUpdate on cumulative seeds; removals
+        # only grow, so re-running it from the union of what is unsafe so far is the same
+        mask = seed0.copy()
+        for S in robots:
+            mask, ok = _literal_alg6_alg7(g.shape, lo, hi, mask | S, True)
+        union = seed0 | np.any(robots, axis=0)
+        got = reach.oca_unsafe_update(
+            g, jnp.asarray(lo), jnp.asarray(hi), jnp.asarray(union), pad=(3, 3, 4)
+        )
+        np.testing.assert_array_equal(np.asarray(got.unsafe), mask)
+        np.testing.assert_array_equal(np.asarray(got.ok), ok)
