@@ -215,17 +215,6 @@ def collides(obs, polylines, masks) -> np.ndarray:
     return np.where(single, point, hit.any(1))
 
 
-def pad_paths(paths, vertices, width: int):
-    """Vertex lists -> (B, width, 2) polylines (last vertex repeated) and (B, width) masks."""
-    polys = np.zeros((len(paths), width, 2))
-    masks = np.zeros((len(paths), width), bool)
-    for b, p in enumerate(paths):
-        p = p if p else [0]
-        polys[b, : len(p)], polys[b, len(p) :] = vertices[p], vertices[p[-1]]
-        masks[b, : len(p)] = True
-    return polys, masks
-
-
 def exploration_goal(config: Config, post, roadmap: prm.Roadmap):
     """Goal of the next move: ``(vertex path robot -> v, probe q (2,))`` (module docstring)."""
     g = prm.graph(roadmap, config.rho)
@@ -302,7 +291,7 @@ def simulate(config: Config, key, chunk, traced):
         found = np.array([len(q) > 1 for q in paths])
         if found.any():
             width = _round_up(max(len(q) for q in paths), 8)
-            polys, masks = pad_paths(paths, V, width)
+            polys, masks = prm.pad_paths(paths, V, width)
             ids = np.arange(len(PAIRS))
             pp = evaluate(
                 config,
@@ -354,7 +343,7 @@ def simulate(config: Config, key, chunk, traced):
     out["roadmap_vertices"][: len(rm.vertices)] = rm.vertices
     out["roadmap_edges"] = np.full((E, 2), -1, np.int32)
     out["roadmap_edges"][: len(rm.edges)] = rm.edges
-    out["final_paths"] = pad_paths(paths, rm.vertices, I)[0]
+    out["final_paths"] = prm.pad_paths(paths, rm.vertices, I)[0]
     out["final_paths"][[len(q) < 2 for q in paths]] = np.nan
     return out
 

@@ -8,6 +8,7 @@ only shapes and dtypes are checked.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import jax
@@ -100,3 +101,31 @@ def count(name: str, value, minimum: int = 1) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
         raise ValueError(f"{name}: expected an int >= {minimum}, got {value!r}")
     return int(value)
+
+
+def host_array(name: str, x, ndim=None) -> np.ndarray:
+    """``x`` as a finite float64 NumPy array of rank ``ndim`` (host-side validation).
+
+    ``as_array`` goes through jnp and would round to float32 when x64 is off.
+    """
+    try:
+        arr = np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name}: expected a float array, got {type(x).__name__}") from err
+    if ndim is not None and arr.ndim != ndim:
+        raise ValueError(f"{name}: expected a {ndim}-d array, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: contains non-finite values (nan or inf)")
+    return arr
+
+
+def host_positive(name: str, x, *, allow_zero: bool = False) -> float:
+    """``x`` as a Python float, checked ``> 0`` (or ``>= 0``)."""
+    try:
+        v = float(x)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name}: expected a number, got {type(x).__name__}") from err
+    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        rel = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"{name}: expected a finite value {rel}, got {x!r}")
+    return v

@@ -32,6 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from safejax import _checks
+from safejax._checks import host_array, host_positive
 
 __all__ = [
     "UNIT_SQUARE",
@@ -39,8 +40,6 @@ __all__ = [
     "make_obstacles",
     "check_bounds",
     "check_obstacles",
-    "host_array",
-    "host_positive",
     "signed_distance",
     "host_signed_distance",
     "inside",
@@ -65,34 +64,6 @@ class Obstacles(NamedTuple):
 
 # ----------------------------------------------------------------------------------------------
 # construction and validation
-
-
-def host_array(name: str, x, ndim=None) -> np.ndarray:
-    """``x`` as a finite float64 NumPy array of rank ``ndim`` (host-side validation).
-
-    ``_checks.as_array`` goes through jnp and would round to float32 when x64 is off.
-    """
-    try:
-        arr = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"{name}: expected a float array, got {type(x).__name__}") from err
-    if ndim is not None and arr.ndim != ndim:
-        raise ValueError(f"{name}: expected a {ndim}-d array, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name}: contains non-finite values (nan or inf)")
-    return arr
-
-
-def host_positive(name: str, x, *, allow_zero: bool = False) -> float:
-    """``x`` as a Python float, checked ``> 0`` (or ``>= 0``)."""
-    try:
-        v = float(x)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"{name}: expected a number, got {type(x).__name__}") from err
-    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        rel = ">= 0" if allow_zero else "> 0"
-        raise ValueError(f"{name}: expected a finite value {rel}, got {x!r}")
-    return v
 
 
 def _host(name, x, ndim, shape_tail=None):

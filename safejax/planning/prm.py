@@ -43,6 +43,7 @@ __all__ = [
     "edge_weights",
     "graph",
     "tree_path",
+    "pad_paths",
     "to_networkx",
 ]
 
@@ -383,10 +384,17 @@ def _nearest(roadmap: Roadmap, x) -> int:
     return int(np.argmin(np.linalg.norm(roadmap.vertices - x, axis=1)))
 
 
-def _pad(paths_v, vertices):
-    P = -(-max(len(p) for p in paths_v) // 16) * 16  # a multiple of 16: fewer compilations
-    polys = np.repeat(vertices[[p[-1] for p in paths_v]][:, None], P, axis=1)
-    masks = np.zeros((len(paths_v), P), bool)
+def pad_paths(paths_v, vertices, width: int | None = None):
+    """Vertex-index paths -> ``(B, width, d)`` polylines (last vertex repeated) and masks.
+
+    ``width`` defaults to the longest path rounded up to a multiple of 16 (fewer compilations);
+    an empty path becomes vertex 0 alone (all of its mask but the first entry False).
+    """
+    paths_v = [list(p) if len(p) else [0] for p in paths_v]
+    if width is None:
+        width = -(-max(len(p) for p in paths_v) // 16) * 16
+    polys = np.repeat(vertices[[p[-1] for p in paths_v]][:, None], width, axis=1)
+    masks = np.zeros((len(paths_v), width), bool)
     for b, p in enumerate(paths_v):
         polys[b, : len(p)] = vertices[p]
         masks[b, : len(p)] = True
@@ -445,7 +453,7 @@ def plan_waypoint(
         v = np.asarray(cands[0])
         return Plan(v, roadmap.vertices[v], 1.0, 1)
     cands = [c for c in cands if len(c) > 1]
-    polys, masks = _pad(cands, roadmap.vertices)
+    polys, masks = pad_paths(cands, roadmap.vertices)
     opts = {"num_candidates": PATH_CANDIDATES, **opts}
     step = len(cands) if p_target is None else PAD
     p = np.zeros(0)

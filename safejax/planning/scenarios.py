@@ -27,6 +27,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from safejax import _checks
 from safejax.planning import geometry, surface
 
 __all__ = [
@@ -215,7 +216,7 @@ def negative_interval_width(post, a, b, num: int = 20001) -> float:
     Returns:
       The total negative length (a float, same units as ``a``, ``b``).
     """
-    a, b = geometry.host_array("a", a, ndim=1), geometry.host_array("b", b, ndim=1)
+    a, b = _checks.host_array("a", a, ndim=1), _checks.host_array("b", b, ndim=1)
     if a.shape != (2,) or b.shape != (2,):
         raise ValueError(f"b: expected a and b of shape (2,), got {a.shape} and {b.shape}")
     if not isinstance(num, int) or num < 2:
@@ -300,10 +301,10 @@ def traverse(obs: geometry.Obstacles, path, step: float):
       ``(free_points (k, 2), touched_point (2,) or None)``.
     """
     geometry.check_obstacles(obs)
-    path = geometry.host_array("path", path, ndim=2)
+    path = _checks.host_array("path", path, ndim=2)
     if path.shape[0] == 0 or path.shape[1] != 2:
         raise ValueError(f"path: expected shape (P, 2) with P >= 1, got {path.shape}")
-    step = geometry.host_positive("step", step)
+    step = _checks.host_positive("step", step)
     if len(path) == 1:
         inside = geometry.host_signed_distance(obs, path[0]) <= 0.0
         return (np.zeros((0, 2)), path[0]) if inside else (path.copy(), None)

@@ -132,7 +132,7 @@ def sample_free(obs, rng, n: int, *, margin: float, bounds=geometry.UNIT_SQUARE)
     """
     geometry.check_obstacles(obs)
     rng, b = as_rng(rng), geometry.check_bounds(bounds)
-    margin = geometry.host_positive("margin", margin, allow_zero=True)
+    margin = _checks.host_positive("margin", margin, allow_zero=True)
     if not isinstance(n, int | np.integer) or n < 0:
         raise ValueError(f"n: expected an int >= 0, got {n!r}")
     out, have = [], 0
@@ -165,7 +165,7 @@ def interior_points(obs, spacing: float) -> np.ndarray:
       (n, 2) float64 points with signed distance <= ``-spacing / 2``.
     """
     geometry.check_obstacles(obs)
-    s = geometry.host_positive("spacing", spacing)
+    s = _checks.host_positive("spacing", spacing)
     pts = []
     for lo, hi in zip(np.asarray(obs.lo, float), np.asarray(obs.hi, float)):
         a, b = lo + 0.5 * s, hi - 0.5 * s
@@ -228,14 +228,14 @@ def implicit_surface_data(
     """
     geometry.check_obstacles(obs)
     b = geometry.check_bounds(bounds)
-    free_margin = geometry.host_positive("free_margin", free_margin, allow_zero=True)
+    free_margin = _checks.host_positive("free_margin", free_margin, allow_zero=True)
     if len(targets) != 3:
         raise ValueError(f"targets: expected (surface, free, inside), got {targets!r}")
     in_b = lambda p: p[np.all((p >= b[0]) & (p <= b[1]), axis=-1)]
     surf = in_b(geometry.surface_points(obs, surface_spacing))
     free = sample_free(obs, key_or_rng, n_free, margin=free_margin, bounds=b)
     if shell_offset is not None:
-        shell_offset = geometry.host_positive("shell_offset", shell_offset)
+        shell_offset = _checks.host_positive("shell_offset", shell_offset)
         shell = geometry.surface_points(obs, surface_spacing, offset=shell_offset)
         free = np.concatenate([free, in_b(shell)])
     parts = [(surf, targets[0]), (free, targets[1])]
@@ -268,7 +268,7 @@ def stack_observations(model: SurfaceModel, *, free=None, surface=None, inside=N
     ):
         if pts is None:
             continue
-        pts = geometry.host_array(name, pts, ndim=2)
+        pts = _checks.host_array(name, pts, ndim=2)
         if pts.shape[1] != 2:
             raise ValueError(f"{name}: expected shape (k, 2), got {pts.shape}")
         if target is None:
