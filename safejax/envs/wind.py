@@ -15,8 +15,8 @@ to ``sum_j D(theta_j) dtheta = 1`` (or isotropic). It is then standardised on th
 lattice of the domain, ``nu(x) = r_w v + 0.02 v (nu~(x) - mean) / std``, so the domain mean is
 exactly ``r_w v`` and the standard deviation exactly ``0.02 v`` there.
 
-A field is a small pytree (phases plus the standardisation), so a batch of 600 fields is one
-array and ``nu`` is a closed-form differentiable function of position (``jax.grad`` gives the
+A field is a small pytree (phases, their complex amplitudes and the standardisation), so a
+batch of 600 fields is one array and ``nu`` is a closed-form differentiable function of position (``jax.grad`` gives the
 Lipschitz constant the planner needs).
 """
 
@@ -65,6 +65,8 @@ class WindField(NamedTuple):
       phases: (n_omega, n_theta) random phases in [0, 2 pi).
       offset, raw_mean, raw_std: ``nu = offset + scale (nu~ - raw_mean) / raw_std``.
       scale: the target standard deviation (0.02 v).
+      coef: (2, n_omega, n_theta) ``A_ij (cos phi_ij, sin phi_ij)``, kept so that evaluating
+        the field needs no trigonometry per term (see ``_raw``).
     """
 
     phases: jax.Array
@@ -72,6 +74,7 @@ class WindField(NamedTuple):
     raw_mean: jax.Array
     raw_std: jax.Array
     scale: jax.Array
+    coef: jax.Array
 
 
 def von_karman_psd(omega, length_scale, sigma=1.0):
@@ -104,12 +107,29 @@ def _grid(spec: WindSpec):
     return omega, theta, amp
 
 
-def _raw(spec: WindSpec, phases, x):
-    """The unstandardised sum nu~ at positions x (..., 2)."""
-    omega, theta, amp = _grid(spec)
+def _coef(spec: WindSpec, phases):
+    _, _, amp = _grid(spec)
+    return jnp.stack([amp * jnp.cos(phases), amp * jnp.sin(phases)])
+
+
+def _raw(spec: WindSpec, coef, x):
+    """The unstandardised sum nu~ at positions x (..., 2).
+
+    The frequencies are equally spaced, ``Omega_i = Omega_0 + i dOmega``, so along each
+    direction ``sum_i A_i cos(Omega_i p + phi_i) = Re(e^{i Omega_0 p} sum_i c_i z^i)`` with
+    ``c_i = A_i e^{i phi_i}`` and ``z = e^{i dOmega p}``: a Horner recursion over the
+    frequencies, two sin/cos pairs per direction instead of one cosine per term.
+    """
+    omega, theta, _ = _grid(spec)
     proj = x[..., 0, None] * jnp.cos(theta) + x[..., 1, None] * jnp.sin(theta)  # (..., n_theta)
-    arg = omega[:, None] * proj[..., None, :] + phases  # (..., n_omega, n_theta)
-    return jnp.sum(amp * jnp.cos(arg), axis=(-2, -1))
+    step = omega[1] - omega[0] if spec.n_omega > 1 else 0.0
+    zr, zi = jnp.cos(step * proj), jnp.sin(step * proj)
+    pr = jnp.broadcast_to(coef[0, -1], proj.shape)
+    pi = jnp.broadcast_to(coef[1, -1], proj.shape)
+    for i in range(spec.n_omega - 2, -1, -1):
+        pr, pi = pr * zr - pi * zi + coef[0, i], pr * zi + pi * zr + coef[1, i]
+    a = omega[0] * proj
+    return jnp.sum(pr * jnp.cos(a) - pi * jnp.sin(a), axis=-1)
 
 
 def _lattice(spec: WindSpec, dtype):
@@ -121,8 +141,10 @@ def _lattice(spec: WindSpec, dtype):
 def _sample(key, r_w, v, spec: WindSpec):
     dtype = jnp.result_type(float)
     phases = jax.random.uniform(key, (spec.n_omega, spec.n_theta), dtype, 0.0, 2 * math.pi)
-    raw = jax.lax.map(lambda x: _raw(spec, phases, x), _lattice(spec, dtype), batch_size=1024)
+    coef = _coef(spec, phases)
+    raw = jax.lax.map(lambda x: _raw(spec, coef, x), _lattice(spec, dtype), batch_size=1024)
     return WindField(
+        coef=coef,
         phases=phases,
         offset=jnp.asarray(r_w * v, dtype),
         raw_mean=jnp.mean(raw),
@@ -157,7 +179,7 @@ def sample(key, r_w, *, v: float = 0.5, spec: WindSpec = WindSpec()) -> WindFiel
 def speed(field: WindField, x, spec: WindSpec = WindSpec()):
     """Wind speed nu(x) along x_1 at positions x (..., 2) (m/s); one field (no batch axes)."""
     x = jnp.asarray(x)
-    return field.offset + field.scale * (_raw(spec, field.phases, x) - field.raw_mean) / (
+    return field.offset + field.scale * (_raw(spec, field.coef, x) - field.raw_mean) / (
         field.raw_std
     )
 

@@ -9,8 +9,8 @@ the backward recursion (spec ch4 §2.7)
     V_j(x)   = min_{u in U_k(x)} [ w r(x, u) + min_{y in FR_k(x, u)} V_{j+1}(y) ],
 
 and the policy table is the argmin of the j = 0 bracket (first control on ties). Cells without
-controls (unsafe) carry +inf. The inner ``min over the box`` runs over the offsets of the widest
-box with masking, on a copy of V padded with +inf outside the domain and wrapped in heading.
+controls (unsafe) carry +inf. The inner ``min over the box`` is one lookup per box in the
+sliding-minimum tables of V (``grid.box_reduce``: +inf outside the domain, heading wrapped).
 """
 
 from __future__ import annotations
@@ -23,7 +23,14 @@ import jax.numpy as jnp
 
 from safejax.planning import grid as _grid
 
-__all__ = ["goal_distance_inf", "box_min", "al_dynamic_program", "nearest_safe"]
+__all__ = [
+    "goal_distance_inf",
+    "box_min",
+    "al_dynamic_program",
+    "interpolate",
+    "al_nominal_program",
+    "nearest_safe",
+]
 
 
 def goal_distance_inf(q, goal, radius):
@@ -36,30 +43,29 @@ def goal_distance_inf(q, goal, radius):
     return jnp.where(inside, 0.0, jnp.where(edge, a - radius, corner))
 
 
-def box_min(g: _grid.Grid, V, lo, hi, width):
-    """``min_{y in box(lo, hi)} V(y)`` for index boxes (..., 3) no wider than ``width`` (3,).
-
-    Cells outside the domain count as +inf; the heading wraps.
-    """
-    N1, N2, N3 = g.shape
-    best = jnp.full(lo.shape[:-1], jnp.inf, V.dtype)
-    for o in itertools.product(*(range(int(w)) for w in width)):
-        idx = lo + jnp.asarray(o)
-        inside = jnp.all(idx <= hi, axis=-1)
-        valid = inside & (idx[..., 0] >= 0) & (idx[..., 0] < N1) & (idx[..., 1] >= 0)
-        valid = valid & (idx[..., 1] < N2)
-        v = V[
-            jnp.clip(idx[..., 0], 0, N1 - 1),
-            jnp.clip(idx[..., 1], 0, N2 - 1),
-            jnp.mod(idx[..., 2], N3),
-        ]
-        best = jnp.minimum(best, jnp.where(valid, v, jnp.inf))
-    return best
+def box_min(g: _grid.Grid, V, lo, hi, *, widths, pad):
+    """``min_{y in box(lo, hi)} V(y)`` for index boxes (..., 3) with widths in the static
+    ranges ``widths`` (``grid.box_reduce``); cells outside the domain count as +inf."""
+    return _grid.box_reduce(g, V, lo, hi, pad=pad, widths=widths, fill=jnp.inf, op=jax.lax.min)
 
 
-@functools.partial(jax.jit, static_argnames=("g", "phi", "width"))
-def al_dynamic_program(g: _grid.Grid, rho_goal, reward, ok, lo, hi, w, *, phi: int, width):
-    """Value and policy of (4.3).
+def _recursion(rho_goal, reward, ok, w, phi, successor_value):
+    """The backward recursion of (4.3); ``successor_value(V)`` gives (N1, N2, N3, U)."""
+    inf = jnp.asarray(jnp.inf, rho_goal.dtype)
+    r = jnp.where(ok, w * reward, inf)
+    V = (1 - w) * rho_goal + jnp.min(r, axis=-1)
+    q = r
+    for _ in range(phi):
+        q = jnp.where(ok, r + successor_value(V), inf)
+        V = jnp.min(q, axis=-1)
+    any_ok = jnp.any(ok, axis=-1)
+    policy = jnp.where(any_ok, jnp.argmin(q, axis=-1), -1).astype(jnp.int32)
+    return jnp.where(any_ok, V, inf), policy
+
+
+@functools.partial(jax.jit, static_argnames=("g", "phi", "widths", "pad"))
+def al_dynamic_program(g: _grid.Grid, rho_goal, reward, ok, lo, hi, w, *, phi: int, widths, pad):
+    """Value and policy of (4.3) with optimistic successors (the thesis's reading).
 
     Args:
       g: grid level (static).
@@ -69,22 +75,45 @@ def al_dynamic_program(g: _grid.Grid, rho_goal, reward, ok, lo, hi, w, *, phi: i
       lo, hi: (N1, N2, N3, U, 3) FR index boxes.
       w: the exploration weight ``e^{-psi k}``.
       phi: MPC horizon (static, >= 1).
-      width: (3,) static bound on the box widths ``hi - lo + 1``.
+      widths: static per-axis (min, max) of the box widths (``grid.width_range``).
+      pad: static position padding, at least the boxes' reach outside the grid.
 
     Returns:
       ``(V0 (N1, N2, N3), policy (N1, N2, N3) int32)``; +inf / -1 where ``U_k(x)`` is empty.
     """
-    inf = jnp.asarray(jnp.inf, rho_goal.dtype)
-    r = jnp.where(ok, w * reward, inf)
-    V = (1 - w) * rho_goal + jnp.min(r, axis=-1)
-    q = r
-    for _ in range(phi):
-        q = r + box_min(g, V, lo, hi, width)
-        q = jnp.where(ok, q, inf)
-        V = jnp.min(q, axis=-1)
-    any_ok = jnp.any(ok, axis=-1)
-    policy = jnp.where(any_ok, jnp.argmin(q, axis=-1), -1).astype(jnp.int32)
-    return jnp.where(any_ok, V, inf), policy
+    return _recursion(
+        rho_goal, reward, ok, w, phi, lambda V: box_min(g, V, lo, hi, widths=widths, pad=pad)
+    )
+
+
+def interpolate(g: _grid.Grid, V, c):
+    """Trilinear interpolation of grid values V (N1, N2, N3) at scaled points c (..., 3)
+    (positions clipped to the domain, heading periodic)."""
+    N = g.shape
+    u = (c - jnp.asarray(g.origin)) / g.h
+    i0 = jnp.floor(u)
+    t = u - i0
+    i0 = i0.astype(jnp.int32)
+    out = 0.0
+    for corner in itertools.product((0, 1), repeat=3):
+        idx = [i0[..., d] + corner[d] for d in range(3)]
+        wgt = 1.0
+        for d in range(3):
+            wgt = wgt * (t[..., d] if corner[d] else 1 - t[..., d])
+        v = V[jnp.clip(idx[0], 0, N[0] - 1), jnp.clip(idx[1], 0, N[1] - 1), jnp.mod(idx[2], N[2])]
+        out = out + jnp.where(wgt > 0, wgt * v, 0.0)
+    return out
+
+
+@functools.partial(jax.jit, static_argnames=("g", "phi"))
+def al_nominal_program(g: _grid.Grid, rho_goal, reward, ok, centres, w, *, phi: int):
+    """(4.3) with the nominal successor: the value at the FR box centre (interpolated).
+
+    The box of a control in ``U_k(x)`` lies in X_safe (Lemma 4.4.7) and is at least one cell
+    wide around its centre, so the interpolation only reads safe cells. ``centres``
+    (N1, N2, N3, U, 3) scaled; the other arguments as in ``al_dynamic_program``.
+    """
+    return _recursion(rho_goal, reward, ok, w, phi, lambda V: interpolate(g, V, centres))
 
 
 def nearest_safe(g: _grid.Grid, safe, s):

@@ -17,11 +17,22 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 from safejax import _checks
 
-__all__ = ["Grid", "make_grid", "points", "box_bounds", "summed_area", "box_count"]
+__all__ = [
+    "Grid",
+    "make_grid",
+    "points",
+    "box_bounds",
+    "summed_area",
+    "box_count",
+    "width_range",
+    "box_reduce",
+]
 
 
 class Grid(NamedTuple):
@@ -123,3 +134,73 @@ def box_count(table, pad, shape, lo, hi):
         - S[i0, j0, k0]
     )
     return jnp.where(empty, 0, total)
+
+
+def width_range(lo, hi):
+    """Static per-axis ``(min, max)`` of the box widths ``hi - lo + 1`` of concrete boxes."""
+    w = np.asarray(hi) - np.asarray(lo) + 1
+    w = w.reshape(-1, w.shape[-1])
+    return tuple((max(1, int(a)), max(1, int(b))) for a, b in zip(w.min(0), w.max(0)))
+
+
+def box_reduce(g: Grid, values, lo, hi, *, pad, widths, fill, op):
+    """Reduce ``values`` over index boxes: ``op`` (``jax.lax.max`` / ``jax.lax.min``) of the
+    cells in ``lo..hi`` (..., 3) (inclusive), cells outside the domain worth ``fill``, heading
+    wrapped.
+
+    The widths of every box per axis must lie in the static ranges ``widths`` (three
+    ``(min, max)`` pairs, e.g. ``width_range``): for each width triple the sliding reduction of
+    the padded grid is one separable ``lax.reduce_window`` pass per axis, and a box is then a
+    single lookup in the table of its widths at its lower corner (empty boxes give the
+    identity of ``op``).
+
+    Args:
+      g: grid level.
+      values: (N1, N2, N3) grid values.
+      lo, hi: (..., 3) int index boxes; position bounds may reach ``pad`` cells outside.
+      pad: (P1, P2, P3) position padding (P3 unused: the heading wraps).
+      widths: ((a1, b1), (a2, b2), (a3, b3)) static width ranges, ``b3 < N3``.
+      fill: value of the cells outside the domain.
+      op: ``jax.lax.max`` or ``jax.lax.min``.
+
+    Returns:
+      (...,) reduced values.
+    """
+    N1, N2, N3 = g.shape
+    (a1, b1), (a2, b2), (a3, b3) = ((int(a), int(b)) for a, b in widths)
+    if b3 >= N3:
+        raise ValueError(f"widths: heading boxes must be narrower than {N3} cells, got {b3}")
+    P1, P2 = int(pad[0]), int(pad[1])
+    if jnp.issubdtype(values.dtype, jnp.floating):
+        ident = jnp.asarray(-jnp.inf if op is jax.lax.max else jnp.inf, values.dtype)
+    else:
+        info = jnp.iinfo(values.dtype)
+        ident = jnp.asarray(info.min if op is jax.lax.max else info.max, values.dtype)
+    v = jnp.concatenate([values, values[:, :, :b3]], axis=2)
+    v = jnp.pad(v, ((P1, P1), (P2, P2), (0, 0)), constant_values=jnp.asarray(fill, v.dtype))
+
+    def slide(x, axis, w):
+        win = [1, 1, 1]
+        win[axis] = w
+        padding = [(0, 0)] * 3
+        padding[axis] = (0, w - 1)
+        return jax.lax.reduce_window(x, ident, op, tuple(win), (1, 1, 1), padding)
+
+    tables = []
+    for w1 in range(a1, b1 + 1):
+        t1 = slide(v, 0, w1)
+        for w2 in range(a2, b2 + 1):
+            t2 = slide(t1, 1, w2)
+            for w3 in range(a3, b3 + 1):
+                tables.append(slide(t2, 2, w3))
+    T = jnp.stack(tables)
+    w = hi - lo + 1
+    i1 = jnp.clip(w[..., 0] - a1, 0, b1 - a1)
+    i2 = jnp.clip(w[..., 1] - a2, 0, b2 - a2)
+    i3 = jnp.clip(w[..., 2] - a3, 0, b3 - a3)
+    t = (i1 * (b2 - a2 + 1) + i2) * (b3 - a3 + 1) + i3
+    x1 = jnp.clip(lo[..., 0] + P1, 0, N1 + 2 * P1 - 1)
+    x2 = jnp.clip(lo[..., 1] + P2, 0, N2 + 2 * P2 - 1)
+    x3 = jnp.mod(lo[..., 2], N3)
+    out = T[t, x1, x2, x3]
+    return jnp.where(jnp.any(w <= 0, axis=-1), ident, out)

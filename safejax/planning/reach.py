@@ -11,7 +11,7 @@ least fixed point (Lemma 4.4.15)
     W = S  union  { x : for all u, FR(x, u) meets W },     U(x) = { u : FR(x, u) misses W },
 
 which is order independent, so it is computed here as one ``lax.while_loop`` of whole-grid
-passes, each pass a summed-area box query per (cell, control) (``grid.box_count``); no edge
+passes, each pass one box lookup per (cell, control) (``grid.box_reduce``); no edge
 list is ever built. The number of passes is the number of BFS layers of Lemma 4.4.15.
 """
 
@@ -57,7 +57,7 @@ def fr_boxes(g: _grid.Grid, centre_fn, controls, radius, tol: float = 1e-9):
     Args:
       g: the grid level.
       centre_fn: ``(s (3,), u) -> c (3,)``, the box centre ``s + eps (f(s, u) + mu(s, u))`` in
-        scaled coordinates (heading not wrapped: ``box_count`` wraps).
+        scaled coordinates (heading not wrapped: the box queries wrap).
       controls: (U,) control values.
       radius: (3,) half widths R (or broadcastable to (N1, N2, N3, U, 3)).
 
@@ -120,25 +120,40 @@ def ica_seed(g: _grid.Grid, centres, radii, mask):
     return jnp.any((d <= jnp.asarray(radii)) & jnp.asarray(mask), axis=-1)
 
 
-@functools.partial(jax.jit, static_argnames=("g", "pad", "exit_value"))
-def oca_unsafe_update(g: _grid.Grid, lo, hi, seed, *, pad, exit_value: bool = True) -> SafeSet:
+def oca_unsafe_update(
+    g: _grid.Grid, lo, hi, seed, *, pad, exit_value: bool = True, start=None, widths=None
+) -> SafeSet:
     """Algorithms 6 + 7: the least unsafe fixed point containing ``seed``.
 
     Args:
       g: grid level (static).
       lo, hi: (N1, N2, N3, U, 3) FR index boxes (``fr_boxes``).
       seed: (N1, N2, N3) bool initial unsafe cells (obstacle margin of Alg. 6, ICA seeds, ...).
-      pad: (P1, P2, P3) padding of the summed-area table, at least the boxes' reach outside
-        the grid (static).
+      pad: (P1, P2, P3) position padding, at least the boxes' reach outside the grid (static).
       exit_value: cells outside the domain count as unsafe (spec §6 A7).
+      start: optional (N1, N2, N3) bool set to iterate from: the fixed point of a subset of
+        the seeds, united with the rest (OCA's W plus the ICA seeds, Alg. 8: the removals of
+        ``U(x)`` are cumulative, so continuing from there reaches the same W in fewer passes).
+      widths: static per-axis (min, max) box widths (``grid.width_range``); required under
+        ``jit``, computed from concrete boxes otherwise.
 
     Returns:
       ``SafeSet``.
     """
+    if widths is None:
+        widths = _grid.width_range(lo, hi)
+    widths = tuple((int(a), int(b)) for a, b in widths)
+    start = seed if start is None else seed | start
+    return _fixed_point(g, lo, hi, seed, start, tuple(pad), bool(exit_value), widths)
 
+
+@functools.partial(jax.jit, static_argnums=(0, 5, 6, 7))
+def _fixed_point(g, lo, hi, seed, start, pad, exit_value, widths):
     def hits(unsafe):
-        table = _grid.summed_area(unsafe, pad, exit_value)
-        return _grid.box_count(table, pad, g.shape, lo, hi) > 0
+        m = unsafe.astype(jnp.int8)
+        fill = int(exit_value)
+        hit = _grid.box_reduce(g, m, lo, hi, pad=pad, widths=widths, fill=fill, op=jax.lax.max)
+        return hit > 0
 
     def body(c):
         unsafe, _, it = c
@@ -148,7 +163,7 @@ def oca_unsafe_update(g: _grid.Grid, lo, hi, seed, *, pad, exit_value: bool = Tr
 
     n_cells = g.shape[0] * g.shape[1] * g.shape[2]
     unsafe, _, layers = jax.lax.while_loop(
-        lambda c: c[1] & (c[2] < n_cells), body, (seed, jnp.asarray(True), jnp.asarray(0))
+        lambda c: c[1] & (c[2] < n_cells), body, (start, jnp.asarray(True), jnp.asarray(0))
     )
     ok = ~hits(unsafe) & ~unsafe[..., None]
     return SafeSet(unsafe, ok, layers)

@@ -102,3 +102,15 @@ def test_isotropic_spreading_and_bad_input(x64):
             wind.sample(jax.random.PRNGKey(0), bad)
     with pytest.raises(ValueError, match="^spreading"):
         wind.sample(jax.random.PRNGKey(0), 0.2, spec=wind.WindSpec(spreading="gaussian"))
+
+
+def test_field_equals_the_literal_spectral_sum(x64):
+    # nu~(x) = sum_ij A_ij cos(Omega_i (x_1 cos theta_j + x_2 sin theta_j) + phi_ij), term by term
+    field = wind.sample(jax.random.PRNGKey(4), 0.3, spec=SMALL)
+    omega, theta, amp = (np.asarray(a) for a in wind._grid(SMALL))
+    x = np.random.default_rng(0).uniform(0, 100, (50, 2))
+    proj = x[:, 0, None] * np.cos(theta) + x[:, 1, None] * np.sin(theta)
+    arg = omega[:, None] * proj[:, None, :] + np.asarray(field.phases)
+    raw = np.sum(amp * np.cos(arg), axis=(1, 2))
+    want = 0.15 + 0.01 * (raw - float(field.raw_mean)) / float(field.raw_std)
+    np.testing.assert_allclose(np.asarray(wind.speed(field, x, SMALL)), want, rtol=0, atol=1e-13)

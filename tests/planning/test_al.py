@@ -72,7 +72,8 @@ def test_dynamic_program_equals_enumeration_of_the_mpc():
             jnp.asarray(hi),
             w,
             phi=phi,
-            width=(2, 2, 2),
+            widths=grid.width_range(lo, hi),
+            pad=(2, 2, 2),
         )
         V, policy = np.asarray(V), np.asarray(policy)
         for x0 in itertools.product(*(range(n) for n in g.shape)):

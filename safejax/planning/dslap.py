@@ -1,0 +1,428 @@
+"""dSLAP's computation module for the Zermelo boats (Algorithm 5, dissertation Sec. 4.3).
+
+One iteration of one robot is ``SL -> Discrete -> OCA -> ICA -> AL`` (Algorithms 5-9):
+
+* SL (Sec. 4.3.1): a recursive GP (Huber 2014, ``gp.recursive``) of the wind ``nu`` on fixed
+  basis positions; the disturbance provider turns it into ``(mu, sigma)`` on the grid. The
+  baselines of Sec. 4.5.2 differ only in the provider: Robust ``mu = 0, gamma sigma = r_w_hat v``,
+  Known ``mu = nu, sigma = 0``, Vanilla ``mu = sigma = 0``.
+* Discrete (Sec. 4.3.2): the FR box of every cell and control, ``centre +- R``.
+* OCA + UnsafeUpdate (Algorithms 6-7) and ICA (Algorithm 8): one least fixed point each
+  (``reach.oca_unsafe_update``); ICA continues from OCA's result with the seeds of the
+  higher-priority robots' broadcasts ``x_q^j(k xi) + (beta_1^j + beta_2^i) B``.
+* AL (Algorithm 9): the exact dynamic program of the MPC (4.3) (``al.al_dynamic_program``).
+
+FR boxes (choices C2-C3 in docs/choices.md). ``fr_mode="euler"`` is the thesis's Discrete:
+centre ``x + eps (f + mu)`` and radius ``eps gamma sigma_bar + alpha_p + h`` with the
+per-dimension ``alpha`` of spec §6 A1 (``reach.fr_radius``). For the boat it is degenerate at
+every grid we can store: ``R >= 3h`` while the boat moves ``eps v <= 4 m`` per step, and a
+cell's box then reaches ``R - h`` beyond the extreme safe cell in the direction of travel,
+so no non-empty set is invariant (the fixed point is the whole grid; a test keeps this).
+``fr_mode="flow"`` (default) is a sound, tighter box: the centre is the exact flow of the
+known kinematics (a circular arc of turn rate ``(v / L) tan u``) plus ``eps mu`` along x_1,
+and the radius covers a start anywhere within ``r0 = offset h`` of the cell (Execute's ball
+condition, Lemma 4.4.9), the rounding to the nearest grid point (``h / 2``), the heading
+offset's rotation of the arc (``v eps r0``), the wind error ``eps gamma sigma_bar`` and its
+variation along the way (``l sqrt 2 (m eps^2 / 2 + eps r0)``, ``l`` a Lipschitz bound of nu).
+
+Units: grids are in scaled coordinates ``s = (x_q1 / D, x_q2 / D, x_r / pi)`` (spec §6 A2);
+``mu``, ``sigma`` in m/s; the AL utility is ``r = -sigma`` (m/s) and the goal distance is in
+scaled units (spec §6 A15).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from safejax.envs import wind as _wind
+from safejax.envs import zermelo
+from safejax.gp import kernels, recursive
+from safejax.planning import al as _al
+from safejax.planning import grid as _grid
+from safejax.planning import reach
+
+__all__ = [
+    "METHODS",
+    "Config",
+    "Level",
+    "Plan",
+    "level",
+    "p_schedule",
+    "sl_init",
+    "sl_update",
+    "disturbance",
+    "discrete_oca",
+    "ica",
+    "active_learning",
+    "plan",
+    "plan_after_oca",
+    "beta_1",
+    "check_config",
+    "confidence_event",
+]
+
+METHODS = ("dslap", "robust", "known", "vanilla")
+
+
+class Config(NamedTuple):
+    """dSLAP constants (Sec. 4.5 and spec ch4 §4.4, §6 A4-A5; hashable, static under jit).
+
+    Attributes:
+      method: disturbance provider, one of ``METHODS``.
+      eps: inner step epsilon (s), divides ``xi``.  xi: iteration length (s).
+      gamma: reliability factor.  p_init, p_max: grid levels (p_1 = p_init, p_k = min(p+1, p_max)).
+      phi: MPC horizon.  psi: exploration decay, ``w = exp(-psi k)``.
+      delta: sampling period (s); tau_bar: samples per iteration.  k_max: iterations.
+      m_q: largest bound on the position rates |dx_q / dt| (m/s) (static shapes); each run
+        passes its own ``m_q <= Config.m_q`` (``dslap_loop.rate_bound``).
+      lam_wind: Lipschitz bound of the wind (1/s) (max |grad nu| over 600 fields is 0.017).
+      sigma_f2, length_scale, sigma_e: GP prior variance, length scale (scaled units), noise std.
+      basis: recursive-GP basis points per position axis.
+      r_w_hat: Robust's wind bound as a fraction of v.
+      fr_mode: "flow" (default) or "euler" (the thesis's Discrete; see the module docstring).
+      offset: start offset r0 covered by the FR boxes, as a fraction of h (ball condition).
+      policy_delay: 1 (thesis: pi_k runs in iteration k + 1) or 0 (plan, then execute it).
+      exit_is_unsafe: leaving the domain counts as unsafe (spec §6 A7).
+      controls: the steering angles U (rad), each in (-pi/2, pi/2), distinct.
+      goal_metric: the goal distance of (4.3): "euclidean" (default, choice C7) or "inf"
+        (the thesis's rho; its level sets are squares, so moving along one axis often leaves
+        it unchanged and a horizon-2 MPC cannot choose among the controls).
+      successor: the MPC's successor states: "nominal" (default, choice C8: the value at the
+        FR box centre, interpolated) or "optimistic" (the thesis: any grid state in the box;
+        with boxes wider than a step's motion every control then reaches the same best cell).
+    """
+
+    method: str = "dslap"
+    eps: float = 2.0
+    xi: float = 8.0
+    gamma: float = 1.0
+    p_init: int = 4
+    p_max: int = 5
+    phi: int = 2
+    psi: float = 1.0
+    delta: float = 0.1
+    tau_bar: int = 20
+    k_max: int = 200
+    m_q: float = 1.05
+    lam_wind: float = 0.02
+    sigma_f2: float = 0.0025
+    length_scale: float = 1.0
+    sigma_e: float = 0.01
+    basis: int = 5
+    r_w_hat: float = 0.1
+    fr_mode: str = "flow"
+    offset: float = 0.5
+    policy_delay: int = 1
+    exit_is_unsafe: bool = True
+    controls: tuple = zermelo.CONTROLS
+    goal_metric: str = "euclidean"
+    successor: str = "nominal"
+
+
+def check_config(cfg: Config, params: zermelo.Params) -> Config:
+    """Validate a configuration (``ValueError`` naming the field)."""
+    if cfg.method not in METHODS:
+        raise ValueError(f"method: expected one of {METHODS}, got {cfg.method!r}")
+    if cfg.goal_metric not in ("euclidean", "inf"):
+        raise ValueError(f"goal_metric: expected 'euclidean' or 'inf', got {cfg.goal_metric!r}")
+    if cfg.successor not in ("nominal", "optimistic"):
+        raise ValueError(f"successor: expected 'nominal' or 'optimistic', got {cfg.successor!r}")
+    if cfg.fr_mode not in ("flow", "euler"):
+        raise ValueError(f"fr_mode: expected 'flow' or 'euler', got {cfg.fr_mode!r}")
+    for name in ("eps", "xi", "gamma", "delta", "m_q", "sigma_f2", "length_scale", "sigma_e"):
+        if not getattr(cfg, name) > 0:
+            raise ValueError(f"{name}: expected > 0, got {getattr(cfg, name)}")
+    ratio = cfg.xi / cfg.eps
+    if abs(ratio - round(ratio)) > 1e-9:
+        raise ValueError(f"eps: expected a divisor of xi = {cfg.xi}, got {cfg.eps}")
+    for name, val in (("eps", cfg.eps), ("delta", cfg.delta)):
+        steps = val / params.dt
+        if abs(steps - round(steps)) > 1e-9:
+            raise ValueError(f"{name}: expected a multiple of the RK4 step {params.dt}, got {val}")
+    if cfg.tau_bar * cfg.delta > cfg.xi + 1e-9:
+        raise ValueError(f"tau_bar: expected tau_bar * delta <= xi, got {cfg.tau_bar}")
+    if not 1 <= cfg.p_init <= cfg.p_max <= 7:
+        raise ValueError(
+            f"p_init, p_max: expected 1 <= p_init <= p_max <= 7 (grids up to 129 x 129 x 256), "
+            f"got {cfg.p_init}, {cfg.p_max}"
+        )
+    if cfg.phi < 1 or cfg.k_max < 1 or cfg.tau_bar < 1 or cfg.basis < 2:
+        raise ValueError("phi, k_max, tau_bar: expected >= 1 and basis >= 2")
+    if cfg.policy_delay not in (0, 1):
+        raise ValueError(f"policy_delay: expected 0 or 1, got {cfg.policy_delay}")
+    if not 0 < cfg.offset <= 1:
+        raise ValueError(f"offset: expected a fraction of h in (0, 1], got {cfg.offset}")
+    u = [float(c) for c in cfg.controls]
+    if (
+        not u
+        or len(set(u)) != len(u)
+        or not all(math.isfinite(c) and abs(c) < math.pi / 2 for c in u)
+    ):
+        raise ValueError(
+            "controls: expected distinct finite steering angles in (-pi/2, pi/2), "
+            f"got {cfg.controls}"
+        )
+    return cfg
+
+
+def p_schedule(cfg: Config, k: int) -> int:
+    """Grid level of iteration k: ``p_0 = p_1 = p_init``, ``p_{k+1} = min(p_k + 1, p_max)``."""
+    return min(cfg.p_init + max(k - 1, 0), cfg.p_max)
+
+
+def _m_theta(cfg: Config, params: zermelo.Params) -> float:
+    return params.speed / params.length * max(math.tan(abs(u)) for u in cfg.controls)
+
+
+def _radius(cfg: Config, params: zermelo.Params, h, sigma_bar, m_q):
+    """FR half widths (3,) in scaled units for a level of spacing h (see the module docstring)."""
+    D, v = params.domain, params.speed
+    if cfg.fr_mode == "euler":
+        lam_q = v * math.pi / D
+        Lam = jnp.asarray([[cfg.lam_wind, cfg.lam_wind, lam_q], [0.0, 0.0, lam_q], [0, 0, 0]])
+        m = jnp.stack([m_q / D, m_q / D, _m_theta(cfg, params) / math.pi + 0.0 * m_q])
+        sb = jnp.stack([sigma_bar / D, 0.0 * sigma_bar, 0.0 * sigma_bar])
+        return reach.fr_radius(h, cfg.eps, cfg.gamma, sb, m, Lam)
+    r0 = cfg.offset * h
+    turn = v * cfg.eps * r0 * math.pi / D
+    drift = cfg.lam_wind * math.sqrt(2) * (m_q * cfg.eps**2 / 2 + cfg.eps * r0 * D) / D
+    base = r0 + h / 2
+    r1 = base + turn + drift + cfg.eps * cfg.gamma * sigma_bar / D
+    return jnp.stack([r1, base + turn + 0.0 * sigma_bar, base + 0.0 * sigma_bar])
+
+
+def _sigma_max(cfg: Config, params: zermelo.Params) -> float:
+    """Upper bound of sigma_bar over the run (static padding and box widths)."""
+    if cfg.method == "dslap":
+        return math.sqrt(cfg.sigma_f2)
+    if cfg.method == "robust":
+        return cfg.r_w_hat * params.speed / cfg.gamma
+    return 0.0
+
+
+class Level(NamedTuple):
+    """Static data of one grid level: the grid, the position padding of the box queries and
+    the per-axis (min, max) FR box widths."""
+
+    grid: _grid.Grid
+    pad: tuple
+    widths: tuple
+
+
+def level(cfg: Config, params: zermelo.Params, p: int) -> Level:
+    """The level-p grid with its static padding (the boxes' reach outside) and box widths."""
+    g = _grid.make_grid(p)
+    R = [float(r) for r in _radius(cfg, params, g.h, _sigma_max(cfg, params), cfg.m_q)]
+    step = [cfg.m_q * cfg.eps / params.domain] * 2 + [_m_theta(cfg, params) * cfg.eps / math.pi]
+    pad = tuple(int(math.ceil((r + s) / g.h)) + 1 for r, s in zip(R, step))
+    # a closed interval of length 2R holds floor(2R / h) or floor(2R / h) + 1 grid points
+    R0 = [float(r) for r in _radius(cfg, params, g.h, 0.0, 0.0)]
+    widths = tuple(
+        (max(1, int(math.floor(2 * a / g.h - 1e-6))), int(math.floor(2 * b / g.h + 1e-6)) + 1)
+        for a, b in zip(R0, R)
+    )
+    if widths[2][1] >= g.shape[2]:
+        raise ValueError(f"p: heading boxes span the full circle at level {p}; refine the grid")
+    return Level(g, pad, widths)
+
+
+class Plan(NamedTuple):
+    """One robot's plan of one iteration (leading robot / scenario axes allowed).
+
+    Attributes:
+      safe: (N1, N2, N3) bool X_safe.   ok: (N1, N2, N3, U) bool U_k(x).
+      policy: (N1, N2, N3) int32 control index of the AL table (-1 off X_safe).
+      sigma_bar: sup predictive std (m/s).   beta_2: ``eps gamma sigma_bar`` (scaled).
+      event: the confidence event (4.8) on the grid (simulation only: the truth is known).
+      layers: (2,) passes of the OCA and ICA fixed points.
+    """
+
+    safe: jax.Array
+    ok: jax.Array
+    policy: jax.Array
+    sigma_bar: jax.Array
+    beta_2: jax.Array
+    event: jax.Array
+    layers: jax.Array
+
+
+def beta_1(cfg: Config, params: zermelo.Params, h, m_q):
+    """Alg. 8 broadcast radius ``2 xi m + 2 zeta + m eps + 2 h`` in scaled units (with
+    ``policy_delay = 0`` a plan covers one iteration, so ``xi m`` replaces ``2 xi m``)."""
+    D = params.domain
+    xi = cfg.xi * (1 + cfg.policy_delay) / 2
+    return reach.ica_radius(h, cfg.eps, xi, m_q / D, params.zeta / D)
+
+
+# --- SL: recursive GP of the wind on positions (scaled), and the (mu, sigma) providers --------
+
+
+def sl_init(cfg: Config, dtype=jnp.float64) -> recursive.RecursiveState:
+    """Prior belief on a ``basis x basis`` lattice of scaled positions (choice C4)."""
+    b = jnp.linspace(0.0, 1.0, cfg.basis, dtype=dtype)
+    basis = jnp.stack(jnp.meshgrid(b, b, indexing="ij"), -1).reshape(-1, 2)
+    kern = kernels.RBF(variance=cfg.sigma_f2, lengthscale=cfg.length_scale)
+    return recursive.init(kern, basis, cfg.sigma_e**2)
+
+
+def sl_update(cfg: Config, state: recursive.RecursiveState, Z, y, mask):
+    """SL of Alg. 5: one recursive-GP batch (Z (b, 2) scaled positions, y (b,) m/s). Only
+    dSLAP learns; the baselines keep their fixed providers."""
+    if cfg.method != "dslap":
+        return state
+    return recursive._update(state, Z, y, mask)
+
+
+def disturbance(cfg: Config, params: zermelo.Params, g: _grid.Grid, state, field):
+    """``(mu, sigma, sigma_bar)`` of the wind on the grid positions, (N1, N2) each (m/s)."""
+    q = _grid.points(g)[:, :, 0, :2]
+    if cfg.method == "dslap":
+        flat = q.reshape(-1, 2)
+        mu, var = recursive._predict(state, flat, False)
+        _, var_b = recursive._predict(state, state.basis, False)
+        sig = jnp.sqrt(var).reshape(q.shape[:2])
+        return mu.reshape(q.shape[:2]), sig, jnp.maximum(jnp.max(sig), jnp.sqrt(jnp.max(var_b)))
+    zeros = jnp.zeros(q.shape[:2], q.dtype)
+    if cfg.method == "known":
+        return (
+            _wind.speed(field, q * params.domain, params.wind_spec),
+            zeros,
+            jnp.zeros((), q.dtype),
+        )
+    if cfg.method == "robust":
+        s = jnp.asarray(cfg.r_w_hat * params.speed / cfg.gamma, q.dtype)
+        return zeros, zeros + s, s
+    return zeros, zeros, jnp.zeros((), q.dtype)
+
+
+def confidence_event(cfg: Config, params: zermelo.Params, g: _grid.Grid, mu, sigma, field):
+    """Event (4.8) on the grid positions: ``|mu - nu| <= gamma sigma`` everywhere."""
+    q = _grid.points(g)[:, :, 0, :2] * params.domain
+    nu = _wind.speed(field, q, params.wind_spec)
+    return jnp.all(jnp.abs(mu - nu) <= cfg.gamma * sigma + 1e-12)
+
+
+# --- Discrete, OCA, ICA, AL --------------------------------------------------------------------
+
+
+def _centres(cfg: Config, params: zermelo.Params, g: _grid.Grid, mu):
+    """FR box centres (N1, N2, N3, U, 3) in scaled units (heading not wrapped)."""
+    D, v, eps = params.domain, params.speed, cfg.eps
+    s = _grid.points(g)[:, :, :, None, :]
+    theta = math.pi * s[..., 2]
+    omega = v / params.length * jnp.tan(jnp.asarray(cfg.controls, s.dtype))
+    drift = eps * mu[:, :, None, None] / D
+    if cfg.fr_mode == "euler":
+        d1, d2 = v * eps * jnp.cos(theta), v * eps * jnp.sin(theta)
+        dth = eps * omega
+    else:
+        straight = jnp.abs(omega) < 1e-12
+        w = jnp.where(straight, 1.0, omega)
+        th1 = theta + omega * eps
+        d1 = jnp.where(straight, v * eps * jnp.cos(theta), v / w * (jnp.sin(th1) - jnp.sin(theta)))
+        d2 = jnp.where(straight, v * eps * jnp.sin(theta), v / w * (jnp.cos(theta) - jnp.cos(th1)))
+        dth = omega * eps
+    parts = jnp.broadcast_arrays(d1 / D + drift, d2 / D, dth / math.pi)
+    return s + jnp.stack(parts, axis=-1)
+
+
+def _obstacle(params: zermelo.Params):
+    lo, hi = (jnp.asarray(c) / params.domain for c in params.obstacle)
+    return lo, hi
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 2))
+def discrete_oca(cfg: Config, params: zermelo.Params, lev: Level, mu, sigma_bar, m_q):
+    """Discrete(p) and OCA (Alg. 6-7): FR boxes ``(lo, hi)`` and the obstacle fixed point.
+
+    ``mu`` (N1, N2) m/s, ``sigma_bar`` and the rate bound ``m_q`` (m/s) scalars."""
+    g = lev.grid
+    R = _radius(cfg, params, g.h, sigma_bar, m_q)
+    centres = _centres(cfg, params, g, mu)
+    lo, hi = _grid.box_bounds(g, centres, R)
+    rect_lo, rect_hi = _obstacle(params)
+    margin = reach.oca_margin(g.h, cfg.eps, m_q / params.domain)
+    seed = reach.obstacle_seed(g, rect_lo, rect_hi, margin)
+    W = reach.oca_unsafe_update(
+        g, lo, hi, seed, pad=lev.pad, exit_value=cfg.exit_is_unsafe, widths=lev.widths
+    )
+    return lo, hi, seed, W, centres
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 2))
+def ica(cfg: Config, params: zermelo.Params, lev: Level, lo, hi, seed, W, centres, radii, mask):
+    """ICA (Alg. 8): seeds ``rho_inf(x_q, c_j) <= radii_j`` of the active higher-priority robots
+    (``mask``), one fixed point continued from OCA's ``W``."""
+    extra = reach.ica_seed(lev.grid, centres, radii, mask)
+    return reach.oca_unsafe_update(
+        lev.grid,
+        lo,
+        hi,
+        seed | extra,
+        pad=lev.pad,
+        exit_value=cfg.exit_is_unsafe,
+        start=W.unsafe | extra,
+        widths=lev.widths,
+    )
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 2))
+def active_learning(cfg: Config, params: zermelo.Params, lev: Level, ok, sigma, oca, goal, k):
+    """AL (Alg. 9): the policy table of the MPC (4.3) with ``r = -sigma``, ``w = e^{-psi k}``
+    (``oca``: the output of ``discrete_oca``)."""
+    lo, hi, centres = oca[0], oca[1], oca[4]
+    g = lev.grid
+    q = _grid.points(g)[..., :2]
+    goal, r_g = jnp.asarray(goal) / params.domain, params.goal_radius / params.domain
+    if cfg.goal_metric == "inf":
+        rho = _al.goal_distance_inf(q, goal, r_g)
+    else:
+        rho = jnp.maximum(jnp.linalg.norm(q - goal, axis=-1) - r_g, 0.0)
+    reward = jnp.broadcast_to(-sigma[:, :, None, None], ok.shape)
+    w = jnp.exp(-cfg.psi * jnp.asarray(k, rho.dtype))
+    if cfg.successor == "optimistic":
+        _, policy = _al.al_dynamic_program(
+            g, rho, reward, ok, lo, hi, w, phi=cfg.phi, widths=lev.widths, pad=lev.pad
+        )
+    else:
+        _, policy = _al.al_nominal_program(g, rho, reward, ok, centres, w, phi=cfg.phi)
+    return policy
+
+
+def plan(
+    cfg: Config, params: zermelo.Params, lev: Level, state, field, goal, k, centres, b1, mask, m_q
+):
+    """The computation module of Alg. 5 for one robot after SL: Discrete, OCA, ICA, AL.
+
+    Args:
+      state: the robot's recursive-GP state; field: the true wind (Known, the event log).
+      goal: (2,) goal centre (m); k: iteration index.
+      centres: (n, 2) broadcast positions x_q^j(k xi) (scaled); b1: (n,) their radii beta_1^j;
+      mask: (n,) bool, the active robots of higher priority.
+      m_q: the position rate bound (m/s), at most ``cfg.m_q``.
+
+    Returns:
+      ``Plan``.
+    """
+    mu, sigma, sbar = disturbance(cfg, params, lev.grid, state, field)
+    oca = discrete_oca(cfg, params, lev, mu, sbar, m_q)
+    return plan_after_oca(
+        cfg, params, lev, (mu, sigma, sbar), oca, field, goal, k, centres, b1, mask
+    )
+
+
+def plan_after_oca(cfg, params, lev, dist, oca, field, goal, k, centres, b1, mask):
+    """ICA and AL of ``plan`` given the provider's ``dist = (mu, sigma, sigma_bar)`` and
+    ``oca = discrete_oca(...)`` (shared by all robots when the provider is)."""
+    mu, sigma, sbar = dist
+    lo, hi, seed, W = oca[:4]
+    beta2 = cfg.eps * cfg.gamma * sbar / params.domain
+    S = ica(cfg, params, lev, lo, hi, seed, W, centres, b1 + beta2, mask)
+    policy = active_learning(cfg, params, lev, S.ok, sigma, oca, goal, k)
+    event = confidence_event(cfg, params, lev.grid, mu, sigma, field)
+    return Plan(~S.unsafe, S.ok, policy, sbar, beta2, event, jnp.stack([W.layers, S.layers]))

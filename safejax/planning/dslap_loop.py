@@ -1,0 +1,235 @@
+"""Algorithm 5's closed loop for a team of boats: computation and control modules.
+
+Iteration k covers ``[k xi, (k + 1) xi)``. The computation module updates every robot's GP with
+the data of the previous iteration (SL), broadcasts ``x_q^i(k xi)`` and ``beta_1``, and plans
+``pi_k`` at level ``p_k`` (``dslap.plan``, vmapped over robots). The control module executes
+``pi_{k-1}`` (``policy_delay = 1``, the thesis; ``pi_0`` covers ``[0, 2 xi)``, spec §2.1) or
+``pi_k`` (``policy_delay = 0``): every ``eps`` it takes the nearest safe cell of the robot's
+state and holds that cell's control (Execute), integrating the boats with RK4
+(``envs.zermelo``). The first ``tau_bar`` states at spacing ``delta`` become the next batch of
+data, labelled with the residual ``dx_q1/dt - v cos x_r = nu(x_q)`` plus N(0, sigma_e^2) noise.
+
+Theorem 4.3.2's deterministic core (spec §5 C14) is checked in every iteration: when every
+active robot starts within ``offset * h`` of its executed safe grid (the ball condition) and
+the confidence event (4.8) held for every executed plan, no robot may collide, leave X, or
+enter the obstacle during the iteration. ``Result.violations`` counts the iterations where
+that fails (it must be 0); ``premise`` counts the iterations where the premise held.
+
+Everything is vmapped over a batch of scenarios with the same team size; the host loop over
+iterations stops once no robot is active.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from safejax.envs import wind as _wind
+from safejax.envs import zermelo
+from safejax.planning import al as _al
+from safejax.planning import dslap
+
+__all__ = ["Result", "scaled", "rate_bound", "plan_team", "execute", "run"]
+
+
+class Result(NamedTuple):
+    """Outcome of a batch of closed-loop runs (NumPy arrays, leading axis = scenario).
+
+    Attributes:
+      status: (S, n) final ``zermelo`` status (1 arrived, 2 obstacle, 3 robot, 4 exit, 0 timeout).
+      time: (S, n) time of the status change (s).
+      violations: (S,) iterations violating Theorem 4.3.2's deterministic core.
+      premise: (S,) iterations where the ball condition and the event held for all robots.
+      ball: (S, K, n) ball condition of each robot at the start of each iteration.
+      event: (S, K, n) confidence event of the executed plan.
+      iterations: number of iterations run (K).
+      path: (S, K, n_seg, n, 2) positions at the start of every Execute segment (m).
+    """
+
+    status: np.ndarray
+    time: np.ndarray
+    violations: np.ndarray
+    premise: np.ndarray
+    ball: np.ndarray
+    event: np.ndarray
+    iterations: int
+    path: np.ndarray
+
+
+def scaled(params: zermelo.Params, x):
+    """Scaled state ``(x_q1 / D, x_q2 / D, x_r / pi)`` of raw states (..., 3)."""
+    return jnp.concatenate([x[..., :2] / params.domain, x[..., 2:] / math.pi], axis=-1)
+
+
+def _active(state: zermelo.State):
+    return state.status == zermelo.ACTIVE
+
+
+def rate_bound(params: zermelo.Params, field):
+    """A priori bound on |dx_q / dt|: ``v + r_w v + 5 (0.02 v)`` from the field's nominal mean
+    and standard deviation (choice C6; spec §6 A5 uses the r_w = 1 value 1.05 m/s for all)."""
+    return params.speed + field.offset + 5 * field.scale
+
+
+def plan_team(cfg, params, lev: dslap.Level, gp, field, state: zermelo.State, k):
+    """Broadcast and plan ``pi_k`` for every robot of one scenario (leading robot axis).
+
+    ``gp``: per-robot recursive-GP states (already updated with SL). With a provider that is
+    the same for every robot (Robust, Known, Vanilla) Discrete + OCA run once for the team.
+    Robots are planned one after another (``lax.map``): the fixed points' gathers run faster
+    unbatched on CPU than under ``vmap``.
+    """
+    n = state.x.shape[0]
+    active = _active(state)
+    centres = state.x[:, :2] / params.domain
+    m_q = rate_bound(params, field)
+    b1 = jnp.full((n,), dslap.beta_1(cfg, params, lev.grid.h, m_q))
+    higher = jnp.tril(jnp.ones((n, n), bool), k=-1) & active[None, :]
+    goals = state.goals
+
+    def rest(dist, oca, goal, mask):
+        return dslap.plan_after_oca(cfg, params, lev, dist, oca, field, goal, k, centres, b1, mask)
+
+    if cfg.method == "dslap":
+
+        def one(g, goal, mask):
+            dist = dslap.disturbance(cfg, params, lev.grid, g, field)
+            oca = dslap.discrete_oca(cfg, params, lev, dist[0], dist[2], m_q)
+            return rest(dist, oca, goal, mask)
+
+        return jax.lax.map(lambda a: one(*a), (gp, goals, higher))
+    g0 = jax.tree_util.tree_map(lambda a: a[0], gp)
+    dist = dslap.disturbance(cfg, params, lev.grid, g0, field)
+    oca = dslap.discrete_oca(cfg, params, lev, dist[0], dist[2], m_q)
+    return jax.lax.map(lambda a: rest(dist, oca, *a), (goals, higher))
+
+
+def _control(cfg, lev: dslap.Level, plans: dslap.Plan, s):
+    """Execute's control for each robot: the policy at the nearest safe cell (straight ahead
+    when no cell is safe); also the distance to that cell."""
+    idx, dist = jax.vmap(lambda safe, si: _al.nearest_safe(lev.grid, safe, si))(plans.safe, s)
+    table = jax.vmap(lambda pol, i: pol[i[0], i[1], i[2]])(plans.policy, idx)
+    u = jnp.asarray(cfg.controls, s.dtype)[jnp.clip(table, 0, len(cfg.controls) - 1)]
+    return jnp.where((table >= 0) & jnp.isfinite(dist), u, 0.0), dist
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 2))
+def execute(cfg, params, lev: dslap.Level, plans: dslap.Plan, state: zermelo.State, field, key):
+    """Control module of one iteration for one scenario.
+
+    Returns:
+      ``(state, (Z (n, tau_bar, 2), y (n, tau_bar), mask (n, tau_bar)), log)`` with ``log`` a
+      dict of the per-robot ball condition and event, the premise, the violation flag and the
+      segment start positions.
+    """
+    n_seg = int(round(cfg.xi / cfg.eps))
+    sub = int(round(cfg.eps / params.dt))
+    every = int(round(cfg.delta / params.dt))
+    active0 = _active(state)
+    _, dist0 = _control(cfg, lev, plans, scaled(params, state.x))
+    ball = dist0 <= cfg.offset * lev.grid.h * (1 + 1e-9)
+    event = plans.event
+    premise = jnp.any(active0) & jnp.all((ball & event) | ~active0)
+
+    def segment(st, _):
+        u, _ = _control(cfg, lev, plans, scaled(params, st.x))
+
+        def substep(s, _):
+            s2, ev = zermelo.step(params, s, u, field)
+            return s2, (s2.x, s2.status, ev.obstacle | ev.robot | ev.exit)
+
+        st2, (xs, status, bad) = jax.lax.scan(substep, st, None, length=sub)
+        return st2, (st.x[:, :2], xs, status, jnp.any(bad))
+
+    state2, (starts, xs, status, bad) = jax.lax.scan(segment, state, None, length=n_seg)
+    n = state.x.shape[0]
+    traj = jnp.concatenate([state.x[None], xs.reshape(-1, n, 3)])
+    stat = jnp.concatenate([state.status[None], status.reshape(-1, n)])
+    take = jnp.arange(cfg.tau_bar) * every
+    q = traj[take, :, :2]  # (tau_bar, n, 2)
+    nu = _wind.speed(field, q, params.wind_spec)
+    y = nu + cfg.sigma_e * jax.random.normal(key, nu.shape, nu.dtype)
+    mask = stat[take] == zermelo.ACTIVE
+    data = (jnp.swapaxes(q / params.domain, 0, 1), y.T, mask.T)
+    log = dict(ball=ball, event=event, premise=premise, violation=premise & jnp.any(bad))
+    log["path"] = starts
+    return state2, data, log
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 2))
+def _plan_batch(cfg, params, lev, gp, data, fields, states, k):
+    gp = jax.vmap(jax.vmap(lambda g, Z, y, m: dslap.sl_update(cfg, g, Z, y, m)))(gp, *data)
+    plans = jax.lax.map(
+        lambda a: plan_team(cfg, params, lev, a[0], a[1], a[2], k), (gp, fields, states)
+    )
+    return gp, plans
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 2))
+def _execute_batch(cfg, params, lev, plans, states, fields, keys):
+    return jax.vmap(lambda p, s, f, kk: execute(cfg, params, lev, p, s, f, kk))(
+        plans, states, fields, keys
+    )
+
+
+def run(cfg: dslap.Config, params: zermelo.Params, starts, goals, fields, key) -> Result:
+    """Algorithm 5 for a batch of scenarios of one team size.
+
+    Args:
+      cfg: ``dslap.Config``; params: ``zermelo.Params``.
+      starts: (S, n, 3) initial states (m, rad), priority = robot order.
+      goals: (S, n, 2) goal centres (m).
+      fields: batch of S ``WindField`` s.
+      key: PRNG key of the measurement noise.
+
+    Returns:
+      ``Result``.
+    """
+    dslap.check_config(cfg, params)
+    starts = jnp.asarray(starts)
+    goals = jnp.asarray(goals)
+    if starts.ndim != 3 or starts.shape[-1] != 3 or goals.shape != starts.shape[:2] + (2,):
+        raise ValueError(
+            f"starts/goals: expected (S, n, 3) and (S, n, 2), got {starts.shape}, {goals.shape}"
+        )
+    S, n = starts.shape[:2]
+    states = jax.vmap(lambda s, g: zermelo.reset(params, s, g))(starts, goals)
+    for s, g in zip(np.asarray(starts), np.asarray(goals)):
+        zermelo.reset(params, s, g)  # the ValueErrors on concrete input
+    gp1 = dslap.sl_init(cfg, starts.dtype)
+    gp = jax.tree_util.tree_map(
+        lambda a: jnp.broadcast_to(jnp.asarray(a), (S, n) + jnp.shape(a)), gp1
+    )
+    tau = cfg.tau_bar
+    data = (
+        jnp.zeros((S, n, tau, 2), starts.dtype),
+        jnp.zeros((S, n, tau), starts.dtype),
+        jnp.zeros((S, n, tau), bool),
+    )
+    logs, prev = [], None
+    for k in range(cfg.k_max + 1):
+        lev = dslap.level(cfg, params, dslap.p_schedule(cfg, k))
+        gp, plans = _plan_batch(cfg, params, lev, gp, data, fields, states, k)
+        run_plan, run_lev = (plans, lev) if (k == 0 or cfg.policy_delay == 0) else prev
+        keys = jax.random.split(jax.random.fold_in(key, k), S)
+        states, data, log = _execute_batch(cfg, params, run_lev, run_plan, states, fields, keys)
+        logs.append(jax.device_get(log))
+        prev = (plans, lev)
+        if not np.any(np.asarray(states.status) == zermelo.ACTIVE):
+            break
+    stack = {name: np.stack([lg[name] for lg in logs], axis=1) for name in logs[0]}
+    return Result(
+        status=np.asarray(states.status),
+        time=np.asarray(states.time),
+        violations=stack["violation"].sum(1),
+        premise=stack["premise"].sum(1),
+        ball=stack["ball"],
+        event=stack["event"],
+        iterations=len(logs),
+        path=stack["path"],
+    )
