@@ -16,8 +16,8 @@ lattice of the domain, ``nu(x) = r_w v + 0.02 v (nu~(x) - mean) / std``, so the 
 exactly ``r_w v`` and the standard deviation exactly ``0.02 v`` there.
 
 A field is a small pytree (phases, their complex amplitudes and the standardisation), so a
-batch of 600 fields is one array and ``nu`` is a closed-form differentiable function of position (``jax.grad`` gives the
-Lipschitz constant the planner needs).
+batch of 600 fields is one array and ``nu`` is a closed-form differentiable function of
+position (``jax.grad`` gives the Lipschitz constant the planner needs).
 """
 
 from __future__ import annotations
