@@ -30,8 +30,8 @@ __all__ = ["Params", "State", "Events", "CONTROLS", "dynamics", "rk4", "reset", 
 
 CONTROLS = (-0.3 * math.pi, -0.15 * math.pi, 0.0, 0.15 * math.pi, 0.3 * math.pi)
 
-# event codes of State.status
-ACTIVE, ARRIVED, OBSTACLE, ROBOT, EXIT = 0, 1, 2, 3, 4
+# event codes of State.status (ABSENT: a padding robot that takes no part)
+ACTIVE, ARRIVED, OBSTACLE, ROBOT, EXIT, ABSENT = 0, 1, 2, 3, 4, 5
 
 
 class Params(NamedTuple):
@@ -57,8 +57,8 @@ class Params(NamedTuple):
 
 class State(NamedTuple):
     """Team state (a pytree): ``x`` (n, 3), ``goals`` (n, 2), ``status`` (n,) int32 event codes
-    (0 active, 1 arrived, 2 obstacle, 3 robot collision, 4 left the domain), ``time`` (n,) of the
-    last change and the clock ``t``."""
+    (0 active, 1 arrived, 2 obstacle, 3 robot collision, 4 left the domain, 5 absent),
+    ``time`` (n,) of the last change and the clock ``t``."""
 
     x: jax.Array
     goals: jax.Array

@@ -102,11 +102,25 @@ def plan_team(cfg, params, lev: dslap.Level, gp, field, state: zermelo.State, k)
             oca = dslap.discrete_oca(cfg, params, lev, dist[0], dist[2], m_q)
             return rest(dist, oca, goal, mask)
 
-        return jax.lax.map(lambda a: one(*a), (gp, goals, higher))
-    g0 = jax.tree_util.tree_map(lambda a: a[0], gp)
-    dist = dslap.disturbance(cfg, params, lev.grid, g0, field)
-    oca = dslap.discrete_oca(cfg, params, lev, dist[0], dist[2], m_q)
-    return jax.lax.map(lambda a: rest(dist, oca, *a), (goals, higher))
+        return jax.lax.map(lambda a: _when(a[3], one, *a[:3]), (gp, goals, higher, active))
+
+    def shared(g0):
+        dist = dslap.disturbance(cfg, params, lev.grid, g0, field)
+        return dist, dslap.discrete_oca(cfg, params, lev, dist[0], dist[2], m_q)
+
+    dist, oca = _when(jnp.any(active), shared, jax.tree_util.tree_map(lambda a: a[0], gp))
+    return jax.lax.map(lambda a: _when(a[2], rest, dist, oca, *a[:2]), (goals, higher, active))
+
+
+def _when(pred, fn, *args):
+    """``fn(*args)`` if ``pred`` else zeros of the same structure (a real branch: the callers
+    run under ``lax.map``, not ``vmap``, so retired robots and finished runs cost nothing)."""
+    shapes = jax.eval_shape(fn, *args)
+
+    def zeros(*_):
+        return jax.tree_util.tree_map(lambda t: jnp.zeros(t.shape, t.dtype), shapes)
+
+    return jax.lax.cond(pred, fn, zeros, *args)
 
 
 def _control(cfg, lev: dslap.Level, plans: dslap.Plan, s):
@@ -177,7 +191,7 @@ def _execute_batch(cfg, params, lev, plans, states, fields, keys):
     )
 
 
-def run(cfg: dslap.Config, params: zermelo.Params, starts, goals, fields, key) -> Result:
+def run(cfg: dslap.Config, params: zermelo.Params, starts, goals, fields, key, team=None) -> Result:
     """Algorithm 5 for a batch of scenarios of one team size.
 
     Args:
@@ -186,6 +200,9 @@ def run(cfg: dslap.Config, params: zermelo.Params, starts, goals, fields, key) -
       goals: (S, n, 2) goal centres (m).
       fields: batch of S ``WindField`` s.
       key: PRNG key of the measurement noise.
+      team: optional (S, n) bool, the robots taking part (the others are ``zermelo.ABSENT``
+        from the start: no motion, no broadcast, no collisions), so teams of several sizes
+        share one compiled program.
 
     Returns:
       ``Result``.
@@ -198,9 +215,14 @@ def run(cfg: dslap.Config, params: zermelo.Params, starts, goals, fields, key) -
             f"starts/goals: expected (S, n, 3) and (S, n, 2), got {starts.shape}, {goals.shape}"
         )
     S, n = starts.shape[:2]
+    team = np.ones((S, n), bool) if team is None else np.asarray(team, bool)
+    if team.shape != (S, n):
+        raise ValueError(f"team: expected shape {(S, n)}, got {team.shape}")
+    for s, g, t in zip(np.asarray(starts), np.asarray(goals), team):
+        zermelo.reset(params, s[t], g[t])  # the ValueErrors on concrete input
     states = jax.vmap(lambda s, g: zermelo.reset(params, s, g))(starts, goals)
-    for s, g in zip(np.asarray(starts), np.asarray(goals)):
-        zermelo.reset(params, s, g)  # the ValueErrors on concrete input
+    absent = jnp.where(jnp.asarray(team), zermelo.ACTIVE, zermelo.ABSENT).astype(jnp.int32)
+    states = states._replace(status=absent)
     gp1 = dslap.sl_init(cfg, starts.dtype)
     gp = jax.tree_util.tree_map(
         lambda a: jnp.broadcast_to(jnp.asarray(a), (S, n) + jnp.shape(a)), gp1

@@ -110,6 +110,7 @@ def box_count(table, pad, shape, lo, hi):
     """
     P = jnp.asarray([int(x) for x in pad])
     N = jnp.asarray(shape)
+    lo, hi = jnp.asarray(lo, jnp.int32), jnp.asarray(hi, jnp.int32)
     full = (hi[..., 2] - lo[..., 2] + 1) >= N[2]
     lo = lo.at[..., 2].set(jnp.where(full, 0, lo[..., 2]))
     hi = hi.at[..., 2].set(jnp.where(full, N[2] - 1, hi[..., 2]))

@@ -104,3 +104,47 @@ def test_nearest_safe_cell_with_heading_wrap(x64):
     safe[0, 0, 0] = safe[0, 0, 7] = True
     idx, dist = al.nearest_safe(g, jnp.asarray(safe), jnp.array([0.0, 0.0, 0.95]))
     assert list(np.asarray(idx)) == [0, 0, 0] and abs(float(dist) - 0.05) < 1e-12
+
+
+def test_interpolation_matches_scipy_with_periodic_heading(x64):
+    from scipy.interpolate import RegularGridInterpolator
+
+    rng = np.random.default_rng(4)
+    g = grid.make_grid(2)
+    V = rng.uniform(0, 1, g.shape)
+    axes = [o + g.h * np.arange(n) for o, n in zip(g.origin, g.shape)]
+    axes[2] = np.append(axes[2], axes[2][-1] + g.h)  # close the heading circle
+    closed = np.concatenate([V, V[:, :, :1]], axis=2)
+    ref = RegularGridInterpolator(axes, closed)
+    pts = np.column_stack([rng.uniform(0, 1, 200), rng.uniform(0, 1, 200), rng.uniform(-1, 1, 200)])
+    got = np.asarray(al.interpolate(g, jnp.asarray(V), jnp.asarray(pts)))
+    np.testing.assert_allclose(got, ref(pts), rtol=0, atol=1e-12)
+    shifted = pts + np.array([0, 0, 2.0])  # one full turn later: the same value
+    np.testing.assert_allclose(
+        np.asarray(al.interpolate(g, jnp.asarray(V), jnp.asarray(shifted))), got, atol=1e-12
+    )
+
+
+def test_nominal_program_equals_recursion_by_hand(x64):
+    rng = np.random.default_rng(5)
+    g = grid.make_grid(1)  # 3 x 3 x 4
+    U = 2
+    pts = np.asarray(grid.points(g))
+    centres = pts[..., None, :] + rng.uniform(-0.3, 0.3, g.shape + (U, 3)) * np.array([1, 1, 1])
+    centres[..., :2] = np.clip(centres[..., :2], 0, 1)
+    ok = rng.random(g.shape + (U,)) < 0.9
+    rho = rng.uniform(0, 1, g.shape)
+    r = -rng.uniform(0, 0.2, g.shape + (U,))
+    w, phi = 0.3, 2
+    V, policy = al.al_nominal_program(
+        g, jnp.asarray(rho), jnp.asarray(r), jnp.asarray(ok), jnp.asarray(centres), w, phi=phi
+    )
+    # by hand: V_phi = (1 - w) rho + w min_ok r ; V_j = min_ok [w r + interp(V_{j+1}, c)]
+    Vh = (1 - w) * rho + np.where(ok, w * r, np.inf).min(-1)
+    for _ in range(phi):
+        succ = np.asarray(al.interpolate(g, jnp.asarray(Vh), jnp.asarray(centres)))
+        q = np.where(ok, w * r + succ, np.inf)
+        Vh = q.min(-1)
+    np.testing.assert_allclose(np.asarray(V)[ok.any(-1)], Vh[ok.any(-1)], rtol=1e-12)
+    want = np.where(ok.any(-1), q.argmin(-1), -1)
+    np.testing.assert_array_equal(np.asarray(policy), want)

@@ -2,6 +2,7 @@
 
 import itertools
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -71,3 +72,34 @@ def test_empty_mask_and_domain_exit():
     inside = grid.box_count(table, (2, 2, 2), g.shape, jnp.array([0, 0, 0]), jnp.array([4, 4, 7]))
     leaving = grid.box_count(table, (2, 2, 2), g.shape, jnp.array([3, 0, 0]), jnp.array([5, 1, 1]))
     assert int(inside) == 0 and int(leaving) == 2 * 2  # row i = 5 is outside: 2 x 2 cells
+
+
+def test_box_reduce_equals_brute_force_min_and_max(x64):
+    rng = np.random.default_rng(3)
+    g = grid.make_grid(2)  # 5 x 5 x 8
+    V = rng.uniform(0, 1, g.shape)
+    base = np.indices(g.shape).transpose(1, 2, 3, 0)
+    lo = base + rng.integers(-2, 1, g.shape + (3,))
+    hi = lo + rng.integers(0, 3, g.shape + (3,))  # widths 1..3, some boxes leave the domain
+    widths = grid.width_range(lo, hi)
+    for op, fill in ((jax.lax.min, np.inf), (jax.lax.max, -1.0)):
+        got = np.asarray(
+            grid.box_reduce(
+                g,
+                jnp.asarray(V),
+                jnp.asarray(lo),
+                jnp.asarray(hi),
+                pad=(3, 3, 0),
+                widths=widths,
+                fill=fill,
+                op=op,
+            )
+        )
+        for idx in itertools.product(*(range(n) for n in g.shape)):
+            a, b = lo[idx], hi[idx]
+            vals = []
+            for i, j, k in itertools.product(*(range(a[d], b[d] + 1) for d in range(3))):
+                inside = 0 <= i < g.shape[0] and 0 <= j < g.shape[1]
+                vals.append(V[i, j, k % g.shape[2]] if inside else fill)
+            want = min(vals) if op is jax.lax.min else max(vals)
+            assert got[idx] == want, idx

@@ -1,0 +1,267 @@
+"""Metrics, figures and report of the ``ch4_maneuver`` reproduction (Figs. 4.4-4.5)."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import numpy as np
+from matplotlib.figure import Figure
+
+from experiments.report import Results, paper_vs_ours_table
+from safejax.envs import wind, zermelo
+
+LABELS = {"dslap": "dSLAP", "robust": "Robust", "vanilla": "Vanilla", "known": "Known"}
+KINDS = {"obstacle": zermelo.OBSTACLE, "robot": zermelo.ROBOT, "exit": zermelo.EXIT}
+
+
+def _split(config, outputs):
+    """{method: {r_w: {n: (status (C, F, n), time, violations (C, F), premise)}}}."""
+    R = len(config.r_w)
+    out = {}
+    for m, method in enumerate(config.methods):
+        out[method] = {}
+        for r, rw in enumerate(config.r_w):
+            c = m * R + r
+            out[method][rw] = {
+                n: (
+                    outputs["status"][c, t, :, :, :n],
+                    outputs["time"][c, t, :, :, :n],
+                    outputs["violations"][c, t],
+                    outputs["premise"][c, t],
+                )
+                for t, n in enumerate(config.team_sizes)
+            }
+    return out
+
+
+def _rate(status, code=zermelo.ARRIVED):
+    return float(np.mean(status == code)) if status.size else float("nan")
+
+
+def metrics(config, outputs) -> dict:
+    data = _split(config, outputs)
+    sar, sar_rw, pooled, scen, coll, times, viol = {}, {}, {}, {}, {}, {}, {}
+    for method, by_rw in data.items():
+        allst = np.concatenate([by_rw[rw][n][0].ravel() for rw in by_rw for n in by_rw[rw]])
+        pooled[method] = _rate(allst)
+        sar[method] = {
+            str(n): _rate(np.concatenate([by_rw[rw][n][0].ravel() for rw in by_rw]))
+            for n in config.team_sizes
+        }
+        sar_rw[method] = {
+            str(rw): _rate(np.concatenate([by_rw[rw][n][0].ravel() for n in by_rw[rw]]))
+            for rw in by_rw
+        }
+        scen[method] = {
+            str(n): float(
+                np.mean(np.concatenate([np.all(by_rw[rw][n][0] == 1, -1).ravel() for rw in by_rw]))
+            )
+            for n in config.team_sizes
+        }
+        coll[method] = {k: _rate(allst, code) for k, code in KINDS.items()}
+        coll[method]["timeout"] = _rate(allst, zermelo.ACTIVE)
+        times[method] = {}
+        for n in config.team_sizes:
+            st = np.concatenate([by_rw[rw][n][0].ravel() for rw in by_rw])
+            tt = np.concatenate([by_rw[rw][n][1].ravel() for rw in by_rw])
+            ok = st == zermelo.ARRIVED
+            times[method][str(n)] = float(np.mean(tt[ok])) if ok.any() else float("nan")
+        viol[method] = int(sum(by_rw[rw][n][2].sum() for rw in by_rw for n in by_rw[rw]))
+    premise = {
+        method: int(sum(by_rw[rw][n][3].sum() for rw in by_rw for n in by_rw[rw]))
+        for method, by_rw in data.items()
+    }
+    n_scen = len(config.r_w) * config.n_fields * len(config.team_sizes) * config.n_configs
+    order = ["known", "dslap", "robust", "vanilla"]
+    have = [m for m in order if m in pooled]
+    holds = all(
+        pooled[a] >= pooled[b] if (a, b) == ("known", "dslap") else pooled[a] > pooled[b]
+        for a, b in zip(have, have[1:])
+    )
+    slope = {}
+    if "dslap" in sar and len(config.team_sizes) > 1:
+        x = np.asarray(config.team_sizes, float)
+        y = np.asarray([sar["dslap"][str(n)] for n in config.team_sizes])
+        a, b = np.polyfit(x, y, 1)
+        r2 = 1 - np.sum((y - (a * x + b)) ** 2) / max(np.sum((y - y.mean()) ** 2), 1e-300)
+        slope = {"slope_per_robot": float(a), "r2": float(r2)}
+    wall = float(np.sum(outputs["wall_s"]))
+    return {
+        "safe_arrival_rate": sar,
+        "safe_arrival_rate_by_r_w": sar_rw,
+        "safe_arrival_rate_pooled": pooled,
+        "scenario_all_arrived_rate": scen,
+        "collision_rate": coll,
+        "mean_arrival_time": times,
+        "scenarios": n_scen,
+        "scenarios_per_method": n_scen,
+        "theorem_4_3_2_violations": int(sum(viol.values())),
+        "theorem_4_3_2_violations_by_method": viol,
+        "theorem_4_3_2_premise_iterations": premise,
+        "ordering_known_dslap_robust_vanilla": {"holds": bool(holds), "order_checked": have},
+        "dslap_rate_vs_n": slope,
+        "wall_s": wall,
+        "scenarios_per_hour": float(n_scen * len(config.methods) / wall * 3600) if wall else 0.0,
+    }
+
+
+def _figure_wind_and_paths(config, outputs) -> Figure:
+    """Fig. 4.4: (a) a field of the first r_w, (b) dSLAP trajectories of the largest team in the
+    last field of that r_w."""
+    from experiments import ch4_maneuver as exp
+
+    fig = Figure(figsize=(10, 4.6))
+    ax = fig.add_subplot(1, 2, 1)
+    f0 = jax.tree_util.tree_map(lambda a: a[-1], exp.fields(config, 0))
+    g = np.linspace(0, 100, 60)
+    X, Y = np.meshgrid(g, g, indexing="ij")
+    nu = np.asarray(wind.speed(f0, np.stack([X, Y], -1)))
+    im = ax.contourf(X, Y, nu, 20, cmap="viridis")
+    fig.colorbar(im, ax=ax, label="wind speed along x_1 (m/s)")
+    ax.set_title(f"(a) a wind field, r_w = {config.r_w[0]}")
+    ax.set_aspect("equal")
+    ax = fig.add_subplot(1, 2, 2)
+    m = config.methods.index("dslap") if "dslap" in config.methods else 0
+    c = m * len(config.r_w)
+    path = outputs["path_example"][c]
+    K = int(outputs["path_iterations"][c])
+    n = max(config.team_sizes)
+    order = exp.configuration(config.n_configs - 1)[:n]
+    (lo1, lo2), (hi1, hi2) = zermelo.Params().obstacle
+    ax.add_patch(_rect((lo1, lo2), hi1 - lo1, hi2 - lo2))
+    for i in range(n):
+        xy = path[:K, :, i].reshape(-1, 2)
+        ax.plot(xy[:, 0], xy[:, 1], "-", lw=1.2)
+        gx, gy = exp.SLOTS[order[i], 3:]
+        ax.add_patch(_disk((gx, gy), zermelo.Params().goal_radius))
+        ax.plot(*exp.SLOTS[order[i], :2], "ko", ms=3)
+    ax.set_xlim(0, 100)
+    ax.set_ylim(0, 100)
+    ax.set_aspect("equal")
+    ax.set_title(
+        f"(b) {LABELS[config.methods[m]]}, {n} robots, configuration {config.n_configs - 1}"
+    )
+    fig.tight_layout()
+    return fig
+
+
+def _rect(xy, w, h):
+    from matplotlib.patches import Rectangle
+
+    return Rectangle(xy, w, h, color="tab:red", alpha=0.7)
+
+
+def _disk(xy, r):
+    from matplotlib.patches import Circle
+
+    return Circle(xy, r, fill=False, ls="--", color="0.4")
+
+
+def _figure_rates(config, met) -> Figure:
+    """Fig. 4.5: (a) safe arrival rate vs n, (b) mean safe arrival time vs n, (c) rate vs r_w."""
+    fig = Figure(figsize=(13, 4))
+    ns = list(config.team_sizes)
+    ax = fig.add_subplot(1, 3, 1)
+    for m in config.methods:
+        ax.plot(ns, [met["safe_arrival_rate"][m][str(n)] for n in ns], "o-", label=LABELS[m])
+    ax.set_xlabel("number of robots")
+    ax.set_ylabel("safe arrivals (fraction of robots)")
+    ax.set_title("(a) percentage of safe arrivals")
+    ax.legend()
+    ax = fig.add_subplot(1, 3, 2)
+    for m in config.methods:
+        if m != "vanilla":
+            ax.plot(ns, [met["mean_arrival_time"][m][str(n)] for n in ns], "o-", label=LABELS[m])
+    ax.set_xlabel("number of robots")
+    ax.set_ylabel("mean time of safe arrivals (s)")
+    ax.set_title("(b) average time of safe arrivals")
+    ax.legend()
+    ax = fig.add_subplot(1, 3, 3)
+    for m in config.methods:
+        rows = met["safe_arrival_rate_by_r_w"][m]
+        ax.plot(config.r_w, [rows[str(r)] for r in config.r_w], "o-", label=LABELS[m])
+    ax.set_xlabel("r_w (mean wind / boat speed)")
+    ax.set_ylabel("safe arrivals")
+    ax.set_title("safe arrivals against the wind ratio")
+    ax.legend()
+    fig.tight_layout()
+    return fig
+
+
+def summarize(config, outputs, extras) -> Results:
+    outputs = {k: np.asarray(v) for k, v in outputs.items()}
+    if extras.get("seed_axis"):
+        outputs = {k: v[0] for k, v in outputs.items()}
+    met = metrics(config, outputs)
+    pooled = met["safe_arrival_rate_pooled"]
+    fmt = ", ".join(f"{LABELS[m]} {pooled[m]:.3f}" for m in config.methods)
+    gap = pooled.get("known", math.nan) - pooled.get("dslap", math.nan)
+    tm = met["mean_arrival_time"]
+    rows = [
+        ("scenarios (r_w x fields x sizes x configs)", "30,000", f"{met['scenarios']:,}"),
+        (
+            "safe arrival ordering Known >= dSLAP > Robust > Vanilla (pooled)",
+            "holds (Fig. 4.5a)",
+            ("holds: " if met["ordering_known_dslap_robust_vanilla"]["holds"] else "fails: ") + fmt,
+        ),
+        ("Known - dSLAP", "small", f"{gap:.3f}"),
+        (
+            "dSLAP rate against n",
+            "decreases linearly",
+            "slope {slope_per_robot:.3f} per robot, R^2 {r2:.2f}".format(**met["dslap_rate_vs_n"])
+            if met["dslap_rate_vs_n"]
+            else "one team size",
+        ),
+        (
+            "mean safe-arrival time (s), largest team",
+            "comparable (Fig. 4.5b)",
+            ", ".join(
+                f"{LABELS[m]} {tm[m][str(max(config.team_sizes))]:.0f}"
+                for m in config.methods
+                if m != "vanilla"
+            ),
+        ),
+        (
+            "Theorem 4.3.2 violations (ball condition and event held, collision)",
+            "0",
+            str(met["theorem_4_3_2_violations"]),
+        ),
+    ]
+    coll = met["collision_rate"]
+    body = "\n".join(
+        [
+            "Robots on the ring [20, 80]^2 swapping positions; team sizes "
+            f"{list(config.team_sizes)}, {config.n_configs} configurations, "
+            f"{config.n_fields} fields for each r_w in "
+            f"{list(config.r_w)}, horizon {(config.k_max + 1) * 8:.0f} s; methods "
+            f"{', '.join(LABELS[m] for m in config.methods)} share the planner (only the (mu, "
+            "sigma) provider differs). Safe arrival = goal reached with no obstacle or robot "
+            "contact and no domain exit, per robot. The thesis gives Fig. 4.5 as curves without "
+            "numbers, so only its claims can be compared.",
+            "",
+            paper_vs_ours_table(rows),
+            "",
+            "Outcome of every robot (fractions): "
+            + "; ".join(
+                f"{LABELS[m]}: arrived {pooled[m]:.3f}, obstacle {coll[m]['obstacle']:.3f}, "
+                f"robot {coll[m]['robot']:.3f}, exit {coll[m]['exit']:.3f}, "
+                f"timeout {coll[m]['timeout']:.3f}"
+                for m in config.methods
+            )
+            + ".",
+            "",
+            f"Wall time {met['wall_s']:.0f} s on this machine "
+            f"({met['scenarios_per_hour']:.0f} scenario-runs per hour, all methods).",
+            "",
+            "![Fig. 4.4: a wind field and one team's trajectories](fig_4_4.png)",
+            "",
+            "![Fig. 4.5: safe arrivals and arrival times](fig_4_5.png)",
+        ]
+    )
+    arrays = {k: outputs[k] for k in ("status", "time", "violations", "premise")}
+    figs = {
+        "fig_4_4": _figure_wind_and_paths(config, outputs),
+        "fig_4_5": _figure_rates(config, met),
+    }
+    return Results(metrics=met, arrays=arrays, figures=figs, report=body)

@@ -1,0 +1,102 @@
+"""The NumPy / Python reference of one dSLAP robot-iteration (``benchmarks.numpy_dslap``: SL in
+NumPy, Algorithms 6-8 literally on Python sets, the AL dynamic program) against ``dslap.plan``
+on a small grid (p = 3, 9 x 9 x 16 cells)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from benchmarks import numpy_dslap as ref
+from safejax.envs import wind, zermelo
+from safejax.planning import dslap, dslap_loop, grid
+
+# The default modes ("dslap", "flow", "nominal", "euclidean"). With the default start offset
+# (h / 2) the p = 3 boxes reach the neighbours on both sides of every axis, so no set is
+# invariant and nothing is safe; a smaller offset and a longer step make the sets non-trivial.
+CFG = dslap.Config(eps=4.0, offset=0.25)
+PARAMS = zermelo.Params()
+CENTRES = np.array([[0.2, 0.8], [0.85, 0.5], [0.5, 0.15]])  # broadcast positions (scaled)
+
+
+def _situation(seed, n_batches):
+    """A wind field and ``n_batches`` SL batches of 20 points (10% masked out): the JAX GP after
+    all of them, the NumPy GP before the last one, and the last batch."""
+    field = wind.sample(jax.random.PRNGKey(seed), 0.1 + 0.2 * seed)
+    rng = np.random.default_rng(seed)
+    g_jax, g_ref, batch = dslap.sl_init(CFG), ref.sl_init(CFG), None
+    for _ in range(n_batches):
+        if batch is not None:
+            g_ref = ref.sl_update(g_ref, *batch)
+        Z = rng.uniform(0.05, 0.95, (20, 2))
+        y = np.asarray(wind.speed(field, jnp.asarray(Z * 100))) + 0.01 * rng.standard_normal(20)
+        batch = (Z, y, rng.uniform(size=20) < 0.9)
+        g_jax = dslap.sl_update(CFG, g_jax, *(jnp.asarray(a) for a in batch))
+    return field, g_jax, g_ref, batch
+
+
+@pytest.mark.parametrize(
+    "seed, n_batches, goal, k, mask",
+    [
+        (1, 1, (80.0, 20.0), 2, (False, False, False)),  # OCA only: no higher-priority robot
+        (2, 3, (20.0, 50.0), 5, (True, True, False)),  # ICA seeds of two robots
+    ],
+)
+def test_reference_equals_plan(x64, seed, n_batches, goal, k, mask):
+    lev = dslap.level(CFG, PARAMS, 3)
+    field, g_jax, g_ref, batch = _situation(seed, n_batches)
+    m_q = float(dslap_loop.rate_bound(PARAMS, field))
+    b1 = np.full(3, float(dslap.beta_1(CFG, PARAMS, lev.grid.h, m_q)))
+    mask = np.asarray(mask)
+    ours = dslap.plan(
+        CFG,
+        PARAMS,
+        lev,
+        g_jax,
+        field,
+        jnp.asarray(goal),
+        k,
+        jnp.asarray(CENTRES),
+        jnp.asarray(b1),
+        jnp.asarray(mask),
+        m_q,
+    )
+    out = ref.plan_one(CFG, PARAMS, lev, g_ref, batch, goal, k, CENTRES, b1, mask, m_q)
+    # the GP part agrees to rounding
+    mu, sigma, sbar = dslap.disturbance(CFG, PARAMS, lev.grid, g_jax, field)
+    q = np.asarray(grid.points(lev.grid))[:, :, 0, :2].reshape(-1, 2)
+    mu_r, var_r = ref.sl_predict(out.state, q)
+    np.testing.assert_allclose(mu_r.reshape(9, 9), np.asarray(mu), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.sqrt(var_r).reshape(9, 9), np.asarray(sigma), rtol=1e-9)
+    assert out.sigma_bar == pytest.approx(float(sbar), rel=1e-9)
+    # the plans are identical
+    np.testing.assert_array_equal(out.safe, np.asarray(ours.safe))
+    np.testing.assert_array_equal(out.ok, np.asarray(ours.ok))
+    np.testing.assert_array_equal(out.policy, np.asarray(ours.policy))
+    # ... and non-trivial: some cells safe, some not, several controls in use
+    assert 0 < out.safe.mean() < 1
+    assert len(np.unique(out.policy[out.safe])) >= 3
+    assert np.all((out.policy >= 0) == out.safe)
+    if mask.any():  # ICA removed cells beyond OCA's (Alg. 8 only shrinks the safe set)
+        args = (CFG, PARAMS, lev, g_ref, batch, goal, k, CENTRES, b1)
+        alone = ref.plan_one(*args, ~mask, m_q)
+        none = ref.plan_one(*args, np.zeros_like(mask), m_q)
+        assert out.safe.sum() < none.safe.sum()
+        assert np.all(out.safe <= none.safe) and np.all(alone.safe <= none.safe)
+
+
+def test_reference_rejects_other_modes():
+    with pytest.raises(ValueError, match="successor"):
+        ref.plan_one(
+            dslap.Config(successor="optimistic"),
+            PARAMS,
+            3,
+            ref.sl_init(CFG),
+            None,
+            (50.0, 50.0),
+            1,
+            np.zeros((1, 2)),
+            np.zeros(1),
+            np.zeros(1, bool),
+            1.0,
+        )

@@ -1,0 +1,198 @@
+"""dSLAP's planner for the boats: the spec's checks C1-C3, C5, C14, C15, C22 and bad input."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from safejax.envs import wind, zermelo
+from safejax.planning import dslap, dslap_loop, grid
+
+PARAMS = zermelo.Params()
+GOAL = jnp.array([80.0, 20.0])
+
+
+@pytest.fixture(scope="module")
+def field():
+    with jax.enable_x64(True):
+        return wind.sample(jax.random.PRNGKey(1), 0.2)
+
+
+def _plan(cfg, p, field, centres=None, mask=None, gp=None, k=1):
+    lev = dslap.level(cfg, PARAMS, p)
+    if centres is None:
+        centres, mask = jnp.zeros((1, 2)), jnp.zeros((1,), bool)
+    m_q = dslap_loop.rate_bound(PARAMS, field)
+    b1 = jnp.full((len(centres),), dslap.beta_1(cfg, PARAMS, lev.grid.h, m_q))
+    gp = dslap.sl_init(cfg) if gp is None else gp
+    args = (cfg, PARAMS, lev, gp, field, GOAL, k, jnp.asarray(centres), b1, jnp.asarray(mask), m_q)
+    return lev, dslap.plan(*args), m_q
+
+
+def _boxes(cfg, lev, field, gp=None):
+    g = lev.grid
+    mu, _, sbar = dslap.disturbance(cfg, PARAMS, g, dslap.sl_init(cfg) if gp is None else gp, field)
+    lo, hi, seed, _, _ = dslap.discrete_oca(
+        cfg, PARAMS, lev, mu, sbar, dslap_loop.rate_bound(PARAMS, field)
+    )
+    return np.asarray(lo), np.asarray(hi), np.asarray(seed)
+
+
+def _hits(lev, unsafe, lo, hi):
+    """Independent box test: the summed-area table (grid.box_count), exit counts as unsafe."""
+    pad = tuple(max(p, 1) for p in lev.pad)
+    table = grid.summed_area(jnp.asarray(unsafe), pad, True)
+    return (
+        np.asarray(grid.box_count(table, pad, lev.grid.shape, jnp.asarray(lo), jnp.asarray(hi))) > 0
+    )
+
+
+def test_p_schedule_and_grid_sizes_c22():
+    cfg = dslap.Config()
+    assert [dslap.p_schedule(cfg, k) for k in range(5)] == [4, 4, 5, 5, 5]
+    sizes = [math.prod(dslap.level(cfg, PARAMS, p).grid.shape) for p in (4, 5)]
+    assert sizes == [17 * 17 * 32, 33 * 33 * 64] == [9248, 69696]
+
+
+def test_invariance_clearance_and_maximality_on_the_full_grid_c1_c3(x64, field):
+    cfg = dslap.Config(method="known")
+    centres = np.array([[0.5, 0.8], [0.2, 0.2]])  # one active higher-priority robot, one retired
+    lev, plan, m_q = _plan(cfg, 5, field, centres, [True, False])
+    lo, hi, seed = _boxes(cfg, lev, field)
+    safe, ok = np.asarray(plan.safe), np.asarray(plan.ok)
+    assert 0.3 < safe.mean() < 0.95
+    hit = _hits(lev, ~safe, lo, hi)
+    # C1: every safe cell keeps a control and every kept control's box stays in X_safe
+    assert ok.any(-1)[safe].all() and not np.any(ok & hit) and not ok[~safe].any()
+    # C2: clearance from the obstacle (m eps + h) and from the active robot's broadcast box
+    q = np.asarray(grid.points(lev.grid))[..., :2]
+    lo_o, hi_o = (np.asarray(c) / 100 for c in PARAMS.obstacle)
+    gap = np.max(np.maximum(np.abs(q - (lo_o + hi_o) / 2) - (hi_o - lo_o) / 2, 0), axis=-1)
+    assert gap[safe].min() > (float(m_q) * cfg.eps / 100 + lev.grid.h)
+    beta = float(dslap.beta_1(cfg, PARAMS, lev.grid.h, m_q))
+    d = np.max(np.abs(q - centres[0]), axis=-1)
+    assert d[safe].min() > beta and (d[~safe] <= beta).any()
+    # the retired robot seeds nothing: cells near it stay safe where the obstacle-only plan is
+    d2 = np.max(np.abs(q - centres[1]), axis=-1)
+    assert safe[d2 <= beta].any()
+    # C3: every unsafe cell that is not a seed has no control whose box avoids the unsafe set
+    ica = d <= beta
+    assert hit[~safe & ~seed & ~ica].all()
+
+
+def test_adding_seeds_never_enlarges_the_safe_set_c5(x64, field):
+    cfg = dslap.Config(method="known")
+    _, alone, _ = _plan(cfg, 4, field)
+    _, first, _ = _plan(cfg, 4, field, [[0.3, 0.7]], [False])  # robot 1: no higher priority
+    _, one, _ = _plan(cfg, 4, field, [[0.3, 0.7]], [True])
+    _, two, _ = _plan(cfg, 4, field, [[0.3, 0.7], [0.7, 0.3]], [True, True])
+    a, f, b, c = (np.asarray(p.safe) for p in (alone, first, one, two))
+    np.testing.assert_array_equal(a, f)  # robot 1's ICA is a no-op
+    assert np.all(b <= a) and np.all(c <= b) and c.sum() < b.sum() < a.sum()
+    assert np.all(np.asarray(two.ok) <= np.asarray(one.ok))
+
+
+def test_robust_equals_dslap_before_any_data_c15(x64, field):
+    # Robust's r_w_hat v = 0.05 equals the prior's gamma sigma_f: the same planner output
+    _, rob, _ = _plan(dslap.Config(method="robust"), 4, field, [[0.3, 0.7]], [True])
+    _, prior, _ = _plan(dslap.Config(method="dslap"), 4, field, [[0.3, 0.7]], [True])
+    for name in ("safe", "ok", "policy"):
+        np.testing.assert_array_equal(
+            np.asarray(getattr(rob, name)), np.asarray(getattr(prior, name))
+        )
+    assert float(prior.sigma_bar) == pytest.approx(0.05, rel=1e-9)
+
+
+def test_learning_shrinks_sigma_and_keeps_the_safe_set_growing(x64, field):
+    cfg = dslap.Config(method="dslap")
+    gp = dslap.sl_init(cfg)
+    rng = np.random.default_rng(0)
+    sig_bars = []
+    for _ in range(3):
+        q = rng.uniform(0.1, 0.9, (20, 2))
+        y = np.asarray(wind.speed(field, q * 100)) + 0.01 * rng.normal(size=20)
+        gp = dslap.sl_update(cfg, gp, jnp.asarray(q), jnp.asarray(y), jnp.ones(20, bool))
+        sig_bars.append(
+            float(dslap.disturbance(cfg, PARAMS, dslap.level(cfg, PARAMS, 4).grid, gp, field)[2])
+        )
+    assert sig_bars[0] < 0.05 and sig_bars[2] <= sig_bars[1] <= sig_bars[0]  # Lemma 4.4.13
+    lev = dslap.level(cfg, PARAMS, 4)
+    mu, sig, _ = dslap.disturbance(cfg, PARAMS, lev.grid, gp, field)
+    nu = wind.speed(field, np.asarray(grid.points(lev.grid))[:, :, 0, :2] * 100)
+    assert float(jnp.max(jnp.abs(mu - nu))) < 0.03  # the mean wind (0.1 m/s) is learned
+
+
+def test_thesis_euler_boxes_leave_no_safe_cell_for_the_boat(x64, field):
+    # R >= 3h while the boat moves eps v = 1 m < h per step: no non-empty invariant set exists
+    _, euler, _ = _plan(dslap.Config(method="known", fr_mode="euler"), 4, field)
+    _, flow, _ = _plan(dslap.Config(method="known"), 4, field)
+    assert not np.asarray(euler.safe).any() and np.asarray(flow.safe).mean() > 0.5
+
+
+def _layout(n):
+    P = math.pi / 2
+    rows = [(20, 80, P, 80, 20), (80, 50, -P, 20, 50), (50, 15, P, 50, 85)]
+    a = np.asarray(rows[:n], float)
+    return a[None, :, :3], a[None, :, 3:]
+
+
+def test_closed_loop_known_obeys_theorem_4_3_2_c14(x64, field):
+    cfg = dslap.Config(method="known", p_init=4, p_max=4, k_max=10)
+    starts, goals = _layout(2)
+    fields = jax.tree_util.tree_map(lambda a: a[None], field)
+    res = dslap_loop.run(cfg, PARAMS, starts, goals, fields, jax.random.PRNGKey(0))
+    assert res.violations.sum() == 0
+    assert res.premise.sum() >= 5  # the premise held, so the check was exercised
+    assert res.event.all()  # Known: mu = nu and sigma = 0, the event (4.8) always holds
+    # robots move: the first robot's segment starts change over the run
+    assert np.abs(np.diff(res.path[0, :, 0, 0], axis=0)).max() > 0.5
+
+
+def test_policy_delay_executes_the_previous_plan(x64, field):
+    """With the thesis's delay pi_0 covers [0, 2 xi): the loop's first two iterations equal
+    executing the k = 0 plan twice by hand; without the delay the second uses pi_1."""
+    starts, goals = _layout(1)
+    fields = jax.tree_util.tree_map(lambda a: a[None], field)
+    key = jax.random.PRNGKey(0)
+    paths = {}
+    for delay in (0, 1):
+        cfg = dslap.Config(method="known", p_init=4, p_max=4, k_max=1, policy_delay=delay)
+        paths[delay] = dslap_loop.run(cfg, PARAMS, starts, goals, fields, key).path[0]
+    cfg = dslap.Config(method="known", p_init=4, p_max=4, k_max=1)
+    lev = dslap.level(cfg, PARAMS, 4)
+    state = zermelo.reset(PARAMS, starts[0], goals[0])
+    gp = jax.tree_util.tree_map(lambda a: jnp.asarray(a)[None], dslap.sl_init(cfg))
+    pi0 = dslap_loop.plan_team(cfg, PARAMS, lev, gp, field, state, 0)
+    s1, _, log0 = dslap_loop.execute(cfg, PARAMS, lev, pi0, state, field, key)
+    _, _, log1 = dslap_loop.execute(cfg, PARAMS, lev, pi0, s1, field, key)
+    np.testing.assert_allclose(paths[1][0], np.asarray(log0["path"]), atol=1e-12)
+    np.testing.assert_allclose(paths[1][1], np.asarray(log1["path"]), atol=1e-12)
+    pi1 = dslap_loop.plan_team(cfg, PARAMS, lev, gp, field, s1, 1)
+    _, _, log1b = dslap_loop.execute(cfg, PARAMS, lev, pi1, s1, field, key)
+    np.testing.assert_allclose(paths[0][1], np.asarray(log1b["path"]), atol=1e-12)
+
+
+def test_bad_input_names_the_argument(x64, field):
+    fields = jax.tree_util.tree_map(lambda a: a[None], field)
+    key = jax.random.PRNGKey(0)
+    goals = np.array([[[80.0, 20.0]]])
+    with pytest.raises(ValueError, match="^starts"):  # inside the obstacle
+        dslap_loop.run(dslap.Config(), PARAMS, np.array([[[50.0, 50.0, 0.0]]]), goals, fields, key)
+    with pytest.raises(ValueError, match="^goals"):
+        dslap_loop.run(
+            dslap.Config(), PARAMS, np.array([[[20.0, 20.0, 0.0]]]), goals + 50, fields, key
+        )
+    for bad, name in (
+        (dict(controls=(0.0, 0.5 * math.pi)), "controls"),
+        (dict(controls=(0.1, 0.1)), "controls"),
+        (dict(p_max=9), "p_init, p_max"),
+        (dict(p_init=5, p_max=4), "p_init, p_max"),
+        (dict(eps=3.0), "eps"),
+        (dict(method="magic"), "method"),
+    ):
+        with pytest.raises(ValueError, match=f"^{name}"):
+            dslap.check_config(dslap.Config(**bad), PARAMS)
+    with pytest.raises(ValueError, match="^r_w"):
+        wind.sample(key, 0.0)
