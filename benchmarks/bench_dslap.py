@@ -37,19 +37,7 @@ from benchmarks import row
 from safejax.envs import wind, zermelo
 from safejax.planning import dslap, dslap_loop
 
-STARTS = np.array(
-    [
-        [20, 80, np.pi / 2],
-        [80, 80, np.pi / 2],
-        [80, 50, -np.pi / 2],
-        [80, 20, -np.pi / 2],
-        [20, 20, -np.pi / 2],
-        [20, 50, np.pi / 2],
-        [50, 85, -np.pi / 2],
-        [50, 15, np.pi / 2],
-    ]
-)
-GOALS = np.array([[80, 20], [20, 20], [20, 50], [20, 80], [80, 80], [80, 50], [50, 15], [50, 85]])
+STARTS, GOALS = zermelo.swap_layout()
 PAPER_TABLE_4_1_S = (5.71, 5.93, 5.69, 5.18, 5.90, 5.66, 5.94, 5.94)  # totals of robots 1-8
 P, K, BATCH = 5, 3, 20
 

@@ -18,7 +18,6 @@ Theorem 4.3.2's deterministic core is checked in every iteration of every run.
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 
 import jax
@@ -34,21 +33,7 @@ DESCRIPTION = "Ch.4 Figs. 4.4-4.5: dSLAP vs Robust / Vanilla / Known, multi-robo
 TRACED = ()
 JIT_SIMULATE = False  # host loop over iterations; the planner and Execute jit their own pieces
 
-_P = math.pi / 2
-# spec §4.7 (the authors' layout): start (x, y, heading) -> goal (x, y)
-SLOTS = np.array(
-    [
-        (20, 80, _P, 80, 20),
-        (80, 80, _P, 20, 20),
-        (80, 50, -_P, 20, 50),
-        (80, 20, -_P, 20, 80),
-        (20, 20, -_P, 80, 80),
-        (20, 50, _P, 80, 50),
-        (50, 85, -_P, 50, 15),
-        (50, 15, _P, 50, 85),
-    ],
-    dtype=float,
-)
+SLOTS = np.concatenate(zermelo.swap_layout(), axis=1)  # (8, 5): start (x, y, heading), goal
 
 
 @dataclasses.dataclass(frozen=True)

@@ -26,9 +26,40 @@ import numpy as np
 from safejax import _checks
 from safejax.envs import wind as _wind
 
-__all__ = ["Params", "State", "Events", "CONTROLS", "dynamics", "rk4", "reset", "step"]
+__all__ = [
+    "Params",
+    "State",
+    "Events",
+    "CONTROLS",
+    "swap_layout",
+    "dynamics",
+    "rk4",
+    "reset",
+    "step",
+]
 
 CONTROLS = (-0.3 * math.pi, -0.15 * math.pi, 0.0, 0.15 * math.pi, 0.3 * math.pi)
+
+
+def swap_layout():
+    """The eight robots of Fig. 4.4b (spec ch4 §4.7): starts (8, 3) on the square ring
+    [20, 80]^2 with their headings, and the antipodal goals (8, 2) they swap to (m, rad)."""
+    h = math.pi / 2
+    rows = np.array(
+        [
+            (20, 80, h, 80, 20),
+            (80, 80, h, 20, 20),
+            (80, 50, -h, 20, 50),
+            (80, 20, -h, 20, 80),
+            (20, 20, -h, 80, 80),
+            (20, 50, h, 80, 50),
+            (50, 85, -h, 50, 15),
+            (50, 15, h, 50, 85),
+        ],
+        dtype=float,
+    )
+    return rows[:, :3], rows[:, 3:]
+
 
 # event codes of State.status (ABSENT: a padding robot that takes no part)
 ACTIVE, ARRIVED, OBSTACLE, ROBOT, EXIT, ABSENT = 0, 1, 2, 3, 4, 5

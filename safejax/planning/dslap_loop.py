@@ -15,8 +15,8 @@ the confidence event (4.8) held for every executed plan, no robot may collide, l
 enter the obstacle during the iteration. ``Result.violations`` counts the iterations where
 that fails (it must be 0); ``premise`` counts the iterations where the premise held.
 
-Everything is vmapped over a batch of scenarios with the same team size; the host loop over
-iterations stops once no robot is active.
+Everything runs over a batch of scenarios (teams padded to one size), optionally split over
+the devices of a mesh; the host loop over iterations stops once no robot is active.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from safejax import distributed
 from safejax.envs import wind as _wind
 from safejax.envs import zermelo
 from safejax.planning import al as _al
@@ -175,7 +176,6 @@ def execute(cfg, params, lev: dslap.Level, plans: dslap.Plan, state: zermelo.Sta
     return state2, data, log
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1, 2))
 def _plan_batch(cfg, params, lev, gp, data, fields, states, k):
     gp = jax.vmap(jax.vmap(lambda g, Z, y, m: dslap.sl_update(cfg, g, Z, y, m)))(gp, *data)
     plans = jax.lax.map(
@@ -184,15 +184,35 @@ def _plan_batch(cfg, params, lev, gp, data, fields, states, k):
     return gp, plans
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1, 2))
 def _execute_batch(cfg, params, lev, plans, states, fields, keys):
     return jax.vmap(lambda p, s, f, kk: execute(cfg, params, lev, p, s, f, kk))(
         plans, states, fields, keys
     )
 
 
-def run(cfg: dslap.Config, params: zermelo.Params, starts, goals, fields, key, team=None) -> Result:
-    """Algorithm 5 for a batch of scenarios of one team size.
+@functools.cache
+def _programs(cfg, params, lev, mesh):
+    """The jitted batch steps; with a mesh the scenario axis is split over its first axis."""
+    plan = functools.partial(_plan_batch, cfg, params, lev)
+    run = functools.partial(_execute_batch, cfg, params, lev)
+    if mesh is not None:
+        name = mesh.axis_names[0]
+        shard = functools.partial(
+            distributed.shard_agents,
+            mesh=mesh,
+            axis_name=name,
+            pass_axis_name=False,
+            check_vma=False,
+        )
+        plan = shard(plan, in_axes=(0, 0, 0, 0, None))
+        run = shard(run, in_axes=0)
+    return jax.jit(plan), jax.jit(run)
+
+
+def run(
+    cfg: dslap.Config, params: zermelo.Params, starts, goals, fields, key, team=None, mesh=None
+) -> Result:
+    """Algorithm 5 for a batch of scenarios.
 
     Args:
       cfg: ``dslap.Config``; params: ``zermelo.Params``.
@@ -203,6 +223,9 @@ def run(cfg: dslap.Config, params: zermelo.Params, starts, goals, fields, key, t
       team: optional (S, n) bool, the robots taking part (the others are ``zermelo.ABSENT``
         from the start: no motion, no broadcast, no collisions), so teams of several sizes
         share one compiled program.
+      mesh: optional ``jax.sharding.Mesh`` (``safejax.distributed.mesh``): the scenarios are
+        split over its first axis (S must be divisible by its size), each device running its
+        block; the results equal the one-device run.
 
     Returns:
       ``Result``.
@@ -236,10 +259,12 @@ def run(cfg: dslap.Config, params: zermelo.Params, starts, goals, fields, key, t
     logs, prev = [], None
     for k in range(cfg.k_max + 1):
         lev = dslap.level(cfg, params, dslap.p_schedule(cfg, k))
-        gp, plans = _plan_batch(cfg, params, lev, gp, data, fields, states, k)
+        plan_fn, _ = _programs(cfg, params, lev, mesh)
+        gp, plans = plan_fn(gp, data, fields, states, jnp.asarray(k))
         run_plan, run_lev = (plans, lev) if (k == 0 or cfg.policy_delay == 0) else prev
         keys = jax.random.split(jax.random.fold_in(key, k), S)
-        states, data, log = _execute_batch(cfg, params, run_lev, run_plan, states, fields, keys)
+        _, exec_fn = _programs(cfg, params, run_lev, mesh)
+        states, data, log = exec_fn(run_plan, states, fields, keys)
         logs.append(jax.device_get(log))
         prev = (plans, lev)
         if not np.any(np.asarray(states.status) == zermelo.ACTIVE):

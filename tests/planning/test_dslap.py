@@ -196,3 +196,42 @@ def test_bad_input_names_the_argument(x64, field):
             dslap.check_config(dslap.Config(**bad), PARAMS)
     with pytest.raises(ValueError, match="^r_w"):
         wind.sample(key, 0.0)
+
+
+_SHARD_SCRIPT = """
+import json, jax, numpy as np
+from safejax import distributed
+from safejax.envs import wind, zermelo
+from safejax.planning import dslap, dslap_loop
+with jax.enable_x64(True):
+    cfg = dslap.Config(method="dslap", p_init=4, p_max=4, k_max=2)
+    starts, goals = zermelo.swap_layout()
+    S = 2
+    st, gl = np.stack([starts[:2], starts[2:4]]), np.stack([goals[:2], goals[2:4]])
+    keys = jax.random.split(jax.random.PRNGKey(2), S)
+    fields = jax.vmap(lambda k: wind.sample(k, 0.4))(keys)
+    args = (cfg, zermelo.Params(), st, gl, fields, jax.random.PRNGKey(0))
+    a = dslap_loop.run(*args)
+    b = dslap_loop.run(*args, mesh=distributed.mesh(("scenarios",)))
+    print(json.dumps({"devices": jax.device_count(),
+                      "path": float(np.abs(a.path - b.path).max()),
+                      "moved": float(np.abs(np.diff(a.path, axis=1)).max()),
+                      "status": bool((a.status == b.status).all())}))
+"""
+
+
+def test_scenarios_sharded_over_devices_equal_one_device():
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    env["JAX_PLATFORMS"] = "cpu"
+    proc = subprocess.run(
+        [sys.executable, "-c", _SHARD_SCRIPT], env=env, capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert res["devices"] == 2 and res["status"]
+    assert res["path"] <= 1e-12 and res["moved"] > 0.5
