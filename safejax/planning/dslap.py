@@ -41,7 +41,7 @@ import jax.numpy as jnp
 
 from safejax.envs import wind as _wind
 from safejax.envs import zermelo
-from safejax.gp import kernels, recursive
+from safejax.gp import exact, kernels, recursive
 from safejax.planning import al as _al
 from safejax.planning import grid as _grid
 from safejax.planning import reach
@@ -53,6 +53,7 @@ __all__ = [
     "Plan",
     "level",
     "p_schedule",
+    "ExactSL",
     "sl_init",
     "sl_update",
     "disturbance",
@@ -92,6 +93,10 @@ class Config(NamedTuple):
       goal_metric: the goal distance of (4.3): "euclidean" (default, choice C7) or "inf"
         (the thesis's rho; its level sets are squares, so moving along one axis often leaves
         it unchanged and a horizon-2 MPC cannot choose among the controls).
+      sl: the SL backend: "recursive" (default: Huber's recursive GP on a fixed basis, constant
+        cost per batch) or "exact" (``gp.condition`` on a buffer of the data).
+      sl_capacity: points the exact backend keeps, a multiple of tau_bar (the oldest are
+        overwritten); 0 = every sample of the run, ``tau_bar (k_max + 1)`` (the thesis).
       successor: the MPC's successor states: "nominal" (default, choice C8: the value at the
         FR box centre, interpolated) or "optimistic" (the thesis: any grid state in the box;
         with boxes wider than a step's motion every control then reaches the same best cell).
@@ -122,6 +127,8 @@ class Config(NamedTuple):
     controls: tuple = zermelo.CONTROLS
     goal_metric: str = "euclidean"
     successor: str = "nominal"
+    sl: str = "recursive"
+    sl_capacity: int = 0
 
 
 def check_config(cfg: Config, params: zermelo.Params) -> Config:
@@ -130,6 +137,10 @@ def check_config(cfg: Config, params: zermelo.Params) -> Config:
         raise ValueError(f"method: expected one of {METHODS}, got {cfg.method!r}")
     if cfg.goal_metric not in ("euclidean", "inf"):
         raise ValueError(f"goal_metric: expected 'euclidean' or 'inf', got {cfg.goal_metric!r}")
+    if cfg.sl not in ("recursive", "exact"):
+        raise ValueError(f"sl: expected 'recursive' or 'exact', got {cfg.sl!r}")
+    if cfg.sl_capacity < 0 or cfg.sl_capacity % cfg.tau_bar:
+        raise ValueError(f"sl_capacity: expected 0 or a multiple of tau_bar, got {cfg.sl_capacity}")
     if cfg.successor not in ("nominal", "optimistic"):
         raise ValueError(f"successor: expected 'nominal' or 'optimistic', got {cfg.successor!r}")
     if cfg.fr_mode not in ("flow", "euler"):
@@ -262,19 +273,45 @@ def beta_1(cfg: Config, params: zermelo.Params, h, m_q):
 # --- SL: recursive GP of the wind on positions (scaled), and the (mu, sigma) providers --------
 
 
-def sl_init(cfg: Config, dtype=jnp.float64) -> recursive.RecursiveState:
-    """Prior belief on a ``basis x basis`` lattice of scaled positions (choice C4)."""
+class ExactSL(NamedTuple):
+    """Data buffer of the exact SL backend: inputs Z (c, 2) (scaled positions), labels y (c,),
+    valid rows mask (c,), and the number of rows written."""
+
+    Z: jax.Array
+    y: jax.Array
+    mask: jax.Array
+    count: jax.Array
+
+
+def _kernel(cfg: Config):
+    return kernels.RBF(variance=cfg.sigma_f2, lengthscale=cfg.length_scale)
+
+
+def sl_init(cfg: Config, dtype=jnp.float64):
+    """The prior: a recursive GP on a ``basis x basis`` lattice of scaled positions (choice
+    C4), or an empty buffer for ``sl="exact"``."""
+    if cfg.sl == "exact":
+        cap = cfg.sl_capacity or cfg.tau_bar * (cfg.k_max + 1)
+        z = jnp.zeros((cap,), dtype)
+        return ExactSL(jnp.zeros((cap, 2), dtype), z, jnp.zeros((cap,), bool), jnp.asarray(0))
     b = jnp.linspace(0.0, 1.0, cfg.basis, dtype=dtype)
     basis = jnp.stack(jnp.meshgrid(b, b, indexing="ij"), -1).reshape(-1, 2)
-    kern = kernels.RBF(variance=cfg.sigma_f2, lengthscale=cfg.length_scale)
-    return recursive.init(kern, basis, cfg.sigma_e**2)
+    return recursive.init(_kernel(cfg), basis, cfg.sigma_e**2)
 
 
-def sl_update(cfg: Config, state: recursive.RecursiveState, Z, y, mask):
-    """SL of Alg. 5: one recursive-GP batch (Z (b, 2) scaled positions, y (b,) m/s). Only
-    dSLAP learns; the baselines keep their fixed providers."""
+def sl_update(cfg: Config, state, Z, y, mask):
+    """SL of Alg. 5: one batch (Z (b, 2) scaled positions, y (b,) m/s, mask (b,)). Only dSLAP
+    learns; the baselines keep their fixed providers."""
     if cfg.method != "dslap":
         return state
+    if cfg.sl == "exact":
+        idx = (state.count + jnp.arange(Z.shape[0])) % state.y.shape[0]
+        return ExactSL(
+            state.Z.at[idx].set(Z),
+            state.y.at[idx].set(y),
+            state.mask.at[idx].set(mask),
+            state.count + Z.shape[0],
+        )
     return recursive._update(state, Z, y, mask)
 
 
@@ -283,6 +320,11 @@ def disturbance(cfg: Config, params: zermelo.Params, g: _grid.Grid, state, field
     q = _grid.points(g)[:, :, 0, :2]
     if cfg.method == "dslap":
         flat = q.reshape(-1, 2)
+        if cfg.sl == "exact":
+            post = exact.condition(_kernel(cfg), state.Z, state.y, cfg.sigma_e**2, mask=state.mask)
+            mu, var = exact.predict(post, flat)
+            sig = jnp.sqrt(jnp.maximum(var, 0.0)).reshape(q.shape[:2])
+            return mu.reshape(q.shape[:2]), sig, jnp.max(sig)
         mu, var = recursive._predict(state, flat, False)
         _, var_b = recursive._predict(state, state.basis, False)
         sig = jnp.sqrt(var).reshape(q.shape[:2])

@@ -235,3 +235,34 @@ def test_scenarios_sharded_over_devices_equal_one_device():
     res = json.loads(proc.stdout.strip().splitlines()[-1])
     assert res["devices"] == 2 and res["status"]
     assert res["path"] <= 1e-12 and res["moved"] > 0.5
+
+
+def test_recursive_and_exact_sl_agree_on_basis_data_c10(x64, field):
+    # data on the basis points: Huber's recursion is the exact posterior (B_X = 0), batch by batch
+    rng = np.random.default_rng(3)
+    rec_cfg = dslap.Config()
+    ex_cfg = dslap.Config(sl="exact", sl_capacity=40)
+    rec, ex = dslap.sl_init(rec_cfg), dslap.sl_init(ex_cfg)
+    basis = np.asarray(rec.basis)
+    g = dslap.level(rec_cfg, PARAMS, 4).grid
+    sig_prev = None
+    for _ in range(2):
+        Z = basis[rng.choice(len(basis), 20, replace=False)]
+        y = np.asarray(wind.speed(field, Z * 100)) + 0.01 * rng.normal(size=20)
+        m = jnp.asarray(rng.random(20) < 0.9)
+        rec = dslap.sl_update(rec_cfg, rec, jnp.asarray(Z), jnp.asarray(y), m)
+        ex = dslap.sl_update(ex_cfg, ex, jnp.asarray(Z), jnp.asarray(y), m)
+        a = dslap.disturbance(rec_cfg, PARAMS, g, rec, field)
+        b = dslap.disturbance(ex_cfg, PARAMS, g, ex, field)
+        np.testing.assert_allclose(np.asarray(a[0]), np.asarray(b[0]), atol=1e-8)
+        np.testing.assert_allclose(np.asarray(a[1]), np.asarray(b[1]), atol=1e-8)
+        assert np.all(np.asarray(a[1]) <= 0.05 + 1e-12)  # sigma <= sigma_f (C10)
+        if sig_prev is not None:  # Lemma 4.4.13: sigma never grows with more data
+            assert np.all(np.asarray(a[1]) <= sig_prev + 1e-12)
+        sig_prev = np.asarray(a[1])
+    # a capacity of one batch keeps only the last one
+    small = dslap.Config(sl="exact", sl_capacity=20)
+    st = dslap.sl_init(small)
+    st = dslap.sl_update(small, st, jnp.zeros((20, 2)), jnp.full(20, 5.0), jnp.ones(20, bool))
+    st = dslap.sl_update(small, st, jnp.asarray(Z), jnp.asarray(y), m)
+    np.testing.assert_array_equal(np.asarray(st.y), y)
