@@ -134,12 +134,18 @@ def simulate(config: Config, key, chunk, traced):
         parts.append(res)
     wall = time.perf_counter() - t0
     K = config.k_max + 1
+    left = []
+    for r in parts:  # did a robot start an iteration outside its safe grid (ball condition)?
+        k = np.arange(r.ball.shape[1])[None, :, None] * cfg.xi
+        alive = (r.status[:, None, :] == zermelo.ACTIVE) | (k < r.time[:, None, :])
+        left.append(np.any(alive & ~r.ball, axis=1))
     path = parts[-1].path[-1]  # the last scenario: largest team, last configuration and field
     return {
         "status": np.concatenate([r.status for r in parts]).reshape(T, C, F, n_max),
         "time": np.concatenate([r.time for r in parts]).reshape(T, C, F, n_max),
         "violations": np.concatenate([r.violations for r in parts]).reshape(T, C, F),
         "premise": np.concatenate([r.premise for r in parts]).reshape(T, C, F),
+        "left_safe": np.concatenate(left).reshape(T, C, F, n_max),
         "path_example": np.concatenate([path, np.repeat(path[-1:], K - len(path), axis=0)]),
         "path_iterations": np.asarray(len(path)),
         "wall_s": np.asarray(wall),

@@ -86,6 +86,29 @@ def metrics(config, outputs) -> dict:
         a, b = np.polyfit(x, y, 1)
         r2 = 1 - np.sum((y - (a * x + b)) ** 2) / max(np.sum((y - y.mean()) ** 2), 1e-300)
         slope = {"slope_per_robot": float(a), "r2": float(r2)}
+    # collisions against the ball condition: robots that started some iteration outside their
+    # safe grid (Lemma 4.4.16's recursive feasibility needs xi <= h / m, here violated)
+    diag = {}
+    for m, method in enumerate(config.methods):
+        st, left = [], []
+        for t, n in enumerate(config.team_sizes):
+            st.append(
+                outputs["status"][
+                    m * len(config.r_w) : (m + 1) * len(config.r_w), t, ..., :n
+                ].ravel()
+            )
+            left.append(
+                outputs["left_safe"][
+                    m * len(config.r_w) : (m + 1) * len(config.r_w), t, ..., :n
+                ].ravel()
+            )
+        st, left = np.concatenate(st), np.concatenate(left)
+        bad = np.isin(st, list(KINDS.values()))
+        diag[method] = {
+            "robots_left_safe_grid": float(np.mean(left)),
+            "collisions_after_leaving": int(np.sum(bad & left)),
+            "collisions_never_left": int(np.sum(bad & ~left)),
+        }
     wall = float(np.sum(outputs["wall_s"]))
     return {
         "safe_arrival_rate": sar,
@@ -101,6 +124,7 @@ def metrics(config, outputs) -> dict:
         "theorem_4_3_2_premise_iterations": premise,
         "ordering_known_dslap_robust_vanilla": {"holds": bool(holds), "order_checked": have},
         "dslap_rate_vs_n": slope,
+        "ball_condition": diag,
         "wall_s": wall,
         "scenarios_per_hour": float(n_scen * len(config.methods) / wall * 3600) if wall else 0.0,
     }
@@ -241,6 +265,19 @@ def summarize(config, outputs, extras) -> Results:
             "numbers, so only its claims can be compared.",
             "",
             paper_vs_ours_table(rows),
+            "",
+            "Every collision against the ball condition: "
+            + "; ".join(
+                f"{LABELS[m]}: {d['collisions_after_leaving']} of "
+                f"{d['collisions_after_leaving'] + d['collisions_never_left']} collisions by "
+                "robots that had started an iteration outside their safe grid "
+                f"({100 * d['robots_left_safe_grid']:.0f} % of robots did)"
+                for m, d in met["ball_condition"].items()
+            )
+            + ". Lemma 4.4.16 keeps a robot inside its safe grid only if the higher-priority "
+            "robots move less than h per iteration (xi <= h / m = 4.8 s at h = 3.125 m, "
+            "m = 0.65 m/s; the thesis's xi = 8 s, spec §6 A19); once outside, Execute follows "
+            "the nearest safe cell's control, which carries no guarantee.",
             "",
             "Outcome of every robot (fractions): "
             + "; ".join(

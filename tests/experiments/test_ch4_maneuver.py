@@ -41,6 +41,7 @@ def test_metrics_match_the_saved_outcomes(run):
     with np.load(run.out / "arrays.npz") as f:
         status = f["status"]  # (method, size, config, field, n_max)
     assert status.shape == (2, 2, 2, 1, 2)
+    assert met["ball_condition"]["known"]["collisions_never_left"] == 0
     assert np.all(status[:, 0, :, :, 1] == zermelo.ABSENT)  # the padding robot of n = 1
     for m, method in enumerate(SMALL["methods"]):
         for t, n in enumerate(SMALL["team_sizes"]):
