@@ -266,3 +266,71 @@ def test_recursive_and_exact_sl_agree_on_basis_data_c10(x64, field):
     st = dslap.sl_update(small, st, jnp.zeros((20, 2)), jnp.full(20, 5.0), jnp.ones(20, bool))
     st = dslap.sl_update(small, st, jnp.asarray(Z), jnp.asarray(y), m)
     np.testing.assert_array_equal(np.asarray(st.y), y)
+
+
+def test_theorem_bounds_reproduce_the_spec_numbers_c12():
+    from safejax.planning import dslap_bounds
+
+    common = dict(cells=69696, controls=5, k_tilde=200, h=1 / 32, eps=2.0, xi=8.0)
+    b = dslap_bounds.theorem_bounds(
+        n_robots=8, gamma=1.0, m_q=1.05 / 100, sigma_f=0.05 / 100, **common
+    )
+    assert b.one_iteration == pytest.approx(1 - 8 * 69696 * 5 * math.exp(-0.5))  # ~ -1.69e6
+    assert b.one_iteration < -1.6e6 and b.all_time < b.one_iteration  # vacuous at gamma = 1
+    assert b.gamma_needed == pytest.approx(6.80, abs=0.01)
+    one = dslap_bounds.theorem_bounds(
+        n_robots=1, gamma=6.5, m_q=1.05 / 100, sigma_f=0.05 / 100, **common
+    )
+    assert one.gamma_needed == pytest.approx(6.49, abs=0.01) and one.all_time >= 0.95
+    # 4 gamma sigma_bar eps <= h holds; xi <= h / m fails (2.98 s < 8 s): Thm 4.3.3 does not apply
+    assert b.sigma_condition and not b.xi_condition
+
+
+def test_multigrid_nesting_c9():
+    for p in (2, 3, 4):
+        a = np.asarray(grid.points(grid.make_grid(p)))
+        b = np.asarray(grid.points(grid.make_grid(p + 1)))
+        np.testing.assert_array_equal(a, b[::2, ::2, ::2])  # idx_{p+1} = 2 idx_p
+
+
+def _flow_end(x0, u, field, eps, dt=0.005):
+    params = PARAMS._replace(dt=dt)
+    x = jnp.asarray(x0)
+    for _ in range(int(round(eps / dt))):
+        x = zermelo.rk4(params, x, u, field)
+    return np.asarray(x)
+
+
+def test_true_flow_lands_in_the_fr_box_c7_c8(x64, field):
+    """Lemmas 4.4.2 and 4.4.4 for the flow boxes: from any start within r0 = h/2 of a cell, the
+    RK4 flow over eps under a constant control ends inside the continuous box (R - h/2 around
+    the centre), and its nearest grid point is one of FR's grid points; Known model (mu = nu)
+    and a model off by 0.004 m/s covered by sigma."""
+    rng = np.random.default_rng(7)
+    lev = dslap.level(dslap.Config(method="known"), PARAMS, 4)
+    g = lev.grid
+    pts = np.asarray(grid.points(g))
+    m_q = float(dslap_loop.rate_bound(PARAMS, field))
+    nu = np.asarray(wind.speed(field, pts[:, :, 0, :2] * 100))
+    for offset_mu, sigma in ((0.0, 0.0), (0.004, 0.004)):
+        cfg = dslap.Config(method="known")
+        mu = jnp.asarray(nu + offset_mu)
+        centres = np.asarray(dslap._centres(cfg, PARAMS, g, mu))
+        R = np.asarray(dslap._radius(cfg, PARAMS, g.h, jnp.asarray(sigma), m_q))
+        lo, hi = (np.asarray(a) for a in grid.box_bounds(g, jnp.asarray(centres), jnp.asarray(R)))
+        worst = 0.0
+        for _ in range(12):
+            i, j, k = rng.integers(2, 15), rng.integers(2, 15), rng.integers(0, 32)
+            ui = rng.integers(0, 5)
+            start = pts[i, j, k] + rng.uniform(-0.5, 0.5, 3) * g.h
+            x0 = np.array([start[0] * 100, start[1] * 100, start[2] * math.pi])
+            end = _flow_end(x0, cfg.controls[ui], field, cfg.eps)
+            s_end = np.array([end[0] / 100, end[1] / 100, end[2] / math.pi])
+            d = s_end - centres[i, j, k, ui]
+            d[2] = (d[2] + 1) % 2 - 1  # heading wrap
+            worst = max(worst, float(np.max(np.abs(d) / (R - g.h / 2))))
+            near = np.rint((s_end - np.asarray(g.origin)) / g.h).astype(int)
+            shift = np.rint((centres[i, j, k, ui, 2] - s_end[2]) / 2) * 2 / g.h
+            near[2] += int(shift)  # the same turn as the (unwrapped) box
+            assert np.all(lo[i, j, k, ui] <= near) and np.all(near <= hi[i, j, k, ui])
+        assert 0.2 < worst <= 1.0  # inside, and the bound is not vacuous

@@ -1,0 +1,409 @@
+"""Reproduction of Fig. 4.3 of the dissertation: the safe grid X_safe,1 vs the safe region.
+
+Sec. 4.5.1 (spec ch4 §4.6, acceptance checks C13 and C20): one robot, the single obstacle of
+``zermelo.Params()``, one wind field ``r_w = 0.2``.
+
+1. **Frozen plan X_safe,1 at p = 5.** The robot starts at (20, 80, pi/2) with goal (80, 20).
+   ``pi_0`` is planned at ``p_init`` with the prior (``dslap_loop.plan_team``, k = 0) and executed
+   for one iteration (``dslap_loop.execute``), which collects the data batch; SL updates the GP
+   (``dslap.sl_update``) and the plan of iteration k = 1 is made at level ``p`` ("force p = 5
+   for X_safe,1"). With one robot ICA is a no-op. The measurement noise of that batch is drawn
+   from ``fold_in(PRNGKey(wind_seed), 1)``: the whole experiment is a function of the config
+   (the runner's key is not used).
+2. **Execute with the frozen plan.** Every ``eps`` seconds the state's nearest safe grid cell is
+   looked up and its policy control held (``cfg.controls[policy]``; straight ahead if X_safe is
+   empty, as ``dslap_loop``). ``al.nearest_safe`` is O(cells) per query, so a table
+   ``nearest[cell]`` = nearest safe cell of each grid cell's own state is computed once (exact
+   brute force in chunks, infinity norm, heading wrapped, lowest flat index on ties, as
+   ``al.nearest_safe``) and a rollout uses ``nearest[round(state)]``. This is exact whenever the
+   rounded cell is safe (it is then the nearest safe cell, up to exact half-way ties); otherwise it
+   approximates ``Nearest(x, X_safe)`` by the answer for a point at most h/2 away per axis. The
+   rollouts count how many decisions took that approximate branch.
+3. **Safe region.** For each heading of ``HEADINGS`` and an ``n_region x n_region`` lattice of cell
+   centres ``(i + 1/2) D / n_region`` the true dynamics (``zermelo.step``, RK4, one robot per
+   rollout, vmapped over a batch in a ``lax.while_loop`` that stops when no rollout is left)
+   run for at most ``t_roll`` seconds or until goal / obstacle / exit. "Safe" = no obstacle and
+   no domain exit; also reported: obstacle-only ([code]'s label) and safe arrival. Starts inside
+   the obstacle are unsafe by definition.
+4. **Safe grid vs region.** The same rollouts from every grid position at the four headings (the
+   grid's own states; heading pi is the cell of -pi). One heading per chunk; the plan is computed
+   once per config (``functools.lru_cache``).
+
+The rollouts of a chunk share ``batch`` slots: queued longest first (distance to the goal), a
+slot whose rollout has ended is refilled after every ``SEGMENTS_PER_CALL`` Execute steps, so the
+cost is close to the sum of the rollouts' own lengths rather than batches x the longest one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from experiments import ch4_safe_grid_report
+from experiments.config import check_at_least
+from safejax.envs import wind, zermelo
+from safejax.planning import dslap, dslap_loop
+from safejax.planning import grid as _grid
+
+DESCRIPTION = "Ch. 4 Fig. 4.3: dSLAP safe grid X_safe,1 (p = 5) vs the rollout safe region"
+TRACED = ()
+JIT_SIMULATE = False  # host-side: the plan is cached, the rollouts jit themselves
+
+HEADINGS = (0.0, math.pi / 2, -math.pi / 2, math.pi)
+HEADING_NAMES = ("0", "pi/2", "-pi/2", "pi")
+START = (20.0, 80.0, math.pi / 2)  # robot 1 of the base layout (spec §4.7)
+GOAL = (80.0, 20.0)
+SEGMENTS_PER_CALL = 5  # Execute steps per device call between refills of the rollout slots
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """Configuration of the Fig. 4.3 study (defaults = paper scale, spec §4.6).
+
+    Attributes:
+      method: the disturbance provider of the planner (``dslap.METHODS``; "dslap" or "known"
+        for the figure; "robust" is also sound, "vanilla" ignores the wind).
+      r_w: mean wind as a fraction of the boat speed; wind_seed: PRNG seed of the field.
+      n_region: initial positions per axis of the safe-region lattice (paper 100).
+      t_roll: rollout horizon (s), a multiple of the Execute step eps = 2 s (choice 800).
+      batch: rollouts per device call.
+      p: grid level of the frozen plan X_safe,1 (paper 5).
+      x64: run in float64.
+    """
+
+    method: str = "dslap"
+    r_w: float = 0.2
+    wind_seed: int = 0
+    n_region: int = 100
+    t_roll: float = 800.0
+    batch: int = 2048
+    p: int = 5
+    x64: bool = True
+
+    def __post_init__(self):
+        if self.method not in dslap.METHODS:
+            raise ValueError(f"method: expected one of {dslap.METHODS}, got {self.method!r}")
+        if not 0.0 < self.r_w <= 1.0:
+            raise ValueError(f"r_w: expected a value in (0, 1], got {self.r_w}")
+        if self.wind_seed < 0:
+            raise ValueError(f"wind_seed: expected an integer >= 0, got {self.wind_seed}")
+        check_at_least(self, ("n_region",), 2)
+        check_at_least(self, ("batch",))
+        eps = dslap.Config().eps
+        steps = self.t_roll / eps
+        if not (self.t_roll > 0 and abs(steps - round(steps)) < 1e-9):
+            raise ValueError(f"t_roll: expected a positive multiple of {eps} s, got {self.t_roll}")
+        if not 3 <= self.p <= 6:
+            raise ValueError(f"p: expected a grid level in 3..6, got {self.p}")
+
+
+def num_chunks(config: Config) -> int:
+    return len(HEADINGS)
+
+
+def planner_config(config: Config) -> dslap.Config:
+    """The dSLAP constants of the study (Sec. 4.5 defaults, the configured provider)."""
+    return dslap.Config(method=config.method)
+
+
+def field_of(config: Config) -> wind.WindField:
+    """The wind field of the study."""
+    return wind.sample(jax.random.PRNGKey(config.wind_seed), config.r_w)
+
+
+_plan_team = jax.jit(dslap_loop.plan_team, static_argnums=(0, 1, 2))
+
+
+def heading_index(g: _grid.Grid, theta: float) -> int:
+    """Grid index of a heading (rad) on the periodic axis (pi is the cell of -pi)."""
+    k = (theta / math.pi - g.origin[2]) / g.h
+    return int(round(k)) % g.shape[2]
+
+
+def nearest_table(g: _grid.Grid, safe, chunk: int | None = None):
+    """``Nearest`` of Execute for every cell's own state: flat index of the safe cell of least
+    infinity-norm distance (heading wrapped, lowest flat index on ties), by brute force.
+
+    All axes have the spacing h in scaled units, so the distances are integer Chebyshev
+    distances of the indices (exactly the multiples of h that ``al.nearest_safe`` computes).
+    A safe cell is its own nearest safe cell; only the unsafe cells are searched, ``chunk`` at
+    a time.
+
+    Args:
+      g: grid level; safe: (N1, N2, N3) bool X_safe.
+      chunk: query cells per pass (default: about 2^23 distances per pass).
+
+    Returns:
+      (N1 N2 N3,) int32 flat indices; -1 everywhere when no cell is safe.
+    """
+    safe = np.asarray(safe, bool).reshape(-1)
+    if safe.shape[0] != math.prod(g.shape):
+        raise ValueError(f"safe: expected {g.shape} cells, got {safe.shape[0]}")
+    M = safe.shape[0]
+    chunk = max(8, 2**23 // M) if chunk is None else chunk
+    table = np.arange(M, dtype=np.int32)
+    if not safe.any():
+        return np.full(M, -1, np.int32)
+    queries = np.flatnonzero(~safe).astype(np.int32)
+    if queries.size:
+        n_pad = -queries.size % chunk
+        padded = np.concatenate([queries, np.zeros(n_pad, np.int32)]).reshape(-1, chunk)
+        found = np.asarray(_nearest_chunks(g, jnp.asarray(safe), jnp.asarray(padded)))
+        table[queries] = found.reshape(-1)[: queries.size]
+    return table
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _nearest_chunks(g: _grid.Grid, safe, queries):
+    N1, N2, N3 = g.shape
+    cells = jnp.arange(N1 * N2 * N3, dtype=jnp.int32)
+    ci, cj, ck = jnp.unravel_index(cells, g.shape)
+    big = jnp.int32(N1 + N2 + N3)
+
+    def one(q):  # (chunk,) flat query indices
+        qi, qj, qk = jnp.unravel_index(q, g.shape)
+        di = jnp.abs(ci[None] - qi[:, None])
+        dj = jnp.abs(cj[None] - qj[:, None])
+        dk = jnp.abs(ck[None] - qk[:, None])
+        d = jnp.maximum(jnp.maximum(di, dj), jnp.minimum(dk, N3 - dk))
+        return jnp.argmin(jnp.where(safe[None], d, big), axis=1).astype(jnp.int32)
+
+    return jax.lax.map(one, queries)
+
+
+@functools.lru_cache(maxsize=4)
+def frozen_plan(config: Config) -> dict:
+    """Step 1: the plan X_safe,1 at level ``config.p`` and its Execute tables (NumPy).
+
+    Returns:
+      dict with ``safe`` (N1, N2, N3) bool, ``policy`` (N1, N2, N3) int32 control indices (-1 off
+      X_safe), ``nearest`` (N,) flat nearest-safe-cell table, ``hold`` (N1, N2, N3) the control held
+      from each cell's state (rad), ``sigma_bar`` (m/s) of the plan, ``x1`` the robot's state after
+      iteration 0, ``data`` the number of samples of the SL batch, ``layers`` of OCA / ICA and
+      ``plan_s`` (s).
+    """
+    t0 = time.perf_counter()
+    with jax.enable_x64(config.x64):
+        params, cfg = zermelo.Params(), planner_config(config)
+        dslap.check_config(cfg, params)
+        field = field_of(config)
+        dtype = jnp.result_type(float)
+        state = zermelo.reset(params, jnp.asarray([START], dtype), jnp.asarray([GOAL], dtype))
+        gp = jax.tree_util.tree_map(lambda a: jnp.asarray(a)[None], dslap.sl_init(cfg, dtype))
+        lev0 = dslap.level(cfg, params, cfg.p_init)
+        plan0 = _plan_team(cfg, params, lev0, gp, field, state, 0)
+        key = jax.random.fold_in(jax.random.PRNGKey(config.wind_seed), 1)
+        state1, (Z, y, mask), _ = dslap_loop.execute(cfg, params, lev0, plan0, state, field, key)
+        gp = jax.vmap(lambda g, z, t, m: dslap.sl_update(cfg, g, z, t, m))(gp, Z, y, mask)
+        lev = dslap.level(cfg, params, config.p)
+        plan = _plan_team(cfg, params, lev, gp, field, state1, 1)
+        safe = np.asarray(plan.safe[0])
+        policy = np.asarray(plan.policy[0])
+        nearest = nearest_table(lev.grid, safe)
+        u = np.asarray(cfg.controls, np.asarray(state.x).dtype)
+        pol = np.where(nearest >= 0, policy.reshape(-1)[np.maximum(nearest, 0)], -1)
+        hold = np.where(pol >= 0, u[np.clip(pol, 0, len(u) - 1)], 0.0).reshape(safe.shape)
+        return {
+            "safe": safe,
+            "policy": policy,
+            "nearest": nearest,
+            "hold": hold,
+            "sigma_bar": float(plan.sigma_bar[0]),
+            "x1": np.asarray(state1.x[0]),
+            "data": int(np.sum(np.asarray(mask))),
+            "layers": np.asarray(plan.layers[0]),
+            "plan_s": time.perf_counter() - t0,
+        }
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 2, 4))
+def advance(
+    params: zermelo.Params,
+    g: _grid.Grid,
+    sub: int,
+    n_seg: int,
+    k_seg: int,
+    hold,
+    safe,
+    field,
+    slots,
+):
+    """Up to ``k_seg`` Execute steps of a batch of rollouts with the frozen plan (one robot each).
+
+    A slot is live while its status is ``zermelo.ACTIVE`` and it has run fewer than ``n_seg``
+    Execute steps; the loop stops early when no slot is live.
+
+    Args:
+      params: boat constants; g: the plan's grid level (static).
+      sub: RK4 steps per Execute step eps (static); n_seg: Execute steps of the horizon;
+        k_seg: Execute steps of this call (static).
+      hold: (N1, N2, N3) control held from each cell's state; safe: (N1, N2, N3) bool X_safe.
+      field: the true wind.
+      slots: ``(state, seg, approx, decided)``: a ``zermelo.State`` with a leading batch axis
+        (B, 1, ...) and (B,) int32 counters of Execute steps run, of decisions whose rounded cell
+        was unsafe (the nearest-cell table's approximate branch) and of all decisions.
+
+    Returns:
+      ``(slots, steps)``: the advanced slots and the number of Execute steps the batch ran.
+    """
+    N = g.shape
+    st0, seg0, approx0, decided0 = slots
+    origin = jnp.asarray(g.origin, st0.x.dtype)
+
+    def live(st, seg):
+        return (st.status[:, 0] == zermelo.ACTIVE) & (seg < n_seg)
+
+    def segment(st):
+        i = jnp.round((dslap_loop.scaled(params, st.x[0]) - origin) / g.h).astype(jnp.int32)
+        c = (jnp.clip(i[0], 0, N[0] - 1), jnp.clip(i[1], 0, N[1] - 1), jnp.mod(i[2], N[2]))
+        u = hold[c]
+
+        def substep(s, _):
+            return zermelo.step(params, s, u[None], field)[0], None
+
+        st2, _ = jax.lax.scan(substep, st, None, length=sub)
+        return st2, ~safe[c]
+
+    def body(carry):
+        st, seg, approx, decided, n = carry
+        a = live(st, seg)
+        st2, off = jax.vmap(segment)(st)
+        st2 = jax.tree_util.tree_map(
+            lambda new, old: jnp.where(a.reshape((-1,) + (1,) * (new.ndim - 1)), new, old), st2, st
+        )
+        return st2, seg + a, approx + (off & a), decided + a, n + 1
+
+    def cond(carry):
+        return (carry[4] < k_seg) & jnp.any(live(carry[0], carry[1]))
+
+    st, seg, approx, decided, n = jax.lax.while_loop(
+        cond, body, (st0, seg0, approx0, decided0, jnp.int32(0))
+    )
+    return (st, seg, approx, decided), n
+
+
+def run_rollouts(config: Config, plan: dict, x0) -> dict:
+    """Roll out Execute from initial states x0 (M, 3) (m, rad) on ``config.batch`` slots.
+
+    The rollouts are queued longest first (by distance to the goal) and a slot whose rollout has
+    ended is refilled from the queue after every ``SEGMENTS_PER_CALL`` Execute steps, so the
+    batch stays busy (longest-first keeps the final, partly empty calls short). Starts inside
+    the obstacle are decided without a rollout.
+
+    Returns:
+      dict of (M,) ``status``, ``time``, ``approx``, ``decisions`` (see ``advance``) and the
+      scalar ``steps`` (RK4 steps of the batch, idle slots included).
+    """
+    params, cfg = zermelo.Params(), planner_config(config)
+    g = _grid.make_grid(config.p)
+    sub = int(round(cfg.eps / params.dt))
+    n_seg = int(round(config.t_roll / cfg.eps))
+    dtype = np.dtype(jnp.result_type(float))
+    x0 = np.asarray(x0, dtype)
+    M = x0.shape[0]
+    inside = in_obstacle(params, x0[:, :2])
+    res = {
+        "status": np.where(inside, zermelo.OBSTACLE, zermelo.ACTIVE).astype(np.int32),
+        "time": np.zeros(M, dtype),
+        "approx": np.zeros(M, np.int32),
+        "decisions": np.zeros(M, np.int32),
+    }
+    dist = np.linalg.norm(x0[:, :2] - np.asarray(GOAL), axis=1)
+    queue = [int(i) for i in np.argsort(-dist, kind="stable") if not inside[i]]
+    B = max(1, min(config.batch, len(queue)))
+    x = np.zeros((B, 1, 3), dtype)
+    goals = np.broadcast_to(np.asarray(GOAL, dtype), (B, 1, 2))
+    status = np.full((B, 1), zermelo.OBSTACLE, np.int32)
+    time_, clock = np.zeros((B, 1), dtype), np.zeros(B, dtype)
+    seg, approx, decided = (np.zeros(B, np.int32) for _ in range(3))
+    owner = np.full(B, -1)
+    field = field_of(config)
+    hold, safe = jnp.asarray(plan["hold"], dtype), jnp.asarray(plan["safe"])
+    pos, steps = 0, 0
+    while True:
+        free = np.flatnonzero(owner < 0)[: len(queue) - pos]
+        if free.size:
+            ids = queue[pos : pos + free.size]
+            pos += free.size
+            x[free, 0], status[free], owner[free] = x0[ids], zermelo.ACTIVE, ids
+            time_[free], clock[free], seg[free], approx[free], decided[free] = 0, 0, 0, 0, 0
+        if not np.any(owner >= 0):
+            break
+        state = zermelo.State(x, goals, status, time_, clock)
+        slots, n = advance(
+            params,
+            g,
+            sub,
+            n_seg,
+            SEGMENTS_PER_CALL,
+            hold,
+            safe,
+            field,
+            (state, seg, approx, decided),
+        )
+        (st, seg, approx, decided), n = jax.tree_util.tree_map(np.array, (slots, n))
+        x, status, time_, clock = st.x, st.status, st.time, st.t
+        steps += int(n) * sub * B
+        done = np.flatnonzero((owner >= 0) & ((status[:, 0] != zermelo.ACTIVE) | (seg >= n_seg)))
+        ids = owner[done]
+        res["status"][ids], res["time"][ids] = status[done, 0], time_[done, 0]
+        res["approx"][ids], res["decisions"][ids] = approx[done], decided[done]
+        owner[done] = -1
+    res["steps"] = steps
+    return res
+
+
+def in_obstacle(params: zermelo.Params, q):
+    """Whether positions q (..., 2) (m) lie in the closed obstacle box (as ``zermelo.step``)."""
+    (lo1, lo2), (hi1, hi2) = params.obstacle
+    q = np.asarray(q)
+    return (q[..., 0] >= lo1) & (q[..., 0] <= hi1) & (q[..., 1] >= lo2) & (q[..., 1] <= hi2)
+
+
+def initial_states(config: Config, chunk: int):
+    """Grid states (N1 N2, 3) and region lattice states (n_region^2, 3) of one heading (m, rad)."""
+    g = _grid.make_grid(config.p)
+    k = heading_index(g, HEADINGS[chunk])
+    pts = np.asarray(_grid.points(g))[:, :, k].reshape(-1, 3)
+    grid_x = np.concatenate([pts[:, :2] * zermelo.Params().domain, pts[:, 2:] * math.pi], axis=1)
+    n, D = config.n_region, zermelo.Params().domain
+    c = (np.arange(n) + 0.5) * D / n
+    X1, X2 = np.meshgrid(c, c, indexing="ij")
+    region_x = np.stack([X1.ravel(), X2.ravel(), np.full(n * n, HEADINGS[chunk])], axis=1)
+    return grid_x, region_x, k
+
+
+def simulate(config: Config, key, chunk, traced):
+    chunk = int(chunk)
+    plan = frozen_plan(config)
+    grid_x, region_x, k = initial_states(config, chunk)
+    shape, n = plan["safe"].shape[:2], config.n_region
+    t0 = time.perf_counter()
+    res = run_rollouts(config, plan, np.concatenate([grid_x, region_x]))
+    seconds = time.perf_counter() - t0
+    G = grid_x.shape[0]
+    out = {"grid_safe": plan["safe"][:, :, k], "heading_index": np.int32(k)}
+    for name in ("status", "time", "approx", "decisions"):
+        out[f"grid_{name}"] = res[name][:G].reshape(shape)
+        out[f"region_{name}"] = res[name][G:].reshape(n, n)
+    out.update(
+        safe_cells_all=np.int64(plan["safe"].sum()),
+        sigma_bar=np.float64(plan["sigma_bar"]),
+        x1=plan["x1"],
+        sl_samples=np.int64(plan["data"]),
+        layers=plan["layers"],
+        plan_s=np.float64(plan["plan_s"]),
+        rollout_s=np.float64(seconds),
+        rollout_steps=np.int64(res["steps"]),
+    )
+    return out
+
+
+def summarize(config: Config, outputs, extras):
+    return ch4_safe_grid_report.summarize(config, outputs, extras)
