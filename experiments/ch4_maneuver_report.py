@@ -87,27 +87,30 @@ def metrics(config, outputs) -> dict:
         r2 = 1 - np.sum((y - (a * x + b)) ** 2) / max(np.sum((y - y.mean()) ** 2), 1e-300)
         slope = {"slope_per_robot": float(a), "r2": float(r2)}
     # collisions against the ball condition: robots that started some iteration outside their
-    # safe grid (Lemma 4.4.16's recursive feasibility needs xi <= h / m, here violated)
+    # safe grid (Lemma 4.4.16's recursive feasibility needs xi <= h / m, here violated); a
+    # collision counts as "after leaving" when the robot, or one it touched, had left)
     diag = {}
+    R = len(config.r_w)
     for m, method in enumerate(config.methods):
-        st, left = [], []
+        explained = unexplained = 0
+        left_any = []
         for t, n in enumerate(config.team_sizes):
-            st.append(
-                outputs["status"][
-                    m * len(config.r_w) : (m + 1) * len(config.r_w), t, ..., :n
-                ].ravel()
-            )
-            left.append(
-                outputs["left_safe"][
-                    m * len(config.r_w) : (m + 1) * len(config.r_w), t, ..., :n
-                ].ravel()
-            )
-        st, left = np.concatenate(st), np.concatenate(left)
-        bad = np.isin(st, list(KINDS.values()))
+            st = outputs["status"][m * R : (m + 1) * R, t, ..., :n].reshape(-1, n)
+            tm = outputs["time"][m * R : (m + 1) * R, t, ..., :n].reshape(-1, n)
+            lf = outputs["left_safe"][m * R : (m + 1) * R, t, ..., :n].reshape(-1, n)
+            left_any.append(lf.ravel())
+            for s_, t_, l_ in zip(st, tm, lf):
+                for i in np.flatnonzero(np.isin(s_, list(KINDS.values()))):
+                    # a robot contact involves the robots stopped at that instant: it is
+                    # explained when any of them had left its safe grid
+                    group = (s_ == zermelo.ROBOT) & (t_ == t_[i]) if s_[i] == zermelo.ROBOT else []
+                    ok = l_[i] or (s_[i] == zermelo.ROBOT and np.any(l_[group]))
+                    explained += int(ok)
+                    unexplained += int(not ok)
         diag[method] = {
-            "robots_left_safe_grid": float(np.mean(left)),
-            "collisions_after_leaving": int(np.sum(bad & left)),
-            "collisions_never_left": int(np.sum(bad & ~left)),
+            "robots_left_safe_grid": float(np.mean(np.concatenate(left_any))),
+            "collisions_after_leaving": explained,
+            "collisions_never_left": unexplained,
         }
     wall = float(np.sum(outputs["wall_s"]))
     return {
@@ -269,8 +272,9 @@ def summarize(config, outputs, extras) -> Results:
             "Every collision against the ball condition: "
             + "; ".join(
                 f"{LABELS[m]}: {d['collisions_after_leaving']} of "
-                f"{d['collisions_after_leaving'] + d['collisions_never_left']} collisions by "
-                "robots that had started an iteration outside their safe grid "
+                f"{d['collisions_after_leaving'] + d['collisions_never_left']} collided robots "
+                "had themselves, or their partner in a robot contact, started an iteration "
+                "outside the safe grid "
                 f"({100 * d['robots_left_safe_grid']:.0f} % of robots did)"
                 for m, d in met["ball_condition"].items()
             )
@@ -296,7 +300,7 @@ def summarize(config, outputs, extras) -> Results:
             "![Fig. 4.5: safe arrivals and arrival times](fig_4_5.png)",
         ]
     )
-    arrays = {k: outputs[k] for k in ("status", "time", "violations", "premise")}
+    arrays = {k: outputs[k] for k in ("status", "time", "violations", "premise", "left_safe")}
     figs = {
         "fig_4_4": _figure_wind_and_paths(config, outputs),
         "fig_4_5": _figure_rates(config, met),
