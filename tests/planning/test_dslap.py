@@ -334,3 +334,66 @@ def test_true_flow_lands_in_the_fr_box_c7_c8(x64, field):
             near[2] += int(shift)  # the same turn as the (unwrapped) box
             assert np.all(lo[i, j, k, ui] <= near) and np.all(near <= hi[i, j, k, ui])
         assert 0.2 < worst <= 1.0  # inside, and the bound is not vacuous
+
+
+def test_local_sigma_boxes_lie_in_the_sup_sigma_box_c6(x64, field):
+    """Lemma 4.4.3's role: a box built with a local sigma <= sigma_bar is inside FR's box."""
+    cfg = dslap.Config()
+    g = dslap.level(cfg, PARAMS, 4).grid
+    m_q = dslap_loop.rate_bound(PARAMS, field)
+    centres = dslap._centres(cfg, PARAMS, g, jnp.zeros(g.shape[:2]))
+    lo, hi = grid.box_bounds(g, centres, dslap._radius(cfg, PARAMS, g.h, jnp.asarray(0.05), m_q))
+    rng = np.random.default_rng(8)
+    for s in rng.uniform(0, 0.05, 4):
+        lo_s, hi_s = grid.box_bounds(
+            g, centres, dslap._radius(cfg, PARAMS, g.h, jnp.asarray(s), m_q)
+        )
+        assert np.all(np.asarray(lo) <= np.asarray(lo_s)) and np.all(
+            np.asarray(hi_s) <= np.asarray(hi)
+        )
+
+
+def test_confidence_event_per_point_coverage_c11(x64):
+    """Lemma 4.4.1: with g a GP-prior draw, |mu - g| <= gamma sigma holds at each point with
+    probability 2 Phi(gamma) - 1 (0.683 at gamma = 1) >= 1 - e^{-gamma^2 / 2} (0.393)."""
+    from scipy.stats import norm
+
+    from safejax import gp
+
+    rng = np.random.default_rng(9)
+    kern = gp.kernels.RBF(variance=0.0025, lengthscale=1.0)
+    Zs = np.asarray(grid.points(grid.make_grid(3)))[:, :, 0, :2].reshape(-1, 2)
+    Zd = rng.uniform(0, 1, (20, 2))
+    allz = np.concatenate([Zd, Zs])
+    K = np.asarray(kern.matrix(jnp.asarray(allz), jnp.asarray(allz))) + 1e-12 * np.eye(len(allz))
+    L = np.linalg.cholesky(K)
+    hits = []
+    for _ in range(300):
+        f = L @ rng.normal(size=len(allz))
+        y = f[:20] + 0.01 * rng.normal(size=20)
+        post = gp.condition(kern, jnp.asarray(Zd), jnp.asarray(y), 1e-4)
+        mu, var = gp.predict(post, jnp.asarray(Zs))
+        hits.append(np.abs(np.asarray(mu) - f[20:]) <= np.sqrt(np.asarray(var)))
+    cover = np.mean(hits)
+    assert abs(cover - (2 * norm.cdf(1) - 1)) < 0.03 and cover >= 1 - math.exp(-0.5)
+
+
+def test_plan_vmaps_over_robots(x64, field):
+    cfg = dslap.Config(method="known")
+    lev = dslap.level(cfg, PARAMS, 4)
+    m_q = dslap_loop.rate_bound(PARAMS, field)
+    centres = jnp.asarray([[0.2, 0.8], [0.8, 0.5]])
+    b1 = jnp.full((2,), dslap.beta_1(cfg, PARAMS, lev.grid.h, m_q))
+    masks = jnp.asarray([[False, False], [True, False]])
+    goals = jnp.asarray([[80.0, 20.0], [20.0, 50.0]])
+    st = dslap.sl_init(cfg)
+
+    def one(goal, mask):
+        return dslap.plan(cfg, PARAMS, lev, st, field, goal, 2, centres, b1, mask, m_q)
+
+    both = jax.vmap(one)(goals, masks)
+    for i in range(2):
+        single = one(goals[i], masks[i])
+        np.testing.assert_array_equal(np.asarray(both.safe[i]), np.asarray(single.safe))
+        np.testing.assert_array_equal(np.asarray(both.policy[i]), np.asarray(single.policy))
+    assert np.asarray(both.safe[1]).sum() < np.asarray(both.safe[0]).sum()  # robot 2 avoids 1
