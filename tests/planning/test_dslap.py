@@ -294,11 +294,15 @@ def test_multigrid_nesting_c9():
 
 
 def _flow_end(x0, u, field, eps, dt=0.005):
+    """RK4 flows of constant controls: x0 (b, 3), u (b,) -> (b, 3)."""
     params = PARAMS._replace(dt=dt)
-    x = jnp.asarray(x0)
-    for _ in range(int(round(eps / dt))):
-        x = zermelo.rk4(params, x, u, field)
-    return np.asarray(x)
+    steps = int(round(eps / dt))
+
+    @jax.jit
+    def flow(x, uu):
+        return jax.lax.fori_loop(0, steps, lambda _, y: zermelo.rk4(params, y, uu, field), x)
+
+    return np.asarray(jax.vmap(flow)(jnp.asarray(x0), jnp.asarray(u)))
 
 
 def test_true_flow_lands_in_the_fr_box_c7_c8(x64, field):
@@ -319,12 +323,14 @@ def test_true_flow_lands_in_the_fr_box_c7_c8(x64, field):
         R = np.asarray(dslap._radius(cfg, PARAMS, g.h, jnp.asarray(sigma), m_q))
         lo, hi = (np.asarray(a) for a in grid.box_bounds(g, jnp.asarray(centres), jnp.asarray(R)))
         worst = 0.0
-        for _ in range(12):
-            i, j, k = rng.integers(2, 15), rng.integers(2, 15), rng.integers(0, 32)
-            ui = rng.integers(0, 5)
-            start = pts[i, j, k] + rng.uniform(-0.5, 0.5, 3) * g.h
-            x0 = np.array([start[0] * 100, start[1] * 100, start[2] * math.pi])
-            end = _flow_end(x0, cfg.controls[ui], field, cfg.eps)
+        idx = np.column_stack(
+            [rng.integers(2, 15, 12), rng.integers(2, 15, 12), rng.integers(0, 32, 12)]
+        )
+        uis = rng.integers(0, 5, 12)
+        starts = pts[idx[:, 0], idx[:, 1], idx[:, 2]] + rng.uniform(-0.5, 0.5, (12, 3)) * g.h
+        x0 = starts * np.array([100, 100, math.pi])
+        ends = _flow_end(x0, np.asarray(cfg.controls)[uis], field, cfg.eps)
+        for (i, j, k), ui, end in zip(idx, uis, ends):
             s_end = np.array([end[0] / 100, end[1] / 100, end[2] / math.pi])
             d = s_end - centres[i, j, k, ui]
             d[2] = (d[2] + 1) % 2 - 1  # heading wrap
