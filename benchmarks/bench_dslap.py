@@ -32,24 +32,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from benchmarks import median_time, row
 from benchmarks import numpy_dslap as ref
-from benchmarks import row
 from safejax.envs import wind, zermelo
 from safejax.planning import dslap, dslap_loop
 
 STARTS, GOALS = zermelo.swap_layout()
 PAPER_TABLE_4_1_S = (5.71, 5.93, 5.69, 5.18, 5.90, 5.66, 5.94, 5.94)  # totals of robots 1-8
 P, K, BATCH = 5, 3, 20
-
-
-def _timed(fn, reps):
-    jax.block_until_ready(fn())  # warm-up (compilation)
-    times = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn())
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def _labels(field, q, rng):
@@ -113,7 +103,7 @@ def _run(quick: bool) -> list[dict]:
                 bad = int(np.sum(getattr(out, name) != ours))
                 raise AssertionError(f"robot {i + 1}: numpy reference {name} != ours ({bad} cells)")
 
-    t_team = _timed(lambda: team(*args).policy, 3 if quick else 5)
+    t_team = median_time(lambda: team(*args).policy, 3 if quick else 5, warmup=True)
     t_ours = t_team / n
     phases = {}
     for i in robots:

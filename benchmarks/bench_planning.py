@@ -22,15 +22,12 @@ absolute times on different machines, shown for scale only.
 
 from __future__ import annotations
 
-import statistics
-import time
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from benchmarks import median_time, row
 from benchmarks import numpy_path_safety as ref
-from benchmarks import row
 from safejax.planning import prm, scenarios, surface
 
 OPTS = dict(eps=0.01, n_samples=3000, num_candidates=64, max_points=64)
@@ -58,15 +55,6 @@ def _normals(key, edge_id, K, N):
     return E, ends
 
 
-def _timed(fn, reps):
-    times = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn())
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
-
-
 def run(quick: bool = False) -> list[dict]:
     with jax.enable_x64(True):
         return _run(quick)
@@ -88,7 +76,7 @@ def _run(quick: bool) -> list[dict]:
 
     n_edges = len(segs)
     reps = 2 if quick else 5
-    t_ours = _timed(lambda: prm.evaluate_paths(key, post, segs, ids=ids, **OPTS).prob, reps)
+    t_ours = median_time(lambda: prm.evaluate_paths(key, post, segs, ids=ids, **OPTS).prob, reps)
     sub = n_edges if not quick else min(n_edges, 80)  # the NumPy loops on a subset when quick
 
     def numpy_seq():  # timed with NumPy's own generator (the parity check above used ours)
@@ -102,8 +90,8 @@ def _run(quick: bool) -> list[dict]:
             mean, cov = model.joint(ref.edge_points(segs[e, 0], segs[e, 1], K))
             ref.direct(mean, cov, rng, N, eps)
 
-    t_seq = _timed(numpy_seq, 1 if quick else 2) * n_edges / sub
-    t_dir = _timed(numpy_direct, 1) * n_edges / sub
+    t_seq = median_time(numpy_seq, 1 if quick else 2) * n_edges / sub
+    t_dir = median_time(numpy_direct, 1) * n_edges / sub
     case = f"{n_edges} edges, K={K}, N={N}"
     rows = [
         row("edge_safety", case, t_ours, "numpy same algorithm (edge by edge)", t_seq),
@@ -116,7 +104,7 @@ def _run(quick: bool) -> list[dict]:
         return plan.p
 
     creation_and_planning()
-    t_total = _timed(creation_and_planning, reps)
+    t_total = median_time(creation_and_planning, reps)
     rows.append(
         row("gp_prm_fig2b", "create + plan, n_V=100", t_total, "paper Table A.1", PAPER_FIG2B_S)
     )

@@ -8,7 +8,7 @@ import jax
 import numpy as np
 from matplotlib.figure import Figure
 
-from experiments.report import Results, paper_vs_ours_table
+from experiments.report import Results, first_seed, paper_vs_ours_table
 from safejax.envs import wind, zermelo
 
 LABELS = {"dslap": "dSLAP", "robust": "Robust", "vanilla": "Vanilla", "known": "Known"}
@@ -217,9 +217,7 @@ def _figure_rates(config, met) -> Figure:
 
 
 def summarize(config, outputs, extras) -> Results:
-    outputs = {k: np.asarray(v) for k, v in outputs.items()}
-    if extras.get("seed_axis"):
-        outputs = {k: v[0] for k, v in outputs.items()}
+    outputs = first_seed(outputs, extras)
     met = metrics(config, outputs)
     pooled = met["safe_arrival_rate_pooled"]
     fmt = ", ".join(f"{LABELS[m]} {pooled[m]:.3f}" for m in config.methods)

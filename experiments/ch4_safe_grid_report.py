@@ -18,7 +18,7 @@ from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
-from experiments.report import Results, paper_vs_ours_table
+from experiments.report import Results, first_seed, paper_vs_ours_table
 from safejax.envs import zermelo
 
 HEADING_NAMES = ("0", "pi/2", "-pi/2", "pi")
@@ -228,9 +228,7 @@ def _fmt(x, digits=4):
 
 
 def summarize(config, outputs, extras) -> Results:
-    out = {k: np.asarray(v) for k, v in outputs.items()}
-    if extras.get("seed_axis"):
-        out = {k: v[0] for k, v in out.items()}
+    out = first_seed(outputs, extras)
     met = metrics(config, out)
     ph, lab, approx = met["per_heading"], met["labels"], met["nearest_approximation"]
     n_in = met["safe_grid_cells"] - met["grid_outside_region"]

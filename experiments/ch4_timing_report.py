@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-from experiments.report import Results, paper_vs_ours_table
+from experiments.report import Results, first_seed, paper_vs_ours_table
 
 PHASES = ("SL", "Discrete+OCA", "ICA", "AL")
 # Table 4.1: robot -> (total, SL, Discrete+OCA, ICA, AL) as (mean, std) seconds
@@ -93,9 +93,7 @@ def _figure(config, met) -> Figure:
 
 
 def summarize(config, outputs, extras) -> Results:
-    outputs = {k: np.asarray(v) for k, v in outputs.items()}
-    if extras.get("seed_axis"):
-        outputs = {k: v[0] for k, v in outputs.items()}
+    outputs = first_seed(outputs, extras)
     met = metrics(config, outputs)
     ps = met["phase_seconds"]
     rows = []

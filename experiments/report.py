@@ -78,6 +78,15 @@ def markdown_table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def first_seed(outputs, extras) -> dict:
+    """``outputs`` as NumPy arrays, keeping the first Monte Carlo seed when the run had a seed
+    axis (host-side experiments that report one run)."""
+    out = {k: np.asarray(v) for k, v in outputs.items()}
+    if extras.get("seed_axis"):
+        out = {k: v[0] for k, v in out.items()}
+    return out
+
+
 def paper_vs_ours_table(rows: Iterable[Sequence[Any]]) -> str:
     """Markdown table comparing the paper's numbers with ours.
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-from experiments.report import Results, paper_vs_ours_table
+from experiments.report import Results, first_seed, paper_vs_ours_table
 from safejax.planning import scenarios
 
 # Table A.1 (seconds, mean +- std; Intel i7-6500U laptop, Python 3.5 + NumPy)
@@ -129,9 +129,7 @@ def _box(lo, hi):
 
 
 def summarize(config, outputs, extras) -> Results:
-    outputs = {k: np.asarray(v) for k, v in outputs.items()}
-    if extras.get("seed_axis"):
-        outputs = {k: v[0] for k, v in outputs.items()}
+    outputs = first_seed(outputs, extras)
     met = metrics(config, outputs)
     rows = []
     for name in config.scenarios:
