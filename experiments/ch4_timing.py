@@ -93,11 +93,8 @@ def _phases(cfg: dslap.Config, params: zermelo.Params, lev: dslap.Level):
         return dslap.active_learning(cfg, params, lev, ok, sigma, oca, goal, k)
 
     @jax.jit
-    def assemble(S, policy, mu, sigma, sbar, oca_layers, field):
-        event = dslap.confidence_event(cfg, params, lev.grid, mu, sigma, field)
-        beta2 = cfg.eps * cfg.gamma * sbar / params.domain
-        layers = jnp.stack([oca_layers, S.layers])
-        return dslap.Plan(~S.unsafe, S.ok, policy, sbar, beta2, event, layers)
+    def assemble(dist, W, S, policy, field):
+        return dslap.assemble_plan(cfg, params, lev, dist, W, S, policy, field)
 
     return sl, d_oca, ica, al, assemble
 
@@ -116,10 +113,10 @@ def _plan_robots(cfg, params, lev, gps, data, field, state, k, times):
         (gp_i, (mu, sigma, sbar)), t_sl = _timed(sl, gp_i, *(d[i] for d in data), field)
         oca, t_oca = _timed(d_oca, mu, sbar, m_q)
         mask = jnp.asarray((np.arange(n) < i) & active)
-        radii = jnp.full((n,), b1) + cfg.eps * cfg.gamma * sbar / params.domain
+        radii = jnp.full((n,), b1) + dslap.beta_2(cfg, params, sbar)
         S, t_ica = _timed(ica, oca, centres, radii, mask)
         policy, t_al = _timed(al, S.ok, sigma, oca, state.goals[i], k)
-        plans.append(assemble(S, policy, mu, sigma, sbar, oca[3].layers, field))
+        plans.append(assemble((mu, sigma, sbar), oca[3], S, policy, field))
         new_gps.append(gp_i)
         if active[i]:
             times.append((i, (t_sl, t_oca, t_ica, t_al)))

@@ -63,6 +63,8 @@ __all__ = [
     "plan",
     "plan_after_oca",
     "beta_1",
+    "beta_2",
+    "assemble_plan",
     "check_config",
     "confidence_event",
 ]
@@ -312,7 +314,7 @@ def sl_update(cfg: Config, state, Z, y, mask):
             state.mask.at[idx].set(mask),
             state.count + Z.shape[0],
         )
-    return recursive._update(state, Z, y, mask)
+    return recursive.update(state, Z, y, mask)
 
 
 def disturbance(cfg: Config, params: zermelo.Params, g: _grid.Grid, state, field):
@@ -325,8 +327,8 @@ def disturbance(cfg: Config, params: zermelo.Params, g: _grid.Grid, state, field
             mu, var = exact.predict(post, flat)
             sig = jnp.sqrt(jnp.maximum(var, 0.0)).reshape(q.shape[:2])
             return mu.reshape(q.shape[:2]), sig, jnp.max(sig)
-        mu, var = recursive._predict(state, flat, False)
-        _, var_b = recursive._predict(state, state.basis, False)
+        mu, var = recursive.predict(state, flat)
+        _, var_b = recursive.predict(state, state.basis)
         sig = jnp.sqrt(var).reshape(q.shape[:2])
         return mu.reshape(q.shape[:2]), sig, jnp.maximum(jnp.max(sig), jnp.sqrt(jnp.max(var_b)))
     zeros = jnp.zeros(q.shape[:2], q.dtype)
@@ -458,13 +460,24 @@ def plan(
     )
 
 
+def beta_2(cfg: Config, params: zermelo.Params, sigma_bar):
+    """Alg. 8 ``beta_2 = eps gamma sigma_bar`` in scaled units."""
+    return cfg.eps * cfg.gamma * sigma_bar / params.domain
+
+
+def assemble_plan(cfg, params, lev, dist, W, S, policy, field) -> Plan:
+    """The ``Plan`` of one robot from the provider's ``dist = (mu, sigma, sigma_bar)``, OCA's and
+    ICA's fixed points ``W``, ``S`` and AL's policy table."""
+    mu, sigma, sbar = dist
+    event = confidence_event(cfg, params, lev.grid, mu, sigma, field)
+    layers = jnp.stack([W.layers, S.layers])
+    return Plan(~S.unsafe, S.ok, policy, sbar, beta_2(cfg, params, sbar), event, layers)
+
+
 def plan_after_oca(cfg, params, lev, dist, oca, field, goal, k, centres, b1, mask):
     """ICA and AL of ``plan`` given the provider's ``dist = (mu, sigma, sigma_bar)`` and
     ``oca = discrete_oca(...)`` (shared by all robots when the provider is)."""
-    mu, sigma, sbar = dist
     lo, hi, seed, W = oca[:4]
-    beta2 = cfg.eps * cfg.gamma * sbar / params.domain
-    S = ica(cfg, params, lev, lo, hi, seed, W, centres, b1 + beta2, mask)
-    policy = active_learning(cfg, params, lev, S.ok, sigma, oca, goal, k)
-    event = confidence_event(cfg, params, lev.grid, mu, sigma, field)
-    return Plan(~S.unsafe, S.ok, policy, sbar, beta2, event, jnp.stack([W.layers, S.layers]))
+    S = ica(cfg, params, lev, lo, hi, seed, W, centres, b1 + beta_2(cfg, params, dist[2]), mask)
+    policy = active_learning(cfg, params, lev, S.ok, dist[1], oca, goal, k)
+    return assemble_plan(cfg, params, lev, dist, W, S, policy, field)
