@@ -31,7 +31,16 @@ import jax.numpy as jnp
 
 from safejax import _checks
 
-__all__ = ["WindSpec", "WindField", "von_karman_psd", "sample", "speed", "gradient", "lipschitz"]
+__all__ = [
+    "WindSpec",
+    "WindField",
+    "von_karman_psd",
+    "sample",
+    "from_phases",
+    "speed",
+    "gradient",
+    "lipschitz",
+]
 
 
 class WindSpec(NamedTuple):
@@ -137,20 +146,28 @@ def _lattice(spec: WindSpec, dtype):
     return jnp.stack(jnp.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2)
 
 
-@functools.partial(jax.jit, static_argnames=("spec",))
-def _sample(key, r_w, v, spec: WindSpec):
-    dtype = jnp.result_type(float)
-    phases = jax.random.uniform(key, (spec.n_omega, spec.n_theta), dtype, 0.0, 2 * math.pi)
+def from_phases(phases, offset, scale, spec: WindSpec = WindSpec()) -> WindField:
+    """The field with the given phases (n_omega, n_theta), standardised on the spec's lattice to
+    mean ``offset`` and standard deviation ``scale``. Pure and unchecked (jit / vmap it); use
+    :func:`sample` for a checked random draw."""
+    dtype = phases.dtype
     coef = _coef(spec, phases)
     raw = jax.lax.map(lambda x: _raw(spec, coef, x), _lattice(spec, dtype), batch_size=1024)
     return WindField(
         coef=coef,
         phases=phases,
-        offset=jnp.asarray(r_w * v, dtype),
+        offset=jnp.asarray(offset, dtype),
         raw_mean=jnp.mean(raw),
         raw_std=jnp.std(raw),
-        scale=jnp.asarray(0.02 * v, dtype),
+        scale=jnp.asarray(scale, dtype),
     )
+
+
+@functools.partial(jax.jit, static_argnames=("spec",))
+def _sample(key, r_w, v, spec: WindSpec):
+    dtype = jnp.result_type(float)
+    phases = jax.random.uniform(key, (spec.n_omega, spec.n_theta), dtype, 0.0, 2 * math.pi)
+    return from_phases(phases, r_w * v, 0.02 * v, spec)
 
 
 def sample(key, r_w, *, v: float = 0.5, spec: WindSpec = WindSpec()) -> WindField:
