@@ -1,0 +1,246 @@
+"""Reproduction of Chapter 5's simulation: FedGen in random obstacle courses (Figs. 5.3-5.5,
+Tables 5.2-5.3).
+
+Each chunk is one training seed: a FedGen run (Algorithm 10, ``rl.fedgen.run``) for every |V|
+in ``team_sizes`` and for ``n_learners`` (the main run), each followed by the evaluation of its
+Init theta_0, Local theta_{k_fs} and Final theta_K policies on the seed's ``test_envs`` unseen
+courses:
+
+* Table 5.2: the main run (8 learners) of seed 0; Fig. 5.4: its learners' iterates at every
+  ``eval_every``-th iteration on ``curve_envs`` courses against the (T1) / (T2) bounds of the
+  y each was measured with; Fig. 5.5: learner 1's three policies in three unseen courses;
+* Table 5.3: the mean +- population std over (seed, learner) of the Final policies per |V|.
+
+Learner i's initial policy and its key stream depend only on (seed, i), never on |V| (spec
+§2.5), so the first |V| learners of the 8-learner run are the learners of the smaller runs
+(the |V| = 1 run is learner 1 alone) and a learner's Local policy is what it would have reached
+alone. Training keys (tag 0), the initial policies (tag 1) and the test courses (tag 2) come
+from disjoint ``fold_in`` paths of the chunk key.
+
+The environment preset (``preset``: "paper_code", the generator, dynamics, noise and surrogate
+that reproduce Table 5.2's Init rows, or "thesis", the text's) and the Cloud's bias
+(``bias_scale`` / ``bias_schedule``: the thesis's b_gamma = 0.5147 makes adoption impossible,
+spec §4.9.3 fact 3) are config keys; the report names the ones that produced each number.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from experiments import ch5_fedgen_report
+from experiments.config import check_at_least
+from safejax.rl import fedgen, nav
+
+DESCRIPTION = "Ch.5 Tables 5.2-5.3, Figs. 5.3-5.5: FedGen, federated ES with zero-shot bounds"
+TRACED = ()
+JIT_SIMULATE = False  # the training scan and the evaluations jit their own pieces
+N_TRAJ = 3  # unseen courses of Fig. 5.5
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """The study (defaults = paper scale with the code's constants, spec §2.4).
+
+    Attributes:
+      preset: environment / oracle preset of ``rl.nav.nav_config``.
+      n_learners: |V| of the main run (Table 5.2).
+      team_sizes: |V| values of Table 5.3 (each <= n_learners).
+      train_seeds: training seeds (one chunk each; every |V| runs once per seed; spec A19: >= 3).
+      K: FedGen iterations.
+      n_env, n_init, n_pairs: courses, initial states per course, antithetic NES pairs.
+      gamma: confidence of Theorem 5.3.1.
+      r, step_exponent: step size r / k^rho (the code: a constant 0.01 on 2 g = r 0.02, rho 0).
+      r_sigma, sigma_min: NES sigma step and floor.
+      q: stop threshold on ||z||; q_schedule: ((k_start, q), ...) from iteration k_start on.
+      bias_scale, bias_schedule: the Cloud's b = scale * b_gamma (the code: 1/7.5, 1/100 after 100).
+      fusion_uses_prev_stop: line 20 tests Stop_{k-1} (thesis) or the fresh flag (code).
+      y_envs: courses behind y (0: the gradient's batch; None: the preset's).
+      test_envs, curve_envs, eval_every: evaluation sizes and the Fig. 5.4 spacing.
+      eval_chunk: rollouts per vectorized evaluation call (divides test_envs, curve_envs).
+    """
+
+    preset: Literal["paper_code", "thesis"] = "paper_code"
+    n_learners: int = 8
+    team_sizes: tuple[int, ...] = (1, 2, 4, 6, 8)
+    train_seeds: int = 3
+    K: int = 220
+    n_env: int = 10
+    n_init: int = 1
+    n_pairs: int = 30
+    gamma: float = 0.01
+    r: float = 0.02
+    step_exponent: float = 0.0
+    r_sigma: float = 0.001
+    sigma_min: float = 1e-4
+    q: float = 4.219
+    q_schedule: tuple[tuple[int, float], ...] = ((101, 2.11),)
+    bias_scale: float = 1 / 7.5
+    bias_schedule: tuple[tuple[int, float], ...] = ((101, 0.01),)
+    fusion_uses_prev_stop: bool = True
+    y_envs: int | None = None
+    test_envs: int = 10000
+    curve_envs: int = 1000
+    eval_every: int = 10
+    eval_chunk: int = 1000
+    x64: bool = False
+
+    def __post_init__(self):
+        check_at_least(
+            self,
+            ("n_learners", "train_seeds", "K", "n_env", "n_init", "n_pairs", "eval_every"),
+        )
+        check_at_least(self, ("test_envs", "curve_envs", "eval_chunk"), N_TRAJ)
+        if not self.team_sizes or any(not 1 <= v <= self.n_learners for v in self.team_sizes):
+            raise ValueError(
+                f"team_sizes: expected sizes in 1..{self.n_learners}, got {self.team_sizes}"
+            )
+        for name in ("test_envs", "curve_envs"):
+            n = getattr(self, name)
+            if n % min(self.eval_chunk, n):
+                raise ValueError(f"eval_chunk: expected a divisor of {name} ({n})")
+        self.fedgen_config()  # gamma, r, q, schedules -> ValueError naming the field
+        self.nav_config()
+
+    def nav_config(self) -> nav.NavConfig:
+        extra = {} if self.y_envs is None else {"y_envs": self.y_envs}
+        return nav.nav_config(
+            self.preset, n_env=self.n_env, n_init=self.n_init, n_pairs=self.n_pairs, **extra
+        )
+
+    def fedgen_config(self) -> fedgen.FedGenConfig:
+        return fedgen.check_config(
+            fedgen.FedGenConfig(
+                K=self.K,
+                gamma=self.gamma,
+                n_env=self.n_env,
+                n_init=self.n_init,
+                r=self.r,
+                step_exponent=self.step_exponent,
+                r_sigma=self.r_sigma,
+                sigma_min=self.sigma_min,
+                q=self.q,
+                q_schedule=self.q_schedule,
+                bias_scale=self.bias_scale,
+                bias_schedule=self.bias_schedule,
+                fusion_uses_prev_stop=self.fusion_uses_prev_stop,
+            )
+        )
+
+
+def sizes(config: Config) -> list[int]:
+    """|V| of the runs of one seed, ascending; the last is the main run (n_learners)."""
+    return sorted(set(config.team_sizes) | {config.n_learners})
+
+
+def num_chunks(config: Config) -> int:
+    return config.train_seeds
+
+
+@jax.jit
+def _keys(key):
+    return tuple(jax.random.fold_in(key, tag) for tag in range(3))
+
+
+def _pad(a, n, fill):
+    a = np.asarray(a)
+    pad = [(0, n - a.shape[0])] + [(0, 0)] * (a.ndim - 1)
+    return np.pad(a.astype(float) if fill is np.nan else a, pad, constant_values=fill)
+
+
+def _eval(thetas, batch, ncfg, chunk):
+    return jax.jit(nav.evaluate, static_argnames=("cfg", "chunk"))(
+        thetas, *batch, cfg=ncfg, chunk=chunk
+    )
+
+
+def _train_and_test(config, n_v, keys, test, ncfg, fcfg):
+    """One FedGen run with the first n_v learners; Init / Local / Final on the test courses."""
+    train_key, init_key, _ = keys
+    theta0, sigma0 = nav.init_learners(init_key, config.n_learners, ncfg)
+    theta0, sigma0 = theta0[:n_v], sigma0[:n_v]
+    t0 = time.perf_counter()
+    run = jax.jit(fedgen.run, static_argnames=("oracle", "cfg"))
+    state, logs = run(theta0, sigma0, train_key, oracle=nav.oracle(ncfg), cfg=fcfg)
+    jax.block_until_ready(state)
+    train_s = time.perf_counter() - t0
+    # Local = theta_{k_fs}; a learner that never stopped never adopted: its Local is its last
+    local = jnp.where((state.k_fs >= 0)[:, None], state.theta_fs, state.theta)
+    ev = _eval(jnp.concatenate([theta0, local, state.theta]), test, ncfg, config.eval_chunk)
+    table = np.stack([np.asarray(f).reshape(3, n_v) for f in ev], -1)  # (3, V, 6)
+    table = _pad(table.transpose(1, 0, 2), config.n_learners, np.nan)  # (V, 3 policies, 6)
+    return table, train_s, theta0, state, logs
+
+
+def simulate(config: Config, key, chunk, traced):
+    """One training seed (the chunk): a run for every |V| of ``sizes``, all evaluated on the
+    same ``test_envs`` unseen courses; the main run's logs and figures' data."""
+    ncfg, fcfg = config.nav_config(), config.fedgen_config()
+    keys = _keys(key)
+    test = jax.jit(nav.sample_batch, static_argnums=(1, 2, 3))(
+        keys[2], config.test_envs, 1, ncfg.course
+    )
+    tables, seconds = [], []
+    for n_v in sizes(config):
+        table, train_s, theta0, state, logs = _train_and_test(config, n_v, keys, test, ncfg, fcfg)
+        tables.append(table)
+        seconds.append(train_s)
+    out = {
+        "table": np.stack(tables),  # (sizes, V, 3 policies, 6 metrics); the last: main run
+        "sizes": np.asarray(sizes(config)),
+        "train_s": np.asarray(seconds),
+        "y": np.asarray(logs.y),  # (K, V) of the main run
+        "z_norm": np.asarray(logs.z_norm),
+        "stop": np.asarray(logs.stop),
+        "adopt": np.asarray(logs.adopt),
+        "b": np.asarray(logs.b),
+        "cloud_score": np.asarray(logs.cloud_score),
+        "nonfinite": np.asarray(logs.nonfinite),
+    }
+    out.update(_main_extras(config, int(chunk), logs, theta0, state, test, ncfg))
+    return out
+
+
+def _checkpoints(config: Config) -> np.ndarray:
+    """Iterations of Fig. 5.4: 1, 1 + eval_every, ..., and K (log index k - 1)."""
+    return np.unique(np.r_[np.arange(0, config.K, config.eval_every), config.K - 1])
+
+
+def _main_extras(config, chunk, logs, theta0, state, test, ncfg):
+    """Fig. 5.4 curves and Fig. 5.5 trajectories (computed for chunk 0 only; NaN elsewhere)."""
+    V, ks = config.n_learners, _checkpoints(config)
+    steps = ncfg.course.horizon + 1
+    if chunk != 0:
+        return {
+            "curve": np.full((len(ks), V, 2), np.nan),
+            "traj": np.full((3, N_TRAJ, steps, 3), np.nan),
+            "traj_courses": np.full((N_TRAJ, 30, 3), np.nan),
+        }
+    thetas = np.asarray(logs.theta_measured)[ks]  # (C, V, n): the parameter y_k was measured at
+    curve_batch = jax.tree.map(lambda a: a[: config.curve_envs], test)
+    ev = _eval(
+        jnp.asarray(thetas.reshape(-1, thetas.shape[-1])), curve_batch, ncfg, config.eval_chunk
+    )
+    curve = np.stack([np.asarray(ev.arrival_cost), np.asarray(ev.safe_rate)], -1)
+    courses, dkeys = jax.tree.map(lambda a: a[:N_TRAJ], test)
+    three = jnp.stack([theta0[0], state.theta_fs[0], state.theta[0]])
+    traj = jax.jit(jax.vmap(lambda th: nav.rollouts(th, courses, dkeys, ncfg, record=True).traj))(
+        three
+    )
+    geom = np.concatenate(
+        [np.asarray(courses.centers), np.asarray(courses.radii * courses.mask)[..., None]], -1
+    )
+    return {
+        "curve": curve.reshape(len(ks), V, 2),
+        "traj": np.asarray(traj),
+        "traj_courses": geom,
+    }
+
+
+def summarize(config: Config, outputs, extras):
+    return ch5_fedgen_report.summarize(config, outputs, extras)

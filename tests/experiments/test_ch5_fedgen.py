@@ -1,0 +1,81 @@
+"""Tables 5.2-5.3, reduced to 3 learners and 4 iterations with a stop threshold so large that
+every learner stops at its first measurement: then Local = Init exactly, a learner's Final is
+the initial policy of whichever learner it adopted (Algorithm 10, lines 20-23, at k_fs + 2; the
+initial policies all drive straight, so their test metrics are equal), and the |V| = 1 run ends
+where learner 1 started."""
+
+import json
+
+import numpy as np
+import pytest
+
+from experiments import ch5_fedgen, runner
+from safejax.rl import generalization
+
+SMALL = {
+    "n_learners": 3,
+    "team_sizes": (1, 3),
+    "train_seeds": 1,
+    "K": 4,
+    "n_env": 2,
+    "n_pairs": 2,
+    "q": 1e6,
+    "q_schedule": (),
+    "bias_scale": 0.02,
+    "bias_schedule": (),
+    "y_envs": 40,
+    "test_envs": 120,
+    "curve_envs": 60,
+    "eval_chunk": 60,
+    "eval_every": 2,
+}
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ch5_fedgen")
+    return runner.run_experiment("ch5_fedgen", quick=True, overrides=SMALL, out=out, progress=False)
+
+
+def test_tables_follow_the_state_machine(run):
+    met = json.loads((run.out / "metrics.json").read_text())
+    t52 = met["table_5_2"]
+    assert set(t52) == {"1", "2", "3"}
+    inits = [t52[i]["init"] for i in "123"]
+    for i in "123":
+        assert set(t52[i]) == {"init", "local", "final"}
+        assert {"dist_cost", "arrival_cost", "safe_rate"} <= set(t52[i]["final"])
+        assert t52[i]["local"] == t52[i]["init"]  # stopped at once: theta_kfs = theta_0
+        assert t52[i]["final"] == inits[0]  # a theta_0: its own or the one it adopted
+        assert met["adoptions"][i] in ([], [2])  # the earliest adoption is k_fs + 2, then stopped
+    assert met["first_stop"] == {"1": 1, "2": 1, "3": 1}
+    t53 = met["table_5_3"]
+    assert set(t53) == {"1", "3"} and t53["1"]["runs"] == 1
+    assert t53["1"]["arrival_cost"] == [t52["1"]["init"]["arrival_cost"], 0.0]  # isolated
+    finals = [t52[i]["final"]["arrival_cost"] for i in "123"]
+    assert t53["3"]["arrival_cost"][0] == pytest.approx(np.mean(finals))
+    assert t53["3"]["arrival_cost"][1] == pytest.approx(np.std(finals))
+
+
+def test_bounds_are_counted_against_the_y_sample(run):
+    met = json.loads((run.out / "metrics.json").read_text())
+    with np.load(run.out / "arrays.npz") as f:
+        y, curve = f["y"], f["curve"]
+    ks = ch5_fedgen._checkpoints(ch5_fedgen.Config(**SMALL))
+    b = generalization.hoeffding_bias(0.01, 40)
+    assert met["bound_b"] == pytest.approx(b)
+    yk = y[ks]
+    assert met["bound_violations_T1"] == int(np.sum(curve[..., 0] > yk + b))
+    assert met["bound_violations_T2"] == int(np.sum(curve[..., 1] < 0.99 * (1 - yk - b)))
+    assert met["bound_checks"] == yk.size == len(ks) * 3
+    for name in ("fig5_3.png", "fig5_4.png", "fig5_5.png", "report.md"):
+        assert (run.out / name).stat().st_size > 0
+
+
+def test_config_refuses_bad_values():
+    with pytest.raises(ValueError, match="gamma"):
+        ch5_fedgen.Config(gamma=1.0)
+    with pytest.raises(ValueError, match="team_sizes"):
+        ch5_fedgen.Config(team_sizes=(9,))
+    with pytest.raises(ValueError, match="eval_chunk"):
+        ch5_fedgen.Config(test_envs=1000, eval_chunk=300)
