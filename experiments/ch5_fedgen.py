@@ -174,7 +174,7 @@ def _train_and_test(config, n_v, keys, test, ncfg, fcfg):
     ev = _eval(jnp.concatenate([theta0, local, state.theta]), test, ncfg, config.eval_chunk)
     table = np.stack([np.asarray(f).reshape(3, n_v) for f in ev], -1)  # (3, V, 6)
     table = _pad(table.transpose(1, 0, 2), config.n_learners, np.nan)  # (V, 3 policies, 6)
-    return table, train_s, theta0, state, logs
+    return table, train_s, (theta0, local, state.theta), logs
 
 
 def simulate(config: Config, key, chunk, traced):
@@ -187,7 +187,7 @@ def simulate(config: Config, key, chunk, traced):
     )
     tables, seconds = [], []
     for n_v in sizes(config):
-        table, train_s, theta0, state, logs = _train_and_test(config, n_v, keys, test, ncfg, fcfg)
+        table, train_s, thetas, logs = _train_and_test(config, n_v, keys, test, ncfg, fcfg)
         tables.append(table)
         seconds.append(train_s)
     out = {
@@ -202,7 +202,7 @@ def simulate(config: Config, key, chunk, traced):
         "cloud_score": np.asarray(logs.cloud_score),
         "nonfinite": np.asarray(logs.nonfinite),
     }
-    out.update(_main_extras(config, int(chunk), logs, theta0, state, test, ncfg))
+    out.update(_main_extras(config, int(chunk), logs, thetas, test, ncfg))
     return out
 
 
@@ -211,8 +211,11 @@ def _checkpoints(config: Config) -> np.ndarray:
     return np.unique(np.r_[np.arange(0, config.K, config.eval_every), config.K - 1])
 
 
-def _main_extras(config, chunk, logs, theta0, state, test, ncfg):
-    """Fig. 5.4 curves and Fig. 5.5 trajectories (computed for chunk 0 only; NaN elsewhere)."""
+def _main_extras(config, chunk, logs, thetas3, test, ncfg):
+    """Fig. 5.4 curves and Fig. 5.5 trajectories (computed for chunk 0 only; NaN elsewhere).
+
+    Fig. 5.5 shows the first learner that adopted a Cloud policy (learner 1 when none did):
+    its theta_0, theta_{k_fs} (Local) and theta_inf (Final) in ``N_TRAJ`` unseen courses."""
     V, ks = config.n_learners, _checkpoints(config)
     steps = ncfg.course.horizon + 1
     if chunk != 0:
@@ -220,6 +223,7 @@ def _main_extras(config, chunk, logs, theta0, state, test, ncfg):
             "curve": np.full((len(ks), V, 2), np.nan),
             "traj": np.full((3, N_TRAJ, steps, 3), np.nan),
             "traj_courses": np.full((N_TRAJ, 30, 3), np.nan),
+            "traj_learner": np.asarray(-1),
         }
     thetas = np.asarray(logs.theta_measured)[ks]  # (C, V, n): the parameter y_k was measured at
     curve_batch = jax.tree.map(lambda a: a[: config.curve_envs], test)
@@ -228,7 +232,9 @@ def _main_extras(config, chunk, logs, theta0, state, test, ncfg):
     )
     curve = np.stack([np.asarray(ev.arrival_cost), np.asarray(ev.safe_rate)], -1)
     courses, dkeys = jax.tree.map(lambda a: a[:N_TRAJ], test)
-    three = jnp.stack([theta0[0], state.theta_fs[0], state.theta[0]])
+    adopted = np.flatnonzero(np.asarray(logs.adopt).any(0))
+    who = int(adopted[0]) if adopted.size else 0
+    three = jnp.stack([t[who] for t in thetas3])
     traj = jax.jit(jax.vmap(lambda th: nav.rollouts(th, courses, dkeys, ncfg, record=True).traj))(
         three
     )
@@ -239,6 +245,7 @@ def _main_extras(config, chunk, logs, theta0, state, test, ncfg):
         "curve": curve.reshape(len(ks), V, 2),
         "traj": np.asarray(traj),
         "traj_courses": geom,
+        "traj_learner": np.asarray(who),
     }
 
 

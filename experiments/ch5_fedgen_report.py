@@ -179,6 +179,7 @@ def metrics(config, outputs) -> dict:
             for c in ROWS
         },
         "nonfinite_fitness_iterations": int(np.sum(outputs["nonfinite"])),
+        "fig5_5_learner": int(outputs["traj_learner"][0]) + 1,
         "train_seconds": {
             str(v): float(np.mean(outputs["train_s"][:, j]))
             for j, v in enumerate(outputs["sizes"][0])
@@ -230,16 +231,19 @@ def _fig_curves(config, outputs, m):
 
 
 def _fig_traj(outputs):
-    fig = Figure(figsize=(11, 3.8))
-    axes = fig.subplots(1, 3)
+    """Fig. 5.5: rows = unseen courses, columns = theta_0, theta_kfs, theta_inf."""
+    traj, geom = outputs["traj"][0], outputs["traj_courses"][0]  # (3, E, T, 3), (E, 30, 3)
+    who = int(outputs["traj_learner"][0]) + 1
+    n_e = traj.shape[1]
+    fig = Figure(figsize=(9, 3.1 * n_e))
+    axes = fig.subplots(n_e, 3, squeeze=False)
     names = ("theta_0", "theta_kfs", "theta_inf")
-    for p, ax in enumerate(axes):
-        for e in range(outputs["traj"][0].shape[1]):
-            if e == 0:
-                _draw_course(ax, outputs["traj_courses"][0][e])
-            xy = outputs["traj"][0][p, e]
-            ax.plot(xy[:, 0], xy[:, 1], color="tab:blue", lw=1, alpha=1.0 if e == 0 else 0.4)
-        ax.set_title(f"Fig. 5.5{'abc'[p]}: learner 1, {names[p]}")
+    for e in range(n_e):
+        for p in range(3):
+            ax = axes[e, p]
+            _draw_course(ax, geom[e])
+            ax.plot(traj[p, e, :, 0], traj[p, e, :, 1], color="tab:blue", lw=1.5)
+            ax.set_title(f"Fig. 5.5{'abc'[p]}: learner {who}, {names[p]}", fontsize=8)
     fig.tight_layout()
     return fig
 
@@ -255,6 +259,10 @@ def _t52_rows(m, V):
     return rows
 
 
+def _pm(mean, std):
+    return f"{mean:.4f}" if std == 0 else f"{mean:.4f} +- {std:.4f}"
+
+
 def _t53_rows(m):
     rows = []
     for c in ROWS:
@@ -264,7 +272,7 @@ def _t53_rows(m):
             rows.append(
                 (
                     f"{LABELS[c]}, |V| = {v}",
-                    None if paper is None else f"{paper[0]:.4f} +- {paper[1]:.4f}",
+                    None if paper is None else _pm(*paper),
                     f"{mean:.4f} +- {std:.4f}",
                     f"{vals['runs']} run(s)",
                 )

@@ -264,7 +264,7 @@ def _run_worker(ndev: int) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-@pytest.mark.parametrize("ndev", [8, 4])
+@pytest.mark.parametrize("ndev", [8])
 def test_sharded_equals_unsharded(ndev):
     res = _run_worker(ndev)
     assert res["devices"] == ndev

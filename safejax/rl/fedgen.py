@@ -43,6 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from safejax import _checks
+from safejax.rl import es
 from safejax.rl import generalization as _gen
 
 __all__ = [
@@ -390,8 +391,9 @@ def step(state: FedState, k, root_key, oracle, cfg: FedGenConfig, learner_ids):
     q = threshold(cfg, k)
     move = ok & (z_norm >= q)
     newly = ok & (z_norm < q)
-    lr = cfg.r / jnp.asarray(k, dt) ** cfg.step_exponent
-    theta_hat = jnp.where(move[:, None], state.theta - lr * z, state.theta)
+    # line 10: theta - (r / k^rho) z, optax's schedule driven by the global k (spec §7.7)
+    step_ = es.scheduled_update(es.optimizer(cfg.r, cfg.step_exponent), z, k)
+    theta_hat = jnp.where(move[:, None], state.theta + step_, state.theta)
     sigma_step = jnp.maximum(state.sigma - cfg.r_sigma * out.g_sigma.astype(dt), cfg.sigma_min)
     sigma_hat = jnp.where(move[:, None], sigma_step, state.sigma)
     stop = stop_prev | newly
