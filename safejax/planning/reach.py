@@ -23,6 +23,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from safejax.fixpoint import unsafe_fixed_point
 from safejax.planning import grid as _grid
 
 __all__ = [
@@ -155,15 +156,8 @@ def _fixed_point(g, lo, hi, seed, start, pad, exit_value, widths):
         hit = _grid.box_reduce(g, m, lo, hi, pad=pad, widths=widths, fill=fill, op=jax.lax.max)
         return hit > 0
 
-    def body(c):
-        unsafe, _, it = c
-        ok = ~hits(unsafe) & ~seed[..., None]
-        new = seed | ~jnp.any(ok, axis=-1)
-        return new, jnp.any(new != unsafe), it + 1
-
+    # W <- seed | {cells whose every control's box meets W}: the shared fixed point
+    # (safejax.fixpoint, also Algorithm 12's); its last pass gives hits(W) for the control sets
     n_cells = g.shape[0] * g.shape[1] * g.shape[2]
-    unsafe, _, layers = jax.lax.while_loop(
-        lambda c: c[1] & (c[2] < n_cells), body, (start, jnp.asarray(True), jnp.asarray(0))
-    )
-    ok = ~hits(unsafe) & ~unsafe[..., None]
-    return SafeSet(unsafe, ok, layers)
+    fp = unsafe_fixed_point(hits, seed, start=start, max_passes=n_cells + 1)
+    return SafeSet(fp.unsafe, ~fp.hits & ~fp.unsafe[..., None], fp.passes)

@@ -37,6 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from safejax import _checks
+from safejax.fixpoint import FixedPoint, unsafe_fixed_point
 
 __all__ = [
     "FixedPoint",
@@ -55,20 +56,6 @@ __all__ = [
 ]
 
 _MODES = ("exact", "cap")
-
-
-class FixedPoint(NamedTuple):
-    """Result of ``unsafe_fixed_point``.
-
-    Attributes:
-      unsafe: (*X) bool, the least fixed point ``W``.
-      hits: (*X, A) bool, ``hits(W)``: control a at x can reach ``W``.
-      passes: int32 scalar, whole-set passes run (the last one changes nothing).
-    """
-
-    unsafe: jax.Array
-    hits: jax.Array
-    passes: jax.Array
 
 
 class Mask(NamedTuple):
@@ -149,43 +136,6 @@ def _check_mode(mode):
 
 # ----------------------------------------------------------------------------------------------
 # the fixed point (shared shape with planning.reach's UnsafeUpdate)
-
-
-def unsafe_fixed_point(
-    hits: Callable, seed, *, start=None, max_passes: int | None = None
-) -> FixedPoint:
-    """Least ``W ⊇ seed`` with ``W = seed ∪ {x : hits(W)[x, a] for every a}`` (while_loop).
-
-    The generic core of Alg. 12 lines 13-23 ((C2) then (C3)) and of dSLAP's UnsafeUpdate:
-    a state joins ``W`` when every control can reach ``W``. ``hits`` must be monotone in its
-    argument. Each pass evaluates ``hits`` once on the whole set; pure, ``jit``/``vmap``-able
-    (call it inside the caller's jit; ``hits`` is a Python callable).
-
-    Args:
-      hits: ``(W (*X) bool) -> (*X, A) bool``, "control a at x can reach W".
-      seed: (*X) bool, the initial unsafe set (C1).
-      start: optional (*X) bool to iterate from, with ``seed ⊆ start ⊆`` the least fixed point
-        (e.g. the fixed point of a subset of the seeds united with the rest); default ``seed``.
-      max_passes: cap on the passes (static); default ``seed.size + 1``, which never binds.
-
-    Returns:
-      ``FixedPoint(unsafe, hits, passes)``; ``hits`` is ``hits(unsafe)`` (of the previous
-      iterate if ``max_passes`` stopped the loop before convergence).
-    """
-    seed = jnp.asarray(seed, dtype=bool)
-    cur = seed if start is None else seed | jnp.asarray(start, dtype=bool)
-    cap = int(seed.size + 1 if max_passes is None else max_passes)
-    hit0 = jnp.zeros(jax.eval_shape(hits, cur).shape, bool)
-
-    def body(c):
-        w, _, _, it = c
-        h = hits(w)
-        new = seed | jnp.all(h, axis=-1)
-        return new, h, jnp.any(new != w), it + 1
-
-    init = (cur, hit0, jnp.asarray(True), jnp.asarray(0, jnp.int32))
-    w, h, _, it = jax.lax.while_loop(lambda c: c[2] & (c[3] < cap), body, init)
-    return FixedPoint(w, h, it)
 
 
 # ----------------------------------------------------------------------------------------------
