@@ -153,10 +153,11 @@ def _pad(a, n, fill):
     return np.pad(a.astype(float) if fill is np.nan else a, pad, constant_values=fill)
 
 
+_evaluate = jax.jit(nav.evaluate, static_argnames=("cfg", "chunk"))
+
+
 def _eval(thetas, batch, ncfg, chunk):
-    return jax.jit(nav.evaluate, static_argnames=("cfg", "chunk"))(
-        thetas, *batch, cfg=ncfg, chunk=chunk
-    )
+    return _evaluate(thetas, *batch, cfg=ncfg, chunk=chunk)
 
 
 def _train_and_test(config, n_v, keys, test, ncfg, fcfg):
@@ -206,17 +207,12 @@ def simulate(config: Config, key, chunk, traced):
     return out
 
 
-def _checkpoints(config: Config) -> np.ndarray:
-    """Iterations of Fig. 5.4: 1, 1 + eval_every, ..., and K (log index k - 1)."""
-    return np.unique(np.r_[np.arange(0, config.K, config.eval_every), config.K - 1])
-
-
 def _main_extras(config, chunk, logs, thetas3, test, ncfg):
     """Fig. 5.4 curves and Fig. 5.5 trajectories (computed for chunk 0 only; NaN elsewhere).
 
     Fig. 5.5 shows the first learner that adopted a Cloud policy (learner 1 when none did):
     its theta_0, theta_{k_fs} (Local) and theta_inf (Final) in ``N_TRAJ`` unseen courses."""
-    V, ks = config.n_learners, _checkpoints(config)
+    V, ks = config.n_learners, ch5_fedgen_report.checkpoints(config)
     steps = ncfg.course.horizon + 1
     if chunk != 0:
         return {

@@ -61,6 +61,11 @@ PAPER_53 = {
 CALIBRATION_TOL = 0.01  # spec §5.3 item 1
 
 
+def checkpoints(config) -> np.ndarray:
+    """Log indices (k - 1) of the Fig. 5.4 evaluations: 0, eval_every, ..., and K - 1."""
+    return np.unique(np.r_[np.arange(0, config.K, config.eval_every), config.K - 1])
+
+
 def _col(name):
     return COLUMNS.index(name)
 
@@ -115,7 +120,7 @@ def metrics(config, outputs) -> dict:
         }
         t53[str(v)]["runs"] = len(rows)
     # Fig. 5.4: every learner's test curve against the bounds of its own y
-    ks = np.unique(np.r_[np.arange(0, config.K, config.eval_every), config.K - 1])
+    ks = checkpoints(config)
     b = generalization.hoeffding_bias(config.gamma, y_samples(config))
     y = outputs["y"][0][ks]  # (C, V)
     curve = outputs["curve"][0]  # (C, V, 2)
@@ -211,7 +216,7 @@ def _draw_course(ax, geom):
 
 
 def _fig_curves(config, outputs, m):
-    ks = np.unique(np.r_[np.arange(0, config.K, config.eval_every), config.K - 1])
+    ks = checkpoints(config)
     y = outputs["y"][0][ks, 0]
     curve = outputs["curve"][0][:, 0]
     b = m["bound_b"]

@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from experiments import ch5_fedgen, runner
+from experiments import ch5_fedgen, ch5_fedgen_report, runner
 from safejax.rl import generalization
 
 SMALL = {
@@ -61,7 +61,7 @@ def test_bounds_are_counted_against_the_y_sample(run):
     met = json.loads((run.out / "metrics.json").read_text())
     with np.load(run.out / "arrays.npz") as f:
         y, curve = f["y"], f["curve"]
-    ks = ch5_fedgen._checkpoints(ch5_fedgen.Config(**SMALL))
+    ks = ch5_fedgen_report.checkpoints(ch5_fedgen.Config(**SMALL))
     b = generalization.hoeffding_bias(0.01, 40)
     assert met["bound_b"] == pytest.approx(b)
     yk = y[ks]
