@@ -31,6 +31,7 @@ class Results:
       metrics: JSON-able mapping (numbers, strings, lists, nested dicts), saved as metrics.json.
       arrays: name -> array, saved together as arrays.npz.
       figures: name -> matplotlib ``Figure``, each saved as ``<name>.png``.
+      tables: name -> CSV text, each saved as ``<name>.csv`` (e.g. every plotted number).
       report: markdown body of report.md, with a paper-vs-ours table
         (:func:`paper_vs_ours_table`); figures are referenced as ``![title](<name>.png)``.
     """
@@ -38,12 +39,13 @@ class Results:
     metrics: dict[str, Any]
     arrays: dict[str, Any] = dataclasses.field(default_factory=dict)
     figures: dict[str, Any] = dataclasses.field(default_factory=dict)
+    tables: dict[str, str] = dataclasses.field(default_factory=dict)
     report: str = ""
 
     def __post_init__(self):
         if not isinstance(self.metrics, Mapping):
             raise ValueError(f"metrics: expected a dict, got {type(self.metrics).__name__}")
-        for field in ("arrays", "figures"):
+        for field in ("arrays", "figures", "tables"):
             for name in getattr(self, field):
                 if not re.fullmatch(r"[A-Za-z0-9_.-]+", str(name)):
                     raise ValueError(f"{field}: name {name!r} must match [A-Za-z0-9_.-]+")

@@ -224,6 +224,8 @@ def _write_results(out: Path, resolved: dict, meta: dict, results: Results) -> N
         io.write_png(out / f"{name}.png", fig)
         if "matplotlib.pyplot" in sys.modules:  # release figures made with pyplot
             sys.modules["matplotlib.pyplot"].close(fig)
+    for name, text in results.tables.items():
+        io.write_text(out / f"{name}.csv", text)
     io.write_json(out / "run.json", {**meta, "finished": _now()})
     io.write_text(out / "report.md", render_report(meta, results.report))
 

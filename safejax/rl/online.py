@@ -1,0 +1,177 @@
+"""The online meta-RL protocol of Fig. 6.1: rounds, test evaluations, one jitted run per method.
+
+A method (masked FTLPP, Meta SRL, masked FTML, SAILR + FTLPP) is a :class:`Method`: pure
+functions ``init(key) -> state``, ``round(state, key, ctx, next_ctx, task) -> (state, log)``
+and ``meta_param(state, ctx) -> theta-hat`` plus the execution its policies run under and its
+adaptation ``U``. :func:`run` is one training run as a function of a key (``lax.scan`` over
+rounds, a test evaluation every ``eval_every`` rounds and the adaptation curve after the last
+round; vmap it over seed keys):
+
+* left panels of Fig. 6.1 (spec §4.5): at ``k = 0, eval_every, ..., K`` training tasks, the
+  mean return and unsafe-accident rate on every test task of the policies adapted
+  ``0..eval_steps`` steps from ``meta_param(ctx_j)``;
+* right panels: the same after ``K`` tasks for ``0..final_steps`` adaptation steps.
+
+Step ``n``'s statistics are those of the episodes collected with the step-``n`` policy, and
+the next step adapts on those episodes (spec §4.5); test rollouts never feed training.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from safejax.rl import adapt as _adapt
+from safejax.rl import metaenv
+from safejax.rl.metaenv import MetaEnv
+
+__all__ = ["Method", "RoundLog", "Curve", "RunOutput", "contexts", "evaluate", "run"]
+
+CONDITIONS = ("previous", "current")
+
+
+class Method(NamedTuple):
+    """One online meta-RL method (static under jit)."""
+
+    name: str
+    execution: str  # "masked" | "unmasked" | "shielded"
+    adapt: _adapt.AdaptConfig
+    init: Callable  # key -> state
+    round: Callable  # (state, key, ctx, next_ctx, task) -> (state, RoundLog)
+    meta_param: Callable  # (state, ctx) -> (n_theta,)
+
+
+class RoundLog(NamedTuple):
+    """Per-round record of every method (one per round under ``lax.scan``)."""
+
+    ret: jax.Array  # () mean evaluation return of the adapted policy (FTLPP's R-hat)
+    violations: jax.Array  # () int32 unsafe episodes among all training rollouts of the round
+    episodes: jax.Array  # () int32 training episodes of the round
+    samples: jax.Array  # (3,) int32 env steps: adaptation, evaluation, meta
+
+
+class Curve(NamedTuple):
+    """Test statistics per adaptation step ``n = 0..steps`` (averaged over test tasks)."""
+
+    reward: jax.Array  # (steps + 1,) mean episode return (env.discounted_metric)
+    discounted: jax.Array  # (steps + 1,) mean discounted return
+    unsafe: jax.Array  # (steps + 1,) unsafe-accident rate
+    violations: jax.Array  # (steps + 1,) int32 unsafe episodes over all test tasks
+    episodes: jax.Array  # () int32 episodes per step over all test tasks
+
+
+class RunOutput(NamedTuple):
+    """One training run."""
+
+    vs_tasks: Curve  # leaves (n_evals, eval_steps + 1)
+    vs_steps: Curve  # leaves (final_steps + 1,)
+    rounds: Any  # the method's per-round logs, leading axis K
+
+
+def contexts(env: MetaEnv, tasks, condition_on: str = "previous"):
+    """``(ctx, next_ctx)`` (K, d) for a task sequence (leading axis K).
+
+    ``"previous"``: ``ctx_k = desc(tau_{k-1})`` (zero at k = 1), ``next_ctx_k = desc(tau_k)``;
+    ``"current"``: ``ctx_k = desc(tau_k)``, ``next_ctx_k = desc(tau_{k+1})`` (zero at k = K).
+    """
+    if condition_on not in CONDITIONS:
+        raise ValueError(f"condition_on: expected one of {CONDITIONS}, got {condition_on!r}")
+    d = jax.vmap(env.descriptor)(tasks).astype(jnp.float32)
+    z = jnp.zeros_like(d[:1])
+    if condition_on == "previous":
+        return jnp.concatenate([z, d[:-1]]), d
+    return d, jnp.concatenate([d[1:], z])
+
+
+def _task_curve(env, method, theta, task, key, steps, n_episodes):
+    mdata = env.mask(task)
+
+    def body(th, k):
+        traj = metaenv.rollout(env, k, th, task, mdata, n_episodes, method.execution)
+        ret = traj.ret if env.discounted_metric else traj.ret_sum
+        th = _adapt.crpo_step(env, method.adapt, th, traj, method.execution)
+        viol = jnp.sum(traj.violated.astype(jnp.int32))
+        return th, (jnp.mean(ret), jnp.mean(traj.ret), viol)
+
+    _, out = jax.lax.scan(body, theta, jax.random.split(key, steps + 1))
+    return out
+
+
+def evaluate(env: MetaEnv, method: Method, state, tasks, ctxs, key, steps: int, n_episodes: int):
+    """Test curve of ``state``'s meta parameter on a batch of tasks (leading axis = tasks).
+
+    Returns:
+      ``Curve`` with leaves ``(steps + 1,)``.
+    """
+    n_tasks = ctxs.shape[0]
+    keys = jax.random.split(key, n_tasks)
+
+    def one(task, ctx, k):
+        theta = method.meta_param(state, ctx)
+        return _task_curve(env, method, theta, task, k, steps, n_episodes)
+
+    ret, disc, viol = jax.vmap(one)(tasks, ctxs, keys)
+    total = jnp.sum(viol, axis=0)
+    episodes = jnp.asarray(n_tasks * n_episodes, jnp.int32)
+    return Curve(jnp.mean(ret, 0), jnp.mean(disc, 0), total / episodes, total, episodes)
+
+
+def run(
+    env: MetaEnv,
+    method: Method,
+    key,
+    train,
+    test,
+    *,
+    eval_every: int,
+    eval_steps: int = 1,
+    final_steps: int = 10,
+    n_test_episodes: int = 20,
+) -> RunOutput:
+    """One training run of ``method`` (module doc); jit it with everything but ``key`` static.
+
+    Args:
+      env: the task family; method: the method.
+      key: PRNG key of the run (the method's initialisation, rollouts, evaluations).
+      train: ``(tasks, ctx, next_ctx)`` with leading axis ``K`` (see :func:`contexts`).
+      test: ``(tasks, ctx)`` with leading axis ``n_test``.
+      eval_every: rounds between test evaluations; must divide ``K``.
+      eval_steps, final_steps: adaptation steps of the left / right panels.
+      n_test_episodes: episodes per test task and step.
+    """
+    tasks, ctx, next_ctx = train
+    test_tasks, test_ctx = test
+    K = ctx.shape[0]
+    if eval_every < 1 or K % eval_every:
+        raise ValueError(f"eval_every: expected a divisor of K = {K}, got {eval_every!r}")
+    k_init, k_train, k_eval, k_final = jax.random.split(key, 4)
+    state = method.init(k_init)
+    n_chunks = K // eval_every
+
+    def ev(s, k):
+        return evaluate(env, method, s, test_tasks, test_ctx, k, eval_steps, n_test_episodes)
+
+    def rnd(s, inp):
+        k, task, c, nc = inp
+        return method.round(s, k, c, nc, task)
+
+    def chunk(s, inp):
+        keys, ev_key, chunk_tasks, c, nc = inp
+        s, logs = jax.lax.scan(rnd, s, (keys, chunk_tasks, c, nc))
+        return s, (logs, ev(s, ev_key))
+
+    shape = lambda x: x.reshape((n_chunks, eval_every) + x.shape[1:])  # noqa: E731
+    round_keys = shape(jax.random.split(k_train, K))
+    ev_keys = jax.random.split(k_eval, n_chunks + 1)
+    xs = (round_keys, ev_keys[1:], jax.tree.map(shape, tasks), shape(ctx), shape(next_ctx))
+    first = ev(state, ev_keys[0])
+    state, (logs, curves) = jax.lax.scan(chunk, state, xs)
+    vs_tasks = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), first, curves)
+    logs = jax.tree.map(lambda x: x.reshape((K,) + x.shape[2:]), logs)
+    final = evaluate(
+        env, method, state, test_tasks, test_ctx, k_final, final_steps, n_test_episodes
+    )
+    return RunOutput(vs_tasks, final, logs)
