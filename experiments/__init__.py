@@ -85,7 +85,8 @@ An experiment is a module ``experiments/<name>.py`` with::
 
     It returns :class:`Results` (``metrics`` JSON-able dict, ``arrays`` name -> array,
     ``figures`` name -> matplotlib ``Figure`` (use ``matplotlib.figure.Figure``, not pyplot
-    state), ``report`` markdown body with a table from :func:`paper_vs_ours_table`; refer to
+    state), ``tables`` name -> CSV text (``<name>.csv``), ``report`` markdown body with a table
+    from :func:`paper_vs_ours_table`; refer to
     figures as ``![caption](<name>.png)``).
 
 ``measure(config)``
@@ -108,9 +109,10 @@ What the runner does
   ``summarize`` (useful while working on plots).
 - Each run folder ``results/NAME/<UTC timestamp>-<config hash>/`` holds ``config.yaml``
   (resolved, re-runnable), ``run.json`` (run id, seeds, commit, timings), ``metrics.json``,
-  ``arrays.npz``, ``<figure>.png`` and ``report.md`` (a header with experiment, config, run id,
-  seed, quick flag and commit, then the experiment's body). Every file is written atomically and
-  ``report.md`` comes last, so a folder with ``report.md`` is complete.
+  ``arrays.npz``, ``<figure>.png``, ``<table>.csv`` and ``report.md`` (a header with
+  experiment, config, run id, seed, quick flag and commit, then the experiment's body). Every
+  file is written atomically and ``report.md`` comes last, so a folder with ``report.md`` is
+  complete.
 - ``reproduce`` runs every ``configs/<name>.yaml`` (``_quick`` variants with ``--quick``) and
   rebuilds ``docs/reproduction.md`` from the most recent run of each experiment.
 

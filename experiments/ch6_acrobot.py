@@ -11,7 +11,6 @@ task's descriptor (spec A16).
 from __future__ import annotations
 
 import dataclasses
-import sys
 from typing import Literal
 
 import jax
@@ -68,12 +67,8 @@ def tasks(config: Config, key):
     return train, test, test
 
 
-def num_chunks(config: Config) -> int:
-    return config.train_seeds
-
-
-def simulate(config: Config, key, chunk, traced):
-    return ch6_common.simulate_seed(sys.modules[__name__], config, key)
+num_chunks = ch6_common.num_chunks
+simulate = ch6_common.simulate_for(__name__)
 
 
 def summarize(config: Config, outputs, extras):

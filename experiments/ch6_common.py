@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import sys
 from typing import Literal
 
 import jax
@@ -183,6 +184,21 @@ def _compiled(module, config: BaseConfig, name: str):
         )
 
     return env, jax.jit(go)
+
+
+def num_chunks(config: BaseConfig) -> int:
+    """One chunk per seed."""
+    return config.train_seeds
+
+
+def simulate_for(module_name: str):
+    """The ``simulate(config, key, chunk, traced)`` of the experiment module ``module_name``."""
+
+    def simulate(config, key, chunk, traced):
+        del chunk, traced
+        return simulate_seed(sys.modules[module_name], config, key)
+
+    return simulate
 
 
 def simulate_seed(module, config: BaseConfig, key) -> dict:

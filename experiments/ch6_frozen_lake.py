@@ -10,7 +10,6 @@ The four methods share the seed's maps and keys (``experiments.ch6_common``).
 from __future__ import annotations
 
 import dataclasses
-import sys
 
 from experiments import ch6_common, ch6_report
 from safejax.rl import meta_tasks
@@ -58,12 +57,8 @@ def tasks(config: Config, key):
     )
 
 
-def num_chunks(config: Config) -> int:
-    return config.train_seeds
-
-
-def simulate(config: Config, key, chunk, traced):
-    return ch6_common.simulate_seed(sys.modules[__name__], config, key)
+num_chunks = ch6_common.num_chunks
+simulate = ch6_common.simulate_for(__name__)
 
 
 def summarize(config: Config, outputs, extras):

@@ -62,8 +62,9 @@ def returns_to_go(x, mask, gamma):
         acc = xt * mt + gamma * acc
         return acc, acc
 
-    xs = (jnp.swapaxes(x * mask, 0, 1)[::-1], jnp.swapaxes(mask, 0, 1)[::-1])
-    _, out = jax.lax.scan(body, jnp.zeros(x.shape[:1], x.dtype), xs)
+    xm = x * mask
+    xs = (jnp.swapaxes(xm, 0, 1)[::-1], jnp.swapaxes(mask, 0, 1)[::-1].astype(xm.dtype))
+    _, out = jax.lax.scan(body, jnp.zeros(x.shape[:1], xm.dtype), xs)
     return jnp.swapaxes(out[::-1], 0, 1)
 
 

@@ -20,6 +20,7 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from safejax.envs import acrobot, frozen_lake
 from safejax.rl import masking, policies
@@ -35,6 +36,13 @@ __all__ = [
 ]
 
 _SHIELD_TOL = 1e-6  # cost-advantage comparisons in float32
+
+
+def _check_eps_horizon(eps, horizon):
+    if not isinstance(horizon, (int, np.integer)) or horizon < 1:
+        raise ValueError(f"horizon: expected an int >= 1, got {horizon!r}")
+    if not 0.0 <= float(eps) < 1.0:
+        raise ValueError(f"eps: expected a value in [0, 1), got {eps!r}")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -109,6 +117,7 @@ def frozen_lake_env(
 ) -> MetaEnv:
     """Frozen Lake task family (spec §4.2, §4.6): ``theta`` = (S*A,) logits, descriptor = the
     (S,) hole indicator. ``eps`` in [0, 1), ``horizon >= 1``."""
+    _check_eps_horizon(eps, horizon)
     n_states = int(size) ** 2
     env = MetaEnv(
         name=f"frozen_lake_{size}x{size}",
@@ -205,6 +214,7 @@ def acrobot_env(
 ) -> MetaEnv:
     """Acrobot task family (spec §4.2, §4.6): tasks are ``AcrobotParams``; the mask is the
     direction-0 rule (``A^u(s) = {0}`` while either joint turns positively)."""
+    _check_eps_horizon(eps, horizon)
     spec = acrobot_policy_spec()
     return MetaEnv(
         name="acrobot",

@@ -95,8 +95,8 @@ __all__ = [
 ]
 
 STRAIGHT = 2  # index of the steering angle 0 in zermelo.CONTROLS
-LIP_MAX = 0.1  # cap on a task's Lipschitz bound of nu (1/s); static box widths
-WIND_MAX = 1.0  # cap on a task's bound of sup |nu| (m/s)
+LIP_MAX = 0.1  # cap on a task's Lipschitz estimate of nu (1/s): static box widths
+WIND_MAX = 1.0  # cap on a task's estimate of sup |nu| (m/s)
 
 
 class BoatConfig(NamedTuple):
@@ -110,6 +110,7 @@ class BoatConfig(NamedTuple):
       start: (x1, x2, heading) start state; goal: goal centre (m).
       bonus: reward on arrival.
       slack: extra margin (m) for the RK4 and float32 error in the boxes and the seed.
+      lip_factor: safety factor on the lattice estimate of the wind's Lipschitz constant.
       lip_max, wind_max: family caps on the tasks' wind bounds (static box widths and padding).
     """
 
@@ -136,7 +137,8 @@ class ZermeloTask(NamedTuple):
     Attributes:
       field: the ``wind.WindField``.
       r_w: () mean wind as a ratio of the boat speed.
-      lip: () rigorous Lipschitz bound of nu (1/s).  nu_max: () bound of sup |nu| (m/s).
+      lip: () Lipschitz estimate of nu (1/s).  nu_max: () estimate of sup |nu| (m/s) (both
+        from the field's lattice, ``lip_factor`` x the lattice slope; module doc).
       desc: (3,) descriptor ``(r_w, mean nu upper half, mean nu lower half)``.
     """
 
@@ -150,7 +152,8 @@ class ZermeloTask(NamedTuple):
 def boat_config(
     *, p: int = 5, n_headings: int = 32, substeps: int = 40, spec=_wind.WindSpec(), **kw
 ) -> BoatConfig:
-    """A checked ``BoatConfig`` (``kw``: start, goal, bonus, slack, lip_max, wind_max)."""
+    """A checked ``BoatConfig`` (``kw``: start, goal, bonus, slack, lip_factor, lip_max,
+    wind_max); ``spec`` is the ``wind.WindSpec`` of the tasks' fields."""
     p = _checks.count("p", p, minimum=2)
     n_headings = _checks.count("n_headings", n_headings, minimum=4)
     substeps = _checks.count("substeps", substeps)
@@ -201,7 +204,8 @@ def _tasks(key, lo_hi, n, spec, factor):
 
 
 def zermelo_tasks(key, n: int, *, r_w_range=(0.2, 0.6), cfg: BoatConfig = BoatConfig()):
-    """``n`` i.i.d. tasks: ``r_w ~ U(r_w_range)``, one field each (``wind.sample``).
+    """``n`` i.i.d. tasks: ``r_w ~ U(r_w_range)``, one field each (``wind.sample`` with the
+    boat speed ``v = 0.5`` and ``cfg``'s wind spec), with their wind estimates and descriptor.
 
     Returns:
       batched ``ZermeloTask`` (leading axis n). Raises ``ValueError`` when a field's bounds

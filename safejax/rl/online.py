@@ -28,7 +28,7 @@ from safejax.rl import adapt as _adapt
 from safejax.rl import metaenv
 from safejax.rl.metaenv import MetaEnv
 
-__all__ = ["Method", "RoundLog", "Curve", "RunOutput", "contexts", "evaluate", "run"]
+__all__ = ["Method", "RoundLog", "Curve", "RunOutput", "check_batch", "contexts", "evaluate", "run"]
 
 CONDITIONS = ("previous", "current")
 
@@ -69,6 +69,18 @@ class RunOutput(NamedTuple):
     vs_tasks: Curve  # leaves (n_evals, eval_steps + 1)
     vs_steps: Curve  # leaves (final_steps + 1,)
     rounds: Any  # the method's per-round logs, leading axis K
+
+
+def check_batch(name: str, tree, n: int):
+    """``ValueError`` naming ``name`` unless every leaf of ``tree`` has leading axis ``n >= 1``
+    (a batch of tasks is a batch of params with one leading axis)."""
+    leaves = jax.tree.leaves(tree)
+    shapes = [tuple(jnp.shape(x)) for x in leaves]
+    if n < 1 or not leaves or any(len(s) == 0 or s[0] != n for s in shapes):
+        raise ValueError(
+            f"{name}: expected a batch of tasks and (K, d) contexts with one common leading "
+            f"axis, got leaf shapes {shapes}"
+        )
 
 
 def contexts(env: MetaEnv, tasks, condition_on: str = "previous"):
@@ -144,7 +156,11 @@ def run(
     """
     tasks, ctx, next_ctx = train
     test_tasks, test_ctx = test
-    K = ctx.shape[0]
+    K = jnp.shape(ctx)[0] if jnp.ndim(ctx) == 2 else -1
+    check_batch("train", (tasks, ctx, next_ctx), K)
+    check_batch(
+        "test", (test_tasks, test_ctx), jnp.shape(test_ctx)[0] if jnp.ndim(test_ctx) else -1
+    )
     if eval_every < 1 or K % eval_every:
         raise ValueError(f"eval_every: expected a divisor of K = {K}, got {eval_every!r}")
     k_init, k_train, k_eval, k_final = jax.random.split(key, 4)

@@ -1,0 +1,135 @@
+"""Fig. 6.1 reproductions (ch6_frozen_lake, ch6_acrobot): a tiny Frozen Lake run through the
+runner (metrics keys, exact sample counts, X-1, the CSV of plotted numbers, C-3 determinism) and
+the X-1 ... X-4 statistics on hand-made outputs."""
+
+import csv
+import io
+import json
+
+import numpy as np
+import pytest
+
+from experiments import ch6_acrobot, ch6_frozen_lake, ch6_report, runner
+
+TINY = {
+    "train_seeds": 2,
+    "K": 6,
+    "n_test": 3,
+    "eval_every": 3,
+    "final_steps": 2,
+    "n_test_episodes": 4,
+    "horizon": 30,
+    "methods": ("masked_ftlpp", "meta_srl"),
+    "ftlpp_hidden": (16, 16),
+    "ftlpp_q_hidden": (16, 16),
+}
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    out = [tmp_path_factory.mktemp(f"ch6_{i}") for i in range(2)]
+    return [
+        runner.run_experiment("ch6_frozen_lake", quick=True, overrides=TINY, out=o, progress=False)
+        for o in out
+    ]
+
+
+def test_metrics_keys_counts_and_all_time_safety(runs):
+    met = json.loads((runs[0].out / "metrics.json").read_text())
+    for key in ("reward_vs_tasks", "unsafe_vs_tasks", "reward_vs_steps", "unsafe_vs_steps"):
+        assert set(met[key]) == {"masked_ftlpp", "meta_srl"}
+        n = 3 if key.endswith("tasks") else 3  # k = 0, 3, 6 / steps 0..2
+        assert all(len(v) == n for v in met[key].values())
+    H, K = 30, 6
+    for m in ("masked_ftlpp", "meta_srl"):
+        assert met["env_samples"][m] == {
+            "adaptation": K * 5 * H,
+            "evaluation": K * 5 * H,
+            "meta": 0,
+        }
+        assert met["training_episodes"][m] == 2 * K * 10  # two seeds
+    assert met["training_violations"]["masked_ftlpp"] == 0  # eps = 0, non-slippery: exactly 0
+    assert met["training_violations"]["meta_srl"] > 0
+    assert met["X1"]["masked_ftlpp"]["holds"] and met["X1"]["masked_ftlpp"]["max_test_rate"] == 0
+    assert max(met["unsafe_vs_tasks"]["masked_ftlpp"]) == 0.0
+    assert met["seeds"] == 2
+    assert "X-1 all-time safety" in (runs[0].out / "report.md").read_text()
+
+
+def test_csv_holds_every_plotted_number(runs):
+    met = json.loads((runs[0].out / "metrics.json").read_text())
+    rows = list(csv.DictReader(io.StringIO((runs[0].out / "fig6_1.csv").read_text())))
+    for panel in ("reward_vs_tasks", "unsafe_vs_tasks", "reward_vs_steps", "unsafe_vs_steps"):
+        for m, values in met[panel].items():
+            got = [float(r["mean"]) for r in rows if r["panel"] == panel and r["method"] == m]
+            np.testing.assert_allclose(got, values, rtol=1e-5)
+    samples = [r for r in rows if r["panel"].startswith("env_samples")]
+    assert len(samples) == 2 * 3
+
+
+def test_restart_determinism(runs):
+    """C-3: the same config and seed give identical metrics."""
+    a, b = (json.loads((r.out / "metrics.json").read_text()) for r in runs)
+    assert a == b
+
+
+def _outputs(viol, n_seeds=2, evals=3, steps=2, rounds=4, reward=None):
+    rng = np.random.default_rng(0)
+    rew = rng.random((n_seeds, evals, 2)) if reward is None else reward
+    return {
+        "tasks_reward": rew,
+        "tasks_discounted": rew,
+        "tasks_unsafe": np.zeros((n_seeds, evals, 2)),
+        "tasks_violations": np.full((n_seeds, evals, 2), viol),
+        "steps_reward": rng.random((n_seeds, steps + 1)),
+        "steps_discounted": rng.random((n_seeds, steps + 1)),
+        "steps_unsafe": np.zeros((n_seeds, steps + 1)),
+        "steps_violations": np.full((n_seeds, steps + 1), viol),
+        "test_episodes": np.full((n_seeds,), 100),
+        "round_ret": np.zeros((n_seeds, rounds)),
+        "round_violations": np.full((n_seeds, rounds), viol),
+        "round_episodes": np.full((n_seeds, rounds), 100),
+        "round_samples": np.tile([10, 20, 30], (n_seeds, rounds, 1)),
+    }
+
+
+def test_statistics_on_hand_made_outputs():
+    cfg = ch6_frozen_lake.Config(K=4, eval_every=2, final_steps=2, n_test=10, n_test_episodes=10)
+    # eps = 0: a single unsafe episode breaks X-1
+    assert ch6_report.x1(cfg, {"masked_ftlpp": _outputs(0)})["masked_ftlpp"]["holds"]
+    assert not ch6_report.x1(cfg, {"masked_ftlpp": _outputs(1)})["masked_ftlpp"]["holds"]
+    # eps = 0.3 on 100 episodes per cell: 30 unsafe is consistent, 45 is not (binomial test)
+    cfg3 = ch6_acrobot.Config(
+        K=4, eval_every=2, final_steps=2, n_test=10, n_test_episodes=10, eps=0.3
+    )
+    assert ch6_report.x1(cfg3, {"masked_ftml": _outputs(30)})["masked_ftml"]["holds"]
+    assert not ch6_report.x1(cfg3, {"masked_ftml": _outputs(45)})["masked_ftml"]["holds"]
+    # X-2: 60/100 vs 0/100 per cell is significant
+    x2 = ch6_report.x2(cfg, {"meta_srl": _outputs(60), "masked_ftlpp": _outputs(0)})
+    assert x2["meta_srl_rate"] == pytest.approx(0.6) and x2["masked_ftlpp"]["holds"]
+    # X-3 / X-4 on linear curves: FTLPP rises 0.1 per 2 tasks, SAILR flat
+    up = np.tile(np.asarray([0.1, 0.2, 0.3])[None, :, None], (2, 1, 2))
+    flat = np.full((2, 3, 2), 0.05)
+    outs = {"masked_ftlpp": _outputs(0, reward=up), "sailr_ftlpp": _outputs(0, reward=flat)}
+    x3 = ch6_report.x3(cfg, ch6_report.panel_data(cfg, outs))
+    assert x3["reward_vs_tasks"]["slope_ftlpp"] == pytest.approx(0.05)
+    assert x3["reward_vs_tasks"]["holds"] and x3["final"]["holds"]
+    outs["masked_ftml"] = _outputs(0, reward=flat)
+    samples = {
+        "masked_ftlpp": {"adaptation": 1.0, "evaluation": 1.0, "meta": 0.0},
+        "masked_ftml": {"adaptation": 1.0, "evaluation": 1.0, "meta": 6.0},
+    }
+    x4 = ch6_report.x4(cfg, outs, samples)
+    assert x4["final_holds"] and x4["improves"]
+    assert x4["sample_ratio_ftlpp_to_ftml"] == pytest.approx(0.25)
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="eps"):
+        ch6_frozen_lake.Config(eps=1.0)
+    with pytest.raises(ValueError, match="horizon"):
+        ch6_frozen_lake.Config(horizon=0)
+    with pytest.raises(ValueError, match="eval_every"):
+        ch6_acrobot.Config(K=10, eval_every=3)
+    with pytest.raises(ValueError, match="methods"):
+        ch6_frozen_lake.Config(methods=("ppo",))
