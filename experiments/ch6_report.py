@@ -266,6 +266,36 @@ def summarize(config, outputs, extras, *, title: str, notes: str = "") -> Result
     )
 
 
+def _explanations(metrics) -> list[str]:
+    """Plain statements of why a claim fails, for the checks that did."""
+    out = []
+    x3, x4 = metrics["X3"], metrics["X4"]
+    if any(not x3[p]["holds"] for p in ("reward_vs_tasks", "reward_vs_steps") if p in x3):
+        out.append(
+            "X-3: the 25 % slope criterion needs masked FTLPP's own slope to be clearly "
+            "positive; where it is near zero (a flat meta update) the ratio is meaningless. "
+            "SAILR + FTLPP can still rise with adaptation steps when the learner learns, within "
+            "a task, to stop proposing the actions the shield intercepts (its reward ends there)."
+        )
+    if "final_holds" in x4 and not x4["final_holds"]:
+        out.append(
+            "X-4: masked FTML ends above masked FTLPP. FTLPP's meta update learns from one "
+            "scalar return per round: its critic sees at most K tuples in a (descriptor + "
+            "n_theta)-dimensional input and gives little information on which meta parameter is "
+            "better, while FTML's meta-gradients use "
+            f"{1 / x4['sample_ratio_ftlpp_to_ftml']:.0f}x more environment samples "
+            "(docs/choices.md E5)."
+        )
+    if "improves" in x4 and not x4["improves"]:
+        out.append(
+            "X-4: masked FTLPP's reward does not increase with the number of tasks "
+            f"({x4['ftlpp_initial']:.3f} at k = 0, {x4['ftlpp_final']:.3f} at the end): the "
+            "meta policy stays near its initial proposal (plain gradient steps on a critic "
+            "fitted to few noisy returns)."
+        )
+    return out
+
+
 def _report(config, metrics, notes):
     rows = []
     for m, r in metrics["X1"].items():
@@ -367,6 +397,9 @@ def _report(config, metrics, notes):
             f"| {LABELS[m]} | {s['adaptation']:.0f} | {s['evaluation']:.0f} | {s['meta']:.0f} |"
         )
     lines += ["", f"Seeds: {metrics['seeds']}; every plotted number is in `fig6_1.csv`."]
+    why = _explanations(metrics)
+    if why:
+        lines += ["", "Where a claim does not hold:", ""] + [f"- {w}" for w in why]
     if notes:
         lines += ["", notes]
     return "\n".join(lines)
