@@ -48,6 +48,22 @@ def as_array(name: str, x, *, ndim: int | Sequence[int] | None = None, finite: b
     return arr
 
 
+def stochastic_rows(name: str, x, what: str = "rows"):
+    """``x`` unchanged; when concrete, ``ValueError`` unless its entries are >= 0 and its
+    last-axis sums are 1 (to 1e-5): a batch of probability vectors."""
+    if is_concrete(x):
+        vals = np.asarray(x, dtype=np.float64)
+        if vals.size and vals.min() < 0:
+            raise ValueError(f"{name}: expected probabilities >= 0, got min {vals.min()!r}")
+        sums = vals.sum(-1)
+        if not np.allclose(sums, 1.0, rtol=0.0, atol=1e-5):
+            raise ValueError(
+                f"{name}: expected {what} summing to 1, got sums in "
+                f"[{sums.min()!r}, {sums.max()!r}]"
+            )
+    return x
+
+
 def positive(name: str, x, *, allow_zero: bool = False):
     """Check that a (possibly array) value is > 0 (or >= 0) when concrete; return it as array."""
     arr = as_array(name, x)

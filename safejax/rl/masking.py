@@ -108,17 +108,7 @@ def _check_kernel(T):
         T = T.astype(jnp.asarray(1.0).dtype)
     if T.shape[0] != T.shape[2] or 0 in T.shape:
         raise ValueError(f"T: expected shape (S, A, S) with S, A >= 1, got {T.shape}")
-    if _checks.is_concrete(T):
-        vals = np.asarray(T, dtype=np.float64)
-        if vals.min() < 0:
-            raise ValueError(f"T: expected probabilities >= 0, got min {vals.min()!r}")
-        sums = vals.sum(-1)
-        if not np.allclose(sums, 1.0, rtol=0.0, atol=1e-5):
-            raise ValueError(
-                f"T: expected rows T[s, a, :] summing to 1, got sums in "
-                f"[{sums.min()!r}, {sums.max()!r}]"
-            )
-    return T
+    return _checks.stochastic_rows("T", T, "rows T[s, a, :]")
 
 
 def _check_shape(name, x, shape):

@@ -34,7 +34,6 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jax.scipy.special import xlogy
 
 from safejax import _checks
@@ -111,16 +110,7 @@ def _check_stochastic(name, x, shape, what):
     x = _float(_checks.as_array(name, x, ndim=len(shape)))
     if x.shape != shape:
         raise ValueError(f"{name}: expected shape {shape} {what}, got {x.shape}")
-    if _checks.is_concrete(x):
-        vals = np.asarray(x, dtype=np.float64)
-        if vals.min() < 0:
-            raise ValueError(f"{name}: expected probabilities >= 0, got min {vals.min()!r}")
-        sums = vals.sum(-1)
-        if not np.allclose(sums, 1.0, rtol=0.0, atol=1e-5):
-            raise ValueError(
-                f"{name}: expected rows summing to 1, got sums in [{sums.min()!r}, {sums.max()!r}]"
-            )
-    return x
+    return _checks.stochastic_rows(name, x)
 
 
 def _check_P(P, n_tasks):
