@@ -199,3 +199,29 @@ def test_bad_batches():
         online.contexts(FL, train, "next")
     with pytest.raises(ValueError, match="alpha0"):
         ftlpp.FTLPPConfig(alpha0=0.0).check()
+
+
+def test_seeds_vmapped_equal_per_seed_runs():
+    """One training run is a jitted function of a key: vmapped over 3 seeds it equals 3 runs."""
+    train, test, prev = meta_tasks.frozen_lake_chain(jax.random.PRNGKey(14), 6, 3)
+    ctx, nctx = online.contexts(FL, train)
+    m = meta_srl.method(FL, meta_srl.MetaSRLConfig())
+    run = jax.jit(
+        lambda k: online.run(
+            FL,
+            m,
+            k,
+            (train, ctx, nctx),
+            (test, jax.vmap(FL.descriptor)(prev)),
+            eval_every=3,
+            final_steps=1,
+            n_test_episodes=4,
+        )
+    )
+    keys = jax.random.split(jax.random.PRNGKey(15), 3)
+    batched = jax.vmap(run)(keys)
+    for i in range(3):
+        one = run(keys[i])
+        for a, b in zip(jax.tree.leaves(batched), jax.tree.leaves(one), strict=True):
+            np.testing.assert_allclose(np.asarray(a)[i], np.asarray(b), rtol=1e-5, atol=1e-6)
+    assert batched.rounds.violations.sum() > 0  # unmasked Meta SRL: the runs are not trivial
