@@ -75,7 +75,7 @@ class FTLPPConfig(NamedTuple):
     alpha0: float = 3e-3  # alpha_k = alpha0 / k
     sigma0: float = 0.3  # initial std of zeta's pre-tanh Gaussian
     n_eval: int = 5  # n_s0 evaluation episodes
-    capacity: int = 100  # size of the buffer D (>= number of rounds)
+    capacity: int = 100  # size of the buffer D (a ring: the oldest tuple goes when full)
     adapt: _adapt.AdaptConfig = _adapt.AdaptConfig()
     adapt_steps: int = 1  # U steps per round
     execution: str = "masked"  # "shielded": SAILR + FTLPP
@@ -288,7 +288,7 @@ def sac_step(env: MetaEnv, cfg: FTLPPConfig, state: FTLPPState, alpha, key) -> F
 
 
 def _push(buf: Buffer, ctx, theta_hat, ret, next_ctx) -> Buffer:
-    i = jnp.minimum(buf.size, buf.valid.shape[0] - 1)
+    i = buf.size % buf.valid.shape[0]  # ring buffer: all of D while size <= capacity
     return Buffer(
         buf.ctx.at[i].set(ctx),
         buf.theta_hat.at[i].set(theta_hat),

@@ -225,3 +225,12 @@ def test_seeds_vmapped_equal_per_seed_runs():
         for a, b in zip(jax.tree.leaves(batched), jax.tree.leaves(one), strict=True):
             np.testing.assert_allclose(np.asarray(a)[i], np.asarray(b), rtol=1e-5, atol=1e-6)
     assert batched.rounds.violations.sum() > 0  # unmasked Meta SRL: the runs are not trivial
+
+
+def test_buffer_is_a_ring():
+    state = ftlpp.init(FL, CFG._replace(capacity=3), jax.random.PRNGKey(16), 16)
+    buf = state.buffer
+    for r in range(5):
+        buf = ftlpp._push(buf, jnp.zeros(16), jnp.zeros(64), jnp.asarray(float(r)), jnp.zeros(16))
+    np.testing.assert_array_equal(np.asarray(buf.ret), [3.0, 4.0, 2.0])  # rounds 2, 3, 4 kept
+    assert bool(jnp.all(buf.valid)) and int(buf.size) == 5

@@ -38,7 +38,7 @@ class FTMLConfig(NamedTuple):
     n_in: int = 5  # episodes of the inner step
     n_out: int = 5  # episodes of the outer surrogate
     meta_lr: float = 1e-2
-    capacity: int = 100  # buffer of past tasks (>= number of rounds)
+    capacity: int = 100  # buffer of past tasks (a ring: the oldest task goes when full)
 
     def check(self) -> FTMLConfig:
         for name in ("n_eval", "n_meta", "meta_batch", "n_in", "n_out", "capacity"):
@@ -92,7 +92,7 @@ def round_step(env: MetaEnv, cfg: FTMLConfig, state: FTMLState, key, ctx, next_c
     mdata = env.mask(task)
     ad = _adapt.adapt(env, cfg.adapt, k_ad, state.theta_hat, task, mdata, cfg.adapt_steps, "masked")
     ev = metaenv.rollout(env, k_ev, ad.theta, task, mdata, cfg.n_eval, "masked")
-    i = jnp.minimum(state.size, cfg.capacity - 1)
+    i = state.size % cfg.capacity
     tasks = jax.tree.map(lambda b, x: b.at[i].set(x), state.tasks, task)
     size = state.size + 1
     valid = jnp.arange(cfg.capacity) < size
