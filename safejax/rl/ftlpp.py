@@ -61,7 +61,8 @@ __all__ = [
 
 
 class FTLPPConfig(NamedTuple):
-    """Settings of Alg. 11 (defaults: spec §2.5 / §4.6 for Frozen Lake)."""
+    """Settings of Alg. 11 (defaults: spec §2.5 / §4.6 for Frozen Lake, except zeta's plain
+    gradient steps, ``n_grad = 5`` and ``sigma0 = 0.3``: docs/choices.md E5)."""
 
     hidden: tuple = (128, 128)  # zeta and V
     q_hidden: tuple = (128, 128, 128)
