@@ -16,7 +16,6 @@ test_context_tasks)``.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import sys
 from typing import Literal
 
@@ -161,29 +160,32 @@ def make_method(config: BaseConfig, env, name: str, template_task, ctx_dim: int)
     return ftml.method(env, cfg, template_task)
 
 
-@functools.lru_cache(maxsize=16)
-def _compiled(module, config: BaseConfig, name: str):
-    """One jitted ``key, train, test -> RunOutput`` per (experiment, config, method)."""
-    env = module.family(config)
-    probe = module.tasks(config, jax.random.PRNGKey(0))
-    template = jax.tree.map(lambda x: x[0], probe[0])
-    ctx_dim = int(jax.eval_shape(env.descriptor, template).shape[-1])
-    method = make_method(config, env, name, template, ctx_dim)
+_RUNS: dict = {}
 
-    def go(key, train, test):
-        return online.run(
-            env,
-            method,
-            key,
-            train,
-            test,
-            eval_every=config.eval_every,
-            eval_steps=config.eval_steps,
-            final_steps=config.final_steps,
-            n_test_episodes=config.n_test_episodes,
-        )
 
-    return env, jax.jit(go)
+def _compiled(module, config: BaseConfig, name: str, env, template):
+    """One jitted ``key, train, test -> RunOutput`` per (experiment, config, method), built on
+    the first seed's tasks (only their shapes enter) and reused by every later seed."""
+    cache_key = (module.__name__, config, name)
+    if cache_key not in _RUNS:
+        ctx_dim = int(jax.eval_shape(env.descriptor, template).shape[-1])
+        method = make_method(config, env, name, template, ctx_dim)
+
+        def go(key, train, test):
+            return online.run(
+                env,
+                method,
+                key,
+                train,
+                test,
+                eval_every=config.eval_every,
+                eval_steps=config.eval_steps,
+                final_steps=config.final_steps,
+                n_test_episodes=config.n_test_episodes,
+            )
+
+        _RUNS[cache_key] = jax.jit(go)
+    return _RUNS[cache_key]
 
 
 def num_chunks(config: BaseConfig) -> int:
@@ -208,9 +210,10 @@ def simulate_seed(module, config: BaseConfig, key) -> dict:
     train, test, test_ctx_tasks = module.tasks(config, k_tasks)
     ctx, next_ctx = online.contexts(env, train, config.condition_on)
     test_ctx = jax.vmap(env.descriptor)(test_ctx_tasks)
+    template = jax.tree.map(lambda x: x[0], train)
     out = {}
     for name in config.methods:
-        _, fn = _compiled(module, config, name)
+        fn = _compiled(module, config, name, env, template)
         res = fn(k_run, (train, ctx, next_ctx), (test, test_ctx))
         out[name] = {
             "tasks_reward": np.asarray(res.vs_tasks.reward),

@@ -98,9 +98,7 @@ def contexts(env: MetaEnv, tasks, condition_on: str = "previous"):
     return d, jnp.concatenate([d[1:], z])
 
 
-def _task_curve(env, method, theta, task, key, steps, n_episodes):
-    mdata = env.mask(task)
-
+def _task_curve(env, method, theta, task, mdata, key, steps, n_episodes):
     def body(th, k):
         traj = metaenv.rollout(env, k, th, task, mdata, n_episodes, method.execution)
         ret = traj.ret if env.discounted_metric else traj.ret_sum
@@ -112,20 +110,26 @@ def _task_curve(env, method, theta, task, key, steps, n_episodes):
     return out
 
 
-def evaluate(env: MetaEnv, method: Method, state, tasks, ctxs, key, steps: int, n_episodes: int):
+def evaluate(
+    env: MetaEnv, method: Method, state, tasks, ctxs, key, steps: int, n_episodes: int, mdata=None
+):
     """Test curve of ``state``'s meta parameter on a batch of tasks (leading axis = tasks).
+
+    ``mdata``: the tasks' masks ``vmap(env.mask)(tasks)`` when already computed (``run``
+    computes them once for all its evaluations); computed here otherwise.
 
     Returns:
       ``Curve`` with leaves ``(steps + 1,)``.
     """
     n_tasks = ctxs.shape[0]
     keys = jax.random.split(key, n_tasks)
+    mdata = jax.vmap(env.mask)(tasks) if mdata is None else mdata
 
-    def one(task, ctx, k):
+    def one(task, md, ctx, k):
         theta = method.meta_param(state, ctx)
-        return _task_curve(env, method, theta, task, k, steps, n_episodes)
+        return _task_curve(env, method, theta, task, md, k, steps, n_episodes)
 
-    ret, disc, viol = jax.vmap(one)(tasks, ctxs, keys)
+    ret, disc, viol = jax.vmap(one)(tasks, mdata, ctxs, keys)
     total = jnp.sum(viol, axis=0)
     episodes = jnp.asarray(n_tasks * n_episodes, jnp.int32)
     return Curve(jnp.mean(ret, 0), jnp.mean(disc, 0), total / episodes, total, episodes)
@@ -167,8 +171,10 @@ def run(
     state = method.init(k_init)
     n_chunks = K // eval_every
 
-    def ev(s, k):
-        return evaluate(env, method, s, test_tasks, test_ctx, k, eval_steps, n_test_episodes)
+    test_mdata = jax.vmap(env.mask)(test_tasks)  # the test masks, once for all evaluations
+
+    def ev(s, k, steps=eval_steps):
+        return evaluate(env, method, s, test_tasks, test_ctx, k, steps, n_test_episodes, test_mdata)
 
     def rnd(s, inp):
         k, task, c, nc = inp
@@ -187,7 +193,5 @@ def run(
     state, (logs, curves) = jax.lax.scan(chunk, state, xs)
     vs_tasks = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), first, curves)
     logs = jax.tree.map(lambda x: x.reshape((K,) + x.shape[2:]), logs)
-    final = evaluate(
-        env, method, state, test_tasks, test_ctx, k_final, final_steps, n_test_episodes
-    )
+    final = ev(state, k_final, final_steps)
     return RunOutput(vs_tasks, final, logs)

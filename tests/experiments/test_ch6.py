@@ -38,8 +38,7 @@ def test_metrics_keys_counts_and_all_time_safety(runs):
     met = json.loads((runs[0].out / "metrics.json").read_text())
     for key in ("reward_vs_tasks", "unsafe_vs_tasks", "reward_vs_steps", "unsafe_vs_steps"):
         assert set(met[key]) == {"masked_ftlpp", "meta_srl"}
-        n = 3 if key.endswith("tasks") else 3  # k = 0, 3, 6 / steps 0..2
-        assert all(len(v) == n for v in met[key].values())
+        assert all(len(v) == 3 for v in met[key].values())  # k = 0, 3, 6 / steps 0, 1, 2
     H, K = 30, 6
     for m in ("masked_ftlpp", "meta_srl"):
         assert met["env_samples"][m] == {

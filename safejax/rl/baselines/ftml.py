@@ -58,11 +58,11 @@ class FTMLState(NamedTuple):
 
 
 def init(env: MetaEnv, cfg: FTMLConfig, task_template, key) -> FTMLState:
-    """Initial meta parameter and an empty task buffer shaped like ``task_template``."""
+    """Initial meta parameter and an empty task buffer shaped like ``task_template`` (only its
+    shapes and dtypes are used)."""
     theta = env.init_theta(key)
     tasks = jax.tree.map(
-        lambda x: jnp.broadcast_to(jnp.asarray(x), (cfg.capacity,) + jnp.shape(x)),
-        task_template,
+        lambda x: jnp.zeros((cfg.capacity,) + jnp.shape(x), jnp.asarray(x).dtype), task_template
     )
     opt = optax.adam(cfg.meta_lr).init(theta)
     return FTMLState(theta, opt, tasks, jnp.asarray(0, jnp.int32))
@@ -79,7 +79,7 @@ def meta_loss(env: MetaEnv, cfg: FTMLConfig, theta_hat, task, key):
         env, k_out, jax.lax.stop_gradient(theta_i), task, mdata, cfg.n_out, "masked"
     )
     sur = _adapt.pg_surrogate(env, theta_i, traj_out, "masked", traj_out.reward)
-    viol = jnp.sum(traj_in.violated.astype(jnp.int32) + 0) + jnp.sum(
+    viol = jnp.sum(traj_in.violated.astype(jnp.int32)) + jnp.sum(
         traj_out.violated.astype(jnp.int32)
     )
     return -sur, viol
