@@ -1,19 +1,123 @@
-"""Input validation at public boundaries.
+"""Input validation at public boundaries, eager and (opt-in) under ``jit``.
 
 Every public function of safejax checks its arguments here *before* tracing where it can, and
-raises a ``ValueError`` that names the argument and says what was expected. Checks on values
-(finiteness, signs) are only run on concrete arrays; under ``jit`` the values are tracers and
-only shapes and dtypes are checked.
+raises a ``ValueError`` that names the argument and says what was expected. Shapes and dtypes
+are always checked (they are static). Checks on *values* (finiteness, signs, ranges, stochastic
+rows) go through :func:`check`, the one place that decides how a failed value check is reported:
+
+- concrete arguments (eager calls): a ``ValueError`` at once;
+- traced arguments (inside ``jit`` / ``vmap`` / ``scan``): nothing by default — the check costs
+  nothing — or, in **checked mode**, a ``jax.experimental.checkify`` check with the same message,
+  so ``checked(f)(...)`` raises the same ``ValueError`` after the compiled call.
+
+Checked mode::
+
+    import safejax
+    f = safejax.checked(lambda cov: path_safety.mc_orthant(key, mean, cov, 1000))  # jit inside
+    f(bad_cov)  # ValueError: cov: expected a positive-definite matrix
+
+or, to compose with your own ``checkify`` transformations::
+
+    with safejax.checking():
+        err, out = checkify.checkify(jax.jit(f))(x)
+    err.throw()
+
+Inside :func:`checking` a traced check that is *not* functionalized by ``checkify`` fails at
+trace time (JAX's own rule), so turn checked mode on only around ``checkify``-ed calls.
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
+import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.experimental import checkify
+
+_CHECKING = contextvars.ContextVar("safejax_checking", default=False)
+
+
+@contextlib.contextmanager
+def checking(enabled: bool = True):
+    """Context manager: while active, value checks on traced arguments become ``checkify``
+    checks (see the module docstring). Functions must be *traced* inside it."""
+    token = _CHECKING.set(bool(enabled))
+    try:
+        yield
+    finally:
+        _CHECKING.reset(token)
+
+
+def checking_enabled() -> bool:
+    """True inside :func:`checking`."""
+    return _CHECKING.get()
+
+
+def checked(fn: Callable, *, jit: bool = True, **jit_kwargs) -> Callable:
+    """``fn`` with its value checks active under tracing: failures raise ``ValueError``.
+
+    Args:
+      fn: any function of arrays that calls safejax (public functions, your own compositions).
+      jit: compile ``fn`` with ``jax.jit`` (``jit_kwargs`` such as ``static_argnames`` are passed
+        on); False checks a traced but uncompiled call (e.g. under ``vmap`` inside ``fn``).
+
+    Returns:
+      A function with ``fn``'s signature and outputs. It traces ``fn`` afresh (its own jit cache,
+      never one traced without checks), runs it under ``checkify`` and raises
+      ``ValueError(message)`` with the eager message of the first failed check.
+    """
+
+    def body(*args, **kwargs):
+        return fn(*args, **kwargs)
+
+    inner = jax.jit(body, **jit_kwargs) if jit else body
+    functional = checkify.checkify(inner, errors=checkify.user_checks)
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with checking():
+            err, out = functional(*args, **kwargs)
+        message = err.get()
+        if message is not None:
+            raise ValueError(_strip_checkify(message))
+        return out
+
+    return wrapper
+
+
+def _strip_checkify(message: str) -> str:
+    """The check's own message: checkify appends `` (`check` failed)`` and a location."""
+    first = message.split("\n", 1)[0]
+    return first.split(" (`check` failed)", 1)[0]
+
+
+def _fmt(x):
+    arr = np.asarray(x)
+    return arr.item() if arr.ndim == 0 else arr
+
+
+def check(name: str, ok, message: str, *fmt_args) -> None:
+    """The one value check: ``ok`` must hold everywhere, else ``ValueError(f"{name}: {message}")``.
+
+    Args:
+      name: the argument's name (leads the message).
+      ok: bool (array) — the condition, computed from the argument.
+      message: what was expected; ``{}`` placeholders are filled with ``fmt_args`` (arrays).
+      fmt_args: values shown in the message (e.g. the offending minimum).
+
+    Concrete ``ok``: raises at once. Traced ``ok``: a ``checkify.check`` in checked mode
+    (:func:`checking`), otherwise nothing.
+    """
+    if isinstance(ok, bool) or is_concrete(ok):
+        if not bool(np.all(np.asarray(ok))):
+            raise ValueError(f"{name}: " + message.format(*(_fmt(a) for a in fmt_args)))
+    elif _CHECKING.get():
+        checkify.check(jnp.all(ok), f"{name}: {message}", *fmt_args)
 
 
 def is_concrete(x) -> bool:
@@ -21,14 +125,21 @@ def is_concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
+def _values(x):
+    """``(xp, vals)``: NumPy and a host copy for concrete ``x``, jnp and ``x`` when traced."""
+    if is_concrete(x):
+        return np, np.asarray(x)
+    return jnp, x
+
+
 def as_array(name: str, x, *, ndim: int | Sequence[int] | None = None, finite: bool = True):
-    """Convert ``x`` to a jax array and check its rank and (when concrete) finiteness.
+    """Convert ``x`` to a jax array and check its rank and finiteness.
 
     Args:
       name: argument name used in the error message.
       x: array-like.
       ndim: required rank, or a sequence of allowed ranks.
-      finite: if True, concrete non-finite values raise.
+      finite: if True, non-finite values fail (eagerly, or in checked mode under tracing).
 
     Returns:
       ``jnp.asarray(x)``.
@@ -42,51 +153,58 @@ def as_array(name: str, x, *, ndim: int | Sequence[int] | None = None, finite: b
         if arr.ndim not in allowed:
             want = " or ".join(str(a) for a in allowed)
             raise ValueError(f"{name}: expected a {want}-d array, got shape {arr.shape}")
-    if finite and is_concrete(arr) and arr.size and jnp.issubdtype(arr.dtype, jnp.inexact):
-        if not bool(np.all(np.isfinite(np.asarray(arr)))):
-            raise ValueError(f"{name}: contains non-finite values (nan or inf)")
+    if finite and arr.size and jnp.issubdtype(arr.dtype, jnp.inexact):
+        xp, vals = _values(arr)
+        check(name, xp.all(xp.isfinite(vals)), "contains non-finite values (nan or inf)")
     return arr
 
 
 def stochastic_rows(name: str, x, what: str = "rows"):
-    """``x`` unchanged; when concrete, ``ValueError`` unless its entries are >= 0 and its
-    last-axis sums are 1 (to 1e-5): a batch of probability vectors."""
-    if is_concrete(x):
-        vals = np.asarray(x, dtype=np.float64)
-        if vals.size and vals.min() < 0:
-            raise ValueError(f"{name}: expected probabilities >= 0, got min {vals.min()!r}")
+    """``x`` unchanged, checked to have entries >= 0 and last-axis sums of 1 (to 1e-5): a batch
+    of probability vectors."""
+    xp, vals = _values(x)
+    if xp is np:
+        vals = vals.astype(np.float64)
+    if vals.size:
+        check(name, vals.min() >= 0, "expected probabilities >= 0, got min {}", vals.min())
         sums = vals.sum(-1)
-        if not np.allclose(sums, 1.0, rtol=0.0, atol=1e-5):
-            raise ValueError(
-                f"{name}: expected {what} summing to 1, got sums in "
-                f"[{sums.min()!r}, {sums.max()!r}]"
-            )
+        check(
+            name,
+            xp.all(xp.abs(sums - 1.0) <= 1e-5),
+            f"expected {what} summing to 1, got sums in [{{}}, {{}}]",
+            sums.min(),
+            sums.max(),
+        )
     return x
 
 
 def positive(name: str, x, *, allow_zero: bool = False):
-    """Check that a (possibly array) value is > 0 (or >= 0) when concrete; return it as array."""
+    """Check that a (possibly array) value is > 0 (or >= 0); return it as an array."""
     arr = as_array(name, x)
-    if is_concrete(arr) and arr.size:
-        vals = np.asarray(arr)
-        bad = np.any(vals < 0) if allow_zero else np.any(vals <= 0)
-        if bad:
-            rel = ">= 0" if allow_zero else "> 0"
-            raise ValueError(f"{name}: expected values {rel}, got min {vals.min()!r}")
+    if arr.size:
+        xp, vals = _values(arr)
+        ok = xp.all(vals >= 0) if allow_zero else xp.all(vals > 0)
+        rel = ">= 0" if allow_zero else "> 0"
+        check(name, ok, f"expected values {rel}, got min {{}}", vals.min())
     return arr
 
 
 def in_range(name: str, x, lo: float, hi: float, *, lo_open=False, hi_open=False):
-    """Check lo <= x <= hi (with optional open ends) for a concrete scalar or array."""
+    """Check lo <= x <= hi (with optional open ends) for a scalar or array."""
     arr = as_array(name, x)
-    if is_concrete(arr) and arr.size:
-        vals = np.asarray(arr)
-        ok_lo = np.all(vals > lo) if lo_open else np.all(vals >= lo)
-        ok_hi = np.all(vals < hi) if hi_open else np.all(vals <= hi)
-        if not (ok_lo and ok_hi):
-            lb = "(" if lo_open else "["
-            rb = ")" if hi_open else "]"
-            raise ValueError(f"{name}: expected values in {lb}{lo}, {hi}{rb}, got {vals!r}")
+    if arr.size:
+        xp, vals = _values(arr)
+        ok_lo = xp.all(vals > lo) if lo_open else xp.all(vals >= lo)
+        ok_hi = xp.all(vals < hi) if hi_open else xp.all(vals <= hi)
+        lb = "(" if lo_open else "["
+        rb = ")" if hi_open else "]"
+        check(
+            name,
+            ok_lo & ok_hi,
+            f"expected values in {lb}{lo}, {hi}{rb}, got values in [{{}}, {{}}]",
+            vals.min(),
+            vals.max(),
+        )
     return arr
 
 
