@@ -38,8 +38,15 @@ def disagreement_contraction(W_seq) -> float:
       W_seq: ``(n, n)`` or ``(P, n, n)`` doubly stochastic weights (checked), concrete.
 
     Returns:
-      ``sigma`` in ``[0, 1]``; ``sigma < 1`` iff every period's product is a consensus
-      (scrambling-type) contraction, e.g. under Assumptions 3.2.1-3.2.3 with ``b`` dividing ``P``.
+      ``sigma`` in ``[0, 1]``; exactly ``1.0`` when some period's product ``A`` does not contract
+      the disagreement, else ``||A - J/n||_2 < 1`` (e.g. under Assumptions 3.2.1-3.2.3 with ``b``
+      dividing ``P``).
+
+    "No contraction" is decided structurally, not by comparing a computed norm with 1 (LAPACK
+    returns ``1 - 1e-16`` for ``||I - J/n||_2`` on some machines): ``||A - J/n||_2 = 1`` iff the
+    eigenvalue 1 of the symmetric doubly stochastic ``A^T A`` is repeated, i.e. iff the graph of
+    ``A^T A``'s nonzero entries is disconnected. Those entries are sums of products of the
+    weights, so they are exactly zero where the weights' support makes them zero, on any BLAS.
     """
     check_weights(W_seq, name="W_seq")
     W = _as_seq("W_seq", W_seq).astype(np.float64)
@@ -50,8 +57,22 @@ def disagreement_contraction(W_seq) -> float:
         prod = np.eye(n)
         for j in range(P):
             prod = W[(k + j) % P] @ prod
+        if not _connected(prod.T @ prod > 0.0):
+            return 1.0
         worst = max(worst, float(np.linalg.norm(prod - J, ord=2)))
     return min(worst, 1.0)
+
+
+def _connected(support: np.ndarray) -> bool:
+    """Whether the undirected graph with boolean adjacency ``support`` (n, n) is connected."""
+    reach = np.zeros(support.shape[0], bool)
+    reach[0] = True
+    for _ in range(support.shape[0]):
+        nxt = reach | support[reach].any(axis=0)
+        if np.array_equal(nxt, reach):
+            break
+        reach = nxt
+    return bool(reach.all())
 
 
 def tracking_error_bound(W_seq, max_increment, t=None, *, initial_error=0.0):

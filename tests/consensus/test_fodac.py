@@ -142,11 +142,40 @@ def test_tracking_error_bound(x64, graph):
     assert ratio > 0.3  # measured 0.71, 0.75, 0.59: the bound is tight here
 
 
+def _disconnected_weights():
+    """Doubly stochastic weights whose disagreement does not contract (sigma = 1 exactly), whose
+    computed ``||W - J/n||_2`` LAPACK may round to just below 1."""
+    rng = np.random.default_rng(0)
+    cases = [np.eye(n) for n in range(2, 9)]
+    for _ in range(8):
+        a, b = rng.uniform(0.1, 0.9, 2)
+        W = np.zeros((4, 4))
+        W[:2, :2] = [[a, 1 - a], [1 - a, a]]
+        W[2:, 2:] = [[b, 1 - b], [1 - b, b]]
+        cases.append(W)
+    # a period of two factors, each mixing one pair only: the product never mixes the pairs
+    A1, A2 = np.eye(4), np.eye(4)
+    A1[:2, :2] = [[0.3, 0.7], [0.7, 0.3]]
+    A2[2:, 2:] = [[0.6, 0.4], [0.4, 0.6]]
+    cases.append(np.stack([A1, A2]))
+    return cases
+
+
+@pytest.mark.parametrize("W", _disconnected_weights())
+def test_no_contraction_is_exact(W):
+    # Decided from the weights' support, not from a rounded norm compared with 1.
+    assert bounds.disagreement_contraction(W) == 1.0
+    assert bounds.tracking_error_bound(W, 1.0) == np.inf
+    # sigma = 1: ||e(t)|| <= delta * (P q + r) = delta * t from e(0) = 0
+    t = np.arange(4)
+    np.testing.assert_allclose(bounds.tracking_error_bound(W, 1.0, t), t, rtol=1e-12)
+
+
 def test_tracking_bound_hand_values():
     # Sec. 3.5 graph: sigma = ||A_1 A_2 - J/4|| = 0, so the bound is delta * P = 2 delta.
     seq = graphs.lidgpr_sequence()
-    assert bounds.disagreement_contraction(seq) == 0.0
-    assert bounds.tracking_error_bound(seq, 0.5) == 1.0
+    assert bounds.disagreement_contraction(seq) < 1e-12
+    assert abs(bounds.tracking_error_bound(seq, 0.5) - 1.0) < 1e-12
     # t = 0..3: e0, e0*1 + delta*1 (q=0, r=1), 0 + 2 delta, 0 + 2 delta.
     np.testing.assert_allclose(
         bounds.tracking_error_bound(seq, 0.5, [0, 1, 2, 3], initial_error=3.0), [3, 3.5, 1, 1]
