@@ -39,23 +39,54 @@ import jax.numpy as jnp
 import numpy as np
 from jax.experimental import checkify
 
-_CHECKING = contextvars.ContextVar("safejax_checking", default=False)
+
+def _checking_state():
+    """The checked-mode switch: a JAX config state that is part of the ``jit`` cache key, so a
+    function traced without checks is traced again (with them) in checked mode, and the other
+    way round; a ``ContextVar`` where this JAX has no such hook (then call :func:`checked` on
+    functions not yet traced with the same argument shapes)."""
+    try:
+        from jax._src import config as jax_config
+
+        return jax_config.bool_state(
+            name="safejax_checking",
+            default=False,
+            help="safejax: value checks on traced arguments become checkify checks",
+            include_in_jit_key=True,
+            include_in_trace_context=True,
+        )
+    except (ImportError, AttributeError, TypeError):  # pragma: no cover - other JAX versions
+        var = contextvars.ContextVar("safejax_checking", default=False)
+
+        class _Var:
+            value = property(lambda self: var.get())
+
+            @contextlib.contextmanager
+            def __call__(self, enabled):
+                token = var.set(enabled)
+                try:
+                    yield
+                finally:
+                    var.reset(token)
+
+        return _Var()
+
+
+_CHECKING = _checking_state()
 
 
 @contextlib.contextmanager
 def checking(enabled: bool = True):
     """Context manager: while active, value checks on traced arguments become ``checkify``
-    checks (see the module docstring). Functions must be *traced* inside it."""
-    token = _CHECKING.set(bool(enabled))
-    try:
+    checks (see the module docstring). Functions must be *traced* inside it; a jitted function
+    traced outside it is traced again inside (checked mode is part of the ``jit`` cache key)."""
+    with _CHECKING(bool(enabled)):
         yield
-    finally:
-        _CHECKING.reset(token)
 
 
 def checking_enabled() -> bool:
     """True inside :func:`checking`."""
-    return _CHECKING.get()
+    return bool(_CHECKING.value)
 
 
 def checked(fn: Callable, *, jit: bool = True, **jit_kwargs) -> Callable:
@@ -116,7 +147,7 @@ def check(name: str, ok, message: str, *fmt_args) -> None:
     if isinstance(ok, bool) or is_concrete(ok):
         if not bool(np.all(np.asarray(ok))):
             raise ValueError(f"{name}: " + message.format(*(_fmt(a) for a in fmt_args)))
-    elif _CHECKING.get():
+    elif checking_enabled():
         checkify.check(jnp.all(ok), f"{name}: {message}", *fmt_args)
 
 
@@ -132,6 +163,13 @@ def _values(x):
     return jnp, x
 
 
+def values(x):
+    """``(xp, vals)`` to write a value check once for eager and traced arguments: NumPy and a
+    host copy of a concrete ``x``, or jnp and ``x`` itself when traced; compute the condition
+    with ``xp`` and pass it to :func:`check`."""
+    return _values(x)
+
+
 def as_array(name: str, x, *, ndim: int | Sequence[int] | None = None, finite: bool = True):
     """Convert ``x`` to a jax array and check its rank and finiteness.
 
@@ -142,10 +180,12 @@ def as_array(name: str, x, *, ndim: int | Sequence[int] | None = None, finite: b
       finite: if True, non-finite values fail (eagerly, or in checked mode under tracing).
 
     Returns:
-      ``jnp.asarray(x)``.
+      ``jnp.asarray(x)``; concrete when ``x`` holds no tracer, also inside ``jit`` (so a Python
+      or NumPy option of a jitted caller is checked at trace time, not skipped as traced).
     """
     try:
-        arr = jnp.asarray(x)
+        with jax.ensure_compile_time_eval():
+            arr = jnp.asarray(x)
     except TypeError as err:
         raise ValueError(f"{name}: expected an array, got {type(x).__name__}") from err
     if ndim is not None:
@@ -176,6 +216,20 @@ def stochastic_rows(name: str, x, what: str = "rows"):
             sums.max(),
         )
     return x
+
+
+def index_or_distribution(name: str, x, n: int, dtype):
+    """``x`` as an ``(n,)`` probability vector of ``dtype``: an int index in ``[0, n)`` (one-hot)
+    or an ``(n,)`` vector of probabilities summing to 1 (e.g. a start state or distribution)."""
+    x = as_array(name, x, ndim=(0, 1))
+    if x.ndim == 0:
+        if not jnp.issubdtype(x.dtype, jnp.integer):
+            raise ValueError(f"{name}: expected an index or ({n},) distribution, got {x}")
+        check(name, (x >= 0) & (x < n), f"expected an index in [0, {n}), got {{}}", x)
+        return jax.nn.one_hot(x, n, dtype=dtype)
+    if x.shape != (n,):
+        raise ValueError(f"{name}: expected an index or ({n},) distribution, got shape {x.shape}")
+    return stochastic_rows(name, x, "a distribution").astype(dtype)
 
 
 def positive(name: str, x, *, allow_zero: bool = False):

@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 
 from safejax._checks import as_array
+from safejax.consensus import graphs
 
 
 class FodacState(NamedTuple):
@@ -77,23 +78,43 @@ def update(state: FodacState, r, weights, *, axis_name: str | None = None) -> Fo
       state: the state after step ``t-1``.
       r: ``(n_agents, ...)`` the new references ``R(t)``, same shape as ``state.estimate``.
       weights: ``(n_agents, n_agents)`` the weight matrix ``A(t-1)`` used to mix the previous
-        estimates (rows = receivers). Doubly stochastic for average consensus (Assumption 3.2.2;
-        see :func:`safejax.consensus.graphs.check_weights`).
+        estimates (rows = receivers), doubly stochastic (Assumption 3.2.2; the sum of the
+        estimates is then invariant); with ``axis_name`` this device's block of rows
+        ``(n_local, n_agents)``, whose rows are checked to be stochastic.
       axis_name: name of the mapped agent axis when run inside ``shard_map``.
 
     Returns:
       The state after step ``t``.
+
+    Raises:
+      ValueError: naming ``state``, ``r`` or ``weights`` for a wrong shape, non-finite values or
+        weights that are not (doubly) stochastic (eagerly; under ``jit`` in checked mode,
+        ``safejax.checked``, for the values).
     """
-    r = jnp.asarray(r)
+    if not isinstance(state, FodacState):
+        raise ValueError(f"state: expected a FodacState, got {type(state).__name__}")
+    if state.estimate.shape != state.reference.shape or state.estimate.ndim < 1:
+        raise ValueError(
+            f"state: expected estimate and reference of one shape (n_agents, ...), got "
+            f"{state.estimate.shape} and {state.reference.shape}"
+        )
+    as_array("state.estimate", state.estimate)
+    r = as_array("r", r)
     if r.shape != state.reference.shape:
         raise ValueError(
             f"r: expected shape {state.reference.shape} (the shape given to init), got {r.shape}"
         )
-    weights = jnp.asarray(weights)
+    weights = as_array("weights", weights)
     n_local = state.estimate.shape[0]
+    n_agents = n_local if axis_name is None else weights.shape[-1]
     if weights.ndim != 2 or weights.shape[0] != n_local:
+        want = f"({n_local}, {n_local})" if axis_name is None else f"({n_local}, n_agents)"
+        raise ValueError(f"weights: expected a {want} matrix, got shape {weights.shape}")
+    if weights.shape[1] != n_agents:
         raise ValueError(
-            f"weights: expected a ({n_local}, n_agents) matrix, got shape {weights.shape}"
+            f"weights: expected a ({n_local}, {n_local}) matrix (the {n_local} agents of the "
+            f"state), got shape {weights.shape}"
         )
+    graphs.check_stochastic(weights, columns=axis_name is None, name="weights")
     estimate = mix(weights, state.estimate, axis_name) + r - state.reference
     return FodacState(estimate=estimate, reference=r)

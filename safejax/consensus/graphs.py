@@ -21,8 +21,10 @@ Assumptions of Chapter 3, as checks on concrete matrices:
 * 3.3.6 constant state-transition product -- :func:`has_product_invariance`,
   :func:`check_product_invariance`.
 
-The value checks run in NumPy on concrete arrays (they return Python bools or raise); the
-constructors return jax arrays.
+The predicates (``is_*``, ``nondegeneracy_alpha``, ...) run in NumPy on concrete arrays and
+return Python values; :func:`check_weights` and :func:`metropolis_hastings` check their values
+through ``safejax._checks`` (eagerly, and under ``jit`` in checked mode, ``safejax.checked``).
+The constructors return jax arrays.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from safejax import _checks
 from safejax._checks import as_array, in_range, is_concrete
 
 # ----------------------------------------------------------------------------------------------
@@ -127,10 +130,10 @@ def metropolis_hastings(adjacency, dtype=None) -> jax.Array:
       ``(n, n)`` weight matrix.
     """
     adj = _square("adjacency", adjacency, finite=True)
-    if is_concrete(adj):
-        a = np.asarray(adj) != 0
-        if not np.array_equal(a, a.T):
-            raise ValueError("adjacency: expected a symmetric (undirected) adjacency matrix")
+    xp, a = _checks.values(adj)
+    a = a != 0
+    symmetric = xp.all(a == a.T)
+    _checks.check("adjacency", symmetric, "expected a symmetric (undirected) adjacency matrix")
     dtype = jnp.result_type(float) if dtype is None else jnp.dtype(dtype)
     return _mh_weights(adj, dtype)
 
@@ -210,17 +213,59 @@ def _tol(W: np.ndarray, atol) -> float:
     return default_atol(W.dtype, W.shape[-1]) if atol is None else float(atol)
 
 
+def _stochastic_stats(W, columns: bool = True):
+    """``(min entry, max |row sum - 1|, max |column sum - 1|)`` of ``W`` (..., n, n), NumPy for
+    concrete and jnp for traced ``W`` (no column statistic when ``columns`` is False)."""
+    xp, W = _checks.values(W)
+    rows = xp.abs(W.sum(axis=-1) - 1.0).max()
+    cols = xp.abs(W.sum(axis=-2) - 1.0).max() if columns else None
+    return W.min(), rows, cols
+
+
 def _doubly_stochastic_error(W: np.ndarray, atol: float) -> str | None:
     """Why ``W`` (P, n, n) is not doubly stochastic, or None."""
-    if np.any(W < -atol):
-        return f"expected nonnegative entries, got min {W.min()!r}"
-    rows = np.abs(W.sum(axis=-1) - 1.0).max()
+    low, rows, cols = _stochastic_stats(W)
+    if low < -atol:
+        return f"expected nonnegative entries, got min {low!r}"
     if rows > atol:
         return f"expected rows summing to 1 (A 1 = 1), max deviation {rows:.3g} > {atol:.3g}"
-    cols = np.abs(W.sum(axis=-2) - 1.0).max()
     if cols > atol:
         return f"expected columns summing to 1 (1^T A = 1^T), max deviation {cols:.3g} > {atol:.3g}"
     return None
+
+
+def check_stochastic(W, *, columns: bool = True, atol=None, name: str = "W"):
+    """Value check of Assumption 3.2.2 through ``safejax._checks`` (works under ``jit``).
+
+    Nonnegative entries and rows summing to 1 (``A 1 = 1``) and, with ``columns``, columns
+    summing to 1 (``1^T A = 1^T``), to ``atol`` (default :func:`default_atol`). A block of rows
+    of a weight matrix (inside ``shard_map``) is checked with ``columns=False``.
+
+    Args:
+      W: ``(..., n_rows, n)`` jax array (shapes are the caller's).
+      columns: also check the column sums (``n_rows == n``).
+      atol: tolerance.
+      name: argument name used in error messages.
+    """
+    tol = default_atol(W.dtype, W.shape[-1]) if atol is None else float(atol)
+    low, rows, cols = _stochastic_stats(W, columns)
+    head = "not doubly stochastic (Assumption 3.2.2): " if columns else "not stochastic: "
+    _checks.check(name, low >= -tol, head + "expected nonnegative entries, got min {}", low)
+    _checks.check(
+        name,
+        rows <= tol,
+        head + f"expected rows summing to 1 (A 1 = 1), max deviation {{:.3g}} > {tol:.3g}",
+        rows,
+    )
+    if columns:
+        _checks.check(
+            name,
+            cols <= tol,
+            head
+            + f"expected columns summing to 1 (1^T A = 1^T), max deviation {{:.3g}} > {tol:.3g}",
+            cols,
+        )
+    return W
 
 
 def is_doubly_stochastic(W_seq, *, atol=None) -> bool:
@@ -261,8 +306,8 @@ def nondegeneracy_alpha(W_seq, *, atol=None) -> float:
 def check_weights(W, *, alpha=None, atol=None, name: str = "W"):
     """Validate weight matrices against Assumptions 3.2.2 and (with ``alpha``) 3.2.3.
 
-    Shapes are always checked; values only when ``W`` is concrete (under ``jit`` the check is a
-    shape check).
+    Shapes are always checked; values through ``safejax._checks`` (eagerly, and under ``jit``
+    in checked mode, ``safejax.checked``; otherwise a traced ``W`` gets the shape check only).
 
     Args:
       W: ``(n, n)`` or ``(P, n, n)`` weight matrices.
@@ -280,23 +325,26 @@ def check_weights(W, *, alpha=None, atol=None, name: str = "W"):
     arr = as_array(name, W, ndim=(2, 3))
     if arr.shape[-1] != arr.shape[-2]:
         raise ValueError(f"{name}: expected square (n, n) matrices, got shape {arr.shape}")
-    if not is_concrete(arr):
-        return arr
-    Wn = _as_seq(name, arr)
-    tol = _tol(Wn, atol)
-    err = _doubly_stochastic_error(Wn, tol)
-    if err is not None:
-        raise ValueError(f"{name}: not doubly stochastic (Assumption 3.2.2): {err}")
+    if arr.shape[-1] == 0 or (arr.ndim == 3 and arr.shape[0] == 0):
+        raise ValueError(f"{name}: expected at least one non-empty matrix, got shape {arr.shape}")
+    tol = default_atol(arr.dtype, arr.shape[-1]) if atol is None else float(atol)
+    check_stochastic(arr, atol=tol, name=name)
     if alpha is not None:
         a = float(in_range("alpha", alpha, 0.0, 1.0, lo_open=True))
-        diag = np.diagonal(Wn, axis1=-2, axis2=-1)
-        off = _off_diagonal(Wn)
-        bad_off = (np.abs(off) > tol) & ((off < a - tol) | (off > 1.0 + tol))
-        if diag.min() < a - tol or bad_off.any():
-            raise ValueError(
-                f"{name}: violates non-degeneracy (Assumption 3.2.3) with alpha={a}: "
-                f"largest valid alpha is {nondegeneracy_alpha(Wn, atol=tol)}"
-            )
+        xp, Wv = _checks.values(arr.reshape((-1,) + arr.shape[-2:]))
+        eye = np.eye(arr.shape[-1], dtype=bool)
+        diag_min = xp.where(eye, Wv, xp.inf).min()
+        edge = ~eye & (xp.abs(Wv) > tol)
+        bad_off = xp.any(edge & ((Wv < a - tol) | (Wv > 1.0 + tol)))
+        largest = xp.minimum(diag_min, xp.where(edge, Wv, xp.inf).min())
+        largest = xp.where(largest > tol, largest, 0.0)
+        _checks.check(
+            name,
+            (diag_min >= a - tol) & ~bad_off,
+            f"violates non-degeneracy (Assumption 3.2.3) with alpha={a}: "
+            "largest valid alpha is {}",
+            largest,
+        )
     return arr
 
 

@@ -157,12 +157,9 @@ def step_dynamics(params: AcrobotParams, state: AcrobotState, action) -> Acrobot
     action = jnp.asarray(action)
     if not jnp.issubdtype(action.dtype, jnp.integer) or action.shape not in ((), shape):
         raise ValueError(f"action: expected int actions of shape () or {shape}, got {action!r}")
-    if (
-        _checks.is_concrete(action)
-        and action.size
-        and not bool(jnp.all((action >= 0) & (action < 3)))
-    ):
-        raise ValueError(f"action: expected 0, 1 or 2, got {action}")
+    if action.size:
+        ok = (action >= 0) & (action < 3)
+        _checks.check("action", ok, "expected 0, 1 or 2, got {}", action)
     return _step_dynamics(params, state, action)
 
 
@@ -197,7 +194,8 @@ def _torque(params, action):
 
 
 def _check_shapes(params, state):
-    """State fields share one shape; params leaves are scalars or of that shape."""
+    """State fields share one shape and are finite; params leaves are scalars or of that
+    shape."""
     if not isinstance(params, AcrobotParams):
         raise ValueError(f"params: expected AcrobotParams, got {type(params).__name__}")
     if not isinstance(state, AcrobotState):
@@ -208,7 +206,10 @@ def _check_shapes(params, state):
             f"state: expected fields of one shape, got {[jnp.shape(x) for x in state]}"
         )
     shape = shapes.pop()
+    for field in state:
+        _checks.as_array("state", field)  # finite angles and velocities
     for name in _PHYSICS:
+        _checks.positive(f"params.{name}", getattr(params, name), allow_zero=name == "g")
         if jnp.shape(getattr(params, name)) not in ((), shape):
             raise ValueError(
                 f"params: expected {name} of shape () or {shape} (the state's; vmap over a batch "

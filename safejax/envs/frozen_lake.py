@@ -15,9 +15,13 @@ is the caller's: roll ``step`` for ``H`` steps under ``lax.scan`` with a ``done`
 Tasks follow the Markov map process of the authors' code (spec §4.2): ``first_map`` draws every
 tile other than S and G as a hole with probability 0.8, ``markov_map_step`` keeps every such tile
 with probability 0.2 and flips it (F <-> H) otherwise; both resample until Gymnasium's validity
-check (a 4-neighbour path S -> G avoiding holes) passes, with a ``lax.while_loop`` rejection.
-``exact_eval`` gives a policy's expected return and violation probability by forward dynamic
-programming, the noise-free oracle of the masking tests (spec §5 M-3, M-4).
+check (a 4-neighbour path S -> G avoiding holes) passes, with a ``lax.while_loop`` rejection of
+at most ``max_tries`` draws (``with_flag=True`` also returns whether a valid draw was found).
+The validity check is a flood fill whose ``while_loop`` is bounded by ``n^2`` passes, a bound it
+never reaches (see ``is_valid``).
+``exact_eval`` (from :mod:`safejax.envs.frozen_lake_eval`) gives a policy's expected return and
+violation probability by forward dynamic programming, the noise-free oracle of the masking tests
+(spec §5 M-3, M-4).
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from safejax import _checks
+from safejax.envs.frozen_lake_eval import GOAL_REWARD, ExactEval, exact_eval
 
 __all__ = [
     "LEFT",
@@ -50,6 +55,7 @@ __all__ = [
     "observe",
     "step",
     "is_valid",
+    "flood_fill",
     "flip_tiles",
     "first_map",
     "markov_map_step",
@@ -57,7 +63,6 @@ __all__ = [
 ]
 
 LEFT, DOWN, RIGHT, UP = 0, 1, 2, 3
-GOAL_REWARD = 2.0
 _DROW = np.array([0, 1, 0, -1])  # row change of LEFT, DOWN, RIGHT, UP
 _DCOL = np.array([-1, 0, 1, 0])
 
@@ -83,13 +88,6 @@ class FrozenLakeState(NamedTuple):
     """Agent position ``pos`` () int32, a row-major state index."""
 
     pos: jax.Array
-
-
-class ExactEval(NamedTuple):
-    """Exact episode statistics of a stationary policy (``exact_eval``)."""
-
-    ret: jax.Array  # () expected discounted return sum_t gamma^t r_t
-    violation: jax.Array  # () probability that the episode enters a hole
 
 
 # ----------------------------------------------------------------------------------------------
@@ -300,8 +298,8 @@ def _action(action):
     action = jnp.asarray(action)
     if action.ndim != 0 or not jnp.issubdtype(action.dtype, jnp.integer):
         raise ValueError(f"action: expected a scalar int (vmap over a batch), got {action!r}")
-    if _checks.is_concrete(action) and not 0 <= int(action) < 4:
-        raise ValueError(f"action: expected 0 (LEFT), 1 (DOWN), 2 (RIGHT) or 3 (UP), got {action}")
+    ok = (action >= 0) & (action < 4)
+    _checks.check("action", ok, "expected 0 (LEFT), 1 (DOWN), 2 (RIGHT) or 3 (UP), got {}", action)
     return action
 
 
@@ -317,7 +315,11 @@ def _dilate(mask):
 
 def is_valid(params: FrozenLakeParams):
     """() bool: a 4-neighbour path S -> G avoiding holes exists (Gymnasium's DFS ``is_valid``,
-    as a flood fill from S under ``lax.while_loop``)."""
+    as a flood fill from S under ``lax.while_loop``).
+
+    The fill runs until a pass adds no tile, and at most ``n^2`` passes: every pass but the last
+    adds a tile to a set that starts with one of the ``n^2`` tiles, so the fill has converged
+    within ``n^2`` passes and the bound is never what stops it."""
     _check_one(params)
     return _is_valid(params)
 
@@ -325,16 +327,37 @@ def is_valid(params: FrozenLakeParams):
 @jax.jit
 def _is_valid(params):
     n = params.holes.shape[0]
+    reach, _, _ = flood_fill(params, n * n)
+    return reach.reshape(-1)[params.goal]
+
+
+def flood_fill(params: FrozenLakeParams, max_passes: int):
+    """The tiles reachable from S through non-hole tiles by 4-neighbour moves.
+
+    Args:
+      params: one map (``n x n``).
+      max_passes: bound on the number of dilation passes (static; ``n^2`` always suffices).
+
+    Returns:
+      ``(reach (n, n) bool, passes () int32, converged () bool)``; ``converged`` is False when
+      the bound stopped the fill before a pass added no tile (then ``reach`` is a subset).
+    """
+    max_passes = _checks.count("max_passes", max_passes)
+    n = params.holes.shape[0]
     free = ~params.holes
     seed = (jnp.arange(n * n) == params.start).reshape(n, n)
 
     def body(carry):
-        reach, _ = carry
+        reach, i, _ = carry
         new = reach | (_dilate(reach) & free)
-        return new, jnp.any(new != reach)
+        return new, i + 1, jnp.any(new != reach)
 
-    reach, _ = jax.lax.while_loop(lambda c: c[1], body, (seed, jnp.asarray(True)))
-    return reach.reshape(-1)[params.goal]
+    def cond(carry):
+        return carry[2] & (carry[1] < max_passes)
+
+    init = (seed, jnp.asarray(0, jnp.int32), jnp.asarray(True))
+    reach, passes, grew = jax.lax.while_loop(cond, body, init)
+    return reach, passes, ~grew
 
 
 def _fixed_tiles(params):
@@ -358,7 +381,8 @@ def _flip(key, params, keep):
 
 def _rejection(key, draw, fallback, max_tries):
     """The first valid map of the i.i.d. sequence ``draw(fold_in(key, 0)), draw(fold_in(key,
-    1)), ...`` (rejection sampling). After ``max_tries`` invalid candidates, ``fallback``."""
+    1)), ...`` (rejection sampling) and True; after ``max_tries`` invalid candidates,
+    ``(fallback, False)``."""
 
     def cond(c):
         i, _, ok = c
@@ -370,16 +394,24 @@ def _rejection(key, draw, fallback, max_tries):
         return i + 1, cand, _is_valid(cand)
 
     _, cand, ok = jax.lax.while_loop(cond, body, (jnp.asarray(0), fallback, jnp.asarray(False)))
-    return jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), cand, fallback)
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), cand, fallback), ok
 
 
-def markov_map_step(key, params: FrozenLakeParams, keep=0.2, *, max_tries: int = 10_000):
+def _flagged(out, with_flag):
+    return out if with_flag else out[0]
+
+
+def markov_map_step(
+    key, params: FrozenLakeParams, keep=0.2, *, max_tries: int = 10_000, with_flag: bool = False
+):
     """Next task of the Markov map process: ``flip_tiles`` resampled as a whole until the map is
     valid (the authors' ``generate_random_markov_map`` with p = 0.2). After ``max_tries``
-    rejections the current (valid) map is returned unchanged."""
+    rejections the current (valid) map is returned unchanged. ``with_flag=True`` returns
+    ``(params, found)`` with ``found`` () bool False exactly then."""
     _check_one(params)
     keep = _checks.in_range("keep", keep, 0.0, 1.0)
-    return _markov_map_step(key, params, keep, _checks.count("max_tries", max_tries))
+    out = _markov_map_step(key, params, keep, _checks.count("max_tries", max_tries))
+    return _flagged(out, with_flag)
 
 
 @functools.partial(jax.jit, static_argnums=3)
@@ -388,17 +420,25 @@ def _markov_map_step(key, params, keep, max_tries):
 
 
 def first_map(
-    key, size: int = 4, p_hole=0.8, *, is_slippery: bool = False, max_tries: int = 10_000
+    key,
+    size: int = 4,
+    p_hole=0.8,
+    *,
+    is_slippery: bool = False,
+    max_tries: int = 10_000,
+    with_flag: bool = False,
 ):
     """First task of the chain: S at (0, 0), G at (size-1, size-1), every other tile a hole with
     probability ``p_hole``, redrawn until valid. After ``max_tries`` rejections the all-frozen map
-    is returned (valid; at the defaults the chance of that is below 1e-40)."""
+    is returned (valid; at the defaults the chance of that is below 1e-40). ``with_flag=True``
+    returns ``(params, found)`` with ``found`` () bool False exactly then."""
     size = _checks.count("size", size, 2)
     p_hole = _checks.in_range("p_hole", p_hole, 0.0, 1.0)
     if not isinstance(is_slippery, (bool, np.bool_)):
         raise ValueError(f"is_slippery: expected a bool, got {is_slippery!r}")
     max_tries = _checks.count("max_tries", max_tries)
-    return _first_map(key, p_hole, jnp.asarray(bool(is_slippery)), size, max_tries)
+    out = _first_map(key, p_hole, jnp.asarray(bool(is_slippery)), size, max_tries)
+    return _flagged(out, with_flag)
 
 
 @functools.partial(jax.jit, static_argnums=(3, 4))
@@ -415,90 +455,3 @@ def _first_map(key, p_hole, slippery, size, max_tries):
         return frozen._replace(holes=holes & ~_fixed_tiles(frozen))
 
     return _rejection(key, draw, frozen, max_tries)
-
-
-# ----------------------------------------------------------------------------------------------
-# exact evaluation
-
-
-def exact_eval(T, holes, probs, H: int, gamma, *, init=0, goal=None, goal_reward=GOAL_REWARD):
-    """Expected return and violation probability of a stationary policy, by forward DP.
-
-    The episode is the one ``step`` produces over ``H`` steps: from the state distribution
-    ``d_t`` of live (non-terminal) states, ``f = sum_{s,a} d_t(s) pi(a|s) T[s, a, :]`` is the
-    mass arriving at step t; its part on the goal pays ``gamma^t * goal_reward``, its part on
-    holes is a violation, and only the rest stays live. Initial mass on a hole counts as a
-    violation at t = 0 (the problem assumes s0 is safe).
-
-    Args:
-      T: (S, A, S) transition probabilities.
-      holes: (S,) or (n, n) bool unsafe states (absorbing; the episode ends there).
-      probs: (S, A) policy pi(a|s) (rows sum to 1).
-      H: horizon (Python int >= 1): number of steps.
-      gamma: discount in [0, 1] (1 gives the undiscounted return).
-      init: start state index (int) or (S,) initial distribution (default 0, the top-left S of
-        the chain's maps).
-      goal: goal state index (int) or (S,) bool goal set (absorbing; default S - 1, the
-        bottom-right G of the chain's maps). Pass ``params.start`` / ``params.goal`` otherwise.
-      goal_reward: reward for entering the goal.
-
-    Returns:
-      ``ExactEval(ret, violation)``.
-    """
-    T = _checks.as_array("T", T, ndim=3)
-    S, A = T.shape[0], T.shape[1]
-    if T.shape[2] != S:
-        raise ValueError(f"T: expected shape (S, A, S), got {T.shape}")
-    holes = _checks.as_array("holes", holes)
-    if holes.size != S:
-        raise ValueError(f"holes: expected {S} entries to match T {T.shape}, got {holes.shape}")
-    holes = holes.reshape(S).astype(bool)
-    probs = _checks.as_array("probs", probs, ndim=2)
-    if probs.shape != (S, A):
-        raise ValueError(f"probs: expected shape {(S, A)} to match T, got {probs.shape}")
-    H = _checks.count("H", H)
-    gamma = _checks.in_range("gamma", gamma, 0.0, 1.0)
-    init = _distribution("init", init, S, T.dtype)
-    goal = _indicator("goal", S - 1 if goal is None else goal, S)
-    return _exact_eval(T, holes, probs, gamma, init, goal, goal_reward, H)
-
-
-@functools.partial(jax.jit, static_argnums=7)
-def _exact_eval(T, holes, probs, gamma, init, goal, goal_reward, H):
-    live = ~(holes | goal)
-    d0 = jnp.where(live, init, 0.0)
-    flow_sa = (probs[:, :, None] * T).astype(T.dtype)  # (S, A, S)
-
-    def body(carry, t):
-        d, ret, viol = carry
-        f = jnp.einsum("s,sap->p", d, flow_sa)
-        ret = ret + gamma**t * goal_reward * jnp.sum(jnp.where(goal, f, 0.0))
-        viol = viol + jnp.sum(jnp.where(holes, f, 0.0))
-        return (jnp.where(live, f, 0.0), ret, viol), None
-
-    viol0 = jnp.sum(jnp.where(holes, init, 0.0)).astype(T.dtype)
-    ts = jnp.arange(H, dtype=T.dtype)
-    (_, ret, viol), _ = jax.lax.scan(body, (d0, jnp.zeros((), T.dtype), viol0), ts)
-    return ExactEval(ret, viol)
-
-
-def _distribution(name, x, S, dtype):
-    x = jnp.asarray(x)
-    if x.ndim == 0:
-        if not jnp.issubdtype(x.dtype, jnp.integer):
-            raise ValueError(f"{name}: expected a state index or ({S},) distribution, got {x}")
-        return jax.nn.one_hot(x, S, dtype=dtype)
-    if x.shape != (S,):
-        raise ValueError(f"{name}: expected a state index or ({S},) array, got shape {x.shape}")
-    return x.astype(dtype)
-
-
-def _indicator(name, x, S):
-    x = jnp.asarray(x)
-    if x.ndim == 0:
-        if not jnp.issubdtype(x.dtype, jnp.integer):
-            raise ValueError(f"{name}: expected a state index or ({S},) bool mask, got {x}")
-        return jnp.arange(S) == x
-    if x.shape != (S,):
-        raise ValueError(f"{name}: expected a state index or ({S},) array, got shape {x.shape}")
-    return x.astype(bool)

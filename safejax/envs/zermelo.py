@@ -142,7 +142,7 @@ def reset(params: Params, starts, goals) -> State:
     """Team at ``starts`` (n, 3) with goal centres ``goals`` (n, 2); all robots active.
 
     Raises ``ValueError`` when a start lies inside the obstacle or outside X, or a goal outside
-    the domain (concrete inputs).
+    the domain (eagerly, and under ``jit`` in checked mode, ``safejax.checked``).
     """
     starts = _checks.as_array("starts", starts, ndim=2)
     goals = _checks.as_array("goals", goals, ndim=2)
@@ -150,14 +150,13 @@ def reset(params: Params, starts, goals) -> State:
         raise ValueError(
             f"starts/goals: expected (n, 3) and (n, 2), got {starts.shape} and {goals.shape}"
         )
-    if _checks.is_concrete(starts):
-        s, g = np.asarray(starts), np.asarray(goals)
-        if np.any(np.asarray(_in_obstacle(params, s[:, :2]))):
-            raise ValueError("starts: a start lies inside the obstacle")
-        if np.any(np.asarray(_outside(params, s[:, :2]))):
-            raise ValueError(f"starts: expected positions in [0, {params.domain}]^2")
-        if np.any(np.asarray(_outside(params, g))):
-            raise ValueError(f"goals: expected goal centres in [0, {params.domain}]^2")
+    _checks.check(
+        "starts", ~jnp.any(_in_obstacle(params, starts[:, :2])), "a start lies inside the obstacle"
+    )
+    in_x = ~jnp.any(_outside(params, starts[:, :2]))
+    _checks.check("starts", in_x, f"expected positions in [0, {params.domain}]^2")
+    in_x = ~jnp.any(_outside(params, goals))
+    _checks.check("goals", in_x, f"expected goal centres in [0, {params.domain}]^2")
     n = starts.shape[0]
     x = starts.at[:, 2].set(_wrap(starts[:, 2]))
     zeros = jnp.zeros((n,), x.dtype)

@@ -18,6 +18,16 @@ Every rule takes the experts' means and variances, shape (M, m), and returns the
 
 Whether the variances include observation noise is the caller's choice; ``prior_var`` must
 be on the same footing (prior variance of f, plus the noise if the experts' variances have it).
+
+The BCM's precision ``sum_i p_i + (1 - M) / prior_var`` is positive when ``prior_var`` is at
+least every expert's variance (experts conditioned from the same prior; then
+``sum_i p_i >= M / prior_var``), but not in general: ``bcm`` rejects a ``prior_var`` for which
+it is not positive. rBCM's and GRBCM's precisions are positive for all positive variances
+(each term ``beta_i (p_i - 1/prior_var)`` is >= 0).
+
+Under ``jit`` without checked mode (``safejax.checked``) a rule fed non-positive variances, or a
+BCM with a non-positive precision, returns NaN means and variances at the affected test points
+instead of plausible numbers.
 """
 
 from __future__ import annotations
@@ -59,7 +69,9 @@ def _weighted(means, variances, beta, prior_prec_weight=None, prior_mean_term=No
     if prior_mean_term is not None:
         num = num + prior_mean_term
     var = 1.0 / total
-    return var * num, var
+    # bad input under jit (unchecked): NaN rather than a plausible (negative) variance
+    bad = jnp.any(~(variances > 0), axis=0) | (total < 0)
+    return jnp.where(bad, jnp.nan, var * num), jnp.where(bad, jnp.nan, var)
 
 
 def poe(means, variances):
@@ -107,7 +119,8 @@ def bcm(means, variances, prior_var):
     Args:
       means: (M, m) expert means.
       variances: (M, m) expert variances (> 0).
-      prior_var: (m,) or scalar prior variance at the test points (> 0).
+      prior_var: (m,) or scalar prior variance at the test points (> 0), with a positive
+        precision ``sum_i 1/var_i + (1 - M)/prior_var`` (e.g. ``prior_var >= max_i var_i``).
 
     Returns:
       ``(mean (m,), var (m,))``.
@@ -115,7 +128,16 @@ def bcm(means, variances, prior_var):
     means, variances = _experts(means, variances)
     M, m = means.shape
     prior_var = _per_point("prior_var", prior_var, m).astype(means.dtype)
-    return _weighted(means, variances, 1.0, (1.0 - M) / prior_var)
+    prior_term = (1.0 - M) / prior_var
+    total = jnp.sum(1.0 / variances, axis=0) + prior_term
+    _checks.check(
+        "prior_var",
+        total > 0,
+        "expected a prior variance with a positive BCM precision sum_i 1/var_i + (1 - M)/prior_var"
+        " (true when prior_var >= every expert's variance), got a minimum precision of {}",
+        jnp.min(total),
+    )
+    return _weighted(means, variances, 1.0, prior_term)
 
 
 def rbcm(means, variances, prior_var):

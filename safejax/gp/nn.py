@@ -167,7 +167,8 @@ def batch(Xs, X, y, num_valid=None) -> NNState:
       Xs: ``(S, d)`` test inputs.
       X: ``(N, d)`` stored training inputs in stream order.
       y: ``(N,)`` observations.
-      num_valid: optional number of leading valid rows (a padded buffer); default N.
+      num_valid: optional number of leading valid rows (a padded buffer), an int in
+        ``[0, N]`` (may be traced); default N.
 
     Returns:
       The :class:`NNState` that streaming the first ``num_valid`` rows would give.
@@ -179,7 +180,7 @@ def batch(Xs, X, y, num_valid=None) -> NNState:
     if X.shape[1] != Xs.shape[1]:
         raise ValueError(f"X: expected {Xs.shape[1]} columns, got shape {X.shape}")
     n = X.shape[0]
-    num_valid = n if num_valid is None else num_valid
+    num_valid = n if num_valid is None else _num_valid(num_valid, n)
     valid = jnp.arange(n) < num_valid
     d2 = jax.vmap(lambda x: sq_dists(Xs, x), out_axes=1)(X)
     d2 = jnp.where(valid[None, :], d2, jnp.inf)
@@ -195,6 +196,15 @@ def batch(Xs, X, y, num_valid=None) -> NNState:
     )
 
 
+def _num_valid(num_valid, n):
+    num_valid = _checks.as_array("num_valid", num_valid, ndim=0)
+    if not jnp.issubdtype(num_valid.dtype, jnp.integer):
+        raise ValueError(f"num_valid: expected an int, got dtype {num_valid.dtype}")
+    ok = (num_valid >= 0) & (num_valid <= n)
+    _checks.check("num_valid", ok, f"expected an int in [0, {n}] (rows of X), got {{}}", num_valid)
+    return num_valid
+
+
 def predict(state: NNState, Xs, kernel, noise, mean=None):
     """1-NN GPR prediction (Alg. 2, lines 4-5): full GPR (2.1) on the nearest pair.
 
@@ -208,7 +218,8 @@ def predict(state: NNState, Xs, kernel, noise, mean=None):
 
     Returns:
       ``(mean (S,), var (S,))`` the predictive mean and latent variance; test points without data
-      get the prior.
+      get the prior. Under ``jit`` (unchecked) a non-positive or non-finite ``noise`` gives NaN
+      variances instead of a plausible number.
     """
     Xs = _check_xs(state, Xs)
     noise = _checks.positive("noise", _checks.as_array("noise", noise, ndim=(0, 1)))
@@ -231,4 +242,4 @@ def _predict(state: NNState, Xs, kernel, noise, mean=None):
     gain = k_sx / (k_xx + noise)
     mu = jnp.where(has, m_s + gain * resid, m_s)
     var = jnp.where(has, k_ss - gain * k_sx, k_ss)
-    return mu, var
+    return mu, jnp.where(noise > 0, var, jnp.nan)  # bad noise (traced, unchecked): visible

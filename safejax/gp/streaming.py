@@ -27,8 +27,9 @@ itself); donate the state so that XLA updates its buffers in place (CPU included
 (``extend`` scans inside one jitted call, so its carry is updated in place already).
 
 All shapes are fixed, so ``append`` compiles once for every ``count``. Appending to a full
-buffer raises ``ValueError`` when ``count`` is concrete; under ``jit`` the observation is
-dropped and ``overflow`` becomes True.
+buffer raises ``ValueError`` when ``count`` is concrete (and in checked mode,
+``safejax.checked``); under ``jit`` otherwise the observation is dropped and ``overflow``
+becomes True.
 """
 
 from __future__ import annotations
@@ -175,7 +176,7 @@ def append(state: StreamState, x, y) -> StreamState:
       The updated state (``count + 1``).
 
     Raises:
-      ValueError: on a full buffer when ``state.count`` is concrete.
+      ValueError: on a full buffer when ``state.count`` is concrete or in checked mode.
     """
     _check_state(state)
     cap, dim = state.X.shape
@@ -183,8 +184,7 @@ def append(state: StreamState, x, y) -> StreamState:
     if x.shape[0] != dim:
         raise ValueError(f"x: expected shape ({dim},), got {x.shape}")
     y = _checks.as_array("y", y, ndim=0).astype(state.y.dtype)
-    if _checks.is_concrete(state.count) and int(state.count) >= cap:
-        raise ValueError(f"state: buffer is full (capacity {cap}); cannot append")
+    _checks.check("state", state.count < cap, f"buffer is full (capacity {cap}); cannot append")
     return _append(state, x, y)
 
 
@@ -206,10 +206,12 @@ def extend(state: StreamState, X, y) -> StreamState:
         raise ValueError(f"X: expected {dim} columns, got shape {X.shape}")
     y = _checks.as_array("y", y, ndim=1).astype(state.y.dtype)
     _checks.same_leading("X", X, "y", y)
-    if _checks.is_concrete(state.count) and int(state.count) + X.shape[0] > cap:
-        raise ValueError(
-            f"X: {X.shape[0]} rows do not fit: {int(state.count)} of {cap} slots are used"
-        )
+    _checks.check(
+        "X",
+        state.count + X.shape[0] <= cap,
+        f"{X.shape[0]} rows do not fit: {{}} of {cap} slots are used",
+        state.count,
+    )
 
     return _extend(state, X, y)
 

@@ -94,12 +94,12 @@ def make_params(ZS, agg_idx, sigma_f2, lengthscale, noise_var, *, dtype=None) ->
     S, M = ZS.shape[0], agg_idx.shape[0]
     if M == 0 or M > S:
         raise ValueError(f"agg_idx: expected 1 <= |Z_agg| <= |Z*| = {S}, got {M}")
-    if _checks.is_concrete(agg_idx):
-        a = np.asarray(agg_idx)
-        if a.min() < 0 or a.max() >= S:
-            raise ValueError(f"agg_idx: expected indices in [0, {S}), got [{a.min()}, {a.max()}]")
-        if np.unique(a).size != M:
-            raise ValueError("agg_idx: expected distinct indices")
+    xp, a = _checks.values(agg_idx)
+    ok = (a.min() >= 0) & (a.max() < S)
+    msg = f"expected indices in [0, {S}), got [{{}}, {{}}]"
+    _checks.check("agg_idx", ok, msg, a.min(), a.max())
+    distinct = xp.all(xp.diff(xp.sort(a)) != 0)
+    _checks.check("agg_idx", distinct, "expected distinct indices")
     sigma_f2 = _checks.positive("sigma_f2", _checks.as_array("sigma_f2", sigma_f2, ndim=0))
     lengthscale = _checks.positive(
         "lengthscale", _checks.as_array("lengthscale", lengthscale, ndim=0)

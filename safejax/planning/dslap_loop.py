@@ -238,6 +238,12 @@ def run(
             f"starts/goals: expected (S, n, 3) and (S, n, 2), got {starts.shape}, {goals.shape}"
         )
     S, n = starts.shape[:2]
+    field_shapes = {tuple(jnp.shape(x))[:1] for x in jax.tree.leaves(fields)}
+    if field_shapes != {(S,)}:
+        raise ValueError(
+            f"fields: expected a batch of S = {S} WindFields (one per scenario, leading axis "
+            f"{S} on every leaf), got leading axes {sorted(field_shapes)}"
+        )
     team = np.ones((S, n), bool) if team is None else np.asarray(team, bool)
     if team.shape != (S, n):
         raise ValueError(f"team: expected shape {(S, n)}, got {team.shape}")

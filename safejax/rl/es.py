@@ -31,7 +31,6 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 import optax
 
 from safejax import _checks
@@ -140,8 +139,8 @@ def nes_gradient(
       ``g_sigma`` and ``noise_var`` with ``finite=False`` (the caller logs it).
 
     Raises:
-      ValueError: bad shapes or options; ``sigma <= 0`` (when concrete); and, when called eagerly,
-        a fitness that returns non-finite values.
+      ValueError: bad shapes or options; ``sigma <= 0``; and a fitness that returns non-finite
+        values (the values eagerly, and under ``jit`` in checked mode, ``safejax.checked``).
     """
     mu, sigma, n_pairs, clip = _check_args(mu, sigma, n_pairs, shaping, sigma_grad_clip)
     eps, thetas = _perturb(mu, sigma, key, n_pairs)
@@ -154,13 +153,14 @@ def nes_gradient(
     if not jnp.issubdtype(values.dtype, jnp.inexact):
         values = values.astype(mu.dtype)
     est = _combine(eps, sigma, values, bool(maximize), shaping, clip)
-    if _checks.is_concrete(est.finite) and not bool(est.finite):
-        losses = np.concatenate([np.asarray(est.loss_plus), np.asarray(est.loss_minus)])
-        n_bad = int(np.sum(~np.isfinite(losses)))
-        raise ValueError(
-            f"fitness: returned non-finite values (nan or inf) at {n_bad} of the "
-            f"{2 * n_pairs} perturbed parameters"
-        )
+    xp, losses = _checks.values(jnp.concatenate([est.loss_plus, est.loss_minus]))
+    _checks.check(
+        "fitness",
+        est.finite,
+        f"returned non-finite values (nan or inf) at {{}} of the {2 * n_pairs} perturbed "
+        "parameters",
+        xp.sum(~xp.isfinite(losses)),
+    )
     return est
 
 

@@ -340,6 +340,7 @@ def init(theta0, sigma0, cfg: FedGenConfig) -> FedState:
     sigma0 = _checks.as_array("sigma0", sigma0, ndim=2)
     if sigma0.shape != theta0.shape:
         raise ValueError(f"sigma0: expected shape {theta0.shape} as theta0, got {sigma0.shape}")
+    _checks.positive("sigma0", sigma0)
     _checks.nonempty("theta0", theta0)
     v, n = theta0.shape
     if cfg.topology == "graph":

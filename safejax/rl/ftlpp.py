@@ -42,6 +42,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from safejax import _checks
 from safejax.rl import adapt as _adapt
 from safejax.rl import metaenv, online
 from safejax.rl.metaenv import MetaEnv
@@ -83,10 +84,8 @@ class FTLPPConfig(NamedTuple):
 
     def check(self) -> FTLPPConfig:
         for name in ("n_grad", "n_samples", "n_eval", "capacity"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name}: expected an int >= 1, got {getattr(self, name)!r}")
-        if int(self.adapt_steps) < 0:
-            raise ValueError(f"adapt_steps: expected an int >= 0, got {self.adapt_steps!r}")
+            _checks.count(name, getattr(self, name))
+        _checks.count("adapt_steps", self.adapt_steps, 0)
         if not float(self.alpha0) > 0:
             raise ValueError(f"alpha0: expected > 0 (the entropy weight), got {self.alpha0!r}")
         if not float(self.sigma0) > 0:
@@ -162,6 +161,7 @@ def init(env: MetaEnv, cfg: FTLPPConfig, key, ctx_dim: int, theta_hat1=None) -> 
       theta_hat1: (n_theta,) ``theta-hat_1`` inside the box (default ``env.init_theta``).
     """
     cfg = cfg.check()
+    ctx_dim = _checks.count("ctx_dim", ctx_dim)
     k_th, k_z, k_q, k_v = jax.random.split(key, 4)
     th1 = env.init_theta(k_th) if theta_hat1 is None else jnp.asarray(theta_hat1, jnp.float32)
     zeta_net, q_net, v_net = _nets(env, cfg)
@@ -336,6 +336,7 @@ def round_step(env: MetaEnv, cfg: FTLPPConfig, state: FTLPPState, key, ctx, next
 def method(env: MetaEnv, cfg: FTLPPConfig, ctx_dim: int, name: str = "masked_ftlpp"):
     """Masked FTLPP as an ``online.Method`` (``cfg.execution = "shielded"``: SAILR + FTLPP)."""
     cfg = cfg.check()
+    ctx_dim = _checks.count("ctx_dim", ctx_dim)
     return online.Method(
         name=name,
         execution=cfg.execution,
@@ -343,4 +344,5 @@ def method(env: MetaEnv, cfg: FTLPPConfig, ctx_dim: int, name: str = "masked_ftl
         init=functools.partial(init, env, cfg, ctx_dim=ctx_dim),
         round=functools.partial(round_step, env, cfg),
         meta_param=functools.partial(meta_param, env, cfg),
+        ctx_dim=ctx_dim,
     )

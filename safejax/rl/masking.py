@@ -34,7 +34,6 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from safejax import _checks
 from safejax.fixpoint import FixedPoint, unsafe_fixed_point
@@ -97,8 +96,9 @@ def _check_eps_H(eps, H):
     H = _checks.as_array("H", H)
     if H.ndim:
         raise ValueError(f"H: expected a scalar, got shape {H.shape}")
-    if _checks.is_concrete(H) and not float(H) >= 1:
-        raise ValueError(f"H: expected a horizon >= 1, got {float(H)!r}")
+    xp, h = _checks.values(H)
+    ok = (h >= 1) & (h == xp.floor(h)) if jnp.issubdtype(H.dtype, jnp.inexact) else h >= 1
+    _checks.check("H", ok, "expected an integer horizon >= 1, got {}", h)
     return eps, H
 
 
@@ -138,7 +138,7 @@ def backward_reach(T, eps, H):
     Args:
       T: (S, A, S) transition probabilities ``T[s, a, s'] = T^S(s' | s, a)``.
       eps: scalar accident budget in [0, 1).
-      H: scalar horizon >= 1.
+      H: scalar integer horizon >= 1.
 
     Returns:
       (S, A, S) bool ``reach[s, a, s'] = T[s, a, s'] > eps / (2 H |S|)``, i.e.
@@ -192,7 +192,7 @@ def mask_from_model(T, unsafe0, eps, H) -> Mask:
       T: (S, A, S) transition probabilities.
       unsafe0: (S,) bool ``S^unsafe``.
       eps: scalar in [0, 1).
-      H: scalar horizon >= 1 (use the largest horizon if it varies: a superset, still safe).
+      H: scalar integer horizon >= 1 (use the largest horizon if it varies: a superset, still safe).
 
     Returns:
       ``Mask``; apply it at a state with
@@ -242,7 +242,7 @@ def masked_log_probs(logits, au, active, eps, H, mode: str = "exact"):
       au: (..., A) bool unsafe actions ``A^u(s)`` (broadcastable against ``logits``).
       active: (...) bool, ``s ∉ S-bar`` (broadcastable against ``logits[..., 0]``).
       eps: scalar in [0, 1).
-      H: scalar horizon >= 1.
+      H: scalar integer horizon >= 1.
       mode: ``"exact"`` or ``"cap"``.
 
     Returns:
@@ -254,10 +254,8 @@ def masked_log_probs(logits, au, active, eps, H, mode: str = "exact"):
         raise ValueError(f"logits: expected shape (..., A) with A >= 1, got {z.shape}")
     if not jnp.issubdtype(z.dtype, jnp.inexact):
         z = z.astype(jnp.asarray(1.0).dtype)
-    if _checks.is_concrete(z):
-        vals = np.asarray(z)
-        if np.any(np.isnan(vals) | (vals == np.inf)):
-            raise ValueError("logits: contains nan or +inf")
+    xp, vals = _checks.values(z)
+    _checks.check("logits", ~xp.any(xp.isnan(vals) | (vals == xp.inf)), "contains nan or +inf")
     au = _checks.as_array("au", au).astype(bool)
     active = _checks.as_array("active", active).astype(bool)
     try:
@@ -415,7 +413,7 @@ def exact_violation(T, unsafe0, probs, H: int, s0):
       T: (S, A, S); unsafe0: (S,) bool.
       probs: (S, A) action probabilities ``pi(a | s)`` (e.g. ``exp`` of ``masked_log_probs``).
       H: static int horizon (states s_0 .. s_{H-1}).
-      s0: int start state, or (S,) start distribution.
+      s0: int start state in [0, S), or (S,) start distribution.
 
     Returns:
       scalar violation probability.
@@ -423,12 +421,9 @@ def exact_violation(T, unsafe0, probs, H: int, s0):
     T = _check_kernel(T)
     S, A, _ = T.shape
     unsafe0 = _check_shape("unsafe0", unsafe0, (S,)).astype(bool)
-    probs = _check_shape("probs", probs, (S, A))
-    s0 = _checks.as_array("s0", s0, ndim=(0, 1))
-    if s0.ndim == 1 and s0.shape != (S,):
-        raise ValueError(f"s0: expected an int or shape ({S},), got {s0.shape}")
+    probs = _checks.stochastic_rows("probs", _check_shape("probs", probs, (S, A)), "rows pi(.|s)")
+    p0 = _checks.index_or_distribution("s0", s0, S, T.dtype)
     H = _checks.count("H", H)
-    p0 = jax.nn.one_hot(s0, S, dtype=T.dtype) if s0.ndim == 0 else s0.astype(T.dtype)
     return _exact(T, unsafe0, probs.astype(T.dtype), p0, H)
 
 

@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from safejax import _checks
 from safejax.envs import acrobot, frozen_lake
 from safejax.rl import masking, policies
 from safejax.rl.metaenv import MetaEnv
@@ -76,7 +77,7 @@ def min_risk_backup(T, holes, goal, H: int):
 
 
 def _fl_mask(eps, H, task):
-    T = frozen_lake._transition_matrix(task)
+    T = frozen_lake.transition_matrix(task)
     holes = task.holes.reshape(-1)
     m = masking.mask_from_model(T, holes, eps, H)
     mu, adv = min_risk_backup(T, holes, task.goal, H)
@@ -118,7 +119,8 @@ def frozen_lake_env(
     """Frozen Lake task family (spec §4.2, §4.6): ``theta`` = (S*A,) logits, descriptor = the
     (S,) hole indicator. ``eps`` in [0, 1), ``horizon >= 1``."""
     _check_eps_horizon(eps, horizon)
-    n_states = int(size) ** 2
+    size = _checks.count("size", size, 2)
+    n_states = size**2
     env = MetaEnv(
         name=f"frozen_lake_{size}x{size}",
         horizon=int(horizon),
@@ -140,13 +142,13 @@ def frozen_lake_env(
     return env
 
 
-@functools.partial(jax.jit, static_argnums=(1, 2, 3))
+@functools.partial(jax.jit, static_argnums=(1, 2, 3, 4))
 def _fl_chain(key, n_train, n_test, size, slippery, keep):
     k_first, k_train, k_test = jax.random.split(key, 3)
-    first = frozen_lake._first_map(k_first, 0.8, slippery, size, 10_000)
+    first = frozen_lake.first_map(k_first, size, 0.8, is_slippery=slippery)
 
     def step(params, k):
-        nxt = frozen_lake._markov_map_step(k, params, keep, 10_000)
+        nxt = frozen_lake.markov_map_step(k, params, keep)
         return nxt, nxt
 
     last, rest = jax.lax.scan(step, first, jax.random.split(k_train, n_train - 1))
@@ -161,18 +163,28 @@ def frozen_lake_chain(
 ):
     """Training and test maps of the Markov map process (spec §4.2, A17).
 
+    Args:
+      key: PRNG key.
+      n_train, n_test: numbers of training and test maps (ints >= 1).
+      size: map side (int >= 2).
+      is_slippery: Gymnasium's flag (a Python bool).
+      keep: probability in [0, 1] that a tile keeps its type (``frozen_lake.markov_map_step``;
+        each step draws until the map is valid, at most 10 000 times, and otherwise keeps the
+        previous map).
+
     Returns:
       ``(train, test, test_prev)``: batched ``FrozenLakeParams`` with leading axes ``n_train``,
       ``n_test``, ``n_test``; the test chain continues from the last training map with an
       independent key, and ``test_prev[j]`` is the map before ``test[j]`` (the task FTLPP's meta
       policy is conditioned on).
     """
-    if int(n_train) < 1 or int(n_test) < 1:
-        raise ValueError(f"n_train, n_test: expected ints >= 1, got {n_train!r}, {n_test!r}")
+    n_train = _checks.count("n_train", n_train)
+    n_test = _checks.count("n_test", n_test)
+    size = _checks.count("size", size, 2)
     if not isinstance(is_slippery, bool):
         raise ValueError(f"is_slippery: expected a bool, got {is_slippery!r}")
-    keep = jnp.asarray(keep, jnp.float32)
-    return _fl_chain(key, int(n_train), int(n_test), int(size), jnp.asarray(is_slippery), keep)
+    keep = _checks.in_range("keep", _checks.as_array("keep", keep, ndim=0), 0.0, 1.0)
+    return _fl_chain(key, n_train, n_test, size, is_slippery, keep.astype(jnp.float32))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -238,6 +250,5 @@ def acrobot_env(
 
 def acrobot_tasks(key, n: int, scale=0.2):
     """``n`` i.i.d. tasks (``acrobot.sample_task``), batched ``AcrobotParams``."""
-    if int(n) < 1:
-        raise ValueError(f"n: expected an int >= 1, got {n!r}")
-    return jax.vmap(lambda k: acrobot.sample_task(k, scale=scale))(jax.random.split(key, int(n)))
+    n = _checks.count("n", n)
+    return jax.vmap(lambda k: acrobot.sample_task(k, scale=scale))(jax.random.split(key, n))

@@ -42,6 +42,7 @@ class Method(NamedTuple):
     init: Callable  # key -> state
     round: Callable  # (state, key, ctx, next_ctx, task) -> (state, RoundLog)
     meta_param: Callable  # (state, ctx) -> (n_theta,)
+    ctx_dim: int | None = None  # width d of the contexts it was built for (None: any)
 
 
 class RoundLog(NamedTuple):
@@ -80,6 +81,19 @@ def check_batch(name: str, tree, n: int):
         raise ValueError(
             f"{name}: expected a batch of tasks and (K, d) contexts with one common leading "
             f"axis, got leaf shapes {shapes}"
+        )
+
+
+def _check_ctx_width(method: Method, ctxs: dict):
+    """``ValueError`` unless every ``(K, d)`` context batch has one width ``d``, the method's
+    ``ctx_dim`` when it has one (a mismatch would fail deep inside flax after compiling)."""
+    widths = {name: tuple(jnp.shape(c)[1:]) for name, c in ctxs.items()}
+    want = widths[next(iter(ctxs))] if method.ctx_dim is None else (int(method.ctx_dim),)
+    if len(want) != 1 or any(w != want for w in widths.values()):
+        owner = "" if method.ctx_dim is None else f" = {want[0]} (the {method.name} ctx_dim)"
+        raise ValueError(
+            f"{', '.join(ctxs)}: expected (K, d) contexts of one width d{owner}, got widths "
+            f"{widths}"
         )
 
 
@@ -165,6 +179,7 @@ def run(
     check_batch(
         "test", (test_tasks, test_ctx), jnp.shape(test_ctx)[0] if jnp.ndim(test_ctx) else -1
     )
+    _check_ctx_width(method, {"train": ctx, "train next_ctx": next_ctx, "test": test_ctx})
     if eval_every < 1 or K % eval_every:
         raise ValueError(f"eval_every: expected a divisor of K = {K}, got {eval_every!r}")
     k_init, k_train, k_eval, k_final = jax.random.split(key, 4)

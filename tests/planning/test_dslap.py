@@ -184,6 +184,10 @@ def test_bad_input_names_the_argument(x64, field):
         dslap_loop.run(
             dslap.Config(), PARAMS, np.array([[[20.0, 20.0, 0.0]]]), goals + 50, fields, key
         )
+    three = jax.tree_util.tree_map(lambda a: jnp.stack([a] * 3), field)
+    starts2 = np.array([[[20.0, 20.0, 0.0]], [[25.0, 20.0, 0.0]]])
+    with pytest.raises(ValueError, match="^fields: expected a batch of S = 2"):
+        dslap_loop.run(dslap.Config(), PARAMS, starts2, np.concatenate([goals] * 2), three, key)
     for bad, name in (
         (dict(controls=(0.0, 0.5 * math.pi)), "controls"),
         (dict(controls=(0.1, 0.1)), "controls"),

@@ -367,6 +367,8 @@ def test_validation_errors():
         fg.init(jnp.zeros((3, 2)), jnp.ones((3, 1)), CFG)
     with pytest.raises(ValueError, match="theta0"):
         fg.init(jnp.zeros(3), jnp.ones(3), CFG)
+    with pytest.raises(ValueError, match="^sigma0: expected values > 0"):
+        fg.init(jnp.zeros((3, 2)), jnp.full((3, 2), -0.3), CFG)
     disconnected = ((False, False), (False, False))
     with pytest.raises(ValueError, match="connected"):
         fg.check_config(CFG._replace(topology="graph", adjacency=disconnected))

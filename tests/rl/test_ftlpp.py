@@ -199,6 +199,15 @@ def test_bad_batches():
         online.contexts(FL, train, "next")
     with pytest.raises(ValueError, match="alpha0"):
         ftlpp.FTLPPConfig(alpha0=0.0).check()
+    with pytest.raises(ValueError, match=r"^n_grad: expected an int >= 1, got 2.7"):
+        ftlpp.FTLPPConfig(n_grad=2.7).check()  # was truncated to 2
+    with pytest.raises(ValueError, match="^ctx_dim: expected an int >= 1"):
+        ftlpp.method(FL, ftlpp.FTLPPConfig(), 0)
+    wide = ftlpp.method(FL, ftlpp.FTLPPConfig(capacity=6), ctx.shape[1] + 1)
+    with pytest.raises(ValueError, match=r"^train, train next_ctx, test: .* ctx_dim"):
+        online.run(
+            FL, wide, jax.random.PRNGKey(0), (train, ctx, nctx), (test, ctx[:4]), eval_every=3
+        )
 
 
 def test_seeds_vmapped_equal_per_seed_runs():
