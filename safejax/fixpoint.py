@@ -26,11 +26,14 @@ class FixedPoint(NamedTuple):
       unsafe: (*X) bool, the least fixed point ``W``.
       hits: (*X, A) bool, ``hits(W)``: control a at x can reach ``W``.
       passes: int32 scalar, whole-set passes run (the last one changes nothing).
+      converged: bool scalar, the last pass changed nothing (False when ``max_passes`` stopped
+        the loop first: ``unsafe`` is then a subset of the least fixed point).
     """
 
     unsafe: jax.Array
     hits: jax.Array
     passes: jax.Array
+    converged: jax.Array
 
 
 def unsafe_fixed_point(
@@ -51,8 +54,8 @@ def unsafe_fixed_point(
       max_passes: cap on the passes (static); default ``seed.size + 1``, which never binds.
 
     Returns:
-      ``FixedPoint(unsafe, hits, passes)``; ``hits`` is ``hits(unsafe)`` (of the previous
-      iterate if ``max_passes`` stopped the loop before convergence).
+      ``FixedPoint(unsafe, hits, passes, converged)``; ``hits`` is ``hits(unsafe)`` (of the
+      previous iterate if ``max_passes`` stopped the loop before convergence).
     """
     seed = jnp.asarray(seed, dtype=bool)
     cur = seed if start is None else seed | jnp.asarray(start, dtype=bool)
@@ -66,5 +69,5 @@ def unsafe_fixed_point(
         return new, h, jnp.any(new != w), it + 1
 
     init = (cur, hit0, jnp.asarray(True), jnp.asarray(0, jnp.int32))
-    w, h, _, it = jax.lax.while_loop(lambda c: c[2] & (c[3] < cap), body, init)
-    return FixedPoint(w, h, it)
+    w, h, changed, it = jax.lax.while_loop(lambda c: c[2] & (c[3] < cap), body, init)
+    return FixedPoint(w, h, it, ~changed)

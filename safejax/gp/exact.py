@@ -14,6 +14,14 @@ Fixed-capacity buffers pass ``mask`` (n,) bool: masked-out rows are removed by
 covariances on those rows, so a padded problem gives exactly the unpadded answer. The
 variance returned by ``predict`` is that of the latent ``f`` (no observation noise), as in
 scikit-learn's ``GaussianProcessRegressor.predict`` whose ``alpha`` is our ``noise``.
+
+Jitter: ``L`` is the plain Cholesky factor of ``K_y`` whenever that succeeds (every float64
+case with a legal noise). When rounding makes it fail (float32 with a tiny noise, e.g. 200
+points, lengthscale 0.3, noise 1e-6), the factorization is retried with ``K_y + c eps s I``
+for ``c = 10, 100, 1000, 10^4`` (``eps`` of the dtype, ``s = max_i K_ii``), the first that
+succeeds being kept: float32 then answers to its own accuracy instead of NaN. If every retry
+fails, ``condition`` raises (concrete inputs; in checked mode also under ``jit``) and the
+posterior is NaN otherwise, never silently.
 """
 
 from __future__ import annotations
@@ -68,6 +76,20 @@ def _check_kernel(kernel):
         raise ValueError(f"kernel: expected a safejax.gp.kernels.Kernel, got {type(kernel)}")
 
 
+def _check_kernel_dims(kernel, d: int):
+    """Every ARD lengthscale in ``kernel`` (sums and products included) has ``d`` entries."""
+    ls = getattr(kernel, "lengthscale", None)
+    if ls is not None and jnp.ndim(ls) == 1 and jnp.shape(ls)[0] != d:
+        raise ValueError(
+            f"kernel: expected a scalar or ({d},) lengthscale to match X's {d} columns, "
+            f"got shape {jnp.shape(ls)}"
+        )
+    for field in kernel._fields:
+        child = getattr(kernel, field)
+        if isinstance(child, Kernel):
+            _check_kernel_dims(child, d)
+
+
 def _validate(kernel, X, y, noise, mean, mask):
     """Check and convert the arguments of condition / log_marginal_likelihood."""
     _check_kernel(kernel)
@@ -75,6 +97,7 @@ def _validate(kernel, X, y, noise, mean, mask):
     _checks.nonempty("X", X)
     if X.shape[1] == 0:
         raise ValueError(f"X: expected at least one column, got shape {X.shape}")
+    _check_kernel_dims(kernel, X.shape[1])
     y = _float(_checks.as_array("y", y, ndim=1))
     _checks.same_leading("X", X, "y", y)
     n = X.shape[0]
@@ -123,6 +146,40 @@ def _cholesky(A):
     return jax.lax.linalg.cholesky(A, symmetrize_input=False)
 
 
+# Retry jitters of ``_gram_cholesky``, in units of ``eps(dtype) max_i A_ii``.
+RETRY_JITTERS = (10.0, 100.0, 1e3, 1e4)
+
+
+def _gram_cholesky(A):
+    """Cholesky factor of ``A``, or of ``A + c eps s I`` for the first retry jitter ``c`` of
+    ``RETRY_JITTERS`` that factors when the plain one fails (module docstring); NaN if none does.
+
+    The retry search is a ``lax.while_loop`` of at most ``len(RETRY_JITTERS)`` passes on
+    ``stop_gradient(A)`` that makes no pass when the plain factor is finite, so the common case
+    costs one factorization (also under ``vmap``). Gradients are exact through the plain factor;
+    through a retried one they are not defined (the retry is not differentiated).
+    """
+    L0 = _cholesky(A)
+    As = jax.lax.stop_gradient(A)
+    n = A.shape[0]
+    base = jnp.finfo(A.dtype).eps * jnp.max(jnp.abs(jnp.diagonal(As)))
+    c = jnp.stack([r * base for r in RETRY_JITTERS])
+
+    def finite(L):
+        return jnp.all(jnp.isfinite(L))
+
+    def body(carry):
+        i, _ = carry
+        return i + 1, _cholesky(As + jnp.diag(jnp.broadcast_to(c[i], (n,))))
+
+    def cond(carry):
+        i, L = carry
+        return ~finite(L) & (i < len(RETRY_JITTERS))
+
+    _, L = jax.lax.while_loop(cond, body, (jnp.asarray(0), jax.lax.stop_gradient(L0)))
+    return jnp.where(finite(L0), L0, L)
+
+
 def _noisy_gram(kernel, X, noise, mask):
     """K(X, X) + diag(noise), with masked-out rows/cols replaced by the identity."""
     K = kernel.matrix(X, X)
@@ -144,7 +201,7 @@ def _clean_inputs(X, mask):
 @jax.jit
 def _condition(kernel, X, y, noise, mean, mask) -> Posterior:
     X = _clean_inputs(X, mask)
-    L = _cholesky(_noisy_gram(kernel, X, noise, mask))
+    L = _gram_cholesky(_noisy_gram(kernel, X, noise, mask))
     alpha = jsl.cho_solve((L, True), _residual(mean, X, y, mask))
     return Posterior(kernel, mean, X, L, alpha, noise, mask)
 
@@ -152,7 +209,7 @@ def _condition(kernel, X, y, noise, mean, mask) -> Posterior:
 @jax.jit
 def _lml(kernel, X, y, noise, mean, mask):
     X = _clean_inputs(X, mask)
-    L = _cholesky(_noisy_gram(kernel, X, noise, mask))
+    L = _gram_cholesky(_noisy_gram(kernel, X, noise, mask))
     r = _residual(mean, X, y, mask)
     v = jsl.solve_triangular(L, r, lower=True)
     n = X.shape[0] if mask is None else jnp.sum(mask)
@@ -224,10 +281,25 @@ def condition(kernel, X, y, noise, *, mean=None, mask=None) -> Posterior:
       mask: optional (n,) bool; False rows are padding and do not influence anything.
 
     Returns:
-      A ``Posterior`` pytree.
+      A ``Posterior`` pytree. ``chol`` is the plain Cholesky factor of ``K + diag(noise)``, or
+      that of ``K + diag(noise) + c eps max_i K_ii I`` for the smallest ``c`` of
+      ``RETRY_JITTERS`` that factors when rounding makes the plain one fail (float32, tiny
+      noise); see the module docstring.
+
+    Raises:
+      ValueError: naming ``noise`` when even the largest retry jitter fails (eagerly, or in
+        checked mode under ``jit``).
     """
     X, y, noise, mean, mask = _validate(kernel, X, y, noise, mean, mask)
-    return _condition(kernel, X, y, noise, mean, mask)
+    post = _condition(kernel, X, y, noise, mean, mask)
+    if _checks.is_concrete(post.chol) or _checks.checking_enabled():
+        _checks.check(
+            "noise",
+            jnp.all(jnp.isfinite(post.chol)),
+            f"expected K(X, X) + diag(noise) to be positive definite in {X.dtype.name}, but its "
+            "Cholesky failed even with the largest retry jitter; raise noise or use float64",
+        )
+    return post
 
 
 def predict(post: Posterior, Xs, full_cov: bool = False):
@@ -292,15 +364,14 @@ def sample(key, post: Posterior, Xs, num_samples: int = 1):
       key: a ``jax.random`` key.
       post: a ``Posterior``.
       Xs: (m, d) test inputs.
-      num_samples: number of joint samples (>= 1, static).
+      num_samples: number of joint samples, a Python or NumPy int >= 1 (static).
 
     Returns:
       (num_samples, m) samples.
     """
     _check_posterior(post)
     Xs = _check_test_inputs("Xs", Xs, post.X.shape[1])
-    if not isinstance(num_samples, int) or num_samples < 1:
-        raise ValueError(f"num_samples: expected an int >= 1, got {num_samples!r}")
+    num_samples = _checks.count("num_samples", num_samples)  # Python or NumPy int
     return _sample(key, post, Xs, num_samples)
 
 

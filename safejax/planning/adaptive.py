@@ -20,7 +20,9 @@ scheme selects exactly the greedy point and stops exactly when the greedy rule d
 Carlo noise the two can differ slightly.
 
 Everything has fixed shapes (``max_points`` is static) and runs in one ``lax.while_loop``, so
-``adaptive`` jits and vmaps over edges and keys.
+``adaptive`` jits and vmaps over edges and keys. The loop adds one point per pass, so it runs at
+most ``max_points`` passes; ``converged`` is False when that bound (or the candidate set) ran
+out before Eq. (5) held.
 """
 
 from __future__ import annotations
@@ -92,18 +94,29 @@ def _interval(selected, j):
 
 
 def _lazy_refresh(cache, fresh, r, selected):
-    """Refresh stale intervals until the best cached value is fresh (lazy greedy)."""
+    """Refresh stale intervals until the best cached value is fresh (lazy greedy).
+
+    Only unselected candidates compete for the top: a selected point belongs to no interval, so
+    its entry never turns fresh (when every cached value is 0, ``argmax`` of the raw cache is an
+    end point and the loop would never end). Each pass makes the stale top fresh, so at most K
+    passes run; the loop is capped at K all the same.
+    """
+
+    def score(cache):
+        return jnp.where(selected, -jnp.inf, cache)
 
     def stale_top(c):
-        cache, fresh = c
-        return ~fresh[jnp.argmax(cache)]
+        cache, fresh, it = c
+        top = jnp.argmax(score(cache))
+        return ~fresh[top] & ~selected[top] & (it < selected.shape[0])
 
     def refresh(c):
-        cache, fresh = c
-        mask = _interval(selected, jnp.argmax(cache))
-        return jnp.where(mask, r, cache), fresh | mask
+        cache, fresh, it = c
+        mask = _interval(selected, jnp.argmax(score(cache)))
+        return jnp.where(mask, r, cache), fresh | mask, it + 1
 
-    return jax.lax.while_loop(stale_top, refresh, (cache, fresh))
+    cache, fresh, _ = jax.lax.while_loop(stale_top, refresh, (cache, fresh, jnp.asarray(0)))
+    return cache, fresh
 
 
 class _Carry(NamedTuple):

@@ -61,13 +61,31 @@ __all__ = [
 # code: 1e-6; choices B2); Algorithm 1 adds the same nugget.
 SAMPLING_JITTER = sequential.JITTER
 
+# Tolerance of the symmetry and (semi-)definiteness checks, relative to max_i cov_ii. A float32
+# posterior covariance ``k(P, P) - V^T V`` loses about n eps of the *prior* variance to
+# cancellation, which is 1e-5 .. 1e-3 of a small posterior variance; float64 loses ~1e-13.
+PSD_TOL = {np.dtype(np.float32): 1e-3, np.dtype(np.float64): 1e-8}
+
+
+def sampling_jitters(dtype) -> tuple[float, ...]:
+    """Relative jitters tried in turn by ``mc_orthant``'s Cholesky: ``SAMPLING_JITTER``, then x10
+    until 10 x the loosest eigenvalue the check accepts (float32: 1e-6 .. 1e-2; float64: 1e-6,
+    1e-5), so every covariance that passes the check factors; the first success is used."""
+    top = 10.0 * max(PSD_TOL[np.dtype(dtype)], SAMPLING_JITTER)
+    out = [SAMPLING_JITTER]
+    while out[-1] < top * (1 - 1e-9):
+        out.append(out[-1] * 10.0)
+    return tuple(out)
+
 
 class PathSafety(NamedTuple):
     """Safety estimate of one path (every method fills every field).
 
     Attributes:
-      prob: estimated ``xi(tau)`` (for "tube": 1.0 if the tube test passes, else 0.0).
-      stderr: Monte Carlo standard error of ``prob`` (0 for the deterministic methods).
+      prob: estimated ``xi(tau)`` (for "tube": 1.0 if the tube test passes, else 0.0); NaN when
+        the path's posterior is not finite or no sampling jitter factors its covariance.
+      stderr: Monte Carlo standard error of ``prob`` (0 for the deterministic methods; NaN with
+        a NaN ``prob``).
       n_points: number of discretization points used.
       s: (capacity,) arc-length positions of the points in the order they were used; NaN padding.
       residual: the largest residual risk at termination ("adaptive"; NaN otherwise).
@@ -88,16 +106,22 @@ class PathSafety(NamedTuple):
 
 
 def _check_eps(eps):
-    eps = jnp.asarray(eps)
+    eps = _checks.as_array("eps", eps)
     if eps.ndim != 0:
         raise ValueError(f"eps: expected a scalar in (0, 1), got shape {eps.shape}")
-    if _checks.is_concrete(eps) and not 0.0 < float(eps) < 1.0:
-        raise ValueError(f"eps: expected a value in (0, 1), got {float(eps)}")
+    xp, v = _checks.values(eps)
+    _checks.check("eps", (v > 0) & (v < 1), "expected a value in (0, 1), got {}", v)
     return eps
 
 
 def _check_gaussian(mean, cov, *, definite: bool):
-    """Shapes, finiteness, symmetry and (semi-)definiteness of a joint Gaussian."""
+    """Shapes, finiteness, symmetry and (semi-)definiteness of a joint Gaussian.
+
+    Symmetry: ``max |cov - cov^T| <= tol s``; definiteness: ``lambda_min(cov) >= -tol s`` (semi)
+    or ``>= -max(tol, SAMPLING_JITTER) s`` (definite up to the jitter), with
+    ``s = max_i cov_ii`` and ``tol = PSD_TOL[dtype]``. Eager for concrete values, ``checkify``
+    checks in checked mode under tracing (same messages).
+    """
     mean = _checks.as_array("mean", mean, ndim=1)
     cov = _checks.as_array("cov", cov, ndim=2)
     m = mean.shape[0]
@@ -107,22 +131,21 @@ def _check_gaussian(mean, cov, *, definite: bool):
         raise ValueError(f"cov: expected shape ({m}, {m}) to match mean, got {cov.shape}")
     dtype = jnp.result_type(mean.dtype, cov.dtype, jnp.float32)
     mean, cov = mean.astype(dtype), cov.astype(dtype)
-    if _checks.is_concrete(cov):
-        c = np.asarray(cov, np.float64)
-        scale = max(float(np.max(np.abs(np.diag(c)))), float(np.finfo(np.float64).tiny))
-        tol = 1e-5 if dtype == jnp.float32 else 1e-8
-        if np.max(np.abs(c - c.T)) > tol * scale:
-            raise ValueError("cov: expected a symmetric matrix")
-        if definite:
-            try:
-                np.linalg.cholesky(c + SAMPLING_JITTER * scale * np.eye(m))
-            except np.linalg.LinAlgError:
-                raise ValueError("cov: expected a positive-definite matrix") from None
-        else:
-            try:
-                np.linalg.cholesky(c + tol * scale * np.eye(m))
-            except np.linalg.LinAlgError:
-                raise ValueError("cov: expected a positive semi-definite matrix") from None
+    if not (_checks.is_concrete(cov) or _checks.checking_enabled()):
+        return mean, cov
+    xp, c = _checks.values(cov)
+    if xp is np:
+        c = c.astype(np.float64)
+    tol = PSD_TOL[np.dtype(dtype)]
+    scale = xp.maximum(xp.max(xp.abs(xp.diagonal(c))), np.finfo(np.float64).tiny)
+    _checks.check("cov", xp.max(xp.abs(c - c.T)) <= tol * scale, "expected a symmetric matrix")
+    finite = xp.all(xp.isfinite(c))
+    low = xp.min(xp.linalg.eigvalsh(xp.where(finite, 0.5 * (c + c.T), 0.0)))
+    if definite:
+        ok = low >= -max(tol, SAMPLING_JITTER) * scale
+        _checks.check("cov", ok, "expected a positive-definite matrix")
+    else:
+        _checks.check("cov", low >= -tol * scale, "expected a positive semi-definite matrix")
     return mean, cov
 
 
@@ -139,13 +162,45 @@ def _check_path(path, mask):
     return path.astype(jnp.result_type(path.dtype, jnp.float32)), mask
 
 
-def _check_posterior(post):
+def _gp_dims(post) -> int:
+    """Input dimension of a ``gp.Posterior`` (ValueError naming ``post`` for anything else)."""
     if not isinstance(post, _gp.Posterior):
         raise ValueError(f"post: expected a safejax.gp.Posterior, got {type(post).__name__}")
+    return post.X.shape[1]
+
+
+def _check_posterior(post, path=None):
+    """``post`` is a Posterior and ``path`` (if given) has its number of input dimensions."""
+    d = _gp_dims(post)
+    if path is not None and path.shape[1] != d:
+        raise ValueError(f"path: expected (P, {d}) vertices to match the GP, got {path.shape}")
 
 
 # ----------------------------------------------------------------------------------------------
 # fixed discretizations
+
+
+def _factor(cov, valid):
+    """Lower Cholesky factor of ``cov + j s I`` (masked rows: identity) for the first relative
+    jitter ``j`` of ``sampling_jitters`` that factors (``s = max_i cov_ii``); NaN if none does.
+    A ``lax.while_loop`` of at most ``len(sampling_jitters(dtype))`` passes."""
+    jitters = jnp.asarray(sampling_jitters(cov.dtype), cov.dtype)
+    scale = jnp.maximum(jnp.max(jnp.abs(jnp.diagonal(cov))), jnp.finfo(cov.dtype).tiny)
+
+    def failed(L):
+        return ~jnp.all(jnp.isfinite(L))
+
+    def body(c):
+        i, _ = c
+        return i + 1, jnp.linalg.cholesky(cov + jnp.diag(jnp.where(valid, jitters[i] * scale, 1.0)))
+
+    init = (jnp.asarray(0), jnp.full_like(cov, jnp.nan))
+    return jax.lax.while_loop(lambda c: failed(c[1]) & (c[0] < jitters.shape[0]), body, init)[1]
+
+
+def _nan_unless(ok, *xs):
+    """``xs`` where ``ok``, NaN otherwise (a failed factorization or a non-finite input)."""
+    return tuple(jnp.where(ok, x, jnp.nan) for x in xs)
 
 
 @functools.partial(jax.jit, static_argnames=("n_samples",))
@@ -154,27 +209,31 @@ def _mc_orthant(key, mean, cov, n_samples: int, mask=None):
     valid = jnp.ones((m,), bool) if mask is None else mask
     pair = valid[:, None] & valid[None, :]
     cov = jnp.where(pair, cov, 0.0)
-    scale = jnp.maximum(jnp.max(jnp.abs(jnp.diagonal(cov))), jnp.finfo(cov.dtype).tiny)
-    cov = cov + jnp.diag(jnp.where(valid, SAMPLING_JITTER * scale, 1.0))
-    L = jnp.linalg.cholesky(cov)
+    L = _factor(cov, valid)
     e = jax.random.normal(key, (n_samples, m), jnp.float32).astype(mean.dtype)
     z = mean + e @ L.T
     safe = jnp.all((z > 0) | ~valid, axis=1)
     p = jnp.mean(safe.astype(mean.dtype))
-    return p, jnp.sqrt(p * (1.0 - p) / n_samples)
+    ok = jnp.all(jnp.isfinite(L)) & jnp.all(jnp.isfinite(jnp.where(valid, mean, 0.0)))
+    return _nan_unless(ok, p, jnp.sqrt(p * (1.0 - p) / n_samples))
 
 
 def mc_orthant(key, mean, cov, n_samples: int):
     """Monte Carlo estimate of the orthant probability ``P(z_1 > 0, ..., z_m > 0)``.
 
     ``z ~ N(mean, cov)`` is sampled as ``mean + chol(cov + j I) e`` with ``e ~ N(0, I)`` and a
-    relative jitter ``j = 1e-6 max_i cov_ii`` (choices B2); the estimate is the fraction of
-    samples with every coordinate positive (seed 2, Sec. 4 / A.4.1).
+    relative jitter ``j = 1e-6 max_i cov_ii`` (choices B2), raised x10 at a time while the
+    factorization fails (``sampling_jitters``: up to 1e-2 in float32, whose posterior
+    covariances are indefinite by ~1e-5 .. 1e-3 of their scale); the estimate is the fraction of
+    samples with every coordinate positive (seed 2, Sec. 4 / A.4.1). When no jitter factors or
+    ``mean`` is not finite (possible only for traced inputs that skipped the checks), ``p`` and
+    ``stderr`` are NaN, never a silent 0.
 
     Args:
       key: PRNG key.
       mean: (m,) mean.
-      cov: (m, m) covariance, symmetric positive definite (up to the jitter).
+      cov: (m, m) covariance, symmetric positive definite up to the tolerance ``PSD_TOL``
+        of its dtype (checked eagerly, and in checked mode under ``jit``).
       n_samples: N >= 1, a Python int (static).
 
     Returns:
@@ -189,11 +248,19 @@ def _marginal_sd(var):
     return jnp.sqrt(jnp.maximum(var, 0.0))
 
 
+def _union_bound(mean, var):
+    sd = _marginal_sd(var)
+    fail = jnp.where(sd > 0, ndtr(-mean / jnp.where(sd > 0, sd, 1.0)), (mean <= 0) * 1.0)
+    return jnp.clip(1.0 - jnp.sum(fail), 0.0, 1.0)
+
+
 def union_bound(mean, var):
     """Lower bound ``max(0, 1 - sum_i P(z_i <= 0))`` on ``P(all z_i > 0)`` (Boole).
 
     Args:
-      mean: (m,) marginal means; var: (m,) marginal variances (0 = deterministic).
+      mean: (m,) marginal means; var: (m,) marginal variances >= 0 (0 = deterministic). A
+        negative variance is rejected (it would read as certainty), except rounding of
+        ``PSD_TOL[dtype] max_i var_i`` (a float32 posterior covariance's diagonal).
 
     Returns:
       The bound, a scalar in [0, 1].
@@ -201,9 +268,12 @@ def union_bound(mean, var):
     mean = _checks.as_array("mean", mean, ndim=1)
     var = _checks.as_array("var", var, ndim=1)
     _checks.same_leading("mean", mean, "var", var)
-    sd = _marginal_sd(var)
-    fail = jnp.where(sd > 0, ndtr(-mean / jnp.where(sd > 0, sd, 1.0)), (mean <= 0) * 1.0)
-    return jnp.clip(1.0 - jnp.sum(fail), 0.0, 1.0)
+    if var.size:
+        xp, v = _checks.values(var)
+        tol = PSD_TOL[np.dtype(jnp.result_type(var.dtype, jnp.float32))]
+        ok = xp.min(v) >= -tol * xp.max(xp.abs(v))
+        _checks.check("var", ok, "expected variances >= 0, got min {}", xp.min(v))
+    return _union_bound(mean, var)
 
 
 def gaussian_tail_factor(eps):
@@ -297,6 +367,7 @@ def path_posterior(post, path, s, mask=None):
     Returns:
       ``(points (k, d), mean (k,), cov (k, k))``.
     """
+    _check_posterior(post, _checks.as_array("path", path, ndim=2))
     pts = _paths.points_at(path, s, mask)
     mean, cov = _gp.predict(post, pts, full_cov=True)
     return pts, mean, cov
@@ -336,10 +407,13 @@ def _estimate(key, s, valid, fits, mean, cov, eps, gamma, *, method, n_samples, 
             key, mean, cov, eps, n_samples=n_samples, max_points=max_points, **kw
         )
         s_used = jnp.where(res.order >= 0, s[jnp.maximum(res.order, 0)], jnp.nan)
-        return PathSafety(res.prob, res.stderr, res.n_points, s_used, res.residual, res.converged)
+        finite = jnp.all(jnp.isfinite(mean)) & jnp.all(jnp.isfinite(cov))
+        prob, se = _nan_unless(finite, res.prob, res.stderr)
+        return PathSafety(prob, se, res.n_points, s_used, res.residual, res.converged)
+    finite = jnp.all(jnp.isfinite(mean)) & jnp.all(jnp.isfinite(cov))
     var = jnp.diagonal(cov)
     if method == "union_bound":
-        prob = union_bound(mean, var)
+        prob = _union_bound(mean, var)
     elif method == "tube":
         prob = confidence_tube(mean, var, gamma).astype(dtype)
     else:
@@ -347,7 +421,8 @@ def _estimate(key, s, valid, fits, mean, cov, eps, gamma, *, method, n_samples, 
             f"method: expected 'adaptive', 'equidistant', 'union_bound' or 'tube', got {method!r}"
         )
     n = jnp.asarray(s.shape[0], jnp.int32)
-    return PathSafety(prob, jnp.zeros((), dtype), n, s, nan, jnp.asarray(True))
+    prob, se = _nan_unless(finite, prob, jnp.zeros((), dtype))
+    return PathSafety(prob, se, n, s, nan, jnp.asarray(True))
 
 
 @functools.partial(jax.jit, static_argnames=_STATIC)
@@ -402,8 +477,8 @@ def path_safety(
     Returns:
       ``PathSafety``.
     """
-    _check_posterior(post)
     path, mask = _check_path(path, mask)
+    _check_posterior(post, path)
     n_samples = _checks.count("n_samples", n_samples)
     eps = _check_eps(eps)
     num_candidates = _checks.count("num_candidates", num_candidates, 2)

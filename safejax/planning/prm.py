@@ -324,6 +324,15 @@ def build(
       ``Roadmap`` (vertices re-indexed after removing unconnected ones).
     """
     p_min = float(_checks.in_range("p_min", p_min, 0.0, 1.0))
+    pool, d = _checks.as_array("pool", pool, ndim=2), _ps._gp_dims(post)
+    if pool.shape[1] != d:
+        raise ValueError(
+            f"pool: expected (P, {d}) configurations to match the GP, got {pool.shape}"
+        )
+    if _checks.count("n_vertices", n_vertices) > pool.shape[0]:
+        raise ValueError(
+            f"n_vertices: expected at most {pool.shape[0]} (the pool), got {n_vertices}"
+        )
     idx = farthest_point_sampling(pool, n_vertices, first)
     V = np.asarray(pool, np.float64)[idx]
     pairs = knn_pairs(V, k_nn)

@@ -45,11 +45,14 @@ class SafeSet(NamedTuple):
       unsafe: (N1, N2, N3) bool, the least fixed point W.
       ok: (N1, N2, N3, U) bool, the remaining controls U(x) (all False on unsafe cells).
       layers: number of passes until nothing changed.
+      converged: bool, the fixed point was reached (the pass cap, one more than the number of
+        cells, never binds: every pass but the last adds a cell).
     """
 
     unsafe: jax.Array
     ok: jax.Array
     layers: jax.Array
+    converged: jax.Array
 
 
 def fr_boxes(g: _grid.Grid, centre_fn, controls, radius, tol: float = 1e-9):
@@ -160,4 +163,4 @@ def _fixed_point(g, lo, hi, seed, start, pad, exit_value, widths):
     # (safejax.fixpoint, also Algorithm 12's); its last pass gives hits(W) for the control sets
     n_cells = g.shape[0] * g.shape[1] * g.shape[2]
     fp = unsafe_fixed_point(hits, seed, start=start, max_passes=n_cells + 1)
-    return SafeSet(fp.unsafe, ~fp.hits & ~fp.unsafe[..., None], fp.passes)
+    return SafeSet(fp.unsafe, ~fp.hits & ~fp.unsafe[..., None], fp.passes, fp.converged)
