@@ -8,15 +8,20 @@ Command line
 ::
 
     python -m experiments run NAME [--quick] [--set key=value ...] [--out DIR] [--resume]
-                                   [--seeds N] [--sweep key=v1,v2,...] [--seed S]
-    python -m experiments reproduce [--quick]
-    python -m experiments list
+                                   [--overwrite] [--seeds N] [--sweep key=v1,v2,...] [--seed S]
+                                   [--allow-module]
+    python -m experiments reproduce [--quick] [--allow-module]
+    python -m experiments list [--allow-module]
 
 ``NAME`` is ``configs/NAME.yaml`` (``configs/NAME_quick.yaml`` with ``--quick``) or a path to a
 YAML file. The configs directory is ``$SAFEJAX_CONFIGS`` if set, the results root
 ``$SAFEJAX_RESULTS`` and the directory of ``reproduction.md`` ``$SAFEJAX_DOCS`` (defaults
-``<repo>/configs``, ``<repo>/results``, ``<repo>/docs``). A bad key, type or value exits with
-status 2 and one line on stderr that starts with the key.
+``<repo>/configs``, ``<repo>/results``, ``<repo>/docs``). A bad key, type or value (also a key
+given twice, a non-UTF-8 file, ``inf`` / ``nan`` in a field without ``ALLOW_NONFINITE`` metadata)
+exits with status 2 and one line on stderr that starts with the key. ``experiment:`` names an
+experiment of this package; another module needs ``--allow-module``. Exit status 1: the run
+failed, or its metrics hold nan / inf at a path the module does not list in ``NAN_METRICS``;
+130: Ctrl-C (the line printed names the ``--resume --out DIR`` command that continues).
 
 Config files
 ============
@@ -61,6 +66,7 @@ An experiment is a module ``experiments/<name>.py`` with::
 
     JIT_SIMULATE = False               # optional (default True): simulate jits its own pieces and
                                        # the runner only vmaps it over seeds / sweep values
+    NAN_METRICS = ("checks.E4.*",)     # optional: metrics paths (fnmatch) that may be nan / inf
 
 ``simulate(config, key, chunk, traced)``
     Runs one chunk. It is jitted with ``config`` static; ``key`` is the chunk's PRNG key
@@ -87,7 +93,8 @@ An experiment is a module ``experiments/<name>.py`` with::
     ``figures`` name -> matplotlib ``Figure`` (use ``matplotlib.figure.Figure``, not pyplot
     state), ``tables`` name -> CSV text (``<name>.csv``), ``report`` markdown body with a table
     from :func:`paper_vs_ours_table`; refer to
-    figures as ``![caption](<name>.png)``).
+    figures as ``![caption](<name>.png)``; ``timing`` wall-clock measurements, written to
+    ``timing.json`` and kept out of ``metrics``, which the same config and seed reproduce).
 
 ``measure(config)``
     Optional; called after the simulation, outside jit, for wall-clock measurements (benchmark
@@ -104,15 +111,18 @@ What the runner does
   gets ``sweep.json`` / ``sweep.md`` (value -> scalar metrics) and one subfolder per value with
   the files of a single run.
 - After every chunk, its outputs are checkpointed with orbax in ``OUT/checkpoints/``.
-  ``--resume`` restores completed chunks and computes the rest; the result is bit-identical to
-  an uninterrupted run. Checkpoints are kept, so ``--resume`` of a finished run only re-runs
-  ``summarize`` (useful while working on plots).
+  ``--resume`` restores completed chunks (with the pytree structure ``simulate`` returned) and
+  computes the rest; the result is bit-identical to an uninterrupted run, also after ``kill -9``.
+  Checkpoints are kept, so ``--resume`` of a finished run only re-runs ``summarize`` (useful
+  while working on plots). Nothing is deleted without ``--overwrite``; the folder rules and the
+  lock (one run per folder) are in :mod:`experiments.rundir`.
 - Each run folder ``results/NAME/<UTC timestamp>-<config hash>/`` holds ``config.yaml``
-  (resolved, re-runnable), ``run.json`` (run id, seeds, commit, timings), ``metrics.json``,
-  ``arrays.npz``, ``<figure>.png``, ``<table>.csv`` and ``report.md`` (a header with
-  experiment, config, run id, seed, quick flag and commit, then the experiment's body). Every
-  file is written atomically and ``report.md`` comes last, so a folder with ``report.md`` is
-  complete.
+  (resolved, re-runnable), ``metrics.json``, ``timing.json`` (if the experiment measured
+  wall-clock times), ``arrays.npz``, ``<figure>.png``, ``<table>.csv``, ``report.md`` (a header
+  with experiment, config, run id, seed, quick flag and commit, then the experiment's body) and
+  ``run.json`` (run id, seeds, commit, timings). Every file is written atomically (with the
+  umask's permissions); ``run.json``, the completion marker, is removed before a run writes into
+  the folder and written after every other file, so only a folder with ``run.json`` is complete.
 - ``reproduce`` runs every ``configs/<name>.yaml`` (``_quick`` variants with ``--quick``) and
   rebuilds ``docs/reproduction.md`` from the most recent run of each experiment.
 

@@ -1,13 +1,16 @@
 """Command line: ``python -m experiments {run,reproduce,list}``.
 
-Exit status 0 on success, 2 for a bad config / option (one line on stderr naming the key),
-1 when an experiment fails while running or ``reproduce`` had failures.
+Exit status 0 on success; 2 for a bad config or option, or a run folder that may not be used
+this way (one line on stderr naming the key or option and the way forward); 1 when an experiment
+fails while running, its metrics hold undeclared nan / inf values (one line naming the key) or
+``reproduce`` had failures; 130 on Ctrl-C (one line naming ``--resume --out DIR``).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import sys
 from collections.abc import Sequence
 
@@ -37,6 +40,11 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="continue from the checkpoints of an earlier run of this config",
     )
+    run.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="delete the earlier run in --out first (never done without this flag)",
+    )
     run.add_argument("--seeds", type=int, help="number of Monte Carlo seeds, vmapped")
     run.add_argument("--sweep", metavar="KEY=V1,V2,...", help="sweep one config key")
     run.add_argument("--seed", type=int, help="base seed (default: the config's, else 0)")
@@ -46,7 +54,13 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--quick", action="store_true", help="run the _quick variants")
     rep.add_argument("--no-progress", action="store_true", help="hide progress bars")
 
-    sub.add_parser("list", help="list experiments and configs")
+    lst = sub.add_parser("list", help="list experiments and configs")
+    for p in (run, rep, lst):
+        p.add_argument(
+            "--allow-module",
+            action="store_true",
+            help="let 'experiment:' name a module outside the experiments package",
+        )
     return parser
 
 
@@ -54,18 +68,49 @@ def _one_line(err: BaseException) -> str:
     return " ".join(str(err).split())
 
 
+def resume_command(argv: Sequence[str], out: str | os.PathLike) -> str:
+    """The ``run`` command line ``argv`` with ``--resume --out OUT`` in place of its own
+    ``--out`` / ``--resume`` / ``--overwrite``."""
+    kept, skip = [], False
+    for arg in argv:
+        if skip:
+            skip = False
+        elif arg == "--out":
+            skip = True
+        elif not (arg.startswith("--out=") or arg in ("--resume", "--overwrite")):
+            kept.append(arg)
+    return shlex.join(["python", "-m", "experiments", *kept, "--resume", "--out", str(out)])
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     try:
         if args.command == "run":
             return _run(args)
         if args.command == "reproduce":
             return _reproduce(args)
-        return _list()
+        return _list(args)
     except ConfigError as err:
         print(f"error: {_one_line(err)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as err:
+        out = getattr(err, "out", None)
+        if args.command == "run" and out is not None:
+            hint = f"finished chunks are kept; continue with: {resume_command(argv, out)}"
+        else:
+            hint = "finished runs and chunks are kept; continue a run with --resume --out DIR"
+        end_bar = "" if getattr(args, "no_progress", True) else "\n"  # after a progress bar
+        print(f"{end_bar}interrupted: {hint}", file=sys.stderr)
+        return 130
+    except Exception as err:
+        from experiments.runner import NonFiniteMetrics
+
+        if not isinstance(err, NonFiniteMetrics):
+            raise
+        print(f"error: {_one_line(err)}", file=sys.stderr)
+        return 1
 
 
 def _run(args) -> int:
@@ -81,6 +126,8 @@ def _run(args) -> int:
         seeds=args.seeds,
         sweep=args.sweep,
         seed=args.seed,
+        overwrite=args.overwrite,
+        allow_module=args.allow_module,
         progress=not args.no_progress,
     )
     if run.results is not None:
@@ -98,7 +145,9 @@ def _reproduce(args) -> int:
         return 0
     from experiments import runner
 
-    outcome = runner.reproduce(quick=args.quick, progress=not args.no_progress)
+    outcome = runner.reproduce(
+        quick=args.quick, progress=not args.no_progress, allow_module=args.allow_module
+    )
     failed = [name for name, res in outcome if isinstance(res, BaseException)]
     for name, res in outcome:
         state = "skipped" if res is None else ("FAILED" if name in failed else str(res))
@@ -106,10 +155,10 @@ def _reproduce(args) -> int:
     return 1 if failed else 0
 
 
-def _list() -> int:
+def _list(args) -> int:
     from experiments.registry import describe_available
 
-    rows = describe_available()
+    rows = describe_available(allow_module=args.allow_module)
     if not rows:
         print(f"no experiments or configs found (configs directory: {configs_dir()})")
         return 0

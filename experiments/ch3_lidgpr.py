@@ -28,6 +28,9 @@ from safejax.lidgpr import bounds, scenario
 
 DESCRIPTION = "Ch.3 Sec. 3.5: LiDGPR (NN) vs five benchmarks, 4 robots, Figs. 3.2-3.5"
 TRACED = ("sigma_f2", "snr")
+# E4 compares the variance gain near other robots' samples with the gain elsewhere; on a small
+# grid (a reduced --set) one of the two sets can be empty and its mean is nan.
+NAN_METRICS = ("checks.E4_gain_near_other_robots_vs_elsewhere.*",)
 
 # fusion weights of the LiDGPR (NN) runs; agent-based GPR (NN) / (full) are the local parts of the
 # LiDGPR (NN) / (full) runs.

@@ -141,7 +141,20 @@ def summarize(config, outputs, extras) -> Results:
             final["err"]["lidgpr_nn_unit"] <= final["err"]["agent_full"]
         ),
     }
-    timing = extras.get("measure", {})
+    measured = extras.get("measure", {})
+    timing = {  # wall-clock measurements: timing.json, not metrics.json
+        "predictions_per_second": {
+            "by_t": dict(
+                zip(
+                    [str(int(t)) for t in measured.get("t_points", [])],
+                    measured.get("predictions_per_second", []),
+                )
+            ),
+            "mean": float(np.mean(measured["predictions_per_second"])) if measured else None,
+        },
+        "timing_fit": measured.get("timing_fit"),
+        "timing": measured,
+    }
     metrics = {
         "mse": mse,
         "variance": variance,
@@ -149,17 +162,6 @@ def summarize(config, outputs, extras) -> Results:
         "pareto": pareto,
         "pareto_strict": pareto_strict,
         "bounds": bounds,
-        "predictions_per_second": {
-            "by_t": dict(
-                zip(
-                    [str(int(t)) for t in timing.get("t_points", [])],
-                    timing.get("predictions_per_second", []),
-                )
-            ),
-            "mean": float(np.mean(timing["predictions_per_second"])) if timing else None,
-        },
-        "timing_fit": timing.get("timing_fit"),
-        "timing": timing,
         "final_robot1": final,
         "sigma_f2": {
             "rule": config.sigma_f2_rule,
@@ -171,12 +173,12 @@ def summarize(config, outputs, extras) -> Results:
         "simulations": int(sf2.size),
     }
     figures = _figures(config, runs, curves, bounds, eta[0], ZS, Z_traj)
-    report = _report(config, metrics)
+    report = _report(config, metrics, timing)
     arrays = {"err_" + k: v for k, v in curves["err"].items()} | {
         "var_" + k: v for k, v in curves["var"].items()
     }
 
-    return Results(metrics=metrics, arrays=arrays, figures=figures, report=report)
+    return Results(metrics=metrics, arrays=arrays, figures=figures, report=report, timing=timing)
 
 
 def _map(ax, ZS, values, title, side):
@@ -266,11 +268,11 @@ def _fmt(x):
     return "n/a" if x is None else f"{x:.4g}"
 
 
-def _report(config, metrics) -> str:
+def _report(config, metrics, timing) -> str:
     f = metrics["final_robot1"]
     c = metrics["checks"]
-    tf = metrics.get("timing_fit") or {}
-    pps = metrics["predictions_per_second"]["mean"]
+    tf = timing.get("timing_fit") or {}
+    pps = timing["predictions_per_second"]["mean"]
     rows = [
         (
             "sigma_f^2 per run",

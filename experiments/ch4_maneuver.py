@@ -31,6 +31,7 @@ from safejax.planning import dslap, dslap_loop
 
 DESCRIPTION = "Ch.4 Figs. 4.4-4.5: dSLAP vs Robust / Vanilla / Known, multi-robot Monte Carlo"
 TRACED = ()
+NAN_METRICS = ("mean_arrival_time.*",)  # nan where no robot of a team size arrived
 JIT_SIMULATE = False  # host loop over iterations; the planner and Execute jit their own pieces
 
 SLOTS = np.concatenate(zermelo.swap_layout(), axis=1)  # (8, 5): start (x, y, heading), goal

@@ -112,7 +112,6 @@ def metrics(config, outputs) -> dict:
             "collisions_after_leaving": explained,
             "collisions_never_left": unexplained,
         }
-    wall = float(np.sum(outputs["wall_s"]))
     return {
         "safe_arrival_rate": sar,
         "safe_arrival_rate_by_r_w": sar_rw,
@@ -128,9 +127,15 @@ def metrics(config, outputs) -> dict:
         "ordering_known_dslap_robust_vanilla": {"holds": bool(holds), "order_checked": have},
         "dslap_rate_vs_n": slope,
         "ball_condition": diag,
-        "wall_s": wall,
-        "scenarios_per_hour": float(n_scen * len(config.methods) / wall * 3600) if wall else 0.0,
     }
+
+
+def timing(config, outputs) -> dict:
+    """Wall-clock cost (timing.json, kept out of the reproducible metrics)."""
+    n_scen = len(config.r_w) * config.n_fields * len(config.team_sizes) * config.n_configs
+    wall = float(np.sum(outputs["wall_s"]))
+    per_hour = float(n_scen * len(config.methods) / wall * 3600) if wall else 0.0
+    return {"wall_s": wall, "scenarios_per_hour": per_hour}
 
 
 def _figure_wind_and_paths(config, outputs) -> Figure:
@@ -219,6 +224,7 @@ def _figure_rates(config, met) -> Figure:
 def summarize(config, outputs, extras) -> Results:
     outputs = first_seed(outputs, extras)
     met = metrics(config, outputs)
+    wall = timing(config, outputs)
     pooled = met["safe_arrival_rate_pooled"]
     fmt = ", ".join(f"{LABELS[m]} {pooled[m]:.3f}" for m in config.methods)
     gap = pooled.get("known", math.nan) - pooled.get("dslap", math.nan)
@@ -290,8 +296,8 @@ def summarize(config, outputs, extras) -> Results:
             )
             + ".",
             "",
-            f"Wall time {met['wall_s']:.0f} s on this machine "
-            f"({met['scenarios_per_hour']:.0f} scenario-runs per hour, all methods).",
+            f"Wall time {wall['wall_s']:.0f} s on this machine "
+            f"({wall['scenarios_per_hour']:.0f} scenario-runs per hour, all methods).",
             "",
             "![Fig. 4.4: a wind field and one team's trajectories](fig_4_4.png)",
             "",
@@ -303,4 +309,4 @@ def summarize(config, outputs, extras) -> Results:
         "fig_4_4": _figure_wind_and_paths(config, outputs),
         "fig_4_5": _figure_rates(config, met),
     }
-    return Results(metrics=met, arrays=arrays, figures=figs, report=body)
+    return Results(metrics=met, arrays=arrays, figures=figs, report=body, timing=wall)

@@ -25,6 +25,7 @@ HEADING_NAMES = ("0", "pi/2", "-pi/2", "pi")
 TEX = ("0", "\\pi/2", "-\\pi/2", "\\pi")
 LABELS = ("safe", "obstacle_only", "arrival")
 OUTCOMES = {"arrived": 1, "obstacle": 2, "exit": 4, "timeout": 0}
+WALL_CLOCK = ("plan_s", "rollout_s")  # simulate outputs in seconds: timing.json, not arrays.npz
 
 
 def label(status, name: str):
@@ -128,7 +129,7 @@ def metrics(config, out) -> dict:
     }
     total = int(out["safe_cells_all"][0])
     n_cells = (2**config.p + 1) ** 2 * 2 ** (config.p + 1)
-    steps, secs = int(np.sum(out["rollout_steps"])), float(np.sum(out["rollout_s"]))
+    steps = int(np.sum(out["rollout_steps"]))
     met["plan"] = {
         "p": config.p,
         "grid_shape": [2**config.p + 1, 2**config.p + 1, 2 ** (config.p + 1)],
@@ -140,13 +141,7 @@ def metrics(config, out) -> dict:
         "layers": [int(v) for v in np.asarray(out["layers"][0])],
     }
     rollouts = int(np.asarray(gst).size + np.asarray(rst).size)
-    met["cost"] = {
-        "plan_s": float(out["plan_s"][0]),
-        "rollout_s": secs,
-        "rollouts": rollouts,
-        "rk4_steps": steps,
-        "us_per_rollout_step": 1e6 * secs / steps if steps else None,
-    }
+    met["cost"] = {"rollouts": rollouts, "rk4_steps": steps}
     met["settings"] = {
         "method": config.method,
         "r_w": config.r_w,
@@ -156,6 +151,18 @@ def metrics(config, out) -> dict:
         "n_region": config.n_region,
     }
     return met
+
+
+def timing(out) -> dict:
+    """Wall-clock cost (timing.json, kept out of the reproducible metrics): the plan's seconds,
+    the rollouts' seconds and microseconds per RK4 step."""
+    steps, secs = int(np.sum(out["rollout_steps"])), float(np.sum(out["rollout_s"]))
+    return {
+        "plan_s": float(out["plan_s"][0]),
+        "rollout_s": secs,
+        "rollout_s_per_heading": [float(v) for v in np.asarray(out["rollout_s"])],
+        "us_per_rollout_step": 1e6 * secs / steps if steps else None,
+    }
 
 
 def _decorate(ax, params: zermelo.Params):
@@ -277,7 +284,8 @@ def summarize(config, outputs, extras) -> Results:
             f"{_fmt(lab['obstacle_only']['pooled']['region_coverage'])}",
         ),
     ]
-    o, pl, cost = met["outcomes"], met["plan"], met["cost"]
+    wall = timing(out)
+    o, pl, cost = met["outcomes"], met["plan"], {**met["cost"], **wall}
     n_lat = config.n_region
     body = "\n".join(
         [
@@ -336,4 +344,5 @@ def summarize(config, outputs, extras) -> Results:
         "safe_grid_vs_region": figure_grid_vs_region(config, out),
         "region_outcomes": figure_outcomes(config, out),
     }
-    return Results(metrics=met, arrays=out, figures=figures, report=body)
+    arrays = {k: v for k, v in out.items() if k not in WALL_CLOCK}
+    return Results(metrics=met, arrays=arrays, figures=figures, report=body, timing=wall)

@@ -33,6 +33,8 @@ from safejax.planning import dslap, dslap_loop
 
 DESCRIPTION = "Ch.4 Tables 4.1-4.2: per-robot, per-iteration time of SL, Discrete+OCA, ICA, AL"
 TRACED = ()
+# [mean, std] is nan for a robot / team size with no timed iteration
+NAN_METRICS = ("phase_seconds.*", "total_seconds_by_n.*", "phase_share.*")
 JIT_SIMULATE = False
 PHASES = ("SL", "Discrete+OCA", "ICA", "AL")
 

@@ -185,10 +185,16 @@ def metrics(config, outputs) -> dict:
         },
         "nonfinite_fitness_iterations": int(np.sum(outputs["nonfinite"])),
         "fig5_5_learner": int(outputs["traj_learner"][0]) + 1,
+    }
+
+
+def timing(outputs) -> dict:
+    """Mean training wall time per team size (timing.json, kept out of the metrics)."""
+    return {
         "train_seconds": {
             str(v): float(np.mean(outputs["train_s"][:, j]))
             for j, v in enumerate(outputs["sizes"][0])
-        },
+        }
     }
 
 
@@ -365,4 +371,6 @@ def summarize(config, outputs, extras) -> Results:
     arrays["table"] = outputs["table"][0, -1]
     arrays["table_runs"] = outputs["table"]
     arrays["sizes"] = outputs["sizes"][0]
-    return Results(metrics=m, arrays=arrays, figures=figures, report=report(config, m))
+    return Results(
+        metrics=m, arrays=arrays, figures=figures, report=report(config, m), timing=timing(outputs)
+    )

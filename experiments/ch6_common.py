@@ -31,6 +31,11 @@ MASKED = ("masked_ftlpp", "masked_ftml")
 JIT_SIMULATE = False  # every method's run jits itself
 
 
+# Metrics that are nan by definition in small runs: paired p-values with fewer than 2 seeds (or
+# equal samples) and the reward ratio when masked FTLPP's reward is 0.
+NAN_METRICS = ("X2.reward_ratio_meta_srl_to_ftlpp", "X4.*p_value")
+
+
 @dataclasses.dataclass(frozen=True)
 class BaseConfig:
     """Settings of one Fig. 6.1 row (spec ch6 §4.2, §4.6; docs/choices.md E-rows).

@@ -16,6 +16,7 @@ from safejax.rl import meta_tasks
 
 DESCRIPTION = "Ch.6 Fig. 6.1(a): masked FTLPP vs Meta SRL, masked FTML, SAILR on Frozen Lake"
 TRACED = ()
+NAN_METRICS = ch6_common.NAN_METRICS
 JIT_SIMULATE = False
 
 

@@ -22,6 +22,7 @@ from safejax.rl import meta_zermelo
 
 DESCRIPTION = "Ch.6 extension: masked FTLPP vs Meta SRL on the Zermelo boat (masks from dSLAP)"
 TRACED = ()
+NAN_METRICS = ch6_common.NAN_METRICS
 JIT_SIMULATE = False
 
 

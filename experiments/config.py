@@ -7,10 +7,11 @@ A config file is flat YAML::
     num_agents: 4               # every other key is a field of the experiment's Config
     snr: 10.0
 
-Values (in the file and in ``--set key=value``) are read with ``yaml.safe_load`` and checked
-against the field annotations of the frozen ``Config`` dataclass; range checks are the dataclass's
-own ``__post_init__``. Every problem raises :class:`ConfigError` with a one-line message that
-starts with the offending key.
+Values (in the file and in ``--set key=value``) are read with YAML's safe loader (a key given
+twice is an error) and checked against the field annotations of the frozen ``Config`` dataclass;
+floats must be finite unless the field opts in with ``metadata={ALLOW_NONFINITE: True}``; range
+checks are the dataclass's own ``__post_init__``. Every problem raises :class:`ConfigError` with a
+one-line message that starts with the offending key.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import os
 import types
 import typing
@@ -29,10 +31,45 @@ import yaml
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 RESERVED = ("experiment", "seed", "seeds", "sweep")
+# Field metadata key: ``dataclasses.field(default=math.inf, metadata={ALLOW_NONFINITE: True})``
+# lets that field take inf / nan; every other float value must be finite.
+ALLOW_NONFINITE = "allow_nonfinite"
 
 
 class ConfigError(ValueError):
     """A bad config, override or command-line value; the message is one line naming the key."""
+
+
+class _DuplicateKey(yaml.YAMLError):
+    def __init__(self, key, first: int, second: int):
+        super().__init__(f"{key}: given twice (lines {first} and {second})")
+        self.key, self.first, self.second = key, first, second
+
+
+class _Loader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that rejects a mapping key given twice instead of keeping the last."""
+
+
+def _construct_mapping(loader: _Loader, node: yaml.MappingNode, deep: bool = False):
+    seen: dict[Any, int] = {}
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=True)
+        line = key_node.start_mark.line + 1
+        try:
+            if key in seen:
+                raise _DuplicateKey(key, seen[key], line)
+            seen[key] = line
+        except TypeError:  # an unhashable key; construct_mapping reports it
+            pass
+    return loader.construct_mapping(node, deep=deep)
+
+
+_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+def read_yaml(text: str) -> Any:
+    """``yaml.safe_load`` that raises on a key given twice (``yaml.YAMLError``)."""
+    return yaml.load(text, Loader=_Loader)  # noqa: S506 (a SafeLoader subclass)
 
 
 def configs_dir(path: str | os.PathLike | None = None) -> Path:
@@ -91,9 +128,22 @@ def resolve_config_path(
 
 
 def load_yaml(path: str | os.PathLike) -> dict[str, Any]:
-    """Read a flat config mapping; it must name its ``experiment``."""
+    """Read a flat config mapping (UTF-8 YAML, no key twice); it must name its ``experiment``."""
     try:
-        raw = yaml.safe_load(Path(path).read_text())
+        text = Path(path).read_bytes().decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ConfigError(
+            f"config: {path} is not UTF-8 text (byte {err.object[err.start]:#04x} at offset "
+            f"{err.start})"
+        ) from err
+    except OSError as err:
+        raise ConfigError(f"config: cannot read {path} ({err.strerror or err})") from err
+    try:
+        raw = read_yaml(text)
+    except _DuplicateKey as err:
+        raise ConfigError(
+            f"{err.key}: given twice in {path} (lines {err.first} and {err.second})"
+        ) from err
     except yaml.YAMLError as err:
         msg = " ".join(str(err).split())
         raise ConfigError(f"config: {path} is not valid YAML ({msg})") from err
@@ -137,7 +187,9 @@ def parse_sweep(text: str) -> tuple[str, list[Any]]:
 
 def _yaml_value(key: str, text: str) -> Any:
     try:
-        return yaml.safe_load(text)
+        return read_yaml(text)
+    except _DuplicateKey as err:
+        raise ConfigError(f"{key}: key {err.key!r} given twice in value {text!r}") from err
     except yaml.YAMLError as err:
         raise ConfigError(f"{key}: cannot read value {text!r} as YAML") from err
 
@@ -160,15 +212,19 @@ def build_config(cls: type, values: Mapping[str, Any], where: str = "config"):
       The config instance (lists converted to tuples so it stays hashable).
 
     Raises:
-      ConfigError: unknown key, wrong type, or a ``ValueError`` from ``__post_init__``.
+      ConfigError: unknown key, wrong type, inf / nan in a field without ``ALLOW_NONFINITE``
+        metadata, or a ``ValueError`` from ``__post_init__``.
     """
     fields = config_fields(cls)
+    lenient = {f.name for f in dataclasses.fields(cls) if f.metadata.get(ALLOW_NONFINITE)}
     kwargs = {}
     for key, value in values.items():
         if key not in fields:
             known = ", ".join(fields) or "none"
             raise ConfigError(f"{key}: unknown config key for {where} (known keys: {known})")
         kwargs[key] = coerce(key, value, fields[key])
+        if key not in lenient and not _all_finite(kwargs[key]):
+            raise ConfigError(f"{key}: expected finite numbers, got {value!r}")
     try:
         return cls(**kwargs)
     except ValueError as err:
@@ -255,6 +311,13 @@ def _coerce(value: Any, tp: Any) -> tuple[bool, Any]:
     if isinstance(tp, type):
         return isinstance(value, tp), value
     return True, _freeze(value)
+
+
+def _all_finite(value: Any) -> bool:
+    """False if ``value`` is, or (in tuples) holds, an inf or nan float."""
+    if isinstance(value, (list, tuple)):
+        return all(_all_finite(v) for v in value)
+    return not isinstance(value, float) or math.isfinite(value)
 
 
 def _freeze(value: Any) -> Any:

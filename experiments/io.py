@@ -4,7 +4,8 @@ Every writer here produces its bytes into a temporary file in the destination's 
 (``.tmp-<name>-XXXX``) and moves it into place with :func:`os.replace`, which is atomic on POSIX
 file systems. A reader therefore sees either the previous file or the complete new one, never a
 half-written file, and a crash leaves no partial output behind (the temporary file is removed on
-error).
+error). Files get the permissions of a plain ``open(path, "w")``: ``0o666`` less the process's
+umask (``mkstemp`` alone would leave them ``0o600``).
 """
 
 from __future__ import annotations
@@ -14,7 +15,9 @@ import io
 import json
 import math
 import os
+import signal
 import tempfile
+import threading
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import IO, Any
@@ -23,6 +26,37 @@ import numpy as np
 import yaml
 
 TMP_PREFIX = ".tmp-"
+_UMASK_LOCK = threading.Lock()
+# Test hook: when set to the name of a file the runner writes (``metrics.json``, ``report.md``,
+# ``run.json`` ...) or of a chunk checkpoint (``chunk_00002``: after its ``.tree.json``, before its
+# orbax directory), the process SIGKILLs itself just before writing it, so tests can stop a run at
+# an exact point. Never set it otherwise.
+KILL_BEFORE_ENV = "SAFEJAX_TEST_KILL_BEFORE"
+
+
+def kill_point(name: str) -> None:
+    """SIGKILL this process if :data:`KILL_BEFORE_ENV` names ``name`` (a test hook)."""
+    if os.environ.get(KILL_BEFORE_ENV) == name:
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+def file_mode() -> int:
+    """Permission bits of a new file: ``0o666`` less the process's umask.
+
+    The umask is read from ``/proc/self/status`` where there is one (Linux), so it is never
+    changed, not even for an instant; elsewhere by setting and restoring it under a lock.
+    """
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return 0o666 & ~int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    with _UMASK_LOCK:
+        mask = os.umask(0o022)
+        os.umask(mask)
+    return 0o666 & ~mask
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) -> Path:
@@ -39,6 +73,7 @@ def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) ->
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f"{TMP_PREFIX}{path.name}-")
     try:
+        os.fchmod(fd, file_mode())
         with os.fdopen(fd, "wb") as f:
             write(f)
             f.flush()

@@ -30,7 +30,7 @@ from experiments.config import (
 
 # Modules of the framework itself, not experiments.
 FRAMEWORK = frozenset(
-    {"__main__", "runner", "config", "io", "checkpoint", "report", "registry", "cli"}
+    {"__main__", "runner", "config", "io", "checkpoint", "report", "registry", "rundir", "cli"}
 )
 
 
@@ -73,40 +73,67 @@ class Experiment:
             raise ValueError(f"{self.name}.num_chunks: expected an int >= 1, got {n!r}")
         return n
 
+    @property
+    def nan_metrics(self) -> tuple[str, ...]:
+        """``NAN_METRICS``: patterns of metrics paths that may legitimately be nan / inf."""
+        return tuple(getattr(self.module, "NAN_METRICS", ()))
+
     def measure(self, config) -> dict[str, Any]:
         fn = getattr(self.module, "measure", None)
         return {} if fn is None else dict(fn(config))
 
 
-def import_experiment_module(name: str) -> types.ModuleType:
-    """Import ``experiments.<name>`` (plain name) or ``name`` itself (dotted import path).
+def import_experiment_module(name: str, allow_module: bool = False) -> types.ModuleType:
+    """Import the experiment module an ``experiment:`` value names.
 
-    Dotted paths are resolved from the repository root too, so ``tests.experiments.toy`` works
-    when the root is not on ``sys.path``.
-    """
-    target = name if "." in name else f"experiments.{name}"
-    try:
-        return importlib.import_module(target)
-    except ModuleNotFoundError as err:
-        top = target.split(".")[0]
-        if err.name not in (top, target) and not target.startswith(f"{err.name}."):
-            raise
-        if str(REPO_ROOT) in sys.path or not (REPO_ROOT / top).exists():
-            raise ConfigError(f"experiment: no experiment module {target!r}") from err
-        sys.path.append(str(REPO_ROOT))
-        try:
-            return importlib.import_module(target)
-        except ModuleNotFoundError as err2:
-            raise ConfigError(f"experiment: no experiment module {target!r}") from err2
-
-
-def load_experiment(name: str) -> Experiment:
-    """Import an experiment module and check that it follows the protocol.
+    Args:
+      name: a plain name (``ch3_lidgpr`` -> ``experiments.ch3_lidgpr``; ``experiments.ch3_lidgpr``
+        is the same) or, with ``allow_module``, any dotted import path
+        (``tests.experiments.toy_experiment``), resolved from the repository root too.
+      allow_module: accept modules outside the ``experiments`` package. Without it only the
+        package's experiments (:func:`package_experiments`) are imported, so a config cannot make
+        the runner import arbitrary code.
 
     Raises:
-      ConfigError: the module is missing or lacks ``Config`` / ``simulate`` / ``summarize``.
+      ConfigError: an unknown experiment, or a module outside the package without
+        ``allow_module``.
     """
-    module = import_experiment_module(name)
+    plain = name.removeprefix("experiments.")
+    if plain in package_experiments():
+        return importlib.import_module(f"experiments.{plain}")
+    if not allow_module or "." not in name:
+        hint = "; pass --allow-module to import another module" if "." in name else ""
+        raise ConfigError(
+            f"experiment: {name!r} is not an experiment of the experiments package "
+            f"(see `python -m experiments list`){hint}"
+        )
+    try:
+        return importlib.import_module(name)
+    except ModuleNotFoundError as err:
+        top = name.split(".")[0]
+        if err.name not in (top, name) and not name.startswith(f"{err.name}."):
+            raise
+        if str(REPO_ROOT) in sys.path or not (REPO_ROOT / top).exists():
+            raise ConfigError(f"experiment: no experiment module {name!r}") from err
+        sys.path.append(str(REPO_ROOT))
+        try:
+            return importlib.import_module(name)
+        except ModuleNotFoundError as err2:
+            raise ConfigError(f"experiment: no experiment module {name!r}") from err2
+
+
+def load_experiment(name: str, allow_module: bool = False) -> Experiment:
+    """Import an experiment module and check that it follows the protocol.
+
+    Args:
+      name: the ``experiment:`` value (see :func:`import_experiment_module`).
+      allow_module: accept a module outside the ``experiments`` package.
+
+    Raises:
+      ConfigError: the module is unknown, not allowed, or lacks ``Config`` / ``simulate`` /
+        ``summarize``.
+    """
+    module = import_experiment_module(name, allow_module)
     cls = getattr(module, "Config", None)
     if not (isinstance(cls, type) and dataclasses.is_dataclass(cls)):
         raise ConfigError(f"experiment: {name} defines no dataclass Config")
@@ -141,11 +168,14 @@ def package_experiments() -> list[str]:
     )
 
 
-def describe_available(directory: str | Path | None = None) -> list[tuple[str, str, str, str]]:
+def describe_available(
+    directory: str | Path | None = None, allow_module: bool = False
+) -> list[tuple[str, str, str, str]]:
     """Rows ``(name, configs, experiment module, description)`` for ``python -m experiments list``.
 
     Every config name is listed (``configs`` tells whether full and quick variants exist), then
-    package experiment modules that have no config.
+    package experiment modules that have no config. A config naming a module outside the package
+    is described only with ``allow_module`` (otherwise its row says why it cannot be loaded).
     """
     root = configs_dir(directory)
     rows, seen = [], set()
@@ -157,7 +187,7 @@ def describe_available(directory: str | Path | None = None) -> list[tuple[str, s
         try:
             module = load_yaml(full if full.is_file() else quick)["experiment"]
             seen.add(module)
-            description = load_experiment(module).description
+            description = load_experiment(module, allow_module).description
         except Exception as err:  # listing must not stop on one broken entry
             description = f"(cannot load: {' '.join(str(err).split())})"
         rows.append((name, variants, module, description))
@@ -229,6 +259,7 @@ def prepare(
     sweep: str | Sequence[Any] | Mapping[str, Sequence[Any]] | None = None,
     seed: int | None = None,
     configs_dir: str | os.PathLike | None = None,
+    allow_module: bool = False,
 ) -> RunSpec:
     """Resolve and validate a run request (arguments as in :func:`run_experiment`).
 
@@ -239,7 +270,7 @@ def prepare(
     raw = load_yaml(path)
     overrides = dict(overrides or {})
     raw.update(overrides)
-    experiment = load_experiment(str(raw.pop("experiment")))
+    experiment = load_experiment(str(raw.pop("experiment")), allow_module)
     yaml_seed, yaml_seeds, yaml_sweep = (
         raw.pop("seed", 0),
         raw.pop("seeds", None),

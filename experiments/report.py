@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
+import fnmatch
 import functools
 import json
 import math
@@ -34,6 +35,8 @@ class Results:
       tables: name -> CSV text, each saved as ``<name>.csv`` (e.g. every plotted number).
       report: markdown body of report.md, with a paper-vs-ours table
         (:func:`paper_vs_ours_table`); figures are referenced as ``![title](<name>.png)``.
+      timing: JSON-able wall-clock measurements, saved as timing.json (kept out of metrics.json,
+        which the same config and seed reproduce exactly).
     """
 
     metrics: dict[str, Any]
@@ -41,10 +44,13 @@ class Results:
     figures: dict[str, Any] = dataclasses.field(default_factory=dict)
     tables: dict[str, str] = dataclasses.field(default_factory=dict)
     report: str = ""
+    timing: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self):
-        if not isinstance(self.metrics, Mapping):
-            raise ValueError(f"metrics: expected a dict, got {type(self.metrics).__name__}")
+        for field in ("metrics", "timing"):
+            if not isinstance(getattr(self, field), Mapping):
+                kind = type(getattr(self, field)).__name__
+                raise ValueError(f"{field}: expected a dict, got {kind}")
         for field in ("arrays", "figures", "tables"):
             for name in getattr(self, field):
                 if not re.fullmatch(r"[A-Za-z0-9_.-]+", str(name)):
@@ -122,6 +128,48 @@ def scalar_metrics(metrics: Mapping[str, Any], prefix: str = "") -> dict[str, An
     return out
 
 
+def metric_paths(metrics: Any, prefix: str = "") -> dict[str, Any]:
+    """Every leaf of nested metrics by path: ``{"a.b[2]": value}`` (dict keys joined by ``.``,
+    list items as ``[i]``)."""
+    if isinstance(metrics, Mapping):
+        out = {}
+        for key, value in metrics.items():
+            out.update(metric_paths(value, f"{prefix}.{key}" if prefix else str(key)))
+        return out
+    if isinstance(metrics, (list, tuple)) or (isinstance(metrics, np.ndarray) and metrics.ndim):
+        out = {}
+        for i, value in enumerate(metrics):
+            out.update(metric_paths(value, f"{prefix}[{i}]"))
+        return out
+    return {prefix: metrics}
+
+
+def matches(path: str, patterns: Iterable[str]) -> bool:
+    """Whether a metrics path matches one of ``fnmatch`` patterns such as ``"mean_time.*"``
+    (``*`` crosses dots; list indices ``[i]`` are dropped from the path before matching)."""
+    bare = re.sub(r"\[\d+\]", "", path)
+    return any(fnmatch.fnmatchcase(bare, p) for p in patterns)
+
+
+def nonfinite_metrics(metrics: Mapping[str, Any], allowed: Iterable[str] = ()) -> list[str]:
+    """Paths of nan / inf numbers (or their JSON strings ``"nan"``, ``"inf"``, ``"-inf"``) in
+    ``metrics``, except those matching ``allowed`` (an experiment's ``NAN_METRICS``)."""
+    allowed = tuple(allowed)
+    bad = []
+    for path, value in metric_paths(metrics).items():
+        if isinstance(value, str):
+            finite = value not in ("nan", "inf", "-inf")
+        elif isinstance(value, (float, np.floating)) or (
+            isinstance(value, np.ndarray) and value.dtype.kind in "fc"
+        ):
+            finite = bool(np.all(np.isfinite(value)))
+        else:
+            finite = True
+        if not finite and not matches(path, allowed):
+            bad.append(path)
+    return bad
+
+
 def sweep_table(key: str, values: Sequence[Any], metrics: Sequence[Mapping[str, Any]]) -> str:
     """Markdown table ``value -> scalar metrics`` for a sweep."""
     flat = [scalar_metrics(m) for m in metrics]
@@ -184,7 +232,8 @@ def demote_headings(body: str) -> str:
 
 
 def latest_runs(results_root: str | os.PathLike) -> dict[str, Path]:
-    """Experiment name -> its most recently finished run directory (one holding report.md)."""
+    """Experiment name -> its most recently finished run directory: one holding ``run.json``, the
+    completion marker the runner writes after every other file (and ``report.md``)."""
     root = Path(results_root)
     latest: dict[str, tuple[str, Path]] = {}
     if not root.is_dir():

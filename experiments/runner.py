@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
-from experiments import io
+from experiments import io, rundir
 from experiments.checkpoint import ChunkStore
 from experiments.config import REPO_ROOT, ConfigError, fingerprint, reproduction_doc, results_dir
 from experiments.config import configs_dir as resolve_configs_dir
@@ -34,11 +34,27 @@ from experiments.report import (
     build_reproduction_doc,
     demote_headings,
     git_commit,
+    nonfinite_metrics,
     relink,
     render_report,
     scalar_metrics,
     sweep_table,
 )
+
+KILL_BEFORE_ENV = io.KILL_BEFORE_ENV  # test hook: see experiments.io.kill_point
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a run; ``out`` is the run folder, whose finished chunks are kept."""
+
+    def __init__(self, out: Path):
+        super().__init__(str(out))
+        self.out = out
+
+
+class NonFiniteMetrics(RuntimeError):
+    """``summarize`` returned nan / inf metrics the experiment does not declare in
+    ``NAN_METRICS``; the files are written for inspection, the completion marker is not."""
 
 
 @dataclasses.dataclass
@@ -141,18 +157,14 @@ def compute_outputs(
         experiment.jit_simulate,
     )
     done = set(store.completed()) if (store is not None and resume) else set()
-    abstract = None
     outs = []
     label = desc or experiment.name
     if seeds:
         label += f" ({seeds} seeds)"
     for c in tqdm(range(n), desc=label, unit="chunk", disable=not progress, file=sys.stderr):
         chunk = np.int32(c)
-        if c in done:
-            if abstract is None and experiment.jit_simulate:
-                abstract = jax.eval_shape(functools.partial(fn, config), keys, chunk, traced)
-            # a host-side simulate cannot be traced: its chunks come back as saved
-            outs.append(store.restore(c, abstract))
+        if c in done:  # with the structure simulate returned (recorded beside the chunk)
+            outs.append(store.restore(c))
             continue
         out = jax.tree.map(np.asarray, jax.device_get(fn(config, keys, chunk, traced)))
         if store is not None:
@@ -199,35 +211,64 @@ def _out_dir(spec: RunSpec, out, resume: bool, results_root) -> tuple[Path, str]
     return path, path.name
 
 
-def _open_store(directory: Path, digest: str, resume: bool) -> ChunkStore:
+def _open_store(directory: Path, digest: str, resuming: bool) -> ChunkStore:
+    """The chunk store of one run folder: continued when resuming, else created empty.
+
+    The top folder's fingerprint was checked by :func:`rundir.open_run_folder`; the sub-folders
+    of a looped sweep are checked here. Nothing is deleted.
+    """
     store = ChunkStore(directory / "checkpoints", digest)
-    stored = store.stored_fingerprint() if resume else None
-    if stored is None:
-        store.reset()
-    elif stored != digest:
+    stored = store.stored_fingerprint() if resuming else None
+    if resuming and stored is not None:
+        if stored != digest:
+            raise ConfigError(
+                f"resume: checkpoints in {store.directory} belong to another config "
+                f"({stored} != {digest}); pick another --out, or replace them with --overwrite"
+            )
+        rundir.remove_marker(directory)
+        return store
+    try:
+        store.create()
+    except FileExistsError as err:
         raise ConfigError(
-            f"resume: checkpoints in {store.directory} belong to another config "
-            f"({stored} != {digest}); run without --resume or pick another --out"
-        )
+            f"resume: {store.directory} holds chunks but no fingerprint.json; pick another "
+            "--out, or replace them with --overwrite"
+        ) from err
     return store
 
 
-def _write_results(out: Path, resolved: dict, meta: dict, results: Results) -> None:
-    """Write one run's files; report.md goes last, so its presence marks a complete run."""
+def _write(out: Path, name: str, write: Callable[[Path], Any]) -> None:
+    io.kill_point(name)
+    write(out / name)
+
+
+def _write_results(out: Path, resolved: dict, meta: dict, results: Results, nan_ok=()) -> None:
+    """Write one run's files; ``run.json``, the completion marker, goes last (and not at all
+    when the metrics hold undeclared nan / inf values: :class:`NonFiniteMetrics`)."""
     if not isinstance(results, Results):
         raise TypeError(f"summarize must return experiments.Results, got {type(results).__name__}")
+    rundir.remove_marker(out)
     out.mkdir(parents=True, exist_ok=True)
-    io.write_yaml(out / "config.yaml", resolved)
-    io.write_json(out / "metrics.json", results.metrics)
-    io.write_npz(out / "arrays.npz", results.arrays)
+    _write(out, "config.yaml", lambda p: io.write_yaml(p, resolved))
+    _write(out, "metrics.json", lambda p: io.write_json(p, results.metrics))
+    if results.timing:
+        _write(out, "timing.json", lambda p: io.write_json(p, results.timing))
+    _write(out, "arrays.npz", lambda p: io.write_npz(p, results.arrays))
     for name, fig in results.figures.items():
-        io.write_png(out / f"{name}.png", fig)
+        _write(out, f"{name}.png", lambda p, fig=fig: io.write_png(p, fig))
         if "matplotlib.pyplot" in sys.modules:  # release figures made with pyplot
             sys.modules["matplotlib.pyplot"].close(fig)
     for name, text in results.tables.items():
-        io.write_text(out / f"{name}.csv", text)
-    io.write_json(out / "run.json", {**meta, "finished": _now()})
-    io.write_text(out / "report.md", render_report(meta, results.report))
+        _write(out, f"{name}.csv", lambda p, text=text: io.write_text(p, text))
+    _write(out, "report.md", lambda p: io.write_text(p, render_report(meta, results.report)))
+    bad = nonfinite_metrics(results.metrics, nan_ok)
+    if bad:
+        more = f" and {len(bad) - 3} more" if len(bad) > 3 else ""
+        raise NonFiniteMetrics(
+            f"metrics: non-finite value at {', '.join(bad[:3])}{more} (see {out / 'metrics.json'}"
+            "); the run is not marked complete"
+        )
+    _write(out, rundir.MARKER, lambda p: io.write_json(p, {**meta, "finished": _now()}))
 
 
 def _summarize(spec, config, outputs, index, extras_base, meta_base, out, seconds):
@@ -245,7 +286,8 @@ def _summarize(spec, config, outputs, index, extras_base, meta_base, out, second
         meta["name"] = f"{spec.name} [{sweep_info['key']}={sweep_info['value']}]"
         meta["sweep_value"] = {k: sweep_info[k] for k in ("key", "value", "index")}
     meta["seconds"] = {**seconds, "summarize": time.perf_counter() - t0}
-    _write_results(out, spec.resolved(config, with_sweep=False), meta, results)
+    resolved = spec.resolved(config, with_sweep=False)
+    _write_results(out, resolved, meta, results, spec.experiment.nan_metrics)
     return results
 
 
@@ -264,6 +306,8 @@ def run_experiment(
     sweep: str | Sequence[Any] | Mapping[str, Sequence[Any]] | None = None,
     seed: int | None = None,
     *,
+    overwrite: bool = False,
+    allow_module: bool = False,
     configs_dir: str | os.PathLike | None = None,
     results_root: str | os.PathLike | None = None,
     progress: bool = True,
@@ -275,12 +319,16 @@ def run_experiment(
       name_or_path: config name (``<configs>/NAME.yaml``) or path to a YAML file.
       quick: use ``NAME_quick.yaml``.
       overrides: ``{key: value}`` replacing config values (``--set``).
-      out: run directory; default ``<results>/NAME/<run-id>/``.
+      out: run directory; default ``<results>/NAME/<run-id>/``. It must be missing or empty
+        unless ``resume`` or ``overwrite`` says what to do with an earlier run there
+        (:mod:`experiments.rundir`); one run at a time holds it (a lock file).
       resume: continue from the checkpoints of an earlier run of the same config (in ``out``, or
         the latest matching run directory under ``<results>/NAME``).
       seeds: number of Monte Carlo seeds, vmapped in one call; None: the config's, else none.
       sweep: ``"key=v1,v2"``, ``(key, [values])`` or ``{key: [values]}``.
       seed: base seed; None: the config's ``seed``, else 0.
+      overwrite: delete an earlier run in ``out`` first (``--overwrite``).
+      allow_module: let ``experiment:`` name a module outside the ``experiments`` package.
       configs_dir: directory of configs (default ``$SAFEJAX_CONFIGS`` or ``<repo>/configs``).
       results_root: root for default run directories (``$SAFEJAX_RESULTS`` or ``<repo>/results``).
       progress: tqdm bars on stderr.
@@ -289,10 +337,27 @@ def run_experiment(
 
     Returns:
       :class:`Run` with the run directory and Results (per value for a sweep).
+
+    Raises:
+      ConfigError: a bad config or option, or a run folder that may not be used this way.
+      NonFiniteMetrics: undeclared nan / inf in the metrics (the run is not marked complete).
+      RunInterrupted: Ctrl-C; the finished chunks are kept for ``resume``.
     """
-    spec = prepare(name_or_path, quick, overrides, seeds, sweep, seed, configs_dir)
+    if resume and overwrite:
+        raise ConfigError("--overwrite: cannot be combined with --resume")
+    spec = prepare(name_or_path, quick, overrides, seeds, sweep, seed, configs_dir, allow_module)
     out, run_id = _out_dir(spec, out, resume, results_root)
     digest = fingerprint(spec.resolved())
+    rundir.make_folder(out)
+    try:
+        with rundir.RunLock(out):
+            resuming = rundir.open_run_folder(out, digest, resume, overwrite)
+            return _run_locked(spec, out, run_id, digest, resuming, on_chunk, progress)
+    except KeyboardInterrupt:
+        raise RunInterrupted(out) from None
+
+
+def _run_locked(spec, out, run_id, digest, resuming, on_chunk, progress) -> Run:
     meta = {
         "name": spec.name,
         "experiment": spec.experiment.name,
@@ -318,17 +383,18 @@ def run_experiment(
         "seed": spec.seed,
         "quick": spec.quick,
     }
-    out.mkdir(parents=True, exist_ok=True)
+    run_one = functools.partial(
+        _run_one, spec, resuming=resuming, on_chunk=on_chunk, progress=progress, extras=extras
+    )
     if spec.sweep is None:
-        results = _run_one(spec, spec.config, out, digest, resume, on_chunk, progress, extras, meta)
-        return Run(out, run_id, results=results)
+        return Run(out, run_id, results=run_one(spec.config, out, digest, meta))
 
     key_name, values = spec.sweep
     meta["sweep"] = {"key": key_name, "values": list(values), "mode": spec.sweep_mode}
     subs = [_sub_dir(out, key_name, i, v) for i, v in enumerate(values)]
     per_value: list[Results] = []
+    store = _open_store(out, digest, resuming)  # a looped sweep's top store holds no chunks
     if spec.sweep_mode == "vmap":
-        store = _open_store(out, digest, resume)
         t0 = time.perf_counter()
         with _precision(spec.config):
             outputs = compute_outputs(
@@ -338,7 +404,7 @@ def run_experiment(
                 seeds=spec.seeds,
                 sweep=spec.sweep,
                 store=store,
-                resume=resume,
+                resume=resuming,
                 on_chunk=on_chunk,
                 progress=progress,
                 desc=f"{spec.name} sweep {key_name}",
@@ -350,32 +416,18 @@ def run_experiment(
                     _summarize(spec, cfg, outputs_i, i, extras, meta, subs[i], seconds)
                 )
     else:
-        for i, cfg in enumerate(
-            tqdm(
-                spec.sweep_configs, desc=f"sweep {key_name}", disable=not progress, file=sys.stderr
-            )
-        ):
+        configs = tqdm(
+            spec.sweep_configs, desc=f"sweep {key_name}", disable=not progress, file=sys.stderr
+        )
+        for i, cfg in enumerate(configs):
             sub_digest = fingerprint({**spec.resolved(cfg, with_sweep=False), "sweep_index": i})
-            per_value.append(
-                _run_one(
-                    spec,
-                    cfg,
-                    subs[i],
-                    sub_digest,
-                    resume,
-                    on_chunk,
-                    progress,
-                    extras,
-                    meta,
-                    index=i,
-                )
-            )
+            per_value.append(run_one(cfg, subs[i], sub_digest, meta, index=i))
     _write_sweep(out, spec, meta, subs, per_value)
     return Run(out, run_id, sweep=list(zip(values, per_value, strict=True)))
 
 
-def _run_one(spec, config, out, digest, resume, on_chunk, progress, extras, meta, index=None):
-    store = _open_store(out, digest, resume)
+def _run_one(spec, config, out, digest, meta, *, resuming, on_chunk, progress, extras, index=None):
+    store = _open_store(out, digest, resuming)
     t0 = time.perf_counter()
     with _precision(config):
         outputs = compute_outputs(
@@ -384,7 +436,7 @@ def _run_one(spec, config, out, digest, resume, on_chunk, progress, extras, meta
             jax.random.PRNGKey(spec.seed),
             seeds=spec.seeds,
             store=store,
-            resume=resume,
+            resume=resuming,
             on_chunk=on_chunk,
             progress=progress,
             desc=spec.name,
@@ -400,15 +452,17 @@ def _write_sweep(out: Path, spec: RunSpec, meta: dict, subs: list[Path], per_val
         {"value": v, "folder": s.name, "metrics": scalar_metrics(r.metrics)}
         for v, s, r in zip(values, subs, per_value, strict=True)
     ]
-    io.write_yaml(out / "config.yaml", spec.resolved())
-    io.write_json(out / "sweep.json", {"key": key, "mode": spec.sweep_mode, "rows": rows})
-    io.write_text(out / "sweep.md", table)
+    summary = {"key": key, "mode": spec.sweep_mode, "rows": rows}
+    _write(out, "config.yaml", lambda p: io.write_yaml(p, spec.resolved()))
+    _write(out, "sweep.json", lambda p: io.write_json(p, summary))
+    _write(out, "sweep.md", lambda p: io.write_text(p, table))
     body = [f"## Sweep over `{key}`", "", table]
     for v, s, r in zip(values, subs, per_value, strict=True):
         sub_body = demote_headings(relink(r.report.strip(), Path(s.name), Path(".")))
         body += [f"## {key} = {v} ([folder]({s.name}/))", "", sub_body, ""]
-    io.write_json(out / "run.json", {**meta, "finished": _now()})
-    io.write_text(out / "report.md", render_report(meta, "\n".join(body)))
+    report = render_report(meta, "\n".join(body))
+    _write(out, "report.md", lambda p: io.write_text(p, report))
+    _write(out, rundir.MARKER, lambda p: io.write_json(p, {**meta, "finished": _now()}))
 
 
 def reproduce(
@@ -417,6 +471,7 @@ def reproduce(
     results_root: str | os.PathLike | None = None,
     doc_path: str | os.PathLike | None = None,
     progress: bool = True,
+    allow_module: bool = False,
 ) -> list[tuple[str, Path | BaseException | None]]:
     """Run every experiment that has ``<configs>/<name>.yaml`` and rebuild the reproduction doc.
 
@@ -427,6 +482,7 @@ def reproduce(
       doc_path: the document to regenerate (default ``$SAFEJAX_DOCS/reproduction.md`` or
         ``<repo>/docs/reproduction.md``).
       progress: progress bars.
+      allow_module: let configs name modules outside the ``experiments`` package.
 
     Returns:
       ``[(name, run dir | exception | None if skipped), ...]``; empty when there are no configs
@@ -442,7 +498,12 @@ def reproduce(
         _log(f"reproduce: {name}{' (quick)' if quick else ''}")
         try:
             run = run_experiment(
-                name, quick=quick, configs_dir=root, results_root=results_root, progress=progress
+                name,
+                quick=quick,
+                allow_module=allow_module,
+                configs_dir=root,
+                results_root=results_root,
+                progress=progress,
             )
             outcome.append((name, run.out))
         except Exception as err:  # one failing experiment must not stop the others
@@ -456,7 +517,9 @@ def reproduce(
 
 
 __all__ = [
+    "NonFiniteMetrics",
     "Run",
+    "RunInterrupted",
     "RunSpec",
     "compute_outputs",
     "git_commit",

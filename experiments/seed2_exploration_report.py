@@ -30,7 +30,6 @@ def _metrics(config, s):
     colliding = planned - cf
     fin_p = s["target_p"][:, -1]
     fin_c = s["target_collides"][:, -1]
-    sec = s["seconds"]
     return {
         "collision_free_paths": cf.tolist(),
         "planned_paths": planned.tolist(),
@@ -52,6 +51,13 @@ def _metrics(config, s):
         "final_data_size": s["n_data"][:, -1].astype(int).tolist(),
         "final_touched_points": s["n_touched"][:, -1].astype(int).tolist(),
         "roadmap_edges_explore_eval_final": s["n_edges"][:, -1].astype(int).tolist(),
+    }
+
+
+def _timing(s):
+    """Wall-clock seconds per iteration and run (timing.json, kept out of the metrics)."""
+    sec = s["seconds"]
+    return {
         "seconds_per_iteration": sec.tolist(),
         "seconds_per_iteration_mean": float(sec[:, 1:].mean()) if sec.shape[1] > 1 else None,
         "seconds_per_run": sec.sum(1).tolist(),
@@ -204,7 +210,7 @@ def summarize(config, outputs, extras) -> Results:
         k: s[k]
         for k in ("collision_free", "planned", "target_p", "target_collides", "n_data", "X", "z")
     }
-    arrays.update(added=s["added"], robot=s["robot"], goal=s["goal"], seconds=s["seconds"])
+    arrays.update(added=s["added"], robot=s["robot"], goal=s["goal"])
     arrays.update(moves=s["move"], final_paths=s["final_paths"])
     figures = {
         "fig_a4a_data": _fig_data(config, s, 0, ex.predict),
@@ -212,5 +218,6 @@ def summarize(config, outputs, extras) -> Results:
         "fig_a4c_success": _fig_success(s),
         "fig_a4d_safety": _fig_safety(s),
     }
-    report = _report(config, metrics, extras.get("quick", False))
-    return Results(metrics=metrics, arrays=arrays, figures=figures, report=report)
+    wall = _timing(s)
+    report = _report(config, {**metrics, **wall}, extras.get("quick", False))
+    return Results(metrics=metrics, arrays=arrays, figures=figures, report=report, timing=wall)

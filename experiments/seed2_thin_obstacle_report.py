@@ -402,4 +402,6 @@ def summarize(config, outputs, extras) -> Results:
         "fig_crossing": _fig_crossing(config, model, s),
     }
     report = _report(config, metrics, extras.get("quick", False))
-    return Results(metrics=metrics, arrays=arrays, figures=figures, report=report)
+    # wall-clock seconds go to timing.json; the metrics are what the same config reproduces
+    timing = {k: metrics.pop(k) for k in list(metrics) if k.startswith("runtime_")}
+    return Results(metrics=metrics, arrays=arrays, figures=figures, report=report, timing=timing)

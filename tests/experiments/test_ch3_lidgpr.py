@@ -26,8 +26,11 @@ def run(tmp_path_factory):
 
 def test_metrics_keys_and_files(run):
     metrics = json.loads((run.out / "metrics.json").read_text())
-    for key in ("mse", "variance", "pareto", "bounds", "predictions_per_second", "timing_fit"):
+    for key in ("mse", "variance", "pareto", "bounds"):
         assert key in metrics
+    timing = json.loads((run.out / "timing.json").read_text())  # wall clock: not in metrics
+    assert {"predictions_per_second", "timing_fit"} <= set(timing)
+    assert not {"predictions_per_second", "timing_fit", "timing"} & set(metrics)
     methods = {"lidgpr_nn", "lidgpr_nn_unit", "agent_nn", "agent_full", "lidgpr_full", "cnn"}
     assert methods | {"central_full"} == set(metrics["mse"]["robot1"])
     assert len(metrics["mse"]["robot1"]["lidgpr_nn"]) == SMALL["T"]
@@ -66,9 +69,9 @@ def test_e6_sigma_f2_recorded_and_eq34_above_paper_range(run):
 
 
 def test_e7_timing_fit_and_thm333_part1(run):
-    m = run.results.metrics
-    assert np.isfinite(m["timing_fit"]["slope_s_per_point_per_datum"])
-    assert all(p > 0 for p in m["predictions_per_second"]["by_t"].values())
+    m, timing = run.results.metrics, run.results.timing
+    assert np.isfinite(timing["timing_fit"]["slope_s_per_point_per_datum"])
+    assert all(p > 0 for p in timing["predictions_per_second"]["by_t"].values())
     b = m["bounds"]["thm333_part1"]
     lo, up, var = (np.asarray(b[k]) for k in ("lower", "upper", "measured_agent_nn_variance"))
     assert np.all(lo <= var + 1e-6) and np.all(var <= up + 1e-6)

@@ -29,6 +29,7 @@ REPO = Path(__file__).resolve().parents[2]
 CONFIGS = Path(__file__).resolve().parent / "configs"
 TOY = CONFIGS / "toy.yaml"  # mean 1, scale 2, 32 samples, 3 chunks
 TOY_MODULE = "tests.experiments.toy_experiment"
+ALLOW = {"allow_module": True}  # the toy experiments live outside the experiments package
 
 
 def oracle(key, mean=1.0, scale=2.0, num_samples=32, chunks=3, probes=(0.0, 1.0)):
@@ -50,7 +51,7 @@ def oracle(key, mean=1.0, scale=2.0, num_samples=32, chunks=3, probes=(0.0, 1.0)
 
 
 def run(tmp_path, sub, **kw):
-    return runner.run_experiment(TOY, out=tmp_path / sub, progress=False, **kw)
+    return runner.run_experiment(TOY, out=tmp_path / sub, progress=False, allow_module=True, **kw)
 
 
 # --- configs and the command line ------------------------------------------------------------
@@ -73,7 +74,7 @@ def run(tmp_path, sub, **kw):
 )
 def test_cli_rejects_bad_config_with_one_line_naming_the_key(tmp_path, capsys, args, key):
     out = tmp_path / "out"
-    rc = main(["run", str(TOY), "--out", str(out), "--no-progress", *args])
+    rc = main(["run", str(TOY), "--out", str(out), "--no-progress", "--allow-module", *args])
     err = capsys.readouterr().err.strip()
     assert rc == 2
     assert len(err.splitlines()) == 1
@@ -82,7 +83,7 @@ def test_cli_rejects_bad_config_with_one_line_naming_the_key(tmp_path, capsys, a
 
 
 def test_config_types_are_coerced_and_hashable():
-    cls = load_experiment(TOY_MODULE).config_cls
+    cls = load_experiment(TOY_MODULE, allow_module=True).config_cls
     cfg = build_config(cls, {"scale": 3, "probes": [1, 2], "method": "antithetic", "mean": "1e-3"})
     assert cfg.scale == 3.0 and isinstance(cfg.scale, float)  # int accepted for float
     assert cfg.probes == (1.0, 2.0) and isinstance(cfg.probes, tuple)
@@ -106,10 +107,11 @@ def test_name_quick_and_path_resolution(tmp_path, monkeypatch):
     assert resolve_config_path("toy", quick=True) == (configs / "toy_quick.yaml", "toy", True)
     assert resolve_config_path(str(TOY)) == (TOY, "toy", False)
     assert resolve_config_path(configs / "toy_quick.yaml")[1:] == ("toy", True)
-    full, quick = runner.prepare("toy"), runner.prepare("toy", quick=True)
+    full = runner.prepare("toy", allow_module=True)
+    quick = runner.prepare("toy", quick=True, allow_module=True)
     assert (full.config.num_samples, full.seed) == (16, 0)
     assert (quick.config.num_samples, quick.seed) == (4, 5)
-    assert runner.prepare("toy", quick=True, seed=9).seed == 9  # --seed beats the file
+    assert runner.prepare("toy", quick=True, seed=9, allow_module=True).seed == 9  # --seed wins
     with pytest.raises(ConfigError, match="no config file"):
         resolve_config_path("missing")
 
@@ -156,7 +158,9 @@ def test_run_writes_complete_files_with_the_oracle_numbers(tmp_path):
     # The written config.yaml is re-runnable and gives the same numbers (determinism).
     saved = yaml.safe_load((out / "config.yaml").read_text())
     assert saved["experiment"] == TOY_MODULE and saved["seed"] == 0 and saved["plot"] is True
-    again = runner.run_experiment(out / "config.yaml", out=tmp_path / "b", progress=False)
+    again = runner.run_experiment(
+        out / "config.yaml", out=tmp_path / "b", progress=False, allow_module=True
+    )
     for name, value in first.results.arrays.items():
         np.testing.assert_array_equal(again.results.arrays[name], value)
     assert again.results.metrics == first.results.metrics
@@ -177,14 +181,21 @@ def test_resume_after_interruption_equals_an_uninterrupted_run(tmp_path):
             raise Interrupt
 
     with pytest.raises(Interrupt):
-        runner.run_experiment(TOY, results_root=root, on_chunk=stop_after_chunk_1, progress=False)
+        runner.run_experiment(
+            TOY, results_root=root, on_chunk=stop_after_chunk_1, progress=False, allow_module=True
+        )
     (run_dir,) = (root / "toy").iterdir()
     assert ChunkStore(run_dir / "checkpoints", "").completed() == [0, 1]
     assert not (run_dir / "metrics.json").exists() and not (run_dir / "report.md").exists()
 
     computed = []
     resumed = runner.run_experiment(
-        TOY, results_root=root, resume=True, on_chunk=computed.append, progress=False
+        TOY,
+        results_root=root,
+        resume=True,
+        on_chunk=computed.append,
+        progress=False,
+        allow_module=True,
     )
     assert resumed.out == run_dir  # found by the config hash in the run id
     assert computed == [2]  # chunks 0 and 1 came from the checkpoints
@@ -194,7 +205,7 @@ def test_resume_after_interruption_equals_an_uninterrupted_run(tmp_path):
 
     with pytest.raises(ConfigError, match="^resume: checkpoints"):
         runner.run_experiment(
-            TOY, out=run_dir, resume=True, overrides={"mean": 5.0}, progress=False
+            TOY, out=run_dir, resume=True, overrides={"mean": 5.0}, progress=False, **ALLOW
         )
 
 
@@ -202,8 +213,8 @@ def test_vmapped_seeds_equal_separate_runs_with_the_split_keys(tmp_path):
     batch = run(tmp_path, "seeds", seeds=3, seed=7)
     assert batch.results.arrays["sum"].shape == (3, 3)  # [seed, chunk]
     assert batch.results.metrics["seed_axis"] is True
-    experiment = load_experiment(TOY_MODULE)
-    config = runner.prepare(TOY).config
+    experiment = load_experiment(TOY_MODULE, allow_module=True)
+    config = runner.prepare(TOY, allow_module=True).config
     keys = jax.random.split(jax.random.PRNGKey(7), 3)
     for i in range(3):
         single = runner.compute_outputs(experiment, config, keys[i])
@@ -286,7 +297,9 @@ def test_reproduce_collects_the_latest_run_of_each_experiment(tmp_path, capsys, 
         f"experiment: {TOY_MODULE}\nnum_samples: 4\nplot: true\nseed: 3\n"
     )
     (configs / "other.yaml").write_text(f"experiment: {TOY_MODULE}\nchunks: 1\n")
-    kw = dict(configs_dir=configs, results_root=results, doc_path=doc, progress=False)
+    kw = dict(
+        configs_dir=configs, results_root=results, doc_path=doc, progress=False, allow_module=True
+    )
 
     outcome = dict(runner.reproduce(quick=True, **kw))
     assert outcome["other"] is None  # no other_quick.yaml
@@ -308,7 +321,7 @@ def test_reproduce_collects_the_latest_run_of_each_experiment(tmp_path, capsys, 
 
     capsys.readouterr()
     monkeypatch.setenv("SAFEJAX_CONFIGS", str(configs))
-    assert main(["list"]) == 0
+    assert main(["list", "--allow-module"]) == 0
     listed = capsys.readouterr().out
     assert "toy" in listed and "[full+quick]" in listed and "Gaussian mean" in listed
 
@@ -334,6 +347,7 @@ def test_cli_subprocess_run_and_empty_reproduce(tmp_path):
         "--set",
         "num_samples=8",
         "--no-progress",
+        "--allow-module",
     ]
     proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
@@ -357,7 +371,7 @@ def test_cli_subprocess_run_and_empty_reproduce(tmp_path):
 
 def test_resume_of_a_host_side_experiment(tmp_path):
     root = tmp_path / "results"
-    kw = dict(configs_dir=CONFIGS, results_root=root, progress=False)
+    kw = dict(configs_dir=CONFIGS, results_root=root, progress=False, allow_module=True)
     reference = runner.run_experiment("host", **kw)
 
     def stop_after_chunk_1(c):
@@ -379,7 +393,7 @@ def test_resume_of_a_host_side_experiment(tmp_path):
 def test_chunk_store_with_a_relative_directory(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # `--out results/...` is relative
     store = ChunkStore("run/checkpoints", "abc")
-    store.reset()
+    store.create()
     store.save(0, {"a": np.arange(3)})
     assert store.completed() == [0]
-    np.testing.assert_array_equal(store.restore(0, None)["a"], np.arange(3))
+    np.testing.assert_array_equal(store.restore(0)["a"], np.arange(3))

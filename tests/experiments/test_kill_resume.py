@@ -1,0 +1,126 @@
+"""kill -9 in the middle of the chunk loop, then ``--resume``: the same metrics.json and
+arrays.npz as an uninterrupted run, with restored and computed chunks mixed.
+
+Each case runs three real processes: one SIGKILLed just before it checkpoints chunk ``k`` (its
+``.tree.json`` written, its orbax directory not: the ``SAFEJAX_TEST_KILL_BEFORE`` hook), the
+``--resume`` of that folder (chunks ``< k`` restored, the rest computed) and an uninterrupted
+run. They share a persistent JAX compilation cache, so only the first process compiles.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from experiments import io, rundir, runner
+from experiments.checkpoint import ChunkStore
+
+REPO = Path(__file__).resolve().parents[2]
+TINY = {
+    # ch3_lidgpr: 2 signals (chunks) of 1 noise draw on a 4 x 4 grid, 4 iterations; its chunk
+    # outputs hold tuples (the (mean, variance) maps) and simulate is host-side.
+    "ch3_lidgpr": ["--quick", "--set", "n_signals=2", "--set", "n_reps=1", "--set", "T=4"]
+    + ["--set", "grid_per_side=4", "--set", "timing_points=[2,3]"]
+    + ["--set", "timing_full_points=[2,3]", "--set", "timing_reps=1"],
+    # seed2_toy: 2 Monte Carlo seeds (chunks), 50 training points, 65 candidates.
+    "seed2_toy": ["--quick", "--set", "n_seeds=2", "--set", "n_train=50"]
+    + ["--set", "n_samples=200", "--set", "n_fresh=400", "--set", "num_candidates=65"]
+    + ["--set", "max_points=16", "--set", "bisection_points=17", "--set", "n_reference=400"],
+}
+TIMED = ("ch3_lidgpr",)
+
+
+@pytest.fixture(scope="module")
+def env(tmp_path_factory):
+    cache = tmp_path_factory.mktemp("jax-cache")
+    return {
+        **os.environ,
+        "JAX_COMPILATION_CACHE_DIR": str(cache),
+        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+        "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "-1",
+        "PYTHONWARNINGS": "ignore",
+    }
+
+
+def run_cli(env, name, args, out, kill_before=None):
+    cmd = [sys.executable, "-m", "experiments", "run", name, *args, "--out", str(out)]
+    env = {**env, io.KILL_BEFORE_ENV: kill_before} if kill_before else env
+    cmd.append("--no-progress")
+    return subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=240)
+
+
+def mtimes(directory: Path) -> dict[str, int]:
+    return {str(p.relative_to(directory)): p.stat().st_mtime_ns for p in directory.rglob("*")}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(TINY))
+def test_kill_9_then_resume_equals_an_uninterrupted_run(tmp_path, env, name):
+    args, k = TINY[name], 1
+    out = tmp_path / "killed"
+    killed = run_cli(env, name, args, out, kill_before=f"chunk_{k:05d}")
+    assert killed.returncode == -signal.SIGKILL, killed.stderr
+    store = ChunkStore(out / "checkpoints", "")
+    assert store.completed() == list(range(k))
+    assert (out / "checkpoints" / f"chunk_{k:05d}.tree.json").is_file()  # half-saved chunk k
+    assert not (out / "metrics.json").exists() and not rundir.is_complete(out)
+    restored = {p: t for p, t in mtimes(out / "checkpoints").items() if p.startswith("chunk_0000")}
+
+    resumed = run_cli(env, name, [*args, "--resume"], out)
+    assert resumed.returncode == 0, resumed.stderr
+    assert rundir.is_complete(out)
+    now = mtimes(out / "checkpoints")
+    for chunk in range(k):  # restored, not recomputed
+        prefix = f"chunk_{chunk:05d}"
+        assert {p: t for p, t in now.items() if p.startswith(prefix)} == {
+            p: t for p, t in restored.items() if p.startswith(prefix)
+        }
+
+    ref = tmp_path / "uninterrupted"
+    reference = run_cli(env, name, args, ref)
+    assert reference.returncode == 0, reference.stderr
+
+    metrics = [json.loads((d / "metrics.json").read_text()) for d in (out, ref)]
+    assert metrics[0] == metrics[1]
+    # wall-clock timings live in timing.json (ch3_lidgpr's step times), never in metrics.json
+    assert (out / "timing.json").is_file() == (ref / "timing.json").is_file() == (name in TIMED)
+    with np.load(out / "arrays.npz") as a, np.load(ref / "arrays.npz") as b:
+        assert sorted(a.files) == sorted(b.files)
+        for key in a.files:
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+class Interrupt(Exception):
+    pass
+
+
+def test_resume_mixes_restored_and_computed_tuple_chunks(tmp_path):
+    """In-process: chunk 0 restored, chunks 1 and 2 computed, outputs with a tuple and a
+    NamedTuple from a host-side simulate (the restored chunk must keep both containers)."""
+    config = tmp_path / "tup.yaml"
+    config.write_text("experiment: tests.experiments.tuple_experiment\nchunks: 3\n")
+    kw = dict(progress=False, allow_module=True)
+
+    def stop(chunk):
+        if chunk == 0:
+            raise Interrupt
+
+    with pytest.raises(Interrupt):
+        runner.run_experiment(config, out=tmp_path / "killed", on_chunk=stop, **kw)
+    computed = []
+    resumed = runner.run_experiment(
+        config, out=tmp_path / "killed", resume=True, on_chunk=computed.append, **kw
+    )
+    reference = runner.run_experiment(config, out=tmp_path / "uninterrupted", **kw)
+    assert computed == [1, 2]
+    assert resumed.results.metrics["pair_sum"] == (0 + 1 + 2) + (0 + 1 + 4)
+    assert io.to_jsonable(resumed.results.metrics) == io.to_jsonable(reference.results.metrics)
+    for key, value in reference.results.arrays.items():
+        np.testing.assert_array_equal(resumed.results.arrays[key], value)
