@@ -119,7 +119,13 @@ def resolve_config_path(
             raise ConfigError(f"config: no such file {text}")
         path = as_path
     else:
-        path = configs_dir(directory) / f"{text}{'_quick' if quick else ''}.yaml"
+        root = configs_dir(directory)
+        if not root.is_dir():
+            raise ConfigError(
+                f"config: no configs directory {root} (configs ship with the source tree, not the "
+                "wheel); set SAFEJAX_CONFIGS=<clone>/configs or pass a path to a YAML file"
+            )
+        path = root / f"{text}{'_quick' if quick else ''}.yaml"
         if not path.is_file():
             raise ConfigError(f"config: no config file {path} for experiment name {text!r}")
     stem = path.stem

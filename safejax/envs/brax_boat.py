@@ -113,7 +113,8 @@ class BoatEnv(brax_base.Env):
             obs=self._obs(team.x[0]),
             reward=reward.astype(jnp.float32),
             done=done,
-            metrics={
+            metrics={  # merged: wrappers (brax's eval) keep their own keys here
+                **state.metrics,
                 "arrived": arrived.astype(jnp.float32),
                 "collided": failed.astype(jnp.float32),
             },

@@ -120,6 +120,7 @@ class MaskedBoatEnv(brax_base.Env):
             obs=obs,
             reward=r,
             done=done,
-            metrics={"reward": r, "cost": c, "action": a.astype(jnp.float32)},
-            info=self._info(mdata, s2, k_next, a),
+            # merged: brax's training wrappers keep their own keys in metrics and info
+            metrics={**state.metrics, "reward": r, "cost": c, "action": a.astype(jnp.float32)},
+            info={**state.info, **self._info(mdata, s2, k_next, a)},
         )

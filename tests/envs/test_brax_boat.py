@@ -57,6 +57,21 @@ def test_brax_training_wrappers_and_batched_rollouts():
     assert np.all(np.asarray(state.info["steps"]) == 10)
 
 
+def test_eval_wrapper_accumulates_the_episode_reward():
+    """brax's EvalWrapper adds ``reward`` to ``metrics``; the step merges its metrics into the
+    state's instead of replacing them, so the wrapper's episode sums are the step rewards."""
+    env = training.EvalWrapper(training.wrap(_env(), episode_length=50, action_repeat=1))
+    state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(4), 4))
+    step = jax.jit(env.step)
+    total = np.zeros(4)
+    for _ in range(3):
+        state = step(state, jnp.zeros((4, 1)))
+        total += np.asarray(state.reward)
+    episode = state.info["eval_metrics"].episode_metrics
+    assert set(episode) == {"arrived", "collided", "reward"}
+    np.testing.assert_allclose(np.asarray(episode["reward"]), total, rtol=1e-6)
+
+
 def test_collision_ends_the_episode_with_a_penalty():
     env = _env(substeps=200)  # 10 s per step
     state = env.reset(jax.random.PRNGKey(3))

@@ -114,6 +114,9 @@ def test_name_quick_and_path_resolution(tmp_path, monkeypatch):
     assert runner.prepare("toy", quick=True, seed=9, allow_module=True).seed == 9  # --seed wins
     with pytest.raises(ConfigError, match="no config file"):
         resolve_config_path("missing")
+    # an installed wheel has no configs directory: one line saying how to point at configs
+    with pytest.raises(ConfigError, match="no configs directory .*SAFEJAX_CONFIGS"):
+        resolve_config_path("toy", directory=tmp_path / "site-packages" / "configs")
 
 
 # --- runs, numbers, files ---------------------------------------------------------------------

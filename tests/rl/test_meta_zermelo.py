@@ -267,6 +267,24 @@ def test_brax_env_matches_the_metaenv_step(env, tasks, mdatas):
     assert n_unsafe_logits > 0  # the raw argmax would have taken unsafe actions
 
 
+def test_brax_wrappers_keep_their_info_and_metrics(env, tasks, mdatas):
+    """brax's training and eval wrappers store keys in ``info`` / ``metrics``; a step that
+    replaced those dicts dropped them (KeyError 'steps' / 'eval_metrics' in brax trainers)."""
+    from brax.envs.wrappers import training
+
+    benv = brax_masked_boat.MaskedBoatEnv(env, tasks, mask_data=mdatas)
+    wrapped = training.EvalWrapper(training.wrap(benv, episode_length=50, action_repeat=1))
+    state = jax.jit(wrapped.reset)(jax.random.split(jax.random.PRNGKey(5), 4))
+    step = jax.jit(wrapped.step)
+    costs = np.zeros(4)
+    for _ in range(3):
+        state = step(state, jnp.zeros((4, 5)))
+        costs += np.asarray(state.metrics["cost"])
+    np.testing.assert_array_equal(np.asarray(state.info["steps"]), 3)
+    episode = state.info["eval_metrics"].episode_metrics
+    np.testing.assert_allclose(np.asarray(episode["cost"]), costs)  # no episode ended: sum
+
+
 _speed = jax.jit(lambda f, x: wind.speed(f, x, SPEC))
 _gradient = jax.jit(lambda f, x: wind.gradient(f, x, SPEC))
 
