@@ -21,8 +21,10 @@ import jax
 import jax.numpy as jnp
 from brax.envs import base as brax_base
 
+from safejax.envs import brax_compat, zermelo
 from safejax.envs import wind as _wind
-from safejax.envs import zermelo
+
+brax_compat.install()  # brax's PPO / SAC / APG on this JAX (see brax_compat)
 
 __all__ = ["BoatEnv"]
 

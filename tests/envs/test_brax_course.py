@@ -1,16 +1,19 @@
-"""The obstacle course as a brax Env: wrappers, the functional step, rewards by hand, and a short
-run of brax's own ES trainer whose reported reward is re-evaluated with ``rollout``."""
+"""The obstacle course as a brax Env: wrappers, the functional step, rewards by hand, and short
+runs of brax's own ES and PPO trainers whose reported rewards are re-evaluated with ``rollout``."""
 
 import functools
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from brax.envs.wrappers import training
 from brax.training.agents.es import networks as es_networks
 from brax.training.agents.es import train as es_train
+from brax.training.agents.ppo import networks as ppo_networks
+from brax.training.agents.ppo import train as ppo_train
 
-from safejax.envs import brax_course
+from safejax.envs import brax_compat, brax_course
 from safejax.envs import obstacle_course as oc
 
 CFG = oc.course_config("thesis", disturbance="iid_uniform")
@@ -121,3 +124,45 @@ def test_brax_es_trainer_reward_is_a_reproducible_episode_return():
     got = float(metrics["eval/episode_reward"])
     assert np.isfinite(got) and abs(got - want) < 1e-3
     assert got > -10.8  # above the worst case: turning back into the bottom wall
+
+
+def test_brax_ppo_trainer_runs_and_its_reward_is_a_reproducible_episode_return():
+    """brax's PPO calls jax.device_put_replicated, which this JAX removed: the Env modules
+    install ``brax_compat``'s drop-in replacement, and PPO's deterministic evaluation equals a
+    ``rollout`` of the returned policy."""
+    cfg = oc.course_config("thesis", disturbance="none", horizon=20)
+    env = brax_course.CourseEnv(_bank(cfg, 1), cfg)
+    make_policy, params, metrics = ppo_train.train(
+        env,
+        num_timesteps=4 * 4 * 5 * 2,
+        episode_length=cfg.horizon,
+        num_envs=4,
+        batch_size=4,
+        num_minibatches=1,
+        unroll_length=5,
+        num_updates_per_batch=1,
+        num_evals=2,
+        num_eval_envs=2,
+        deterministic_eval=True,
+        network_factory=functools.partial(
+            ppo_networks.make_ppo_networks,
+            policy_hidden_layer_sizes=(8,),
+            value_hidden_layer_sizes=(8,),
+        ),
+        seed=0,
+    )
+    policy = make_policy(params, deterministic=True)
+    r = oc.rollout(lambda o: policy(o, jax.random.PRNGKey(0))[0], env.course(0), None, cfg)
+    want = float(r.x_end[1]) - cfg.x0[1] + 10 * bool(r.arrived) - 10 * bool(r.collided)
+    got = float(metrics["eval/episode_reward"])
+    assert np.isfinite(got) and abs(got - want) < 1e-3
+
+
+def test_device_put_replicated_replacement():
+    x = {"a": jnp.arange(3.0), "b": 2.0}
+    out = brax_compat.device_put_replicated(x, jax.local_devices())
+    n = len(jax.local_devices())
+    np.testing.assert_array_equal(np.asarray(out["a"]), np.tile(np.arange(3.0), (n, 1)))
+    assert out["b"].shape == (n,) and out["a"].sharding.device_set == set(jax.local_devices())
+    with pytest.raises(ValueError, match="^devices: expected a non-empty sequence"):
+        brax_compat.device_put_replicated(x, [])
