@@ -1,4 +1,4 @@
-"""Command line: ``python -m experiments {run,reproduce,list}``.
+"""Command line: ``python -m experiments {run,reproduce,compare,list}``.
 
 Exit status 0 on success; 2 for a bad config or option, or a run folder that may not be used
 this way (one line on stderr naming the key or option and the way forward); 1 when an experiment
@@ -54,6 +54,12 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--quick", action="store_true", help="run the _quick variants")
     rep.add_argument("--no-progress", action="store_true", help="hide progress bars")
 
+    cmp_ = sub.add_parser("compare", help="the scalar metrics of several runs side by side")
+    cmp_.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run or sweep folders")
+    cmp_.add_argument("--keys", nargs="+", default=(), metavar="PATTERN", help="shell patterns")
+    cmp_.add_argument("--plot", metavar="FILE.png", help="one bar panel per numeric metric")
+    cmp_.add_argument("--csv", metavar="FILE.csv", help="write the table as CSV")
+
     lst = sub.add_parser("list", help="list experiments and configs")
     for p in (run, rep, lst):
         p.add_argument(
@@ -91,6 +97,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _run(args)
         if args.command == "reproduce":
             return _reproduce(args)
+        if args.command == "compare":
+            from experiments import compare
+
+            return compare.main(args.runs, args.keys, args.plot, args.csv)
         return _list(args)
     except ConfigError as err:
         print(f"error: {_one_line(err)}", file=sys.stderr)

@@ -30,7 +30,18 @@ from experiments.config import (
 
 # Modules of the framework itself, not experiments.
 FRAMEWORK = frozenset(
-    {"__main__", "runner", "config", "io", "checkpoint", "report", "registry", "rundir", "cli"}
+    {
+        "__main__",
+        "runner",
+        "config",
+        "io",
+        "checkpoint",
+        "report",
+        "registry",
+        "rundir",
+        "compare",
+        "cli",
+    }
 )
 
 
