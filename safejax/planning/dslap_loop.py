@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from safejax import distributed
+from safejax import _progress, distributed
 from safejax.envs import wind as _wind
 from safejax.envs import zermelo
 from safejax.planning import al as _al
@@ -210,7 +210,15 @@ def _programs(cfg, params, lev, mesh):
 
 
 def run(
-    cfg: dslap.Config, params: zermelo.Params, starts, goals, fields, key, team=None, mesh=None
+    cfg: dslap.Config,
+    params: zermelo.Params,
+    starts,
+    goals,
+    fields,
+    key,
+    team=None,
+    mesh=None,
+    progress=None,
 ) -> Result:
     """Algorithm 5 for a batch of scenarios.
 
@@ -226,11 +234,14 @@ def run(
       mesh: optional ``jax.sharding.Mesh`` (``safejax.distributed.mesh``): the scenarios are
         split over its first axis (S must be divisible by its size), each device running its
         block; the results equal the one-device run.
+      progress: optional ``(k + 1, k_max + 1) -> None`` called after iteration k (the run may
+        stop earlier, when no robot is active).
 
     Returns:
       ``Result``.
     """
     dslap.check_config(cfg, params)
+    progress = _progress.check(progress)
     starts = jnp.asarray(starts)
     goals = jnp.asarray(goals)
     if starts.ndim != 3 or starts.shape[-1] != 3 or goals.shape != starts.shape[:2] + (2,):
@@ -272,6 +283,7 @@ def run(
         _, exec_fn = _programs(cfg, params, run_lev, mesh)
         states, data, log = exec_fn(run_plan, states, fields, keys)
         logs.append(jax.device_get(log))
+        _progress.tick(progress, k + 1, cfg.k_max + 1)
         prev = (plans, lev)
         if not np.any(np.asarray(states.status) == zermelo.ACTIVE):
             break

@@ -42,7 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from safejax import _checks
+from safejax import _checks, _progress
 from safejax.rl import es
 from safejax.rl import generalization as _gen
 
@@ -458,7 +458,7 @@ def step(state: FedState, k, root_key, oracle, cfg: FedGenConfig, learner_ids):
     return new_state, log
 
 
-def run(theta0, sigma0, root_key, oracle, cfg: FedGenConfig, learner_ids=None):
+def run(theta0, sigma0, root_key, oracle, cfg: FedGenConfig, learner_ids=None, progress=None):
     """K FedGen iterations with ``lax.scan`` over k = 1..K (traceable: jit/vmap it freely).
 
     Args:
@@ -468,10 +468,13 @@ def run(theta0, sigma0, root_key, oracle, cfg: FedGenConfig, learner_ids=None):
       cfg: ``FedGenConfig``.
       learner_ids: (V,) ids for the key streams; default ``arange(V)``. A run on the subset
         {i} passes ``(i,)`` so that its stream is learner i's.
+      progress: optional ``(k, K) -> None`` called on the host after iteration k
+        (``safejax._progress``; nothing is compiled in when None).
 
     Returns:
       ``(FedState after K iterations, StepLog with leading axis K)``.
     """
+    progress = _progress.check(progress)
     state = init(theta0, sigma0, cfg)
     v = state.theta.shape[0]
     ids = jnp.arange(v, dtype=jnp.int32) if learner_ids is None else jnp.asarray(learner_ids)
@@ -479,7 +482,9 @@ def run(theta0, sigma0, root_key, oracle, cfg: FedGenConfig, learner_ids=None):
         raise ValueError(f"learner_ids: expected {v} integer ids, got {learner_ids!r}")
 
     def body(s, k):
-        return step(s, k, root_key, oracle, cfg, ids)
+        out = step(s, k, root_key, oracle, cfg, ids)
+        _progress.tick(progress, k, cfg.K)
+        return out
 
     return jax.lax.scan(body, state, jnp.arange(1, cfg.K + 1, dtype=jnp.int32))
 

@@ -24,6 +24,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from safejax import _progress
 from safejax.rl import adapt as _adapt
 from safejax.rl import metaenv
 from safejax.rl.metaenv import MetaEnv
@@ -160,6 +161,7 @@ def run(
     eval_steps: int = 1,
     final_steps: int = 10,
     n_test_episodes: int = 20,
+    progress=None,
 ) -> RunOutput:
     """One training run of ``method`` (module doc); jit it with everything but ``key`` static.
 
@@ -171,7 +173,10 @@ def run(
       eval_every: rounds between test evaluations; must divide ``K``.
       eval_steps, final_steps: adaptation steps of the left / right panels.
       n_test_episodes: episodes per test task and step.
+      progress: optional ``(round, K) -> None`` called on the host after each round
+        (``safejax._progress``; nothing is compiled in when None; static under jit).
     """
+    progress = _progress.check(progress)
     tasks, ctx, next_ctx = train
     test_tasks, test_ctx = test
     K = jnp.shape(ctx)[0] if jnp.ndim(ctx) == 2 else -1
@@ -192,18 +197,21 @@ def run(
         return evaluate(env, method, s, test_tasks, test_ctx, k, steps, n_test_episodes, test_mdata)
 
     def rnd(s, inp):
-        k, task, c, nc = inp
-        return method.round(s, k, c, nc, task)
+        k, task, c, nc, i = inp
+        out = method.round(s, k, c, nc, task)
+        _progress.tick(progress, i + 1, K)
+        return out
 
     def chunk(s, inp):
-        keys, ev_key, chunk_tasks, c, nc = inp
-        s, logs = jax.lax.scan(rnd, s, (keys, chunk_tasks, c, nc))
+        keys, ev_key, chunk_tasks, c, nc, rounds = inp
+        s, logs = jax.lax.scan(rnd, s, (keys, chunk_tasks, c, nc, rounds))
         return s, (logs, ev(s, ev_key))
 
     shape = lambda x: x.reshape((n_chunks, eval_every) + x.shape[1:])  # noqa: E731
     round_keys = shape(jax.random.split(k_train, K))
     ev_keys = jax.random.split(k_eval, n_chunks + 1)
-    xs = (round_keys, ev_keys[1:], jax.tree.map(shape, tasks), shape(ctx), shape(next_ctx))
+    rounds = shape(jnp.arange(K, dtype=jnp.int32))
+    xs = (round_keys, ev_keys[1:], jax.tree.map(shape, tasks), shape(ctx), shape(next_ctx), rounds)
     first = ev(state, ev_keys[0])
     state, (logs, curves) = jax.lax.scan(chunk, state, xs)
     vs_tasks = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), first, curves)
