@@ -208,11 +208,14 @@ def _lidgpr_checks() -> dict:
     return out
 
 
-def _worker() -> dict:
-    """The multi-device checks (run in the subprocess)."""
+def _worker(lidgpr_only: bool = False) -> dict:
+    """The multi-device checks (run in the subprocess); ``lidgpr_only``: only ``"lidgpr"``."""
     ndev = jax.device_count()
     out = {"devices": ndev}
     with jax.enable_x64(True):
+        if lidgpr_only:
+            out["lidgpr"] = _lidgpr_checks()
+            return out
         W_seq = jnp.asarray(_graph_sequence())
         R = jnp.asarray(_signals(0))
         m = distributed.mesh(("agents",))
@@ -251,6 +254,10 @@ def _worker() -> dict:
     return out
 
 
+# Device counts whose tests read only the LiDGPR checks (test_sharded_equals_unsharded: 8 only).
+LIDGPR_ONLY = (4,)
+
+
 @functools.cache
 def _run_worker(ndev: int) -> dict:
     """Run the checks in a subprocess with ``ndev`` CPU devices (once per count per session)."""
@@ -258,7 +265,11 @@ def _run_worker(ndev: int) -> dict:
     env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={ndev}"
     env["JAX_PLATFORMS"] = "cpu"
     proc = subprocess.run(
-        [sys.executable, __file__], env=env, capture_output=True, text=True, timeout=120
+        [sys.executable, __file__, *(["lidgpr"] if ndev in LIDGPR_ONLY else [])],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert proc.returncode == 0, proc.stderr[-4000:]
     return json.loads(proc.stdout.strip().splitlines()[-1])
@@ -356,4 +367,4 @@ def test_single_device_mesh_matches_plain(x64):
 
 
 if __name__ == "__main__":
-    print(json.dumps(_worker()))
+    print(json.dumps(_worker(lidgpr_only=sys.argv[1:] == ["lidgpr"])))

@@ -12,9 +12,10 @@ SMALL = {
     "n_reps": 3,
     "T": 25,
     "grid_per_side": 20,
-    "timing_points": (50, 200),
-    "timing_full_points": (10, 20),
-    "timing_reps": 2,
+    # the smallest legal timing study: E7 checks the fit's form, not the machine's speed
+    "timing_points": (2, 3),
+    "timing_full_points": (2, 3),
+    "timing_reps": 1,
 }
 
 

@@ -113,16 +113,8 @@ def test_waypoint_planner_is_the_best_simple_candidate(x64, world):
         ]
     )
     masks = np.stack([np.arange(P) < len(c) for c in cands])
-    p = np.asarray(
-        prm.evaluate_paths(
-            jax.random.PRNGKey(4),
-            post,
-            polys,
-            masks,
-            num_candidates=128,
-            **{k: v for k, v in OPTS.items() if k != "num_candidates"},
-        ).prob
-    )
+    # the planner's own options (OPTS sets its num_candidates), scored outside the planner
+    p = np.asarray(prm.evaluate_paths(jax.random.PRNGKey(4), post, polys, masks, **OPTS).prob)
     assert plan.p == p.max() and list(plan.vertices) == cands[int(np.argmax(p))]
     assert not bool(geometry.polyline_collides(obs, plan.path)) and plan.p > 0.7
 
