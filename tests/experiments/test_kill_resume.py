@@ -1,10 +1,11 @@
 """kill -9 in the middle of the chunk loop, then ``--resume``: the same metrics.json and
 arrays.npz as an uninterrupted run, with restored and computed chunks mixed.
 
-Each case runs three real processes: one SIGKILLed just before it checkpoints chunk ``k`` (its
-``.tree.json`` written, its orbax directory not: the ``SAFEJAX_TEST_KILL_BEFORE`` hook), the
-``--resume`` of that folder (chunks ``< k`` restored, the rest computed) and an uninterrupted
-run. They share a persistent JAX compilation cache, so only the first process compiles.
+Each case runs two real processes: one SIGKILLed just before it checkpoints chunk ``k`` (its
+``.tree.json`` written, its orbax directory not: the ``SAFEJAX_TEST_KILL_BEFORE`` hook), then one
+that runs the ``--resume`` of that folder (chunks ``< k`` restored, the rest computed) and an
+uninterrupted run into another folder, both through the CLI's ``main``. They share a persistent
+JAX compilation cache.
 """
 
 from __future__ import annotations
@@ -56,6 +57,31 @@ def run_cli(env, name, args, out, kill_before=None):
     return subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=240)
 
 
+# The resume and the uninterrupted reference in one process (each through the CLI's main): the
+# reference reuses the resume's compiled programs, so a case costs two processes, not three.
+_RESUME_THEN_REFERENCE = """
+import json, sys
+from experiments.__main__ import main
+resume, reference = json.loads(sys.argv[1])
+print(json.dumps([main(resume), main(reference)]))
+"""
+
+
+def resume_then_reference(env, name, args, out, ref):
+    cli = ["run", name, *args, "--no-progress"]
+    argv = json.dumps([[*cli, "--resume", "--out", str(out)], [*cli, "--out", str(ref)]])
+    proc = subprocess.run(
+        [sys.executable, "-c", _RESUME_THEN_REFERENCE, argv],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
 def mtimes(directory: Path) -> dict[str, int]:
     return {str(p.relative_to(directory)): p.stat().st_mtime_ns for p in directory.rglob("*")}
 
@@ -73,19 +99,15 @@ def test_kill_9_then_resume_equals_an_uninterrupted_run(tmp_path, env, name):
     assert not (out / "metrics.json").exists() and not rundir.is_complete(out)
     restored = {p: t for p, t in mtimes(out / "checkpoints").items() if p.startswith("chunk_0000")}
 
-    resumed = run_cli(env, name, [*args, "--resume"], out)
-    assert resumed.returncode == 0, resumed.stderr
-    assert rundir.is_complete(out)
+    ref = tmp_path / "uninterrupted"
+    assert resume_then_reference(env, name, args, out, ref) == [0, 0]
+    assert rundir.is_complete(out) and rundir.is_complete(ref)
     now = mtimes(out / "checkpoints")
     for chunk in range(k):  # restored, not recomputed
         prefix = f"chunk_{chunk:05d}"
         assert {p: t for p, t in now.items() if p.startswith(prefix)} == {
             p: t for p, t in restored.items() if p.startswith(prefix)
         }
-
-    ref = tmp_path / "uninterrupted"
-    reference = run_cli(env, name, args, ref)
-    assert reference.returncode == 0, reference.stderr
 
     metrics = [json.loads((d / "metrics.json").read_text()) for d in (out, ref)]
     assert metrics[0] == metrics[1]
