@@ -255,6 +255,12 @@ def _timed(fn, *args, reps):
     return float(np.median(times))
 
 
+@functools.partial(jax.jit, static_argnums=5)
+def _step_var(state, z, y, W, params, cfg):
+    """One LiDGPR step's fused variance (compiled once per shape and config, not per call)."""
+    return lidgpr.step(state, z, y, W, params, cfg)[1].var
+
+
 def _step_time(config: Config, cfg: lidgpr.LiDGPRConfig, t_points, key):
     """Median wall time of one LiDGPR step for all 4 agents after t local points."""
     ZS, agg, _, _ = _problem(config)
@@ -268,8 +274,8 @@ def _step_time(config: Config, cfg: lidgpr.LiDGPRConfig, t_points, key):
         W = jnp.broadcast_to(graphs.lidgpr_ring_matrix(ZS.dtype), (t, 4, 4))
         cfg_t = dataclasses.replace(cfg, capacity=t + 1) if cfg.local == "full" else cfg
         state, _ = lidgpr.run(params, Z[:-1], Y[:-1], W, cfg_t)
-        step = jax.jit(lambda s, z, y, W, c=cfg_t: lidgpr.step(s, z, y, W, params, c)[1].var)
-        out.append(_timed(step, state, Z[-1], Y[-1], W[-1], reps=config.timing_reps))
+        args = (state, Z[-1], Y[-1], W[-1], params, cfg_t)
+        out.append(_timed(_step_var, *args, reps=config.timing_reps))
     return np.asarray(out)
 
 
