@@ -105,6 +105,17 @@ def test_wrapped_batched_episodes_match_rollout():
     assert np.asarray(r.collided).any()  # some episodes end early, then the auto reset
 
 
+def _reported_reward_is_the_episode_return(env, cfg, make_policy, params, metrics):
+    """A trainer's deterministic eval reward equals a ``rollout`` of its returned policy on the
+    bank's one course; returns that reward."""
+    policy = make_policy(params, deterministic=True)
+    r = oc.rollout(lambda o: policy(o, jax.random.PRNGKey(0))[0], env.course(0), None, cfg)
+    want = float(r.x_end[1]) - cfg.x0[1] + 10 * bool(r.arrived) - 10 * bool(r.collided)
+    got = float(metrics["eval/episode_reward"])
+    assert np.isfinite(got) and abs(got - want) < 1e-3
+    return got
+
+
 def test_brax_es_trainer_reward_is_a_reproducible_episode_return():
     cfg = oc.course_config("thesis", disturbance="none", horizon=20)
     env = brax_course.CourseEnv(_bank(cfg, 1), cfg)  # one course, no noise: deterministic
@@ -118,11 +129,7 @@ def test_brax_es_trainer_reward_is_a_reproducible_episode_return():
         network_factory=functools.partial(es_networks.make_es_networks, hidden_layer_sizes=(8,)),
         seed=0,
     )
-    policy = make_policy(params, deterministic=True)
-    r = oc.rollout(lambda o: policy(o, jax.random.PRNGKey(0))[0], env.course(0), None, cfg)
-    want = float(r.x_end[1]) - cfg.x0[1] + 10 * bool(r.arrived) - 10 * bool(r.collided)
-    got = float(metrics["eval/episode_reward"])
-    assert np.isfinite(got) and abs(got - want) < 1e-3
+    got = _reported_reward_is_the_episode_return(env, cfg, make_policy, params, metrics)
     assert got > -10.8  # above the worst case: turning back into the bottom wall
 
 
@@ -151,11 +158,7 @@ def test_brax_ppo_trainer_runs_and_its_reward_is_a_reproducible_episode_return()
         ),
         seed=0,
     )
-    policy = make_policy(params, deterministic=True)
-    r = oc.rollout(lambda o: policy(o, jax.random.PRNGKey(0))[0], env.course(0), None, cfg)
-    want = float(r.x_end[1]) - cfg.x0[1] + 10 * bool(r.arrived) - 10 * bool(r.collided)
-    got = float(metrics["eval/episode_reward"])
-    assert np.isfinite(got) and abs(got - want) < 1e-3
+    _reported_reward_is_the_episode_return(env, cfg, make_policy, params, metrics)
 
 
 def test_device_put_replicated_replacement():
