@@ -1,16 +1,54 @@
-"""Environments of the dissertation's robot experiments: Ch. 4 wind fields and Zermelo boats
-(functional API in ``zermelo``, a ``brax.envs.Env`` in ``brax_boat``), and Ch. 6's Frozen Lake
-and Acrobot as gymnax environments (``gymnax_mdps``, over the pure functions of
-``frozen_lake`` and ``acrobot``; imported on first access, as gymnax is slow to import)."""
+"""Environments of the dissertation's experiments, and how they fit together.
+
+Every environment is a pure step over pytrees: a *params* pytree holds one task (a map, a wind
+field, a course, physical constants) and a *state* pytree one episode's state, so a task family
+is a batch of params and ``jax.vmap`` over params, states and keys runs many tasks at once.
+
+Pure modules (the one implementation of each dynamics):
+
+- ``frozen_lake`` — Ch. 6 Frozen Lake (``reset``/``step`` on ``FrozenLakeParams``, the Markov map
+  process, ``transition_matrix``); ``frozen_lake_eval`` its exact DP evaluation.
+- ``acrobot`` — Ch. 6 Acrobot (Gymnasium's RK4 dynamics, the unsafe-action cost).
+- ``zermelo`` — Ch. 4 team of Zermelo boats (``reset``/``step`` with collisions and arrivals);
+  ``wind`` — the Von Karman wind fields they sail in.
+- ``obstacle_course`` — Ch. 5 wheeled robot with the 20-beam depth sensor (``euler_step``,
+  ``observe``, ``rollout``); ``course_geometry`` its ray/disc queries.
+
+Adapters to the ecosystem's protocols (they call the pure modules):
+
+- ``gymnax_mdps`` — ``FrozenLake`` and ``Acrobot`` as ``gymnax`` environments (discrete-time
+  MDPs: time limit, auto-reset, spaces, ``info["cost"]``).
+- ``brax_course``, ``brax_boat``, ``brax_masked_boat`` — ``brax.envs.Env`` s of the course, the
+  boat and the masked boat, for brax's wrappers and trainers; ``brax_compat`` keeps brax 0.14's
+  PPO / SAC / APG working on this JAX.
+
+To add an environment: write the pure ``reset``/``step`` on params/state pytrees first, test it
+against a brute-force transcription, then add an adapter only where a trainer needs one.
+Modules other than ``wind`` and ``zermelo`` are imported on first access (brax and gymnax are
+slow to import).
+"""
 
 import importlib
 
 from safejax.envs import wind, zermelo
 
-__all__ = ["wind", "zermelo", "gymnax_mdps"]
+_LAZY = (
+    "acrobot",
+    "brax_boat",
+    "brax_compat",
+    "brax_course",
+    "brax_masked_boat",
+    "course_geometry",
+    "frozen_lake",
+    "frozen_lake_eval",
+    "gymnax_mdps",
+    "obstacle_course",
+)
+
+__all__ = ["wind", "zermelo", *_LAZY]
 
 
 def __getattr__(name):
-    if name == "gymnax_mdps":
-        return importlib.import_module("safejax.envs.gymnax_mdps")
+    if name in _LAZY:
+        return importlib.import_module(f"safejax.envs.{name}")
     raise AttributeError(f"module 'safejax.envs' has no attribute {name!r}")
