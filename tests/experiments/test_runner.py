@@ -311,7 +311,9 @@ def test_reproduce_collects_the_latest_run_of_each_experiment(tmp_path, capsys, 
     assert quick_run.name in text and "(quick)" in text
     assert "### Gaussian mean" in text  # report body nested under the experiment's section
     image = text.split("![chunk means](")[1].split(")")[0]
-    assert (doc.parent / image).resolve() == (quick_run / "chunk_means.png").resolve()
+    assert image == "figures/toy/chunk_means.png"  # a copy beside the doc, not results/
+    assert (doc.parent / image).read_bytes() == (quick_run / "chunk_means.png").read_bytes()
+    assert "results/toy/" + quick_run.name + "/" not in text  # no link into the ignored folder
     metrics = json.loads((quick_run / "metrics.json").read_text())
     np.testing.assert_allclose(
         metrics["mean"], oracle(jax.random.PRNGKey(3), num_samples=4)["mean"], rtol=1e-6
