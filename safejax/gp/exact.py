@@ -150,34 +150,46 @@ def _cholesky(A):
 RETRY_JITTERS = (10.0, 100.0, 1e3, 1e4)
 
 
-def _gram_cholesky(A):
-    """Cholesky factor of ``A``, or of ``A + c eps s I`` for the first retry jitter ``c`` of
-    ``RETRY_JITTERS`` that factors when the plain one fails (module docstring); NaN if none does.
+def first_cholesky(A, jitters, unit=None, init=None):
+    """Lower Cholesky factor of ``A + jitters[i] diag(unit)`` for the first ``i`` that factors
+    (finite), NaN if none does: a ``lax.while_loop`` of at most ``len(jitters)`` passes on
+    ``stop_gradient(A)`` (the retry is not differentiated).
 
-    The retry search is a ``lax.while_loop`` of at most ``len(RETRY_JITTERS)`` passes on
-    ``stop_gradient(A)`` that makes no pass when the plain factor is finite, so the common case
-    costs one factorization (also under ``vmap``). Gradients are exact through the plain factor;
-    through a retried one they are not defined (the retry is not differentiated).
+    Args:
+      A: (n, n) symmetric matrix.
+      jitters: (J,) absolute jitters, tried in order.
+      unit: (n,) diagonal the jitter is added along (default ones).
+      init: a factor already computed (e.g. the plain one): when finite, no pass runs.
     """
-    L0 = _cholesky(A)
     As = jax.lax.stop_gradient(A)
-    n = A.shape[0]
-    base = jnp.finfo(A.dtype).eps * jnp.max(jnp.abs(jnp.diagonal(As)))
-    c = jnp.stack([r * base for r in RETRY_JITTERS])
+    unit = jnp.ones(A.shape[:1], A.dtype) if unit is None else unit
 
     def finite(L):
         return jnp.all(jnp.isfinite(L))
 
     def body(carry):
         i, _ = carry
-        return i + 1, _cholesky(As + jnp.diag(jnp.broadcast_to(c[i], (n,))))
+        return i + 1, _cholesky(As + jnp.diag(jitters[i] * unit))
 
     def cond(carry):
         i, L = carry
-        return ~finite(L) & (i < len(RETRY_JITTERS))
+        return ~finite(L) & (i < jitters.shape[0])
 
-    _, L = jax.lax.while_loop(cond, body, (jnp.asarray(0), jax.lax.stop_gradient(L0)))
-    return jnp.where(finite(L0), L0, L)
+    L = jnp.full_like(A, jnp.nan) if init is None else jax.lax.stop_gradient(init)
+    return jax.lax.while_loop(cond, body, (jnp.asarray(0), L))[1]
+
+
+def _gram_cholesky(A):
+    """Cholesky factor of ``A``, or of ``A + c eps s I`` for the first retry jitter ``c`` of
+    ``RETRY_JITTERS`` that factors when the plain one fails (module docstring); NaN if none does.
+
+    The common case costs one factorization (also under ``vmap``); gradients are exact through
+    the plain factor and not defined through a retried one.
+    """
+    L0 = _cholesky(A)
+    base = jnp.finfo(A.dtype).eps * jnp.max(jnp.abs(jnp.diagonal(jax.lax.stop_gradient(A))))
+    c = jnp.stack([r * base for r in RETRY_JITTERS])
+    return jnp.where(jnp.all(jnp.isfinite(L0)), L0, first_cholesky(A, c, init=L0))
 
 
 def _noisy_gram(kernel, X, noise, mask):

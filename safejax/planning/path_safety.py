@@ -37,6 +37,7 @@ from jax.scipy.special import ndtr
 
 from safejax import _checks
 from safejax import gp as _gp
+from safejax.gp import exact as _exact
 from safejax.planning import adaptive as _adaptive
 from safejax.planning import paths as _paths
 from safejax.planning import sequential
@@ -182,20 +183,13 @@ def _check_posterior(post, path=None):
 
 def _factor(cov, valid):
     """Lower Cholesky factor of ``cov + j s I`` (masked rows: identity) for the first relative
-    jitter ``j`` of ``sampling_jitters`` that factors (``s = max_i cov_ii``); NaN if none does.
-    A ``lax.while_loop`` of at most ``len(sampling_jitters(dtype))`` passes."""
-    jitters = jnp.asarray(sampling_jitters(cov.dtype), cov.dtype)
+    jitter ``j`` of ``sampling_jitters`` that factors (``s = max_i cov_ii``); NaN if none does
+    (``gp.exact.first_cholesky``)."""
     scale = jnp.maximum(jnp.max(jnp.abs(jnp.diagonal(cov))), jnp.finfo(cov.dtype).tiny)
-
-    def failed(L):
-        return ~jnp.all(jnp.isfinite(L))
-
-    def body(c):
-        i, _ = c
-        return i + 1, jnp.linalg.cholesky(cov + jnp.diag(jnp.where(valid, jitters[i] * scale, 1.0)))
-
-    init = (jnp.asarray(0), jnp.full_like(cov, jnp.nan))
-    return jax.lax.while_loop(lambda c: failed(c[1]) & (c[0] < jitters.shape[0]), body, init)[1]
+    jitters = jnp.asarray(sampling_jitters(cov.dtype), cov.dtype) * scale
+    sym = 0.5 * (cov + cov.T)  # as jnp.linalg.cholesky symmetrizes
+    padded = sym + jnp.diag(jnp.where(valid, 0.0, 1.0).astype(cov.dtype))
+    return _exact.first_cholesky(padded, jitters, unit=valid.astype(cov.dtype))
 
 
 def _nan_unless(ok, *xs):
