@@ -156,18 +156,13 @@ def is_concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
-def _values(x):
-    """``(xp, vals)``: NumPy and a host copy for concrete ``x``, jnp and ``x`` when traced."""
-    if is_concrete(x):
-        return np, np.asarray(x)
-    return jnp, x
-
-
 def values(x):
     """``(xp, vals)`` to write a value check once for eager and traced arguments: NumPy and a
     host copy of a concrete ``x``, or jnp and ``x`` itself when traced; compute the condition
     with ``xp`` and pass it to :func:`check`."""
-    return _values(x)
+    if is_concrete(x):
+        return np, np.asarray(x)
+    return jnp, x
 
 
 def as_array(name: str, x, *, ndim: int | Sequence[int] | None = None, finite: bool = True):
@@ -194,7 +189,7 @@ def as_array(name: str, x, *, ndim: int | Sequence[int] | None = None, finite: b
             want = " or ".join(str(a) for a in allowed)
             raise ValueError(f"{name}: expected a {want}-d array, got shape {arr.shape}")
     if finite and arr.size and jnp.issubdtype(arr.dtype, jnp.inexact):
-        xp, vals = _values(arr)
+        xp, vals = values(arr)
         check(name, xp.all(xp.isfinite(vals)), "contains non-finite values (nan or inf)")
     return arr
 
@@ -202,7 +197,7 @@ def as_array(name: str, x, *, ndim: int | Sequence[int] | None = None, finite: b
 def stochastic_rows(name: str, x, what: str = "rows"):
     """``x`` unchanged, checked to have entries >= 0 and last-axis sums of 1 (to 1e-5): a batch
     of probability vectors."""
-    xp, vals = _values(x)
+    xp, vals = values(x)
     if xp is np:
         vals = vals.astype(np.float64)
     if vals.size:
@@ -236,7 +231,7 @@ def positive(name: str, x, *, allow_zero: bool = False):
     """Check that a (possibly array) value is > 0 (or >= 0); return it as an array."""
     arr = as_array(name, x)
     if arr.size:
-        xp, vals = _values(arr)
+        xp, vals = values(arr)
         ok = xp.all(vals >= 0) if allow_zero else xp.all(vals > 0)
         rel = ">= 0" if allow_zero else "> 0"
         check(name, ok, f"expected values {rel}, got min {{}}", vals.min())
@@ -247,7 +242,7 @@ def in_range(name: str, x, lo: float, hi: float, *, lo_open=False, hi_open=False
     """Check lo <= x <= hi (with optional open ends) for a scalar or array."""
     arr = as_array(name, x)
     if arr.size:
-        xp, vals = _values(arr)
+        xp, vals = values(arr)
         ok_lo = xp.all(vals > lo) if lo_open else xp.all(vals >= lo)
         ok_hi = xp.all(vals < hi) if hi_open else xp.all(vals <= hi)
         lb = "(" if lo_open else "["
