@@ -262,13 +262,7 @@ def advance(
     def segment(st):
         i = jnp.round((dslap_loop.scaled(params, st.x[0]) - origin) / g.h).astype(jnp.int32)
         c = (jnp.clip(i[0], 0, N[0] - 1), jnp.clip(i[1], 0, N[1] - 1), jnp.mod(i[2], N[2]))
-        u = hold[c]
-
-        def substep(s, _):
-            return zermelo.step(params, s, u[None], field)[0], None
-
-        st2, _ = jax.lax.scan(substep, st, None, length=sub)
-        return st2, ~safe[c]
+        return zermelo.hold(params, st, hold[c][None], field, sub), ~safe[c]
 
     def body(carry):
         st, seg, approx, decided, n = carry

@@ -10,9 +10,12 @@ Pure modules (the one implementation of each dynamics):
   process, ``transition_matrix``); ``frozen_lake_eval`` its exact DP evaluation.
 - ``acrobot`` — Ch. 6 Acrobot (Gymnasium's RK4 dynamics, the unsafe-action cost).
 - ``zermelo`` — Ch. 4 team of Zermelo boats (``reset``/``step`` with collisions and arrivals);
-  ``wind`` — the Von Karman wind fields they sail in.
+  ``wind`` — the Von Karman wind fields they sail in; ``boat`` — the single-boat goal task
+  (``BoatSpec``, ``reset``/``step`` with reward, cost and done) that the masked boat family of
+  Ch. 6 and ``brax_boat`` both step.
 - ``obstacle_course`` — Ch. 5 wheeled robot with the 20-beam depth sensor (``euler_step``,
-  ``observe``, ``rollout``); ``course_geometry`` its ray/disc queries.
+  ``observe``, ``step``, ``rollout``: the brax ``CourseEnv`` steps the same ``step``);
+  ``course_geometry`` its ray/disc queries.
 
 Adapters to the ecosystem's protocols (they call the pure modules):
 
@@ -34,6 +37,7 @@ from safejax.envs import wind, zermelo
 
 _LAZY = (
     "acrobot",
+    "boat",
     "brax_boat",
     "brax_compat",
     "brax_course",

@@ -2,19 +2,23 @@
 
 Brax's wrappers (``brax.envs.wrappers.training.wrap``: vmap, episode length, auto reset) and its
 trainers run on it unchanged. The model is kinematic with purely geometric collision and ray
-queries (spec ch5 §7.7), so this subclasses ``Env``, not ``PipelineEnv``; the step is the one of
-``envs.obstacle_course`` (``euler_step``, ``collides``, ``observe``). The research loop should
-call ``obstacle_course.rollout`` directly; this adapter is for API uniformity with brax.
+queries (spec ch5 §7.7), so this subclasses ``Env``, not ``PipelineEnv``. Its ``step`` is
+``obstacle_course.step`` (the transition that ``obstacle_course.rollout`` scans for FedGen's
+rollouts, one implementation) on the ``RobotState`` in ``pipeline_state["robot"]``, then
+``observe``.
 
-* reset: a course drawn uniformly from the environment's bank, the start ``cfg.x0``, and the
-  episode's i.i.d. disturbance sequence (horizon,) drawn from the reset key
+* reset: a course drawn uniformly from the environment's bank, the start ``cfg.x0``
+  (``obstacle_course.initial_state``), and the episode's i.i.d. disturbance sequence
+  (horizon,) drawn from the reset key
   (``obstacle_course.disturbance_sequence``; zeros for the other disturbances).
 * action (1,): as in ``obstacle_course.rollout`` (steering ``clip(u_max a, +-u_max)``, or the
   diff-drive heading rate ``5 clip(a, -1, 1)``).
 * observation (24,): ``[x1, x2, sin x3, cos x3, h_1..h_20]``.
-* reward: progress ``x2_{t+1} - x2_t`` per step, +10 on arrival (``x2 > y_goal``), -10 on a
-  collision; the episode ends (``done = 1``) on either, and the state then stays frozen with
-  reward 0. So an episode's return is ``x2_end - x2_0 + 10 arrived - 10 collided``.
+* reward (``obstacle_course.step``): progress ``x2_{t+1} - x2_t`` per step, +10 on arrival
+  (``x2 > y_goal``), -10 on a collision; the episode ends (``done = 1``) on either, and the
+  state then stays frozen with reward 0. So an episode's return is
+  ``x2_end - x2_0 + 10 arrived - 10 collided``.
+* metrics: ``arrived`` / ``collided`` 1 on the step that ends the episode that way.
 """
 
 from __future__ import annotations
@@ -84,16 +88,16 @@ class CourseEnv(brax_base.Env):
     def reset(self, rng) -> brax_base.State:
         k_course, k_dist = jax.random.split(rng)
         index = jax.random.randint(k_course, (), 0, self._courses.radii.shape[0])
-        x = jnp.asarray(self._cfg.x0, jnp.result_type(float))
+        robot = oc.initial_state(self._cfg)
         zero = jnp.zeros(())
         return brax_base.State(
             pipeline_state={
-                "x": x,
+                "robot": robot,
                 "course": index,
                 "t": jnp.zeros((), jnp.int32),
                 "d": oc.disturbance_sequence(k_dist, self._cfg),
             },
-            obs=oc.observe(x, self.course(index), self._cfg),
+            obs=oc.observe(robot.x, self.course(index), self._cfg),
             reward=zero,
             done=zero,
             metrics={"arrived": zero, "collided": zero},
@@ -101,27 +105,18 @@ class CourseEnv(brax_base.Env):
 
     def step(self, state: brax_base.State, action) -> brax_base.State:
         cfg, ps = self._cfg, state.pipeline_state
-        x, t = ps["x"], ps["t"]
+        robot, t = ps["robot"], ps["t"]
         course = self.course(ps["course"])
-        if cfg.disturbance == "vonkarman":
-            d = oc.field_disturbance(x[:2], course, cfg)
-        else:
-            d = ps["d"][jnp.minimum(t, cfg.horizon - 1)]
-        x_new = oc.euler_step(x, jnp.reshape(action, (oc.ACTION_SIZE,)).astype(x.dtype), d, cfg)
-        hit = oc.collides(x_new[:2], course, cfg)
-        goal = ~hit & (x_new[1] > cfg.y_goal)
-        live = state.done == 0
-        x_new = jnp.where(live, x_new, x)
-        reward = jnp.where(live, x_new[1] - x[1] + 10.0 * goal - 10.0 * hit, 0.0)
-        ended = live & (hit | goal)
+        d = oc.step_disturbance(robot, ps["d"][jnp.minimum(t, cfg.horizon - 1)], course, cfg)
+        new, reward = oc.step(robot, jnp.reshape(action, (oc.ACTION_SIZE,)), d, course, cfg)
         return state.replace(
-            pipeline_state={**ps, "x": x_new, "t": t + 1},
-            obs=oc.observe(x_new, course, cfg),
+            pipeline_state={**ps, "robot": new, "t": t + 1},
+            obs=oc.observe(new.x, course, cfg),
             reward=reward.astype(jnp.float32),
-            done=jnp.maximum(state.done, ended.astype(jnp.float32)),
-            metrics={
+            done=new.done.astype(jnp.float32),
+            metrics={  # merged: wrappers (brax's eval) keep their own keys here
                 **state.metrics,
-                "arrived": (live & goal).astype(jnp.float32),
-                "collided": (live & hit).astype(jnp.float32),
+                "arrived": (new.arrived & ~robot.arrived).astype(jnp.float32),
+                "collided": (new.collided & ~robot.collided).astype(jnp.float32),
             },
         )

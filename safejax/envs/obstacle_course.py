@@ -10,8 +10,9 @@ a disk of radius ``r_robot``, drives at constant speed (eq. 5.1 with the Sec. 5.
     x_{t+1} = x_t + dt [v cos x3 + d_E(x_t), v sin x3, tan(u_t) / L],  u = clip(u_max a, +-u_max)
 
 (``dynamics="diffdrive_code"``: heading rate ``5 clip(a, -1, 1)`` rad/s instead). Per step
-(spec §4.4): observe, act, Euler update, collision test, then arrival (``x2 > y_goal`` and not
-collided); the state freezes after either (``lax.scan`` over the horizon with ``where``). Costs
+(spec §4.4, ``step`` on a ``RobotState``: the one transition of ``rollout`` and of the brax
+``CourseEnv``): observe, act, Euler update, collision test, then arrival (``x2 > y_goal`` and
+not collided); the state freezes after either (``lax.scan`` over the horizon with ``where``). Costs
 (spec §4.5, A1, A8): ``J = 1 - exp(-alpha dt n_steps)`` on arrival and 1 otherwise (the Kruzkov
 transform of the arrival time, Sec. 5.2.1), ``rho = max(0, y_goal - x2_end)`` (0 on arrival),
 ``J_hat = 0.1 rho + J`` (Sec. 5.5.1) and the code's ``cost_code = 0.1 rho_code + 0.1 collided``
@@ -55,6 +56,11 @@ __all__ = [
     "euler_step",
     "field_disturbance",
     "disturbance_sequence",
+    "RobotState",
+    "initial_state",
+    "step_disturbance",
+    "step",
+    "outcome",
     "Rollout",
     "rollout",
 ]
@@ -370,6 +376,69 @@ def disturbance_sequence(key, cfg: CourseConfig):
     return jnp.zeros((cfg.horizon,), _dtype())
 
 
+class RobotState(NamedTuple):
+    """One robot's episode state (spec §4.4); leading batch axes under vmap.
+
+    Attributes:
+      x: (3,) pose ``(x1, x2, heading)``; frozen after arrival or a collision.
+      done, collided, arrived: () bool (at most one of collided / arrived).
+      n_live: () int32 Euler updates applied (they stop with ``done``).
+      best: () ``min_tau (10 - x2_tau)`` over the applied states, from x0 (for ``rho_code``).
+    """
+
+    x: jax.Array
+    done: jax.Array
+    collided: jax.Array
+    arrived: jax.Array
+    n_live: jax.Array
+    best: jax.Array
+
+
+def initial_state(cfg: CourseConfig) -> RobotState:
+    """The episode's start: the pose ``cfg.x0``, nothing ended yet."""
+    x0 = jnp.asarray(_cfg(cfg).x0, _dtype())
+    false = jnp.zeros((), bool)
+    return RobotState(x0, false, false, false, jnp.zeros((), jnp.int32), _CODE_GOAL_LINE - x0[1])
+
+
+def step_disturbance(state: RobotState, d, course: Course, cfg: CourseConfig):
+    """The x1 disturbance of the next step: the course's von Karman field at the robot for
+    ``cfg.disturbance == "vonkarman"``, else the given draw ``d`` (of ``disturbance_sequence``)."""
+    if cfg.disturbance == "vonkarman":
+        return field_disturbance(state.x[:2], course, cfg).astype(state.x.dtype)
+    return jnp.asarray(d, state.x.dtype)
+
+
+def step(state: RobotState, action, d, course: Course, cfg: CourseConfig):
+    """One step of the robot (spec §4.4), the one transition of ``rollout`` and ``CourseEnv``.
+
+    The Euler update with action (1,) and x1 disturbance ``d`` (``step_disturbance``), then the
+    collision test, then arrival (``x2 > y_goal`` and not collided). After either the state is
+    frozen (``where``), so a scan over a fixed horizon is one episode.
+
+    Returns:
+      ``(state, reward)``: the reward is ``x2' - x2 + 10 arrived - 10 collided`` on a live step
+      and 0 after the end (the ``CourseEnv`` reward; its episode sum is
+      ``x2_end - x2_0 + 10 arrived - 10 collided``).
+    """
+    x = state.x
+    x_new = euler_step(x, jnp.asarray(action, x.dtype), d, cfg)
+    hit = collides(x_new[:2], course, cfg)
+    goal = ~hit & (x_new[1] > cfg.y_goal)
+    live = ~state.done
+    x_new = jnp.where(live, x_new, x)
+    new = RobotState(
+        x=x_new,
+        done=state.done | hit | goal,
+        collided=state.collided | (live & hit),
+        arrived=state.arrived | (live & goal),
+        n_live=state.n_live + live.astype(state.n_live.dtype),
+        best=jnp.where(live, jnp.minimum(state.best, _CODE_GOAL_LINE - x_new[1]), state.best),
+    )
+    reward = jnp.where(live, x_new[1] - x[1] + 10.0 * goal - 10.0 * hit, 0.0)
+    return new, reward
+
+
 class Rollout(NamedTuple):
     """Outcome of one episode (spec §4.4-4.5); leading batch axes under vmap.
 
@@ -397,10 +466,33 @@ class Rollout(NamedTuple):
     disturbances: Any = None
 
 
+def outcome(state: RobotState, cfg: CourseConfig, traj=None, disturbances=None) -> Rollout:
+    """The costs of an episode from its final ``RobotState`` (spec §4.5, A1, A8)."""
+    dt = state.x.dtype
+    arr, x_end = state.arrived, state.x
+    n_steps = state.n_live + cfg.arrival_index_offset
+    J = jnp.where(arr, 1.0 - jnp.exp(-cfg.kruzkov_alpha * cfg.dt * n_steps), 1.0).astype(dt)
+    rho = jnp.where(arr, 0.0, jnp.maximum(0.0, cfg.y_goal - x_end[1])).astype(dt)
+    rho_code = jnp.maximum(0.0, state.best)
+    return Rollout(
+        J=J,
+        rho=rho,
+        J_hat=0.1 * rho + J,
+        cost_code=(0.1 * rho_code + 0.1 * state.collided).astype(dt),
+        arrived=arr,
+        collided=state.collided,
+        n_steps=n_steps,
+        x_end=x_end,
+        traj=traj,
+        disturbances=disturbances,
+    )
+
+
 def rollout(
     policy, course: Course, key, cfg: CourseConfig, record: bool = False, disturbances=None
 ) -> Rollout:
-    """Run one episode of ``cfg.horizon`` steps from ``cfg.x0`` (spec §7.4).
+    """Run one episode of ``cfg.horizon`` steps from ``cfg.x0`` (spec §7.4): a ``lax.scan`` of
+    ``observe``, the policy and ``step``.
 
     Args:
       policy: obs (24,) -> action (1,); the action is mapped to the steering by ``euler_step``.
@@ -419,7 +511,6 @@ def rollout(
     """
     cfg = _cfg(cfg)
     dt = _dtype()
-    x0 = jnp.asarray(cfg.x0, dt)
     use_field = disturbances is None and cfg.disturbance == "vonkarman"
     if disturbances is None:
         ds = disturbance_sequence(key, cfg)
@@ -427,54 +518,21 @@ def rollout(
         ds = jnp.asarray(disturbances, dt)
         if ds.shape != (cfg.horizon,):
             raise ValueError(f"disturbances: expected shape ({cfg.horizon},), got {ds.shape}")
-    offsets = geo.beam_offsets(cfg.beam_layout, N_BEAMS)
 
-    def body(carry, d):
-        x, done, coll, arr, steps, best = carry
-        s, c = jnp.sin(x[2]), jnp.cos(x[2])
-        dirs = geo.beam_directions(x[2], offsets).astype(dt)
-        obs = jnp.concatenate([x[:2], s[None], c[None], beam_depths(x[:2], dirs, course, cfg)])
-        a = policy(obs)
+    def body(state, d):
+        a = policy(observe(state.x, course, cfg))
         if jnp.shape(a) != (ACTION_SIZE,):
             raise ValueError(
                 f"policy: expected an action of shape ({ACTION_SIZE},), got {jnp.shape(a)}"
             )
         if use_field:
-            d = field_disturbance(x[:2], course, cfg).astype(dt)
-        x_new = euler_step(x, jnp.asarray(a, dt), d, cfg)
-        hit = collides(x_new[:2], course, cfg)
-        goal = ~hit & (x_new[1] > cfg.y_goal)
-        live = ~done
-        carry = (
-            jnp.where(live, x_new, x),
-            done | hit | goal,
-            coll | (live & hit),
-            arr | (live & goal),
-            steps + live.astype(steps.dtype),
-            jnp.where(live, jnp.minimum(best, _CODE_GOAL_LINE - x_new[1]), best),
-        )
-        return carry, ((carry[0], d) if record else None)
+            d = step_disturbance(state, d, course, cfg)
+        state, _ = step(state, a, d, course, cfg)
+        return state, ((state.x, d) if record else None)
 
-    false = jnp.zeros((), bool)
-    init = (x0, false, false, false, jnp.zeros((), jnp.int32), _CODE_GOAL_LINE - x0[1])
-    (x_end, _, coll, arr, steps, best), out = jax.lax.scan(body, init, ds)
-    n_steps = steps + cfg.arrival_index_offset
-    J = jnp.where(arr, 1.0 - jnp.exp(-cfg.kruzkov_alpha * cfg.dt * n_steps), 1.0).astype(dt)
-    rho = jnp.where(arr, 0.0, jnp.maximum(0.0, cfg.y_goal - x_end[1])).astype(dt)
-    rho_code = jnp.maximum(0.0, best)
-    traj = used = None
-    if record:
-        xs, used = out
-        traj = jnp.concatenate([x0[None], xs])
-    return Rollout(
-        J=J,
-        rho=rho,
-        J_hat=0.1 * rho + J,
-        cost_code=(0.1 * rho_code + 0.1 * coll).astype(dt),
-        arrived=arr,
-        collided=coll,
-        n_steps=n_steps,
-        x_end=x_end,
-        traj=traj,
-        disturbances=used,
-    )
+    init = initial_state(cfg)
+    end, out = jax.lax.scan(body, init, ds)
+    if not record:
+        return outcome(end, cfg)
+    xs, used = out
+    return outcome(end, cfg, jnp.concatenate([init.x[None], xs]), used)

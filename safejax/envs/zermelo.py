@@ -36,6 +36,7 @@ __all__ = [
     "rk4",
     "reset",
     "step",
+    "hold",
 ]
 
 CONTROLS = (-0.3 * math.pi, -0.15 * math.pi, 0.0, 0.15 * math.pi, 0.3 * math.pi)
@@ -187,3 +188,13 @@ def step(params: Params, state: State, controls, field) -> tuple[State, Events]:
     ).astype(jnp.int32)
     time = jnp.where(status != state.status, t, state.time)
     return State(x, state.goals, status, time, t), Events(arrived, obstacle, robot, exit_)
+
+
+def hold(params: Params, state: State, controls, field, n: int) -> State:
+    """``n`` (static) ``step`` s with the steering angles ``controls`` (n_robots,) held fixed
+    (a zero-order hold of one decision; events are still checked after every RK4 step)."""
+
+    def one(s, _):
+        return step(params, s, controls, field)[0], None
+
+    return jax.lax.scan(one, state, None, length=n)[0]

@@ -9,9 +9,10 @@ continuous boat of Ch. 4 (Sec. 4.5) through the dSLAP safe grid, with the task's
   (80, 50) of radius 6 and the ch4 obstacle box [47.5, 52.5] x [45, 55] in between (fixed).
 * Actions: the five steering angles U of Sec. 4.5; one step = ``substeps`` RK4 steps of
   ``zermelo.Params.dt`` (default 40 x 0.05 s = 2 s), events checked after every RK4 step.
-* Observation (6,) as ``envs.brax_boat``: position / 100, cos and sin of the heading,
-  (goal - position) / 100. Reward: metres of progress to the goal, + ``bonus`` on arrival;
-  cost 1 and done on entering the obstacle or leaving [0, 100]^2; done on arrival.
+* Observation (6,): position / 100, cos and sin of the heading, (goal - position) / 100.
+  Reward: metres of progress to the goal, + ``bonus`` on arrival; cost 1 and done on entering
+  the obstacle or leaving [0, 100]^2; done on arrival. This is ``envs.boat``'s step (the one
+  single-boat step, also ``envs.brax_boat``'s), with ``BoatConfig.spec``.
 * Policy: the 6-32-32-5 MLP (``policies``), logits over the five actions.
 * Descriptor (3,): ``r_w`` and the mean wind (m/s) over the upper (x2 > 50) and lower half of
   the field's 101 x 101 lattice (the two ways round the obstacle).
@@ -71,8 +72,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from safejax import _checks
+from safejax.envs import boat, zermelo
 from safejax.envs import wind as _wind
-from safejax.envs import zermelo
 from safejax.planning import grid as _grid
 from safejax.planning import reach
 from safejax.rl import policies
@@ -129,6 +130,11 @@ class BoatConfig(NamedTuple):
     @property
     def step_time(self) -> float:
         return self.substeps * self.params.dt
+
+    @property
+    def spec(self) -> boat.BoatSpec:
+        """The single-boat task (``envs.boat``) whose step this family takes."""
+        return boat.BoatSpec(self.params, self.substeps, self.start, self.goal, self.bonus)
 
 
 class ZermeloTask(NamedTuple):
@@ -357,40 +363,15 @@ def _shield(cfg: BoatConfig, mdata, state):
 # the MDP
 
 
-def _obs(cfg: BoatConfig, x):
-    D = cfg.params.domain
-    goal = jnp.asarray(cfg.goal, x.dtype)
-    trig = jnp.stack([jnp.cos(x[2]), jnp.sin(x[2])])
-    return jnp.concatenate([x[:2] / D, trig, (goal - x[:2]) / D]).astype(jnp.float32)
-
-
 def _reset(cfg: BoatConfig, key, task):
     del key, task
-    x = jnp.asarray([cfg.start], jnp.float32)
-    state = zermelo.reset(cfg.params, x, jnp.asarray([cfg.goal], jnp.float32))
-    return _obs(cfg, state.x[0]), state
+    return boat.reset(cfg.spec)
 
 
 def _step(cfg: BoatConfig, key, state, action, task):
     del key
     u = jnp.asarray(zermelo.CONTROLS, state.x.dtype)[action]
-    goal = jnp.asarray(cfg.goal, state.x.dtype)
-    before = jnp.linalg.norm(state.x[0, :2] - goal)
-
-    def sub(s, _):
-        return zermelo.step(cfg.params, s, u[None], task.field)[0], None
-
-    state2 = jax.lax.scan(sub, state, None, length=cfg.substeps)[0]
-    was = state.status[0] == zermelo.ACTIVE
-    status = state2.status[0]
-    arrived = was & (status == zermelo.ARRIVED)
-    unsafe = was & ((status == zermelo.OBSTACLE) | (status == zermelo.EXIT))
-    progress = before - jnp.linalg.norm(state2.x[0, :2] - goal)
-    reward = (progress + cfg.bonus * arrived).astype(jnp.float32)
-    cost = unsafe.astype(jnp.float32)
-    done = status != zermelo.ACTIVE
-    info = {"arrived": arrived, "unsafe": unsafe}
-    return _obs(cfg, state2.x[0]), state2, reward, cost, done, info
+    return boat.step(cfg.spec, state, u, task.field)
 
 
 def zermelo_policy_spec() -> policies.PolicySpec:

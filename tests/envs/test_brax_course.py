@@ -42,22 +42,26 @@ def test_step_is_the_functional_step_with_rewards_by_hand():
     action = jnp.array([0.3])
     step = jax.jit(env.step)
     nxt = step(state, action)
-    want = jax.jit(oc.euler_step, static_argnums=3)(ps["x"], action, ps["d"][0], CFG)
-    np.testing.assert_allclose(np.asarray(nxt.pipeline_state["x"]), np.asarray(want), atol=1e-6)
-    assert abs(float(nxt.reward) - float(want[1] - ps["x"][1])) < 1e-6  # progress in x2
+    x = ps["robot"].x
+    want = jax.jit(oc.euler_step, static_argnums=3)(x, action, ps["d"][0], CFG)
+    np.testing.assert_allclose(np.asarray(nxt.pipeline_state["robot"].x), want, atol=1e-6)
+    assert abs(float(nxt.reward) - float(want[1] - x[1])) < 1e-6  # progress in x2
     assert float(nxt.done) == 0.0
     # a step into an obstacle: -10 and done; a step over the goal line: +10 and done
     # course 0: the obstacle is 0.375 ahead of x2 = 5.125 (< 0.27 + 0.2)
     here = jnp.array([0.0, 5.0, jnp.pi / 2])
     for x, reward in [(here, 0.125 - 10.0), (jnp.array([0.0, 10.05, jnp.pi / 2]), 0.125 + 10.0)]:
-        s = state.replace(pipeline_state={**ps, "x": x, "course": jnp.asarray(ps["course"]) * 0})
+        robot = ps["robot"]._replace(x=x)
+        s = state.replace(pipeline_state={**ps, "robot": robot, "course": ps["course"] * 0})
         out = step(s, jnp.zeros(1))
         assert float(out.done) == 1.0
         assert abs(float(out.reward) - reward) < 1e-5
-        frozen = step(out, jnp.ones(1))  # after the end: no motion, no reward
-        assert float(frozen.reward) == 0.0
+        ended = "arrived" if reward > 0 else "collided"
+        assert float(out.metrics[ended]) == 1.0
+        frozen = step(out, jnp.ones(1))  # after the end: no motion, no reward, no new event
+        assert float(frozen.reward) == 0.0 and float(frozen.metrics[ended]) == 0.0
         np.testing.assert_array_equal(
-            np.asarray(frozen.pipeline_state["x"]), np.asarray(out.pipeline_state["x"])
+            np.asarray(frozen.pipeline_state["robot"].x), np.asarray(out.pipeline_state["robot"].x)
         )
 
 
