@@ -5,6 +5,13 @@ x64 is enabled per test (``x64`` fixture or the ``dtype`` parametrisation), neve
 The session shares one persistent XLA compilation cache (a temporary folder, removed at the end)
 between the xdist workers and the subprocesses the tests start, so a program compiled by one is
 not compiled again by the others; ``JAX_COMPILATION_CACHE_DIR`` set by the caller is kept.
+
+The suite is compile-bound (most tests compile small programs and run them once), so it asks
+XLA's CPU backend for its lowest code-generation optimisation level
+(``--xla_backend_optimization_level=0``, appended to ``XLA_FLAGS`` and inherited by the workers
+and subprocesses): about a third less time, the same HLO-level programs. A caller's own
+``--xla_backend_optimization_level`` in ``XLA_FLAGS`` is kept (e.g. ``=3`` to test the default
+code generation).
 """
 
 import os
@@ -21,9 +28,23 @@ _CACHE_ENV = {
 }
 
 
+_OPT_FLAG = "--xla_backend_optimization_level"
+
+
+def _fast_compile_flags() -> None:
+    """Append the low code-generation optimisation level to XLA_FLAGS unless the caller set one
+    (before the first computation, which reads the flags)."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if _OPT_FLAG not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} {_OPT_FLAG}=0".strip()
+
+
 def pytest_configure(config):
-    if hasattr(config, "workerinput") or os.environ.get("JAX_COMPILATION_CACHE_DIR"):
-        return  # an xdist worker (inherits the controller's folder) or the caller's own cache
+    if hasattr(config, "workerinput"):
+        return  # an xdist worker: inherits the controller's environment
+    _fast_compile_flags()
+    if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return  # the caller's own cache
     folder = tempfile.mkdtemp(prefix="safejax-test-xla-cache-")
     config._safejax_xla_cache = folder
     for name, value in {**_CACHE_ENV, "JAX_COMPILATION_CACHE_DIR": folder}.items():

@@ -262,7 +262,8 @@ LIDGPR_ONLY = (4,)
 def _run_worker(ndev: int) -> dict:
     """Run the checks in a subprocess with ``ndev`` CPU devices (once per count per session)."""
     env = dict(os.environ)
-    env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={ndev}"
+    flags = env.get("XLA_FLAGS", "")  # keeps the suite's flags (conftest)
+    env["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={ndev}"
     env["JAX_PLATFORMS"] = "cpu"
     proc = subprocess.run(
         [sys.executable, __file__, *(["lidgpr"] if ndev in LIDGPR_ONLY else [])],
