@@ -187,7 +187,8 @@ def test_reset_law():
 
 
 def test_batch_of_64_tasks_equals_per_task(parity_data, tasks_20000):
-    """One jit call steps 64 tasks; equals 16 per-task calls and Gymnasium under each task."""
+    """One jit call steps 64 tasks; equals 16 per-task calls (to float32 rounding: the batched
+    program may contract or reorder differently) and Gymnasium under each task."""
     states = parity_data[0][:64].astype(np.float32)
     tasks = jax.tree_util.tree_map(lambda x: np.asarray(x)[:64], tasks_20000)
     s = ac.AcrobotState(*jnp.asarray(states.T))
@@ -201,7 +202,7 @@ def test_batch_of_64_tasks_equals_per_task(parity_data, tasks_20000):
         for x, y in zip(
             jax.tree_util.tree_leaves(out), jax.tree_util.tree_leaves(ref), strict=True
         ):
-            np.testing.assert_array_equal(np.asarray(x)[i], np.asarray(y))
+            np.testing.assert_allclose(np.asarray(x)[i], np.asarray(y), rtol=1e-6, atol=1e-6)
     fields = {k: np.asarray(getattr(tasks, k)) for k in ("m1", "m2", "lc1", "lc2")}
     want, big = (x[np.arange(64), a] for x in _gym_next(states, fields, "book", stages=True))
     diff = _angle_diff(np.stack(out[1], -1).astype(np.float64), want).max(-1)

@@ -100,10 +100,11 @@ def test_u18_run_equals_oracle(cfg, kw):
 
 @pytest.mark.parametrize("cfg", [c for c, _ in CFGS], ids=["theory-d0", "unit-d1", "gated-full"])
 def test_fused_variance_pareto_on_runs(cfg):
-    """U9 on runs: 0 < var~ <= var for every agent, point and time, for all three weights."""
+    """U9 on runs: 0 < var~ <= var for every agent, point and time, for all three weights
+    (up to rounding: where the fusion leaves an agent alone both are one expression apart)."""
     _, _, out = _vmapped_runs(cfg)
     assert np.all(out.var > 0)
-    assert np.all(out.var <= out.var_local)
+    assert np.all(out.var <= out.var_local * (1 + 1e-13))
 
 
 def test_u10_least_noisy_agent_unchanged_and_u4_u8():
@@ -112,10 +113,10 @@ def test_u10_least_noisy_agent_unchanged_and_u4_u8():
         k = lidgpr.constants(jnp.asarray(noise[r]), SF2)
         for i in range(N):
             if float(k.c) <= float(k.psi[i]):  # includes the least-noisy agent
-                np.testing.assert_array_equal(out.mu[r, :, i], out.mu_local[r, :, i])
-                np.testing.assert_array_equal(out.var[r, :, i], out.var_local[r, :, i])
+                np.testing.assert_allclose(out.mu[r, :, i], out.mu_local[r, :, i], rtol=1e-13)
+                np.testing.assert_allclose(out.var[r, :, i], out.var_local[r, :, i], rtol=1e-13)
         i_min = int(np.argmin(noise[r]))
-        np.testing.assert_array_equal(out.var[r, :, i_min], out.var_local[r, :, i_min])
+        np.testing.assert_allclose(out.var[r, :, i_min], out.var_local[r, :, i_min], rtol=1e-13)
         # U4: NN variance non-increasing in t, hence r_xi non-decreasing
         assert np.all(np.diff(out.var_local[r], axis=0) <= 0)
         # U8 (Claim 3.4.3.3): 1/sf2 <= xi <= n / f2(s_min^2) for t >= 1
@@ -146,7 +147,7 @@ def test_f32_positivity_and_agreement():
         cfg = lidgpr.LiDGPRConfig(fusion_weight=w)
         _, out = lidgpr.run(p32, Z_TRAJ.astype(np.float32), Y[0].astype(np.float32), W_SEQ, cfg)
         assert out.var.dtype == jnp.float32
-        assert bool(jnp.all(out.var > 0)) and bool(jnp.all(out.var <= out.var_local))
+        assert bool(jnp.all(out.var > 0)) and bool(jnp.all(out.var <= out.var_local * (1 + 1e-6)))
         assert bool(jnp.all(jnp.isfinite(out.mu)))
     # The continuous outputs agree with the float64 oracle. (The fused outputs are discontinuous
     # where a qualification gap is below float32 resolution, so they are not compared.)
