@@ -13,8 +13,8 @@ from __future__ import annotations
 import jax
 import numpy as np
 
-from safejax import gp
-from safejax.planning import geometry, path_safety, paths, prm
+from safejax import geometry, gp
+from safejax.planning import path_safety, paths, prm
 
 
 def main(n_vertices: int = 60, seed: int = 0) -> dict:

@@ -8,7 +8,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from experiments.report import Results, first_seed, markdown_table, paper_vs_ours_table
-from safejax.envs import course_geometry
+from safejax.envs import obstacle_course
 from safejax.rl import generalization
 
 POLICIES = ("init", "local", "final")
@@ -209,8 +209,8 @@ def _fig_course(outputs):
 def _draw_course(ax, geom):
     from matplotlib.patches import Circle, Rectangle
 
-    for xmin, xmax, ymin, ymax in course_geometry.WALLS:
-        ax.add_patch(Rectangle((xmin, ymin), xmax - xmin, ymax - ymin, color="0.3"))
+    for lo, hi in zip(obstacle_course.WALLS.lo, obstacle_course.WALLS.hi):
+        ax.add_patch(Rectangle(tuple(lo), *(hi - lo), color="0.3"))
     for cx, cy, r in geom:
         if r > 0:
             ax.add_patch(Circle((cx, cy), r, color="tab:red"))

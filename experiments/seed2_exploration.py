@@ -42,8 +42,8 @@ from scipy.sparse.csgraph import dijkstra
 
 from experiments import seed2_exploration_report
 from experiments.config import check_at_least
-from safejax import gp
-from safejax.planning import geometry, prm, scenarios, surface
+from safejax import geometry, gp
+from safejax.planning import prm, scenarios, surface
 
 DESCRIPTION = "Seed 2 Sec. 7.3 / A.4.2: GP-PRM exploration robot, 36 target paths, Figs. A.4-A.12"
 TRACED = ()

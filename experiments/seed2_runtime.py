@@ -26,7 +26,8 @@ import numpy as np
 
 from experiments import seed2_runtime_report
 from experiments.config import check_at_least
-from safejax.planning import geometry, prm, scenarios, surface
+from safejax import geometry
+from safejax.planning import prm, scenarios, surface
 
 DESCRIPTION = "Seed 2 Table A.1: GP-PRM creation and planning time, adaptive vs equidistant"
 TRACED = ()

@@ -40,8 +40,9 @@ import numpy as np
 
 from experiments import seed2_thin_obstacle_report
 from experiments.config import check_at_least
-from safejax.planning import geometry, prm, scenarios, surface
+from safejax import geometry
 from safejax.planning import path_safety as ps
+from safejax.planning import prm, scenarios, surface
 
 DESCRIPTION = "Seed 2 Sec. 7.1: thin obstacle, adaptive vs equidistant coarse / fine, GP-PRM"
 TRACED = ()

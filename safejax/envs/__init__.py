@@ -14,16 +14,17 @@ Pure modules (the one implementation of each dynamics):
   (``BoatSpec``, ``reset``/``step`` with reward, cost and done) that the masked boat family of
   Ch. 6 and ``brax_boat`` both step.
 - ``obstacle_course`` — Ch. 5 wheeled robot with the 20-beam depth sensor (``euler_step``,
-  ``observe``, ``step``, ``rollout``: the brax ``CourseEnv`` steps the same ``step``);
-  ``course_geometry`` its ray/disc queries.
+  ``observe``, ``step``, ``rollout``: the brax ``CourseEnv`` steps the same ``step``); its ray
+  and disk queries are ``safejax.geometry``'s.
 
 Adapters to the ecosystem's protocols (they call the pure modules):
 
 - ``gymnax_mdps`` — ``FrozenLake`` and ``Acrobot`` as ``gymnax`` environments (discrete-time
   MDPs: time limit, auto-reset, spaces, ``info["cost"]``).
-- ``brax_course``, ``brax_boat``, ``brax_masked_boat`` — ``brax.envs.Env`` s of the course, the
-  boat and the masked boat, for brax's wrappers and trainers; ``brax_compat`` keeps brax 0.14's
-  PPO / SAC / APG working on this JAX.
+- ``brax_course``, ``brax_boat`` — ``brax.envs.Env`` s of the course and the boat, for brax's
+  wrappers and trainers (the masked boat family's Env is ``safejax.rl.brax_masked_boat``: it
+  needs the masks of ``rl``); ``brax_compat`` keeps brax 0.14's PPO / SAC / APG working on this
+  JAX.
 
 To add an environment: write the pure ``reset``/``step`` on params/state pytrees first, test it
 against a brute-force transcription, then add an adapter only where a trainer needs one.
@@ -41,8 +42,6 @@ _LAZY = (
     "brax_boat",
     "brax_compat",
     "brax_course",
-    "brax_masked_boat",
-    "course_geometry",
     "frozen_lake",
     "frozen_lake_eval",
     "gymnax_mdps",
@@ -52,7 +51,10 @@ _LAZY = (
 __all__ = ["wind", "zermelo", *_LAZY]
 
 
+_DEPRECATED = ("brax_masked_boat",)  # moved to safejax.rl; the old module is an alias
+
+
 def __getattr__(name):
-    if name in _LAZY:
+    if name in _LAZY or name in _DEPRECATED:
         return importlib.import_module(f"safejax.envs.{name}")
     raise AttributeError(f"module 'safejax.envs' has no attribute {name!r}")

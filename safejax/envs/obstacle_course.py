@@ -35,10 +35,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from safejax import _checks
-from safejax.envs import course_geometry as geo
+from safejax import geometry as geo
 from safejax.envs import wind as _wind
 
 __all__ = [
+    "WALLS",
     "N_MAX",
     "N_BEAMS",
     "OBS_SIZE",
@@ -69,6 +70,11 @@ N_MAX = 30
 N_BEAMS = 20
 OBS_SIZE = 24
 ACTION_SIZE = 1
+
+# the three walls of the arena (left, right, bottom) (spec §4.1)
+WALLS = geo.make_obstacles(
+    lo=[[-5.1, 0.0], [4.9, 0.0], [-5.0, -0.1]], hi=[[-4.9, 10.0], [5.1, 10.0], [5.0, 0.1]]
+)
 
 _CODE_GOAL_LINE = 10.0  # the code measures rho_code to x2 = 10 (its arrival test uses 10.1)
 _PAD_CENTER = (0.0, -100.0)  # padding rows, far below the arena (masked anyway)
@@ -315,7 +321,7 @@ def beam_depths(pos, dirs, course: Course, cfg: CourseConfig):
     with an active obstacle or a wall, clipped to [0, sensor_range] (spec §7.2)."""
     t = jnp.minimum(
         geo.ray_circles(pos, dirs, course.centers, course.radii, course.mask),
-        geo.ray_boxes(pos, dirs),
+        geo.ray_boxes(pos, dirs, WALLS.lo, WALLS.hi),
     )
     return jnp.clip(t, 0.0, cfg.sensor_range)
 
@@ -342,7 +348,7 @@ def collides(pos, course: Course, cfg: CourseConfig):
     pos = jnp.asarray(pos)
     return geo.disk_hits_circles(
         pos, cfg.r_robot, course.centers, course.radii, course.mask
-    ) | geo.disk_hits_boxes(pos, cfg.r_robot)
+    ) | geo.disk_hits_boxes(pos, cfg.r_robot, WALLS.lo, WALLS.hi)
 
 
 def euler_step(x, action, d, cfg: CourseConfig):

@@ -10,14 +10,14 @@ Typical use::
 Modules: ``path_safety`` (estimators of xi(tau) = P(z > 0 along tau)), ``adaptive``
 (Algorithm 1), ``sequential`` (exact rank-one conditioning), ``baselines`` (bisection grid,
 refine-until-indefinite), ``prm`` (Algorithms 2 and 3, weighted planner), ``paths`` (arc-length
-polylines), ``geometry`` / ``surface`` / ``scenarios`` (obstacles, the implicit-surface GP, the
-experiments' workspaces), ``toy`` (the 1-D example of A.4.3).
+polylines), ``surface`` / ``scenarios`` (the implicit-surface GP, the experiments' workspaces),
+``toy`` (the 1-D example of A.4.3). Obstacles and their segment tests are ``safejax.geometry``
+(``safejax.planning.geometry`` is a deprecated alias of it).
 """
 
 from safejax.planning import (
     adaptive,
     baselines,
-    geometry,
     path_safety,
     paths,
     prm,
@@ -30,7 +30,6 @@ from safejax.planning import (
 __all__ = [
     "adaptive",
     "baselines",
-    "geometry",
     "path_safety",
     "paths",
     "prm",

@@ -27,8 +27,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from safejax import _checks
-from safejax.planning import geometry, surface
+from safejax import _checks, geometry
+from safejax.planning import surface
 
 __all__ = [
     "DataSpec",

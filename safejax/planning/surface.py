@@ -35,8 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from safejax import _checks, gp
-from safejax.planning import geometry
+from safejax import _checks, geometry, gp
 
 __all__ = [
     "SurfaceModel",

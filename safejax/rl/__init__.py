@@ -10,7 +10,8 @@ masked policy), ``metaenv`` (task families and episodes under a mask, none or SA
 ``meta_tasks`` (Frozen Lake and Acrobot families), ``meta_zermelo`` (the boat family with masks
 from the dSLAP safe grid), ``adapt`` (CRPO adaptation ``U``), ``ftlpp`` (Algorithm 11),
 ``baselines`` (Meta SRL, masked FTML, SAILR + FTLPP), ``online`` (the Fig. 6.1 protocol: one
-jitted training run per method) and ``soft_pi`` (exact soft policy iteration, Theorem 6.4.1).
+jitted training run per method) and ``soft_pi`` (exact soft policy iteration, Theorem 6.4.1);
+``brax_masked_boat`` (the boat family as a ``brax.envs.Env``; import it explicitly, it loads brax).
 
 Typical use::
 

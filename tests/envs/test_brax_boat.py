@@ -1,13 +1,22 @@
 """The boat as a brax Env: brax's training wrappers, batched rollouts, rewards by hand."""
 
+import importlib.util
 import math
+import pathlib
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from brax.envs.wrappers import training
 
 from safejax.envs import brax_boat, wind, zermelo
+
+_LOADER = importlib.util.spec_from_file_location(
+    "brax_trainers", pathlib.Path(__file__).with_name("brax_trainers.py")
+)
+brax_trainers = importlib.util.module_from_spec(_LOADER)
+_LOADER.loader.exec_module(brax_trainers)
 
 SPEC = wind.WindSpec(n_omega=8, n_theta=4, lattice=21)
 PARAMS = zermelo.Params(wind_spec=SPEC)
@@ -82,3 +91,15 @@ def test_collision_ends_the_episode_with_a_penalty():
     progress = float(nxt.pipeline_state["team"].x[0, 0]) - 44.0  # stopped at the box face
     assert abs(progress - 3.5) < 0.05
     assert abs(float(nxt.reward) - (progress - 10.0)) < 1e-4
+
+
+@pytest.mark.parametrize("kind", ["es", "ppo"])
+def test_brax_trainer_reward_is_a_reproducible_episode_return(kind):
+    """brax's ES and PPO train on the boat; with one start and one field their deterministic
+    evaluation is one episode, and re-playing the returned policy through ``step`` gives it."""
+    env = brax_trainers.FixedReset(_env())
+    make_policy, params, metrics = brax_trainers.train(kind, env, 10)
+    got = float(metrics["eval/episode_reward"])
+    want = brax_trainers.episode_return(env, make_policy, params, 10)
+    assert np.isfinite(got) and abs(got - want) < 1e-3
+    assert abs(got) <= 10 * 0.76 + 10  # |progress| <= 0.76 m/s x 10 s, plus one event

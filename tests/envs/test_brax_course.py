@@ -1,20 +1,23 @@
 """The obstacle course as a brax Env: wrappers, the functional step, rewards by hand, and short
 runs of brax's own ES and PPO trainers whose reported rewards are re-evaluated with ``rollout``."""
 
-import functools
+import importlib.util
+import pathlib
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 from brax.envs.wrappers import training
-from brax.training.agents.es import networks as es_networks
-from brax.training.agents.es import train as es_train
-from brax.training.agents.ppo import networks as ppo_networks
-from brax.training.agents.ppo import train as ppo_train
 
 from safejax.envs import brax_compat, brax_course
 from safejax.envs import obstacle_course as oc
+
+_LOADER = importlib.util.spec_from_file_location(
+    "brax_trainers", pathlib.Path(__file__).with_name("brax_trainers.py")
+)
+brax_trainers = importlib.util.module_from_spec(_LOADER)
+_LOADER.loader.exec_module(brax_trainers)
 
 CFG = oc.course_config("thesis", disturbance="iid_uniform")
 
@@ -120,49 +123,16 @@ def _reported_reward_is_the_episode_return(env, cfg, make_policy, params, metric
     return got
 
 
-def test_brax_es_trainer_reward_is_a_reproducible_episode_return():
+@pytest.mark.parametrize("kind", ["es", "ppo"])
+def test_brax_trainer_reward_is_a_reproducible_episode_return(kind):
+    """brax's ES and PPO train on the course (PPO calls jax.device_put_replicated, which this
+    JAX removed: the Env modules install ``brax_compat``'s drop-in replacement), and their
+    deterministic evaluation equals a ``rollout`` of the returned policy."""
     cfg = oc.course_config("thesis", disturbance="none", horizon=20)
     env = brax_course.CourseEnv(_bank(cfg, 1), cfg)  # one course, no noise: deterministic
-    make_policy, params, metrics = es_train.train(
-        env,
-        num_timesteps=2 * 8 * cfg.horizon,
-        episode_length=cfg.horizon,
-        population_size=4,
-        num_eval_envs=2,
-        deterministic_eval=True,
-        network_factory=functools.partial(es_networks.make_es_networks, hidden_layer_sizes=(8,)),
-        seed=0,
-    )
+    make_policy, params, metrics = brax_trainers.train(kind, env, cfg.horizon)
     got = _reported_reward_is_the_episode_return(env, cfg, make_policy, params, metrics)
     assert got > -10.8  # above the worst case: turning back into the bottom wall
-
-
-def test_brax_ppo_trainer_runs_and_its_reward_is_a_reproducible_episode_return():
-    """brax's PPO calls jax.device_put_replicated, which this JAX removed: the Env modules
-    install ``brax_compat``'s drop-in replacement, and PPO's deterministic evaluation equals a
-    ``rollout`` of the returned policy."""
-    cfg = oc.course_config("thesis", disturbance="none", horizon=20)
-    env = brax_course.CourseEnv(_bank(cfg, 1), cfg)
-    make_policy, params, metrics = ppo_train.train(
-        env,
-        num_timesteps=4 * 4 * 5 * 2,
-        episode_length=cfg.horizon,
-        num_envs=4,
-        batch_size=4,
-        num_minibatches=1,
-        unroll_length=5,
-        num_updates_per_batch=1,
-        num_evals=2,
-        num_eval_envs=2,
-        deterministic_eval=True,
-        network_factory=functools.partial(
-            ppo_networks.make_ppo_networks,
-            policy_hidden_layer_sizes=(8,),
-            value_hidden_layer_sizes=(8,),
-        ),
-        seed=0,
-    )
-    _reported_reward_is_the_episode_return(env, cfg, make_policy, params, metrics)
 
 
 def test_device_put_replicated_replacement():

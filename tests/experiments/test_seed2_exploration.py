@@ -9,7 +9,8 @@ import pytest
 
 from experiments import runner
 from experiments import seed2_exploration as ex
-from safejax.planning import geometry, prm, scenarios
+from safejax import geometry
+from safejax.planning import prm, scenarios
 
 TINY = {
     "n_runs": 1,

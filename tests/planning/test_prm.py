@@ -8,8 +8,8 @@ import networkx as nx
 import numpy as np
 import pytest
 
-from safejax import gp
-from safejax.planning import geometry, prm
+from safejax import geometry, gp
+from safejax.planning import prm
 
 OPTS = dict(n_samples=500, num_candidates=32, eps=0.02)
 

@@ -5,7 +5,7 @@ import itertools
 import numpy as np
 import pytest
 
-from safejax.planning import geometry as G
+from safejax import geometry as G
 from safejax.planning import scenarios as SC
 from safejax.planning import surface as S
 

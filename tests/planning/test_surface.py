@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from safejax import geometry as G
 from safejax import gp
-from safejax.planning import geometry as G
 from safejax.planning import surface as S
 
 

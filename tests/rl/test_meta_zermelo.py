@@ -1,4 +1,4 @@
-"""Masked Zermelo boat family (rl.meta_zermelo) and its brax wrapper (envs.brax_masked_boat).
+"""Masked Zermelo boat family (rl.meta_zermelo) and its brax wrapper (rl.brax_masked_boat).
 
 Oracles: a literal set transcription of Algorithm 12 (backward sets, flag loop) on the boxes of
 a coarse grid, RK4 rollouts of random states of random cells against their FR boxes, all-time
@@ -7,16 +7,24 @@ the masked argmax and of the descriptor.
 """
 
 import functools
+import importlib.util
 import math
+import pathlib
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from safejax.envs import brax_masked_boat, wind, zermelo
+from safejax.envs import wind, zermelo
+from safejax.rl import brax_masked_boat, metaenv, policies
 from safejax.rl import meta_zermelo as mz
-from safejax.rl import metaenv, policies
+
+_LOADER = importlib.util.spec_from_file_location(
+    "brax_trainers", pathlib.Path(__file__).parents[1] / "envs" / "brax_trainers.py"
+)
+brax_trainers = importlib.util.module_from_spec(_LOADER)
+_LOADER.loader.exec_module(brax_trainers)
 
 # a coarser spectral sum than the default (16 x 8 terms) keeps the compile times of the RK4 in
 # wind short; the grid, step and scenario are the defaults
@@ -283,6 +291,19 @@ def test_brax_wrappers_keep_their_info_and_metrics(env, tasks, mdatas):
     np.testing.assert_array_equal(np.asarray(state.info["steps"]), 3)
     episode = state.info["eval_metrics"].episode_metrics
     np.testing.assert_allclose(np.asarray(episode["cost"]), costs)  # no episode ended: sum
+
+
+@pytest.mark.parametrize("kind", ["es", "ppo"])
+def test_brax_trainer_reward_is_a_reproducible_episode_return(kind, env, tasks, mdatas):
+    """brax's ES and PPO train on the masked boat (logits in, the masked argmax executed); with
+    one task and start the deterministic evaluation is one episode, re-played through ``step``,
+    and it never enters the unsafe set (eps = 0)."""
+    benv = brax_trainers.FixedReset(brax_masked_boat.MaskedBoatEnv(env, tasks, mask_data=mdatas))
+    make_policy, params, metrics = brax_trainers.train(kind, benv, 10)
+    got = float(metrics["eval/episode_reward"])
+    want = brax_trainers.episode_return(benv, make_policy, params, 10)
+    assert np.isfinite(got) and abs(got - want) < 1e-3
+    assert float(metrics["eval/episode_cost"]) == 0.0
 
 
 _speed = jax.jit(lambda f, x: wind.speed(f, x, SPEC))
