@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments import ch4_maneuver_report
+from experiments import ch4_maneuver_report, progress
 from experiments.config import check_at_least
 from safejax.envs import wind, zermelo
 from safejax.planning import dslap, dslap_loop
@@ -129,8 +129,18 @@ def simulate(config: Config, key, chunk, traced):
     for b in range(0, len(idx), config.batch):
         sl = slice(b, b + config.batch)
         fb = jax.tree_util.tree_map(lambda a, i=idx[sl, 2]: a[i], flds)
+        report = progress.reporter(
+            f"dSLAP iterations, scenarios {b + 1}-{min(b + config.batch, len(idx))} of {len(idx)}"
+        )
         res = dslap_loop.run(
-            cfg, params, starts[sl], goals[sl], fb, jax.random.fold_in(key, b), team=team[sl]
+            cfg,
+            params,
+            starts[sl],
+            goals[sl],
+            fb,
+            jax.random.fold_in(key, b),
+            team=team[sl],
+            progress=report,
         )
         parts.append(res)
     wall = time.perf_counter() - t0

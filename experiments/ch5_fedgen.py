@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments import ch5_fedgen_report
+from experiments import ch5_fedgen_report, progress
 from experiments.config import check_at_least
 from safejax.rl import fedgen, nav
 
@@ -166,8 +166,9 @@ def _train_and_test(config, n_v, keys, test, ncfg, fcfg):
     theta0, sigma0 = nav.init_learners(init_key, config.n_learners, ncfg)
     theta0, sigma0 = theta0[:n_v], sigma0[:n_v]
     t0 = time.perf_counter()
-    run = jax.jit(fedgen.run, static_argnames=("oracle", "cfg"))
-    state, logs = run(theta0, sigma0, train_key, oracle=nav.oracle(ncfg), cfg=fcfg)
+    run = jax.jit(fedgen.run, static_argnames=("oracle", "cfg", "progress"))
+    report = progress.reporter(f"FedGen iterations, |V| = {n_v}")
+    state, logs = run(theta0, sigma0, train_key, oracle=nav.oracle(ncfg), cfg=fcfg, progress=report)
     jax.block_until_ready(state)
     train_s = time.perf_counter() - t0
     # Local = theta_{k_fs}; a learner that never stopped never adopted: its Local is its last

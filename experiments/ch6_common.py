@@ -22,6 +22,7 @@ from typing import Literal
 import jax
 import numpy as np
 
+from experiments import progress
 from experiments.config import check_at_least
 from safejax.rl import adapt, ftlpp, online
 from safejax.rl.baselines import ftml, meta_srl, sailr
@@ -171,7 +172,7 @@ _RUNS: dict = {}
 def _compiled(module, config: BaseConfig, name: str, env, template):
     """One jitted ``key, train, test -> RunOutput`` per (experiment, config, method), built on
     the first seed's tasks (only their shapes enter) and reused by every later seed."""
-    cache_key = (module.__name__, config, name)
+    cache_key = (module.__name__, config, name, progress.active())
     if cache_key not in _RUNS:
         ctx_dim = int(jax.eval_shape(env.descriptor, template).shape[-1])
         method = make_method(config, env, name, template, ctx_dim)
@@ -187,6 +188,7 @@ def _compiled(module, config: BaseConfig, name: str, env, template):
                 eval_steps=config.eval_steps,
                 final_steps=config.final_steps,
                 n_test_episodes=config.n_test_episodes,
+                progress=progress.reporter(f"{name} rounds"),
             )
 
         _RUNS[cache_key] = jax.jit(go)

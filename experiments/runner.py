@@ -25,6 +25,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from experiments import io, rundir
+from experiments import progress as progress_mod
 from experiments.checkpoint import ChunkStore
 from experiments.config import REPO_ROOT, ConfigError, fingerprint, reproduction_doc, results_dir
 from experiments.config import configs_dir as resolve_configs_dir
@@ -85,8 +86,13 @@ def _compiled(
     sweep_key: str | None,
     traced: tuple[str, ...],
     jit_whole: bool = True,
+    reporting: bool = False,
 ):
-    """``jit`` of one chunk: fold the chunk into the key(s), vmap over seeds and sweep values."""
+    """``jit`` of one chunk: fold the chunk into the key(s), vmap over seeds and sweep values.
+
+    ``reporting`` (an in-chunk progress bar listens, ``experiments.progress``) only keys the
+    cache: the program traced with a listener holds its callbacks, the other none."""
+    del reporting
 
     def call(config, key, chunk, traced_values):
         def one(k, t):
@@ -140,7 +146,8 @@ def compute_outputs(
       store: checkpoint each computed chunk there.
       resume: restore chunks already in ``store`` instead of computing them.
       on_chunk: called with the index after each computed (and checkpointed) chunk.
-      progress: show a tqdm bar on stderr.
+      progress: show a tqdm bar of the chunks on stderr, and under it the progress the chunk
+        reports (``experiments.progress``).
       desc: bar label.
 
     Returns:
@@ -155,6 +162,7 @@ def compute_outputs(
         sweep[0] if sweep else None,
         tuple(experiment.traced),
         experiment.jit_simulate,
+        progress,
     )
     done = set(store.completed()) if (store is not None and resume) else set()
     outs = []
@@ -166,7 +174,8 @@ def compute_outputs(
         if c in done:  # with the structure simulate returned (recorded beside the chunk)
             outs.append(store.restore(c))
             continue
-        out = jax.tree.map(np.asarray, jax.device_get(fn(config, keys, chunk, traced)))
+        with progress_mod.showing(progress, desc=f"chunk {c}"):
+            out = jax.tree.map(np.asarray, jax.device_get(fn(config, keys, chunk, traced)))
         if store is not None:
             store.save(c, out)
         outs.append(out)

@@ -15,10 +15,11 @@ from pathlib import Path
 
 import jax
 import numpy as np
+import PIL.Image
 import pytest
 import yaml
 
-from experiments import io, runner
+from experiments import io, progress, runner
 from experiments.__main__ import main
 from experiments.checkpoint import ChunkStore
 from experiments.config import ConfigError, build_config, resolve_config_path
@@ -175,6 +176,16 @@ class Interrupt(Exception):
     pass
 
 
+def test_progress_inside_chunks(tmp_path, capsys):
+    """The chunk bar and, under it, what each chunk reports (``experiments.progress``)."""
+    runner.run_experiment(TOY, out=tmp_path / "p", progress=True, allow_module=True)
+    err = capsys.readouterr().err
+    for c in range(3):
+        assert f"chunk {c} draws" in err
+    assert "32/32" in err and "3/3" in err
+    assert progress.reporter("draws") is None  # no bar after the run: nothing compiled in
+
+
 def test_resume_after_interruption_equals_an_uninterrupted_run(tmp_path):
     reference = run(tmp_path, "ref")
     root = tmp_path / "results"
@@ -312,7 +323,11 @@ def test_reproduce_collects_the_latest_run_of_each_experiment(tmp_path, capsys, 
     assert "### Gaussian mean" in text  # report body nested under the experiment's section
     image = text.split("![chunk means](")[1].split(")")[0]
     assert image == "figures/toy/chunk_means.png"  # a copy beside the doc, not results/
-    assert (doc.parent / image).read_bytes() == (quick_run / "chunk_means.png").read_bytes()
+    copy, original = doc.parent / image, quick_run / "chunk_means.png"
+    assert copy.stat().st_size < original.stat().st_size  # a compact palette PNG
+    a = np.asarray(PIL.Image.open(copy).convert("RGB"), float)
+    b = np.asarray(PIL.Image.open(original).convert("RGB"), float)
+    assert a.shape == b.shape and np.abs(a - b).mean() < 2.0  # visually the same
     assert "results/toy/" + quick_run.name + "/" not in text  # no link into the ignored folder
     metrics = json.loads((quick_run / "metrics.json").read_text())
     np.testing.assert_allclose(

@@ -15,7 +15,8 @@ import jax.numpy as jnp
 import numpy as np
 from matplotlib.figure import Figure
 
-from experiments import Results, paper_vs_ours_table
+from experiments import Results, paper_vs_ours_table, progress
+from safejax import _progress
 
 DESCRIPTION = "Monte Carlo estimate of a Gaussian mean (test experiment for the runner)"
 
@@ -56,6 +57,8 @@ def draws(config: Config, key, scale):
 
 def simulate(config: Config, key, chunk, traced):
     x = draws(config, key, traced["scale"])
+    # its draws, reported to the runner's in-chunk bar (off: nothing is compiled in)
+    _progress.tick(progress.reporter("draws"), chunk * 0 + x.shape[0], x.shape[0])
     probes = jnp.asarray(config.probes, dtype=x.dtype)
     return {
         "sum": jnp.sum(x),
