@@ -223,10 +223,28 @@ def relink(body: str, run_dir: Path, doc_dir: Path) -> str:
     return _LINK.sub(sub, body)
 
 
+def compact_png(source: Path, dest: Path, colors: int = 256) -> None:
+    """Write ``source`` (a PNG) to ``dest`` with an adaptive palette of ``colors`` colours and
+    maximal zlib compression (plots have few colours: a few times smaller, visually the same);
+    the original is kept where the palette would not be smaller."""
+    from PIL import Image
+
+    with Image.open(source) as im:
+        small = im.convert("RGB").quantize(colors=colors, method=Image.Quantize.MEDIANCUT)
+        tmp = dest.with_name(dest.name + ".tmp")
+        small.save(tmp, format="PNG", optimize=True)
+    if tmp.stat().st_size < source.stat().st_size:
+        os.replace(tmp, dest)
+    else:
+        tmp.unlink()
+        shutil.copyfile(source, dest)
+
+
 def publish(body: str, run_dir: Path, figures_dir: Path, doc_dir: Path) -> str:
     """Copy the run files a report links to (figures, tables) into ``figures_dir`` and point the
     links there, relative to ``doc_dir``: the doc then works in a clone, where the ignored
-    ``results/`` folder does not exist. Links to anything else are kept as they are."""
+    ``results/`` folder does not exist (PNGs through :func:`compact_png`, small enough to
+    commit). Links to anything else are kept as they are."""
 
     def sub(m):
         target = m.group(2)
@@ -235,7 +253,10 @@ def publish(body: str, run_dir: Path, figures_dir: Path, doc_dir: Path) -> str:
             return m.group(0)
         dest = figures_dir / target
         dest.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(source, dest)
+        if source.suffix.lower() == ".png":
+            compact_png(source, dest)
+        else:
+            shutil.copyfile(source, dest)
         return f"{m.group(1)}{Path(os.path.relpath(dest, doc_dir)).as_posix()}{m.group(3)}"
 
     return _LINK.sub(sub, body)
