@@ -1,17 +1,22 @@
-"""The example scripts run in seconds and produce the numbers they claim."""
+"""The example scripts and the README's environment snippets run in seconds and produce the
+numbers they claim."""
 
 import importlib.util
+import re
+import sys
 from pathlib import Path
 
 import jax
 import numpy as np
 
-EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+ROOT = Path(__file__).resolve().parents[2]
+EXAMPLES = ROOT / "examples"
 
 
 def _load(name):
-    spec = importlib.util.spec_from_file_location(name, EXAMPLES / f"{name}.py")
+    spec = importlib.util.spec_from_file_location(f"examples.{name}", EXAMPLES / f"{name}.py")
     mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod  # dataclasses (flax modules) look their module up there
     spec.loader.exec_module(mod)
     return mod
 
@@ -46,3 +51,31 @@ def test_gp_prm_plans_around_the_discs():
     assert out["edges"] > 20
     assert out["plan_p"] > 0.7 and not out["plan_collides"]
     assert out["straight_p"] < 0.05 and out["straight_points"] >= 3  # the line hits a disc
+
+
+def test_ppo_on_the_gymnax_acrobot_learns():
+    mod = _load("ppo_acrobot")
+    out = mod.main(mod.Config(num_updates=30))
+    # a random policy soon takes the unsafe torque near the bottom (return < 1); PPO learns to
+    # avoid it and to swing (reward y + 2 grows with the tip height)
+    assert out["first"] < 2.0 and out["last"] > 5.0 and out["last"] > 4 * out["first"]
+
+
+def _readme_blocks(section):
+    text = (ROOT / "README.md").read_text()
+    body = text.split(f"## {section}\n", 1)[1].split("\n## ", 1)[0]
+    return re.findall(r"```python\n(.*?)```", body, flags=re.S)
+
+
+def test_readme_environment_snippets_run_as_written():
+    gymnax_block, brax_block = _readme_blocks("Environments")
+    ns = {}
+    exec(compile(gymnax_block, "README gymnax snippet", "exec"), ns)
+    assert ns["obs"].shape == (64, 6) and ns["reward"].shape == (64,)
+    assert np.all(np.asarray(ns["info"]["cost"]) >= 0) and ns["info"]["cost"].shape == (64,)
+    assert len(set(np.asarray(ns["tasks"].m1).round(4).tolist())) == 64  # 64 distinct tasks
+    ns = {}
+    exec(compile(brax_block, "README brax snippet", "exec"), ns)
+    reward = np.asarray(ns["state"].reward)
+    assert reward.shape == (256,) and np.all(np.abs(reward) <= 0.76 + 10)  # 1 s at <= 0.76 m/s
+    assert np.isfinite(float(ns["metrics"]["eval/episode_reward"]))
