@@ -235,9 +235,12 @@ def _figures(config, runs, curves, bounds, eta, ZS, Z_traj):
 
     t = np.arange(1, config.T + 1)
     fig, ax = plt.subplots(1, 2, figsize=(11, 4))
-    for k in curves["err"]:
-        ax[0].plot(t, curves["err"][k].mean(0)[:, 0], label=LABELS[k])
-        ax[1].plot(t, curves["var"][k].mean(0)[:, 0], label=LABELS[k])
+    # a line style and marker per method: curves that coincide stay told apart
+    for j, k in enumerate(curves["err"]):
+        style = dict(ls=("-", "--", "-.", (0, (1, 1)))[j % 4], marker="os^vD<>"[j % 7], ms=3)
+        style["markevery"] = max(1, config.T // 8)
+        ax[0].plot(t, curves["err"][k].mean(0)[:, 0], label=LABELS[k], **style)
+        ax[1].plot(t, curves["var"][k].mean(0)[:, 0], label=LABELS[k], **style)
     ax[0].plot(t, bounds["thm338_part1"]["bound_squared_x0.023"], "k:", label="Thm 3.3.8 I x0.023")
     ax[1].plot(t, bounds["thm333_part1"]["upper"], "k:", label="Thm 3.3.3 I upper")
     ax[1].plot(t, bounds["thm333_part1"]["lower"], "k-.", label="Thm 3.3.3 I lower")
@@ -246,7 +249,7 @@ def _figures(config, runs, curves, bounds, eta, ZS, Z_traj):
     for a in ax:
         a.set_xlabel("iteration t")
         a.set_yscale("log")
-    ax[1].legend(fontsize=6)
+        a.legend(fontsize=6)
     fig.tight_layout()
     figs["fig3_5a_errors_variances"] = fig
 

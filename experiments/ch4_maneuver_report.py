@@ -12,6 +12,14 @@ from experiments.report import Results, first_seed, paper_vs_ours_table
 from safejax.envs import wind, zermelo
 
 LABELS = {"dslap": "dSLAP", "robust": "Robust", "vanilla": "Vanilla", "known": "Known"}
+# a colour, line style and marker per method (the same in every panel): equal rates (e.g.
+# every method at 1.0) stay told apart
+STYLES = {
+    "dslap": dict(ls="-", marker="o", color="tab:blue"),
+    "robust": dict(ls="--", marker="s", color="tab:orange"),
+    "vanilla": dict(ls="-.", marker="^", color="tab:green"),
+    "known": dict(ls=":", marker="D", mfc="none", color="tab:red"),
+}
 KINDS = {"obstacle": zermelo.OBSTACLE, "robot": zermelo.ROBOT, "exit": zermelo.EXIT}
 
 
@@ -196,7 +204,7 @@ def _figure_rates(config, met) -> Figure:
     ns = list(config.team_sizes)
     ax = fig.add_subplot(1, 3, 1)
     for m in config.methods:
-        ax.plot(ns, [met["safe_arrival_rate"][m][str(n)] for n in ns], "o-", label=LABELS[m])
+        ax.plot(ns, [met["safe_arrival_rate"][m][str(n)] for n in ns], label=LABELS[m], **STYLES[m])
     ax.set_xlabel("number of robots")
     ax.set_ylabel("safe arrivals (fraction of robots)")
     ax.set_title("(a) percentage of safe arrivals")
@@ -204,7 +212,8 @@ def _figure_rates(config, met) -> Figure:
     ax = fig.add_subplot(1, 3, 2)
     for m in config.methods:
         if m != "vanilla":
-            ax.plot(ns, [met["mean_arrival_time"][m][str(n)] for n in ns], "o-", label=LABELS[m])
+            y = [met["mean_arrival_time"][m][str(n)] for n in ns]
+            ax.plot(ns, y, label=LABELS[m], **STYLES[m])
     ax.set_xlabel("number of robots")
     ax.set_ylabel("mean time of safe arrivals (s)")
     ax.set_title("(b) average time of safe arrivals")
@@ -212,7 +221,7 @@ def _figure_rates(config, met) -> Figure:
     ax = fig.add_subplot(1, 3, 3)
     for m in config.methods:
         rows = met["safe_arrival_rate_by_r_w"][m]
-        ax.plot(config.r_w, [rows[str(r)] for r in config.r_w], "o-", label=LABELS[m])
+        ax.plot(config.r_w, [rows[str(r)] for r in config.r_w], label=LABELS[m], **STYLES[m])
     ax.set_xlabel("r_w (mean wind / boat speed)")
     ax.set_ylabel("safe arrivals")
     ax.set_title("safe arrivals against the wind ratio")

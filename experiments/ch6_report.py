@@ -32,6 +32,14 @@ LABELS = {
     "masked_ftml": "masked FTML",
     "sailr_ftlpp": "SAILR + FTLPP",
 }
+# line style and marker per method, so curves that coincide (e.g. every method at zero unsafe
+# rate) stay told apart
+STYLES = {
+    "masked_ftlpp": dict(ls="-", marker="o"),
+    "meta_srl": dict(ls="--", marker="s"),
+    "masked_ftml": dict(ls="-.", marker="^"),
+    "sailr_ftlpp": dict(ls=":", marker="D"),
+}
 PANELS = (
     ("reward_vs_tasks", "tasks_reward", "number of training tasks", "reward"),
     ("unsafe_vs_tasks", "tasks_unsafe", "number of training tasks", "unsafe-accident rate"),
@@ -188,13 +196,18 @@ def _figure(config, data, title):
     axes = fig.subplots(1, 4)
     for ax, (panel, _, xlabel, ylabel) in zip(axes, PANELS, strict=True):
         for m, (x, mean, std) in data[panel].items():
-            ax.plot(x, mean, label=LABELS[m])
-            ax.fill_between(x, mean - std, mean + std, alpha=0.2)
+            (line,) = ax.plot(
+                x, mean, label=LABELS[m], ms=3, markevery=max(1, len(x) // 8), **STYLES[m]
+            )
+            band = "± 1 sd over seeds" if m == next(iter(data[panel])) else "_nolegend_"
+            ax.fill_between(
+                x, mean - std, mean + std, alpha=0.15, color=line.get_color(), label=band
+            )
         if panel.startswith("unsafe") and config.eps > 0:
             ax.axhline(config.eps, color="k", ls=":", lw=1, label="eps")
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
-    axes[0].legend(fontsize=7)
+        ax.legend(fontsize=6)
     fig.suptitle(title)
     fig.tight_layout()
     return fig

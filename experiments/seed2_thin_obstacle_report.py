@@ -205,8 +205,8 @@ def _fig_crossing(config, model, s):
     ax = axes[1]
     t, mu, c = exp.synthetic(config)
     t, mu, sd = np.asarray(t), np.asarray(mu), np.sqrt(np.diagonal(np.asarray(c)))
-    ax.plot(t, mu, color="k", lw=1.2)
-    ax.fill_between(t, mu - 2 * sd, mu + 2 * sd, color="0.6", alpha=0.4)
+    ax.plot(t, mu, color="k", lw=1.2, label="mean")
+    ax.fill_between(t, mu - 2 * sd, mu + 2 * sd, color="0.6", alpha=0.4, label="± 2 sd")
     ax.axhline(0.0, color="k", lw=0.6)
     for k, m in enumerate(METHODS):
         pts = s[m]["synthetic"]["s"]

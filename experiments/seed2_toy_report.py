@@ -228,7 +228,7 @@ def _fig_model(s):
     ax.axhline(0, color="k", lw=0.6)
     pts = ad["points"][np.isfinite(ad["points"])]
     ax.plot(pts, np.zeros_like(pts), "|", color="tab:red", ms=14, mew=1.2, label="adaptive points")
-    ax.axvspan(*toy.PATH, color="0.9", zorder=-1)
+    ax.axvspan(*toy.PATH, color="0.9", zorder=-1, label="path")
     ax.set_xlim(7, 18)
     ax.set_xlabel("x (path from 8 to 17 shaded)")
     ax.set_ylabel("safety g")
