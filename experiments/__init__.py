@@ -10,7 +10,7 @@ Command line
     python -m experiments run NAME [--quick] [--set key=value ...] [--out DIR] [--resume]
                                    [--overwrite] [--seeds N] [--sweep key=v1,v2,...] [--seed S]
                                    [--allow-module]
-    python -m experiments reproduce [--quick] [--allow-module]
+    python -m experiments reproduce [--quick] [--only NAME,...] [--allow-module]
     python -m experiments list [--allow-module]
 
 ``NAME`` is ``configs/NAME.yaml`` (``configs/NAME_quick.yaml`` with ``--quick``) or a path to a

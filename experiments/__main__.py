@@ -53,6 +53,11 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("reproduce", help="run every configured experiment, rebuild the docs")
     rep.add_argument("--quick", action="store_true", help="run the _quick variants")
     rep.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    rep.add_argument(
+        "--only",
+        metavar="NAME,...",
+        help="run these experiments and regenerate only their parts of the doc",
+    )
 
     cmp_ = sub.add_parser("compare", help="the scalar metrics of several runs side by side")
     cmp_.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run or sweep folders")
@@ -155,8 +160,9 @@ def _reproduce(args) -> int:
         return 0
     from experiments import runner
 
+    only = [n for n in args.only.split(",") if n] if args.only is not None else None
     outcome = runner.reproduce(
-        quick=args.quick, progress=not args.no_progress, allow_module=args.allow_module
+        quick=args.quick, progress=not args.no_progress, allow_module=args.allow_module, only=only
     )
     failed = [name for name, res in outcome if isinstance(res, BaseException)]
     for name, res in outcome:

@@ -481,6 +481,7 @@ def reproduce(
     doc_path: str | os.PathLike | None = None,
     progress: bool = True,
     allow_module: bool = False,
+    only: Sequence[str] | None = None,
 ) -> list[tuple[str, Path | BaseException | None]]:
     """Run every experiment that has ``<configs>/<name>.yaml`` and rebuild the reproduction doc.
 
@@ -492,14 +493,25 @@ def reproduce(
         ``<repo>/docs/reproduction.md``).
       progress: progress bars.
       allow_module: let configs name modules outside the ``experiments`` package.
+      only: run these experiments and regenerate only their parts of the doc (the others keep
+        theirs); None: all.
 
     Returns:
       ``[(name, run dir | exception | None if skipped), ...]``; empty when there are no configs
       (then no document is written).
     """
     root = resolve_configs_dir(configs_dir)
+    names = config_names(root)
+    if only is not None:
+        unknown = sorted(set(only) - set(names))
+        if unknown or not only:
+            raise ConfigError(
+                f"only: expected names among the configs of {root} ({', '.join(names)}), "
+                f"got {', '.join(unknown) or 'none'}"
+            )
+        names = [n for n in names if n in set(only)]
     outcome: list[tuple[str, Path | BaseException | None]] = []
-    for name in config_names(root):
+    for name in names:
         if quick and not (root / f"{name}_quick.yaml").is_file():
             _log(f"reproduce: {name} has no {name}_quick.yaml; skipped")
             outcome.append((name, None))
@@ -520,7 +532,7 @@ def reproduce(
             outcome.append((name, err))
     if outcome:
         doc = reproduction_doc(doc_path)
-        build_reproduction_doc(results_dir(results_root), doc)
+        build_reproduction_doc(results_dir(results_root), doc, only=only)
         _log(f"reproduce: wrote {doc}")
     return outcome
 

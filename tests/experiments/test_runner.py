@@ -339,6 +339,18 @@ def test_reproduce_collects_the_latest_run_of_each_experiment(tmp_path, capsys, 
     assert outcome["toy"].name in text and quick_run.name not in text  # most recent run only
     assert "## other" in text and "## toy" in text and "(full)" in text
 
+    # --only: the other experiments keep their rows and sections (here: toy's run)
+    toy_run, other_run = outcome["toy"].name, outcome["other"].name
+    again = dict(runner.reproduce(quick=False, only=["other"], **kw))
+    assert set(again) == {"other"} and again["other"].name != other_run
+    updated = doc.read_text()
+    assert toy_run in updated and again["other"].name in updated and other_run not in updated
+    assert updated.count('<a id="toy"></a>') == 1 and updated.count("| [toy](#toy) |") == 1
+    toy_section = text.split('<a id="toy"></a>')[1]
+    assert updated.split('<a id="toy"></a>')[1].strip() == toy_section.strip()
+    with pytest.raises(ConfigError, match="^only: expected names among the configs"):
+        runner.reproduce(quick=False, only=["nope"], **kw)
+
     capsys.readouterr()
     monkeypatch.setenv("SAFEJAX_CONFIGS", str(configs))
     assert main(["list", "--allow-module"]) == 0
