@@ -344,7 +344,8 @@ def test_reproduce_collects_the_latest_run_of_each_experiment(tmp_path, capsys, 
     again = dict(runner.reproduce(quick=False, only=["other"], **kw))
     assert set(again) == {"other"} and again["other"].name != other_run
     updated = doc.read_text()
-    assert toy_run in updated and again["other"].name in updated and other_run not in updated
+    assert f"`{toy_run}`" in updated and f"`{again['other'].name}`" in updated
+    assert f"`{other_run}`" not in updated  # (a rerun in the same second is named <id>-2)
     assert updated.count('<a id="toy"></a>') == 1 and updated.count("| [toy](#toy) |") == 1
     toy_section = text.split('<a id="toy"></a>')[1]
     assert updated.split('<a id="toy"></a>')[1].strip() == toy_section.strip()
