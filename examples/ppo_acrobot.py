@@ -6,7 +6,8 @@ vmapped over ``num_envs`` copies; the whole training run (rollouts, GAE, clipped
 over minibatches) is one ``jax.lax.scan`` inside ``jax.jit``, so it also vmaps over seeds.
 
 Truncation by the time limit is not termination: the value target bootstraps from
-``V(info["final_observation"])`` there and from 0 only when the episode was terminated.
+``V(info["final_observation"])`` (the next observation before gymnax's auto-reset) and from 0
+only when the episode was terminated.
 
     python examples/ppo_acrobot.py
 """
@@ -67,7 +68,7 @@ class Transition(NamedTuple):
     reward: jax.Array
     terminated: jax.Array
     done: jax.Array
-    boot: jax.Array  # V(s') for the target: of the next obs, or of the final obs on truncation
+    boot: jax.Array  # V(s') of the step's next observation (before an auto-reset)
     ep_return: jax.Array
     ep_ended: jax.Array
 
@@ -117,9 +118,8 @@ def make_train(cfg: Config):
         nobs, state, reward, term, trunc, info = step(
             jax.random.split(k_env, cfg.num_envs), state, action, env_params
         )
-        _, v_next = net.apply(params, nobs)
-        _, v_final = net.apply(params, info["final_observation"])
-        boot = jnp.where(trunc, v_final, v_next)
+        # gymnax's final_observation is the step's own next observation (before any auto-reset)
+        _, boot = net.apply(params, info["final_observation"])
         done = term | trunc
         f = jnp.float32
         t = Transition(

@@ -36,7 +36,6 @@ def _callback(label: str) -> Callable[[int, int], None]:
     def report(done, total):
         tick(label, done, total)
 
-    report.__qualname__ = f"progress[{label}]"
     return report
 
 

@@ -353,9 +353,10 @@ def build_reproduction_doc(
     runs = latest_runs(results_root)
     kept = {}
     if only is not None:
+        only = set(only)
         old = doc_path.read_text() if doc_path.is_file() else ""
-        kept = {k: v for k, v in _doc_entries(old).items() if k not in set(only)}
-        runs = {k: v for k, v in runs.items() if k in set(only)}
+        kept = {k: v for k, v in _doc_entries(old).items() if k not in only}
+        runs = {k: v for k, v in runs.items() if k in only}
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     when = (
         f"on {now} from the most recent run of each experiment under `results/`"

@@ -175,11 +175,11 @@ def _slab(a, d, lo, hi, xp=jnp):
     return t_in, t_out
 
 
-def _box_clip(obs, a, d, xp=jnp, t_max=1.0):
-    """Slab clipping of ``a + t d``, ``t in [0, t_max]``: entry time (..., nb) and hit flag
-    (Liang-Barsky; ``t_max = inf`` for rays)."""
+def _box_clip(lo, hi, a, d, xp=jnp, t_max=1.0):
+    """Slab clipping of ``a + t d``, ``t in [0, t_max]`` against the boxes ``(lo, hi)`` (nb, 2):
+    entry time (..., nb) and hit flag (Liang-Barsky; ``t_max = inf`` for rays)."""
     a, d = a[..., None, :], d[..., None, :]  # (..., 1, 2)
-    t_in, t_out = _slab(a, d, xp.asarray(obs.lo), xp.asarray(obs.hi), xp)
+    t_in, t_out = _slab(a, d, xp.asarray(lo), xp.asarray(hi), xp)
     t_in = xp.maximum(xp.max(t_in, axis=-1), 0.0)
     t_out = xp.minimum(xp.min(t_out, axis=-1), t_max)
     return t_in, t_in <= t_out
@@ -192,7 +192,7 @@ def _segment_hits(obs, a, b):
     t = jnp.clip(-jnp.sum(f * d[..., None, :], axis=-1) / jnp.where(dd > 0, dd, 1.0), 0.0, 1.0)
     dist = jnp.linalg.norm(f + t[..., None] * d[..., None, :], axis=-1)
     circ = jnp.any(dist <= obs.radii, axis=-1)
-    _, box_hit = _box_clip(obs, a, d)
+    _, box_hit = _box_clip(obs.lo, obs.hi, a, d)
     return circ | jnp.any(box_hit, axis=-1)
 
 
@@ -207,7 +207,7 @@ def _first_contact(obs, a, b, xp=jnp):
     root = (-B - xp.sqrt(xp.maximum(disc, 0.0))) / xp.where(A > 0, A, 1.0)
     ok = (A > 0) & (disc >= 0) & (root >= 0.0) & (root <= 1.0)
     t_circ = xp.where(C <= 0, 0.0, xp.where(ok, root, xp.inf))
-    t_in, box_hit = _box_clip(obs, a, d, xp)
+    t_in, box_hit = _box_clip(obs.lo, obs.hi, a, d, xp)
     t_box = xp.where(box_hit, t_in, xp.inf)
     return xp.minimum(
         xp.min(t_circ, axis=-1, initial=xp.inf), xp.min(t_box, axis=-1, initial=xp.inf)
@@ -442,7 +442,7 @@ def ray_boxes(p, dirs, lo, hi):
     """
     lo, hi = jnp.asarray(lo, dirs.dtype), jnp.asarray(hi, dirs.dtype)
     a = jnp.broadcast_to(p, dirs.shape)
-    t_in, hit = _box_clip(Obstacles(None, None, lo, hi), a, dirs, t_max=jnp.inf)
+    t_in, hit = _box_clip(lo, hi, a, dirs, t_max=jnp.inf)
     return jnp.min(jnp.where(hit, t_in, jnp.inf), axis=-1)
 
 
