@@ -47,12 +47,43 @@ def _rate(status, code=zermelo.ARRIVED):
     return float(np.mean(status == code)) if status.size else float("nan")
 
 
+def _ordering(counts: dict, order: list) -> dict:
+    """Fig. 4.5a's ordering Known >= dSLAP > Robust > Vanilla, decided by one-sided Fisher exact
+    tests on the pooled arrivals of adjacent methods (level 0.05): "holds" when every strict pair
+    is significant in the claimed direction and no pair is significantly reversed, "fails" when a
+    pair is significantly reversed, else "not shown" (too few robots to decide)."""
+    from scipy.stats import fisher_exact
+
+    claimed, reversed_ = {}, {}
+    for a, b in zip(order, order[1:]):
+        (ka, na), (kb, nb) = counts[a], counts[b]
+        table = [[ka, na - ka], [kb, nb - kb]]
+        claimed[f"{a}>{b}"] = float(fisher_exact(table, alternative="greater").pvalue)
+        reversed_[f"{a}>{b}"] = float(fisher_exact(table, alternative="less").pvalue)
+    strict = [f"{a}>{b}" for a, b in zip(order, order[1:]) if (a, b) != ("known", "dslap")]
+    if any(p < 0.05 for p in reversed_.values()):
+        verdict = "fails"
+    elif all(claimed[k] < 0.05 for k in strict):
+        verdict = "holds"
+    else:
+        verdict = "not shown"
+    return {
+        "verdict": verdict,
+        "holds": verdict == "holds",
+        "order_checked": order,
+        "p_claimed": claimed,
+        "p_reversed": reversed_,
+    }
+
+
 def metrics(config, outputs) -> dict:
     data = _split(config, outputs)
     sar, sar_rw, pooled, scen, coll, times, viol = {}, {}, {}, {}, {}, {}, {}
+    counts = {}
     for method, by_rw in data.items():
         allst = np.concatenate([by_rw[rw][n][0].ravel() for rw in by_rw for n in by_rw[rw]])
         pooled[method] = _rate(allst)
+        counts[method] = (int(np.sum(allst == zermelo.ARRIVED)), int(allst.size))
         sar[method] = {
             str(n): _rate(np.concatenate([by_rw[rw][n][0].ravel() for rw in by_rw]))
             for n in config.team_sizes
@@ -83,10 +114,6 @@ def metrics(config, outputs) -> dict:
     n_scen = len(config.r_w) * config.n_fields * len(config.team_sizes) * config.n_configs
     order = ["known", "dslap", "robust", "vanilla"]
     have = [m for m in order if m in pooled]
-    holds = all(
-        pooled[a] >= pooled[b] if (a, b) == ("known", "dslap") else pooled[a] > pooled[b]
-        for a, b in zip(have, have[1:])
-    )
     slope = {}
     if "dslap" in sar and len(config.team_sizes) > 1:
         x = np.asarray(config.team_sizes, float)
@@ -132,7 +159,7 @@ def metrics(config, outputs) -> dict:
         "theorem_4_3_2_violations": int(sum(viol.values())),
         "theorem_4_3_2_violations_by_method": viol,
         "theorem_4_3_2_premise_iterations": premise,
-        "ordering_known_dslap_robust_vanilla": {"holds": bool(holds), "order_checked": have},
+        "ordering_known_dslap_robust_vanilla": _ordering(counts, have),
         "dslap_rate_vs_n": slope,
         "ball_condition": diag,
     }
@@ -243,7 +270,8 @@ def summarize(config, outputs, extras) -> Results:
         (
             "safe arrival ordering Known >= dSLAP > Robust > Vanilla (pooled)",
             "holds (Fig. 4.5a)",
-            ("holds: " if met["ordering_known_dslap_robust_vanilla"]["holds"] else "fails: ") + fmt,
+            f"{met['ordering_known_dslap_robust_vanilla']['verdict']}: {fmt} (one-sided Fisher "
+            "exact tests of adjacent methods, 0.05)",
         ),
         ("Known - dSLAP", "small", f"{gap:.3f}"),
         (

@@ -72,3 +72,20 @@ def test_bad_config():
         exp.Config(r_w=(0.0,))
     with pytest.raises(ValueError, match="^team_sizes"):
         exp.Config(team_sizes=(9,))
+
+
+def test_ordering_verdict_from_fisher_tests():
+    """Hand-worked: 10/10 vs 5/10 and 5/10 vs 0/10 have one-sided Fisher p = C(10,5) / C(20,5)
+    = 252 / 15504 = 0.0163 < 0.05; two robots per method decide nothing."""
+    from experiments.ch4_maneuver_report import _ordering
+
+    order = ["known", "dslap", "robust", "vanilla"]
+    clear = {"known": (10, 10), "dslap": (10, 10), "robust": (5, 10), "vanilla": (0, 10)}
+    out = _ordering(clear, order)
+    assert out["verdict"] == "holds" and out["holds"]
+    assert out["p_claimed"]["robust>vanilla"] == pytest.approx(252 / 15504, rel=1e-9)
+    assert out["p_claimed"]["dslap>robust"] == pytest.approx(252 / 15504, rel=1e-9)
+    flipped = {**clear, "robust": (0, 10), "vanilla": (10, 10)}
+    assert _ordering(flipped, order)["verdict"] == "fails"
+    few = {"known": (2, 2), "dslap": (2, 2), "robust": (1, 2), "vanilla": (0, 2)}
+    assert _ordering(few, order)["verdict"] == "not shown"
