@@ -334,7 +334,8 @@ def report(config, m) -> str:
                 (
                     f"Collaboration: mean Final E[J] with {V} learners < isolated mean",
                     f"{col['final_arrival_cost_8']:.4f} vs {col['isolated_arrival_cost']:.4f} "
-                    f"({col['helps']}, {col['seeds']} seed(s))",
+                    f"({'lower' if col['helps'] else 'not lower'} on {col['seeds']} seed(s): a "
+                    "comparison of means, not a test)",
                 ),
                 ("Consensus spread max - min Final E[J]", f"{m['consensus_spread']:.4f}"),
                 ("learners that adopted", ", ".join(adopters) or "none"),
