@@ -3,7 +3,8 @@
 Rollouts: the thesis preset (Von Karman disturbance, 15-30 obstacles), the 1361-parameter MLP
 policy as training starts it (``policies.init``: it drives straight), 150-step episodes on 1,
 64 and 4096 courses. Ours: ``jit(vmap(obstacle_course.rollout))`` (compilation excluded,
-median of a few calls), which always runs the 150 steps (finished robots are frozen).
+median of a few calls): finished robots are frozen and the batch stops, in chunks of 10 steps,
+once its last robot has arrived or collided.
 Reference: ``numpy_course.rollout_numpy``, which steps one robot at a time and stops an
 episode at its end, as the PyBullet original does, casting each beam against each shape in a
 Python loop (the literal transcription) or as one NumPy array expression per step (as
@@ -12,7 +13,7 @@ the same disturbances (its outcomes are checked against ours first); its time fo
 is n times its mean per episode. The ratio is the episode throughput.
 
 Iteration: one ``fedgen.step`` (Algorithm 10) for 8 learners x 30 antithetic pairs x 10
-courses (8 x 61 x 10 = 4880 rollouts of 150 steps), against the issue's budget of 2 s.
+courses (8 x 61 x 10 = 4880 rollouts of up to 150 steps), against the issue's budget of 2 s.
 """
 
 from __future__ import annotations
@@ -82,7 +83,8 @@ def _rollout_rows(quick: bool) -> list[dict]:
     for n in (1, 64, 4096):
         sub = jax.tree.map(lambda a, n=n: a[:n], (courses, keys))
         t = median_time(lambda sub=sub: plain(*sub), 3 if quick else 5, warmup=True)
-        case = f"{n} courses x 150 steps ({n * ccfg.horizon / t:.3g} steps/s)"
+        steps = int(np.sum(n_steps[:n]))
+        case = f"{n} courses, episodes of <= {ccfg.horizon} steps ({steps / t:.3g} robot-steps/s)"
         case += f", reference episodes {np.mean(n_steps[:n_ref]):.0f} steps on average"
         for vectorized, peer in peers.items():
             rows.append(row("fedgen_rollouts", case, t, peer, n * per_episode[vectorized]))

@@ -498,7 +498,8 @@ def rollout(
     policy, course: Course, key, cfg: CourseConfig, record: bool = False, disturbances=None
 ) -> Rollout:
     """Run one episode of ``cfg.horizon`` steps from ``cfg.x0`` (spec §7.4): a ``lax.scan`` of
-    ``observe``, the policy and ``step``.
+    ``observe``, the policy and ``step`` (without ``record``, one that exits early when the
+    episode, or under ``vmap`` every episode of the batch, has ended).
 
     Args:
       policy: obs (24,) -> action (1,); the action is mapped to the steering by ``euler_step``.
@@ -537,8 +538,40 @@ def rollout(
         return state, ((state.x, d) if record else None)
 
     init = initial_state(cfg)
-    end, out = jax.lax.scan(body, init, ds)
     if not record:
-        return outcome(end, cfg)
-    xs, used = out
+        return outcome(_run_until_done(body, init, ds), cfg)
+    end, (xs, used) = jax.lax.scan(body, init, ds)
     return outcome(end, cfg, jnp.concatenate([init.x[None], xs]), used)
+
+
+STEP_CHUNK = 10  # steps between the early-exit tests of ``rollout``
+
+
+def _run_until_done(body, state: RobotState, ds) -> RobotState:
+    """``lax.scan(body, state, ds)[0]`` that stops once the episode has ended.
+
+    A ``while_loop`` over chunks of ``STEP_CHUNK`` steps (a scan each) that exits when
+    ``state.done``; the remainder of the horizon is one more scan. A finished state is frozen
+    by ``step``, so the result equals the full scan. Under ``vmap`` the loop runs until every
+    episode of the batch has ended: a batch stops paying for the horizon once its last robot
+    arrived or collided (the full scan always runs ``horizon`` steps).
+    """
+    n_full = ds.shape[0] // STEP_CHUNK
+    chunks = ds[: n_full * STEP_CHUNK].reshape(n_full, STEP_CHUNK)
+
+    def chunk_body(carry):
+        i, st = carry
+        st, _ = jax.lax.scan(body, st, chunks[i])
+        return i + 1, st
+
+    def live(carry):
+        i, st = carry
+        return (i < n_full) & ~st.done
+
+    _, state = jax.lax.while_loop(live, chunk_body, (jnp.zeros((), jnp.int32), state))
+    rest = ds[n_full * STEP_CHUNK :]
+    if rest.shape[0]:
+        state = jax.lax.cond(
+            state.done, lambda st: st, lambda st: jax.lax.scan(body, st, rest)[0], state
+        )
+    return state

@@ -283,6 +283,29 @@ def test_von_karman_disturbance_statistics(bank):
     assert float(jnp.abs(r.x_end[0])) > 1e-3  # it pushed the robot sideways
 
 
+@pytest.mark.parametrize("horizon", [150, 47], ids=["chunks", "chunks+remainder"])
+def test_early_exit_rollout_equals_the_full_scan(horizon, bank):
+    """Without ``record`` a vmapped batch stops once its last episode ended; its outcomes are
+    the fixed-horizon scan's (record=True) for every episode: arrivals, collisions, timeouts."""
+    cfg = oc.course_config("thesis", horizon=horizon)
+    steer = jnp.tile(jnp.asarray([0.0, 0.3, 1.0]), 86)[:256]  # full steer circles to a timeout
+
+    def one(course, key, a, rec):
+        return oc.rollout(lambda obs: jnp.full((1,), a, obs.dtype), course, key, cfg, rec)
+
+    courses, keys = _head(bank, 256), jax.random.split(jax.random.PRNGKey(5), 256)
+    runs = {
+        rec: jax.jit(jax.vmap(lambda c, k, a, rec=rec: one(c, k, a, rec)))(courses, keys, steer)
+        for rec in (False, True)
+    }
+    ended = np.asarray(runs[False].arrived | runs[False].collided)
+    assert 0 < ended.mean() < 1  # both ended and timed-out episodes in the batch
+    for field in ("J", "rho", "cost_code", "arrived", "collided", "n_steps", "x_end"):
+        np.testing.assert_array_equal(
+            np.asarray(getattr(runs[False], field)), np.asarray(getattr(runs[True], field))
+        )
+
+
 def test_bad_inputs_raise():
     with pytest.raises(ValueError, match="centers"):
         oc.make_course(np.zeros((31, 2)), np.full(31, 0.1), CFG)
