@@ -1,201 +1,24 @@
-"""Metrics, figures and report of ``ch5_fedgen`` (Tables 5.2-5.3, Figs. 5.3-5.5)."""
+"""Figures and report of ``ch5_fedgen`` (Tables 5.2-5.3, Figs. 5.3-5.5); the numbers come from
+:mod:`experiments.ch5_fedgen_metrics`."""
 
 from __future__ import annotations
 
-import math
-
-import numpy as np
 from matplotlib.figure import Figure
 
+from experiments.ch5_fedgen_metrics import (
+    CONVERGENCE_WINDOW,
+    LABELS,
+    PAPER_52,
+    PAPER_53,
+    POLICIES,
+    ROWS,
+    checkpoints,
+    metrics,
+    paper_row,
+    timing,
+)
 from experiments.report import Results, first_seed, markdown_table, paper_vs_ours_table
 from safejax.envs import obstacle_course
-from safejax.rl import generalization
-
-POLICIES = ("init", "local", "final")
-# columns of the per-policy evaluation (rl.nav.EvalMetrics order)
-COLUMNS = ("dist_cost", "arrival_cost", "safe_rate", "cost_code", "collision_rate", "timeout_rate")
-ROWS = ("dist_cost", "arrival_cost", "safe_rate")
-LABELS = {"dist_cost": "0.1 E[rho]", "arrival_cost": "E[J]", "safe_rate": "safe arrival"}
-# Table 5.2 (learners 1..8): {row: {policy: values}}
-PAPER_52 = {
-    "dist_cost": {
-        "init": (0.5198, 0.5170, 0.5208, 0.5210, 0.5148, 0.5231, 0.5237, 0.5167),
-        "local": (0.0436, 0.0396, 0.0331, 0.4810, 0.4105, 0.0341, 0.3992, 0.4989),
-        "final": (0.0374, 0.0396, 0.0331, 0.0335, 0.0353, 0.0341, 0.0363, 0.0335),
-    },
-    "arrival_cost": {
-        "init": (0.8743, 0.8761, 0.8744, 0.8782, 0.8692, 0.8748, 0.8797, 0.8732),
-        "local": (0.3759, 0.3763, 0.3701, 0.8385, 0.7815, 0.3700, 0.7622, 0.8569),
-        "final": (0.3748, 0.3763, 0.3701, 0.3679, 0.3711, 0.3700, 0.3716, 0.3704),
-    },
-    "safe_rate": {
-        "init": (0.1802, 0.1776, 0.1800, 0.1746, 0.1876, 0.1794, 0.1724, 0.1818),
-        "local": (0.9320, 0.9408, 0.9522, 0.2314, 0.3172, 0.9450, 0.3426, 0.2054),
-        "final": (0.9386, 0.9408, 0.9522, 0.9452, 0.9432, 0.9450, 0.9428, 0.9468),
-    },
-}
-# Table 5.3: {row: {|V|: (mean, std)}}
-PAPER_53 = {
-    "dist_cost": {
-        1: (0.4989, 0.0),
-        2: (0.1548, 0.0132),
-        4: (0.1391, 0.0247),
-        6: (0.0760, 0.0126),
-        8: (0.0354, 0.0021),
-    },
-    "arrival_cost": {
-        1: (0.8569, 0.0),
-        2: (0.4997, 0.0158),
-        4: (0.4910, 0.0234),
-        6: (0.4111, 0.0169),
-        8: (0.3715, 0.0027),
-    },
-    "safe_rate": {
-        1: (0.2054, 0.0),
-        2: (0.7325, 0.0225),
-        4: (0.7563, 0.0338),
-        6: (0.8717, 0.0256),
-        8: (0.9442, 0.0038),
-    },
-}
-CALIBRATION_TOL = 0.01  # spec §5.3 item 1
-
-
-def checkpoints(config) -> np.ndarray:
-    """Log indices (k - 1) of the Fig. 5.4 evaluations: 0, eval_every, ..., and K - 1."""
-    return np.unique(np.r_[np.arange(0, config.K, config.eval_every), config.K - 1])
-
-
-def _col(name):
-    return COLUMNS.index(name)
-
-
-def _paper_row(name):
-    """The column compared with the paper's row: the paper's "0.1 E[rho]" is the code's cost."""
-    return "cost_code" if name == "dist_cost" else name
-
-
-def y_samples(config) -> int:
-    ncfg = config.nav_config()
-    return ncfg.y_envs or config.n_env * config.n_init
-
-
-def _events(flags, first_only=False):
-    """{learner: [iterations k (1-based) where the flag turned on]}."""
-    flags = np.asarray(flags, bool)  # (K, V)
-    prev = np.vstack([np.zeros((1, flags.shape[1]), bool), flags[:-1]])
-    on = flags & ~prev
-    out = {}
-    for i in range(flags.shape[1]):
-        ks = (np.flatnonzero(on[:, i]) + 1).tolist()
-        out[str(i + 1)] = ks[:1] if first_only else ks
-    return out
-
-
-def _chunk_rows(outputs):
-    """(|V|, seed, table (V, 3, 6)) of every run."""
-    tables, sizes = outputs["table"], outputs["sizes"]  # (seeds, S, V, 3, 6), (seeds, S)
-    return [
-        (int(sizes[c, j]), c, tables[c, j])
-        for c in range(tables.shape[0])
-        for j in range(tables.shape[1])
-    ]
-
-
-def metrics(config, outputs) -> dict:
-    main = outputs["table"][0, -1]  # (V, 3, 6): seed 0, the main run
-    V = config.n_learners
-    t52 = {
-        str(i + 1): {
-            p: {c: float(main[i, j, _col(c)]) for c in COLUMNS} for j, p in enumerate(POLICIES)
-        }
-        for i in range(V)
-    }
-    t53 = {}
-    for v in sorted(set(config.team_sizes)):
-        rows = [t[:v, 2] for n, _, t in _chunk_rows(outputs) if n == v]
-        allf = np.concatenate(rows)
-        t53[str(v)] = {
-            c: [float(np.mean(allf[:, _col(c)])), float(np.std(allf[:, _col(c)]))] for c in COLUMNS
-        }
-        t53[str(v)]["runs"] = len(rows)
-    # Fig. 5.4: every learner's test curve against the bounds of its own y
-    ks = checkpoints(config)
-    b = generalization.hoeffding_bias(config.gamma, y_samples(config))
-    y = outputs["y"][0][ks]  # (C, V)
-    curve = outputs["curve"][0]  # (C, V, 2)
-    ub = generalization.t1_upper(y, b)
-    lb = generalization.t2_lower(y, b, config.gamma)
-    v1 = int(np.sum(curve[..., 0] > ub))
-    v2 = int(np.sum(curve[..., 1] < lb))
-    n_checks = int(np.prod(y.shape))
-    # Pareto and collaboration, per chunk (pooled over seeds for the largest |V|)
-    eps = 3 * math.sqrt(0.25 / config.test_envs)
-    pareto = []
-    for _, _, t in _chunk_rows(outputs):
-        ok = np.isfinite(t[:, 0, 0])
-        t = t[ok]
-        pareto.append(
-            bool(
-                np.all(t[:, 2, _col("arrival_cost")] <= t[:, 1, _col("arrival_cost")] + eps)
-                and np.all(t[:, 2, _col("dist_cost")] <= t[:, 1, _col("dist_cost")] + eps)
-                and np.all(t[:, 2, _col("safe_rate")] >= t[:, 1, _col("safe_rate")] - eps)
-            )
-        )
-    big = [t for n, _, t in _chunk_rows(outputs) if n == V]
-    final8 = float(np.mean([t[:, 2, _col("arrival_cost")].mean() for t in big]))
-    local8 = float(np.mean([t[:, 1, _col("arrival_cost")].mean() for t in big]))
-    init = main[:, 0]
-    calib = {c: float(np.mean(init[:, _col(_paper_row(c))])) for c in ROWS}
-    paper_init = {c: float(np.mean(PAPER_52[c]["init"])) for c in ROWS}
-    finals = main[:, 2, _col("arrival_cost")]
-    adopt = _events(outputs["adopt"][0])
-    return {
-        "preset": config.preset,
-        "bias": {
-            "b_gamma": generalization.hoeffding_bias(config.gamma, config.n_env * config.n_init),
-            "bias_scale": config.bias_scale,
-            "bias_schedule": [list(s) for s in config.bias_schedule],
-        },
-        "table_5_2": t52,
-        "table_5_3": t53,
-        "bound_b": float(b),
-        "bound_checks": n_checks,
-        "bound_violations_T1": v1,
-        "bound_violations_T2": v2,
-        "adoptions": adopt,
-        "stop_iterations": _events(outputs["stop"][0]),
-        "first_stop": {k: (v[0] if v else None) for k, v in _events(outputs["stop"][0]).items()},
-        "pareto_final_vs_local": bool(all(pareto)),
-        "pareto_tolerance": eps,
-        "collaboration": {
-            "final_arrival_cost_8": final8,
-            "isolated_arrival_cost": local8,
-            "helps": final8 < local8,
-            "seeds": len(big),
-        },
-        "consensus_spread": float(finals.max() - finals.min()),
-        "init_calibration": {
-            c: {
-                "ours": calib[c],
-                "paper": paper_init[c],
-                "within_tol": abs(calib[c] - paper_init[c]) <= CALIBRATION_TOL,
-            }
-            for c in ROWS
-        },
-        "nonfinite_fitness_iterations": int(np.sum(outputs["nonfinite"])),
-        "fig5_5_learner": int(outputs["traj_learner"][0]) + 1,
-    }
-
-
-def timing(outputs) -> dict:
-    """Mean training wall time per team size (timing.json, kept out of the metrics)."""
-    return {
-        "train_seconds": {
-            str(v): float(np.mean(outputs["train_s"][:, j]))
-            for j, v in enumerate(outputs["sizes"][0])
-        }
-    }
 
 
 def _fig_course(outputs):
@@ -265,7 +88,7 @@ def _t52_rows(m, V):
         for p in POLICIES:
             for i in range(V):
                 paper = PAPER_52[c][p][i] if i < 8 else None
-                ours = m["table_5_2"][str(i + 1)][p][_paper_row(c)]
+                ours = m["table_5_2"][str(i + 1)][p][paper_row(c)]
                 rows.append((f"{LABELS[c]} {p}, learner {i + 1}", paper, ours))
     return rows
 
@@ -279,7 +102,7 @@ def _t53_rows(m):
     for c in ROWS:
         for v, vals in m["table_5_3"].items():
             paper = PAPER_53[c].get(int(v))
-            mean, std = vals[_paper_row(c)]
+            mean, std = vals[paper_row(c)]
             rows.append(
                 (
                     f"{LABELS[c]}, |V| = {v}",
@@ -296,11 +119,23 @@ def report(config, m) -> str:
     cal = m["init_calibration"]
     col = m["collaboration"]
     adopters = [k for k, v in m["adoptions"].items() if v]
+    q, q_sched = config.stop_q()
+    ncfg = config.nav_config()
+    sp, st, tr, cv = (
+        m["final_spread"],
+        m["stalled_fraction"],
+        m["table_5_3_trend"],
+        m["convergence"],
+    )
     lines = [
-        f"Environment preset **{config.preset}**; Cloud bias b = {config.bias_scale:.4g} x "
+        f"Environment preset **{config.preset}**, network "
+        f"{config.network or 'of the preset'} ({ncfg.features} inputs, "
+        f"n_theta = {m['n_theta']}); stop threshold q = {q:.4g}"
+        f"{' = 2 sqrt(n_theta) q_c' if config.q is None else ''}, schedule "
+        f"{[[k, round(v, 4)] for k, v in q_sched]}; Cloud bias b = {config.bias_scale:.4g} x "
         f"b_gamma (b_gamma = {m['bias']['b_gamma']:.4f}), schedule {m['bias']['bias_schedule']}; "
         f"{config.K} iterations, {config.n_pairs} antithetic pairs, {config.test_envs} test "
-        "courses. Every table and figure below comes from this preset and bias.",
+        "courses. Every table and figure below comes from these settings.",
         "",
         'The paper\'s "0.1 E[rho]" rows are compared with our `cost_code` (0.1 rho_code + 0.1 '
         "collided): the number the table prints (spec §4.9.3 fact 5). Our thesis-definition "
@@ -337,7 +172,29 @@ def report(config, m) -> str:
                     f"({'lower' if col['helps'] else 'not lower'} on {col['seeds']} seed(s): a "
                     "comparison of means, not a test)",
                 ),
-                ("Consensus spread max - min Final E[J]", f"{m['consensus_spread']:.4f}"),
+                (
+                    "Final spread max - min Final E[J] (paper 0.0084)",
+                    f"{sp['ours']:.4f} ({'misses' if sp['misses'] else 'within'} the paper's "
+                    f"+ {sp['tolerance']:.4f}; per seed "
+                    f"{', '.join(f'{v:.4f}' for v in sp['per_seed'])})",
+                ),
+                (
+                    "Stalled learners (Local < half the run's best gain; paper 4 of 8)",
+                    f"{st['ours']:.3f} of the learners (per seed {st['per_seed']}; seed 0: "
+                    f"{st['learners_seed_0'] or 'none'})",
+                ),
+                (
+                    f"Fig. 5.4 convergence: |test E[J] change| over iterations {cv['window'][0]}"
+                    f"-{cv['window'][1]} <= {cv['tolerance']}",
+                    f"{cv['converged_learners']} of {V} learners; theta constant over the last "
+                    f"{CONVERGENCE_WINDOW} iterations: {cv['theta_constant_learners']} of {V} "
+                    "(a numeric check, not a test)",
+                ),
+                (
+                    "Table 5.3 trend: slope of Final E[J] in |V| < 0 "
+                    f"(paper slope {tr['paper_slope']:.4f})",
+                    _trend_text(tr),
+                ),
                 ("learners that adopted", ", ".join(adopters) or "none"),
                 ("non-finite fitness iterations", m["nonfinite_fitness_iterations"]),
             ],
@@ -351,6 +208,7 @@ def report(config, m) -> str:
         "",
         paper_vs_ours_table(_t53_rows(m)),
         "",
+        *_sweep_section(m),
         "![Fig. 5.3](fig5_3.png)",
         "",
         "![Fig. 5.4](fig5_4.png)",
@@ -358,6 +216,54 @@ def report(config, m) -> str:
         "![Fig. 5.5](fig5_5.png)",
     ]
     return "\n".join(lines)
+
+
+def _trend_text(tr) -> str:
+    if tr["slope"] is None:
+        return f"not shown ({tr['runs']} runs: too few for a slope)"
+    lo, hi = tr["ci"]
+    return (
+        f"**{tr['verdict']}**: slope {tr['slope']:.4f} per learner, 95% CI [{lo:.4f}, {hi:.4f}], "
+        f"one-sided p = {tr['p_value']:.3g} ({tr['runs']} runs; {tr['test']})"
+    )
+
+
+def _sweep_section(m) -> list[str]:
+    if not m["q_sweep"]:
+        return []
+    rows = [
+        (
+            f"{r['q']:.3g}",
+            f"{r['stopped']} of {len(r['first_stop'])}",
+            ", ".join("-" if k is None else str(k) for k in r["first_stop"]),
+            f"{r['adoptions']} ({r['adopters']} learners)",
+            f"{r['stalled_fraction']:.3f}",
+            f"{r['local_arrival_cost']:.4f}",
+            f"{r['final_arrival_cost']:.4f}",
+            f"{r['final_safe_rate']:.4f}",
+        )
+        for r in m["q_sweep"]
+    ]
+    header = (
+        "q",
+        "stopped",
+        "first stop (per learner)",
+        "adoptions",
+        "stalled",
+        "mean Local E[J]",
+        "mean Final E[J]",
+        "mean Final safe",
+    )
+    return [
+        "## Stop threshold sweep",
+        "",
+        f"The {m['q_sweep_network']} network; seed 0's learners and streams for every q (common "
+        f"random numbers), {m['q_sweep_K']} iterations, evaluated on the first "
+        f"{m['q_sweep_envs']} test courses. Stalled: the rule of the checks table.",
+        "",
+        markdown_table(header, rows),
+        "",
+    ]
 
 
 def summarize(config, outputs, extras) -> Results:
@@ -368,7 +274,8 @@ def summarize(config, outputs, extras) -> Results:
         "fig5_4": _fig_curves(config, outputs, m),
         "fig5_5": _fig_traj(outputs),
     }
-    arrays = {name: outputs[name][0] for name in ("y", "z_norm", "stop", "adopt", "curve")}
+    names = ("y", "z_norm", "stop", "adopt", "curve", "k_fs", "last_change")
+    arrays = {name: outputs[name][0] for name in names}
     arrays["table"] = outputs["table"][0, -1]
     arrays["table_runs"] = outputs["table"]
     arrays["sizes"] = outputs["sizes"][0]

@@ -55,6 +55,8 @@ __all__ = [
     "Derived",
     "check_config",
     "bias",
+    "stop_threshold",
+    "Q_C_CODE",
     "init",
     "step",
     "run",
@@ -233,6 +235,29 @@ def bias(cfg: FedGenConfig, k):
     """
     b0 = _gen.hoeffding_bias(cfg.gamma, cfg.n_env * cfg.n_init)
     return scheduled(cfg.bias_scale, cfg.bias_schedule, k) * b0
+
+
+Q_C_CODE = 0.1029  # the code's q_c = 2 b_gamma ell (ell = 0.1; spec ch5 §2.4)
+
+
+def stop_threshold(n_theta: int, q_c: float = Q_C_CODE) -> float:
+    """The code's stop threshold on ||z||: ``q = 2 sqrt(n_theta) q_c`` (spec ch5 §2.4).
+
+    ``||z||`` of a noise-dominated NES estimate grows like ``sqrt(n_theta)``, so a threshold
+    that keeps the code's stop rate on another network scales with it (docs/choices.md D13).
+    The code halves ``q_c`` (ell 0.1 -> 0.05) after iteration 100: pass ``q_c / 2`` for that.
+
+    Args:
+      n_theta: the number of policy parameters (>= 1).
+      q_c: the per-sqrt-parameter threshold (> 0).
+
+    Returns:
+      q as a Python float (e.g. 7.592 for the thesis's 1361-parameter network, 4.322 for the
+      code's 441).
+    """
+    _checks.count("n_theta", n_theta, 1)
+    _checks.host_positive("q_c", q_c)
+    return float(2.0 * np.sqrt(n_theta) * q_c)
 
 
 def threshold(cfg: FedGenConfig, k):

@@ -17,7 +17,11 @@ disturbance draws), and returns
 :func:`evaluate` measures policies on a fixed batch of unseen courses (the tables' 10^4 test
 environments) in chunks, and :func:`init_learners` draws the initial search distributions of
 the code (``sigma_es ~ U(0.016, 0.02)``) around ``policies.init``'s straight-driving network.
-The network sees the observation scaled to [-1, 1] (:func:`obs_scale`).
+
+Two networks (:data:`NETWORKS`, spec §4.6): the thesis's (24 inputs ``[x1, x2, sin, cos, h]``
+scaled to [-1, 1] by :func:`obs_scale`, 3 x 20 ReLU, n_theta = 1361) and the code's (the 20
+inverse depths ``1 / (h + 0.1)``, one hidden layer of 20, every kernel U(-0.02, 0.02),
+n_theta = 441); :func:`features` maps the observation to the network's input.
 """
 
 from __future__ import annotations
@@ -39,12 +43,23 @@ __all__ = [
     "rollouts",
     "act",
     "obs_scale",
+    "features",
+    "NETWORKS",
     "sample_batch",
     "evaluate",
     "init_learners",
 ]
 
 SURROGATES = ("thesis", "code")
+FEATURES = ("state", "inverse_depth")
+# name -> (network, its input map); "code": the reference code's network and initialisation
+NETWORKS = {
+    "thesis": (policies.PolicySpec(), "state"),
+    "code": (
+        policies.PolicySpec(obs_size=oc.N_BEAMS, hidden=(20,), init="uniform", init_scale=0.02),
+        "inverse_depth",
+    ),
+}
 
 
 class NavConfig(NamedTuple):
@@ -53,6 +68,8 @@ class NavConfig(NamedTuple):
     Attributes:
       course: the environment distribution and robot (``obstacle_course.course_config``).
       policy: the network (``policies.PolicySpec``; 24 inputs, 3 x 20 ReLU).
+      features: its input: "state" (the 24 scaled inputs) or "inverse_depth" (1 / (h + 0.1)
+        of the 20 depths, the code's).
       n_env, n_init: courses per iteration and initial states per course (10, 1).
       n_pairs: antithetic NES pairs (30).
       surrogate: "thesis" (0.1 rho + J) or "code" (0.1 rho_code + 0.1 collided).
@@ -63,6 +80,7 @@ class NavConfig(NamedTuple):
 
     course: oc.CourseConfig = oc.course_config("thesis")
     policy: policies.PolicySpec = policies.PolicySpec()
+    features: str = "state"
     n_env: int = 10
     n_init: int = 1
     n_pairs: int = 30
@@ -72,21 +90,29 @@ class NavConfig(NamedTuple):
     shaping: str = "none"
 
 
-def nav_config(preset: str = "thesis", **overrides) -> NavConfig:
+def nav_config(preset: str = "thesis", network: str | None = None, **overrides) -> NavConfig:
     """The oracle of a preset, with keyword overrides.
 
     ``"thesis"``: the text's environment (15-30 obstacles, R in [0.1, 0.25], tan(u)/L steering,
-    Von Karman disturbance) and surrogate. ``"paper_code"``: the generator, dynamics, noise and
-    surrogate behind Table 5.2 (spec §4.9.3), y on 200 fresh courses, sigma gradient clipped to 1.
+    Von Karman disturbance), surrogate and network. ``"paper_code"``: the generator, dynamics,
+    noise, surrogate and network behind Table 5.2 (spec §4.9.3), y on 200 fresh courses, sigma
+    gradient clipped to 1. ``network`` ("thesis" | "code", a key of :data:`NETWORKS`) replaces
+    the preset's network and its input map.
     """
     if preset == "thesis":
-        base = NavConfig()
+        base, default_net = NavConfig(), "thesis"
     elif preset == "paper_code":
         base = NavConfig(
             course=oc.course_config("paper_code"), surrogate="code", y_envs=200, sigma_grad_clip=1.0
         )
+        default_net = "code"
     else:
         raise ValueError(f"preset: expected 'thesis' or 'paper_code', got {preset!r}")
+    network = default_net if network is None else network
+    if network not in NETWORKS:
+        raise ValueError(f"network: expected one of {tuple(NETWORKS)}, got {network!r}")
+    spec, feats = NETWORKS[network]
+    base = base._replace(policy=spec, features=feats)
     bad = set(overrides) - set(NavConfig._fields)
     if bad:
         raise ValueError(f"{sorted(bad)[0]}: not a NavConfig field (fields: {NavConfig._fields})")
@@ -99,10 +125,13 @@ def check_config(cfg: NavConfig) -> NavConfig:
         raise ValueError(f"course: expected a CourseConfig, got {type(cfg.course).__name__}")
     if not isinstance(cfg.policy, policies.PolicySpec):
         raise ValueError(f"policy: expected a PolicySpec, got {type(cfg.policy).__name__}")
-    if cfg.policy.obs_size != oc.OBS_SIZE or cfg.policy.out != oc.ACTION_SIZE:
+    if cfg.features not in FEATURES:
+        raise ValueError(f"features: expected one of {FEATURES}, got {cfg.features!r}")
+    n_in = oc.OBS_SIZE if cfg.features == "state" else oc.N_BEAMS
+    if cfg.policy.obs_size != n_in or cfg.policy.out != oc.ACTION_SIZE:
         raise ValueError(
-            f"policy: expected obs_size {oc.OBS_SIZE} and out {oc.ACTION_SIZE}, "
-            f"got {cfg.policy.obs_size} and {cfg.policy.out}"
+            f"policy: expected obs_size {n_in} (features {cfg.features!r}) and out "
+            f"{oc.ACTION_SIZE}, got {cfg.policy.obs_size} and {cfg.policy.out}"
         )
     for name in ("n_env", "n_init", "n_pairs"):
         _checks.count(name, getattr(cfg, name), 1)
@@ -133,9 +162,17 @@ def obs_scale(course_cfg: oc.CourseConfig) -> jax.Array:
     return jnp.asarray((5.0, 10.0, 1.0, 1.0) + (course_cfg.sensor_range,) * oc.N_BEAMS)
 
 
+def features(obs, cfg: NavConfig):
+    """The network's input for an observation (..., 24): the observation scaled by
+    :func:`obs_scale` (``"state"``) or ``1 / (h + 0.1)`` of its 20 depths (``"inverse_depth"``)."""
+    if cfg.features == "inverse_depth":
+        return 1.0 / (obs[..., 4:] + 0.1)
+    return obs / obs_scale(cfg.course)
+
+
 def act(theta, obs, cfg: NavConfig):
-    """The policy's action (1,) for an observation (24,): the MLP on the scaled observation."""
-    return policies.apply(cfg.policy, theta, obs / obs_scale(cfg.course))
+    """The policy's action (1,) for an observation (24,): the MLP on :func:`features`."""
+    return policies.apply(cfg.policy, theta, features(obs, cfg))
 
 
 def rollouts(theta, courses, keys, cfg: NavConfig, record: bool = False) -> oc.Rollout:

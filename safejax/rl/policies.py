@@ -12,13 +12,16 @@ layers that order is, layer by layer, the bias and then the row-major kernel ``(
 
     theta = [b_0, vec(W_0), b_1, vec(W_1), ..., b_L, vec(W_L)]
 
-Initialization (the thesis is silent): hidden kernels LeCun-normal (variance 1 / fan-in, flax's
-default), the output kernel ``U(-init_scale, init_scale)`` with ``init_scale = 0`` by default,
-biases 0. The initial policy then outputs exactly 0 — it drives straight, which is what the
-Init rows of Table 5.2 require (spec ch5 §4.9.3 fact 4) — while a perturbation of the output
-layer already changes the action, so NES has a signal from the first iteration. (The reference
+Initialization (the thesis is silent), ``init="lecun"`` (default): hidden kernels LeCun-normal
+(variance 1 / fan-in, flax's default), the output kernel ``U(-init_scale, init_scale)`` with
+``init_scale = 0`` by default, biases 0. The initial policy then outputs exactly 0 — it drives
+straight, which is what the Init rows of Table 5.2 require (spec ch5 §4.9.3 fact 4) — while a
+perturbation of the output layer already changes the action, so NES has a signal from the first
+iteration. (The reference
 code's U(-0.02, 0.02) on every layer also drives straight, but through three hidden layers it
 makes the output, and every perturbation of it, vanish: ES then barely moves; choices D4.)
+``init="uniform"`` is that reference initialization: every kernel ``U(-init_scale, init_scale)``,
+biases 0 — the code's own one-hidden-layer network (``rl.nav.NETWORKS["code"]``) uses it.
 
 The flax module and the unravel function are built once per :class:`PolicySpec` and cached, so
 :func:`apply` does no per-call construction and is cheap under ``vmap`` over ``(theta, obs)``.
@@ -40,6 +43,9 @@ from safejax import _checks
 __all__ = ["PolicySpec", "n_params", "init", "apply", "unravel", "ravel"]
 
 
+INITS = ("lecun", "uniform")
+
+
 class PolicySpec(NamedTuple):
     """Architecture of the MLP policy (hashable, static under jit)."""
 
@@ -47,6 +53,7 @@ class PolicySpec(NamedTuple):
     hidden: tuple = (20, 20, 20)  # hidden layer widths, ReLU after each
     out: int = 1  # output size (no output activation)
     init_scale: float = 0.0  # output kernel ~ U(-init_scale, init_scale); hidden LeCun-normal
+    init: str = "lecun"  # "lecun" (hidden LeCun-normal) | "uniform" (every kernel U(+-init_scale))
 
 
 class _MLP(nn.Module):
@@ -54,6 +61,7 @@ class _MLP(nn.Module):
 
     features: tuple  # widths of all Dense layers, the last one is the output
     init_scale: float
+    uniform: bool = False  # every kernel U(-init_scale, init_scale), not only the head
 
     @nn.compact
     def __call__(self, x):
@@ -62,8 +70,9 @@ class _MLP(nn.Module):
         def head_init(key, shape, dtype=jnp.float32):
             return jax.random.uniform(key, shape, dtype, -scale, scale)
 
+        hidden_init = head_init if self.uniform else nn.initializers.lecun_normal()
         for width in self.features[:-1]:
-            x = nn.relu(nn.Dense(width, kernel_init=nn.initializers.lecun_normal())(x))
+            x = nn.relu(nn.Dense(width, kernel_init=hidden_init)(x))
         return nn.Dense(self.features[-1], kernel_init=head_init)(x)
 
 
@@ -85,6 +94,8 @@ def _check_spec(spec) -> PolicySpec:
     for width in spec.hidden:
         _checks.count("spec.hidden", width)
     _checks.host_positive("spec.init_scale", spec.init_scale, allow_zero=True)
+    if spec.init not in INITS:
+        raise ValueError(f"spec.init: expected one of {INITS}, got {spec.init!r}")
     return spec
 
 
@@ -96,7 +107,11 @@ def _model(spec) -> _Model:
 @functools.lru_cache(maxsize=64)
 def _build(spec: PolicySpec) -> _Model:
     """Built once per spec; the template is concrete even when first called inside a trace."""
-    module = _MLP(features=tuple(spec.hidden) + (spec.out,), init_scale=float(spec.init_scale))
+    module = _MLP(
+        features=tuple(spec.hidden) + (spec.out,),
+        init_scale=float(spec.init_scale),
+        uniform=spec.init == "uniform",
+    )
     abstract = jax.eval_shape(module.init, jax.random.PRNGKey(0), jnp.zeros((spec.obs_size,)))
     with jax.ensure_compile_time_eval():
         template = jax.tree.map(lambda s: np.zeros(s.shape, np.float32), abstract)
@@ -123,9 +138,10 @@ def _check_theta(theta, model: _Model):
 def init(spec: PolicySpec, key) -> jax.Array:
     """Initial flat parameters ``theta (n_theta,)`` (float32).
 
-    Hidden kernels LeCun-normal, the output kernel ``U(-init_scale, init_scale)`` (0 by
-    default: the initial policy drives straight), biases 0 (see the module doc). Draw one key
-    per learner for independent ``theta_0`` (Theorem 5.3.7).
+    ``spec.init == "lecun"``: hidden kernels LeCun-normal, the output kernel
+    ``U(-init_scale, init_scale)`` (0 by default: the initial policy drives straight);
+    ``"uniform"``: every kernel ``U(-init_scale, init_scale)``; biases 0 (see the module doc).
+    Draw one key per learner for independent ``theta_0`` (Theorem 5.3.7).
     """
     model = _model(spec)
     variables = model.module.init(key, jnp.zeros((spec.obs_size,), jnp.float32))

@@ -8,11 +8,13 @@ import json
 
 import numpy as np
 import pytest
+from scipy import stats
 
-from experiments import ch5_fedgen, ch5_fedgen_report, runner
+from experiments import ch5_fedgen, ch5_fedgen_metrics, runner
 from safejax.rl import generalization
 
 SMALL = {
+    "network": "thesis",  # its initial policies drive exactly straight
     "n_learners": 3,
     "team_sizes": (1, 3),
     "train_seeds": 1,
@@ -28,6 +30,8 @@ SMALL = {
     "curve_envs": 60,
     "eval_chunk": 60,
     "eval_every": 2,
+    "q_sweep": (1e6, 1e-9),  # every learner stops at its first measurement / none ever stops
+    "q_sweep_K": 3,
 }
 
 
@@ -61,7 +65,7 @@ def test_bounds_are_counted_against_the_y_sample(run):
     met = json.loads((run.out / "metrics.json").read_text())
     with np.load(run.out / "arrays.npz") as f:
         y, curve = f["y"], f["curve"]
-    ks = ch5_fedgen_report.checkpoints(ch5_fedgen.Config(**SMALL))
+    ks = ch5_fedgen_metrics.checkpoints(ch5_fedgen.Config(**SMALL))
     b = generalization.hoeffding_bias(0.01, 40)
     assert met["bound_b"] == pytest.approx(b)
     yk = y[ks]
@@ -79,3 +83,46 @@ def test_config_refuses_bad_values():
         ch5_fedgen.Config(team_sizes=(9,))
     with pytest.raises(ValueError, match="eval_chunk"):
         ch5_fedgen.Config(test_envs=1000, eval_chunk=300)
+
+
+def test_q_sweep_convergence_and_trend_keys(run):
+    met = json.loads((run.out / "metrics.json").read_text())
+    always, never = met["q_sweep"]
+    assert always["q"] == 1e6 and always["first_stop"] == [0, 0, 0] and always["stopped"] == 3
+    assert never["stopped"] == 0 and never["first_stop"] == [None] * 3
+    assert never["adoptions"] == 0  # a learner that never stops never adopts (line 20)
+    # stopped at its first measurement, a learner's theta changes only by an adoption (k = 2)
+    lasts = [v["theta_last_change"] for v in met["convergence"]["learners"].values()]
+    assert all(k in (0, 2) for k in lasts)
+    assert sum(k == 2 for k in lasts) == sum(bool(v) for v in met["adoptions"].values())
+    assert met["table_5_3_trend"]["verdict"] == "not shown"  # 2 runs: no slope with a CI
+    assert met["final_spread"]["ours"] == pytest.approx(met["consensus_spread"])
+    assert met["n_theta"] == 1361
+
+
+def test_stalled_rule_picks_the_papers_stuck_learners():
+    P = ch5_fedgen_metrics.PAPER_52
+    table = np.full((8, 3, 6), np.nan)
+    for p, pol in enumerate(ch5_fedgen_metrics.POLICIES):
+        table[:, p, 1] = P["arrival_cost"][pol]
+        table[:, p, 2] = P["safe_rate"][pol]
+    assert np.flatnonzero(ch5_fedgen_metrics.stalled(table)).tolist() == [3, 4, 6, 7]
+    adopt = np.zeros((5, 8), bool)
+    adopt[2, [3, 7]] = True  # learners 4 and 8 adopt; 8 has the lower Local safe rate
+    assert ch5_fedgen_metrics.fig5_5_learner(adopt, table) == 7
+    assert ch5_fedgen_metrics.fig5_5_learner(np.zeros((5, 8), bool), table) == 0
+
+
+def test_trend_is_a_one_sided_t_test_on_the_slope():
+    rng = np.random.default_rng(0)
+    v = np.repeat([1, 2, 4, 6, 8], 3)
+    down = 0.8 - 0.05 * v + 0.01 * rng.standard_normal(v.size)
+    tr = ch5_fedgen_metrics.trend(v, down)
+    fit = stats.linregress(v, down)
+    assert tr["slope"] == pytest.approx(fit.slope)
+    assert tr["p_value"] == pytest.approx(fit.pvalue / 2)  # one-sided, slope < 0
+    assert tr["verdict"] == "holds" and tr["ci"][1] < 0
+    flat = 0.4 + 0.01 * rng.standard_normal(v.size)
+    assert ch5_fedgen_metrics.trend(v, flat)["verdict"] == "not shown"
+    assert ch5_fedgen_metrics.trend(v, 0.4 + 0.05 * v)["verdict"] == "fails"
+    assert ch5_fedgen_metrics.paper_trend() < -0.04  # Table 5.3: 0.857 -> 0.372 over 1..8

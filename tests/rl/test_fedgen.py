@@ -340,6 +340,51 @@ def test_bias_schedule():
     np.testing.assert_allclose(float(fg.bias(cfg._replace(bias_schedule=()), 5)), b0 / 2, rtol=1e-6)
 
 
+def test_stop_threshold_is_the_codes_formula():
+    # q = 2 sqrt(n_theta) q_c; the code's 4.219 is 2 sqrt(420) 0.1029 (spec ch5 §2.4)
+    assert fg.stop_threshold(420) == pytest.approx(4.219, abs=2e-3)
+    assert fg.stop_threshold(1361) == pytest.approx(2 * math.sqrt(1361) * 0.1029)
+    assert fg.stop_threshold(441, q_c=0.05) == pytest.approx(2 * 21 * 0.05)
+    with pytest.raises(ValueError, match="n_theta"):
+        fg.stop_threshold(0)
+    with pytest.raises(ValueError, match="q_c"):
+        fg.stop_threshold(10, q_c=-1.0)
+
+
+def _noise_oracle(scale):
+    """A noise-dominated gradient oracle: z ~ N(0, scale^2 I), as the NES estimate at theta_0."""
+
+    def oracle(theta, sigma, key):
+        z = scale * jax.random.normal(key, theta.shape, theta.dtype)
+        one = jnp.ones((), theta.dtype)
+        return fg.OracleOutput(one, z, jnp.zeros_like(z), one, jnp.ones((), bool))
+
+    return oracle
+
+
+@pytest.mark.parametrize("scaled", [True, False], ids=["sqrt-scaled q", "fixed q"])
+def test_sqrt_scaled_threshold_makes_the_stop_rate_independent_of_n_theta(scaled):
+    # 2000 learners, one iteration: the share that stops at its first measurement is
+    # P(||z|| < q) = P(chi2(n_theta) < q^2 / scale^2); with per-coordinate noise scale = 2 q_c
+    # the sqrt-scaled q puts q^2 / scale^2 = n_theta at the chi2 median for every n_theta
+    scale, v = 2 * fg.Q_C_CODE, 2000
+    rates = {}
+    for n in (441, 1361):
+        q = fg.stop_threshold(n) if scaled else fg.stop_threshold(441)
+        cfg = fg.FedGenConfig(K=1, q=q, topology="isolated")
+        theta0 = jnp.zeros((v, n))
+        state, logs = jax.jit(fg.run, static_argnames=("oracle", "cfg"))(
+            theta0, jnp.ones((v, n)), jax.random.PRNGKey(0), oracle=_noise_oracle(scale), cfg=cfg
+        )
+        rates[n] = float(np.mean(np.asarray(logs.newly_stopped[0])))
+        if n == 441 or scaled:  # the chi2 median is ~n: about half stop when q^2 ~ n scale^2
+            assert 0.4 < rates[n] < 0.6, rates
+    if scaled:  # the binomial standard error of each rate is ~0.011
+        assert abs(rates[441] - rates[1361]) < 0.06, rates
+    else:  # the code's 441-parameter threshold on a 1361-parameter network: nobody stops
+        assert rates[1361] < 0.01, rates
+
+
 @pytest.mark.parametrize(
     "field,value",
     [

@@ -9,7 +9,7 @@ import pytest
 
 from safejax.rl import es, fedgen, nav, policies
 
-SMALL = nav.nav_config("paper_code", n_env=4, n_pairs=2, y_envs=0)
+SMALL = nav.nav_config("paper_code", "thesis", n_env=4, n_pairs=2, y_envs=0)
 
 
 def _theta(seed=0, scale=0.0):
@@ -121,3 +121,32 @@ def test_bad_input():
     with pytest.raises(ValueError, match="sigma"):  # es refuses sigma <= 0 before any rollout
         nav.oracle(SMALL)(_theta(), jnp.zeros(policies.n_params()), jax.random.PRNGKey(0))
     assert es.surrogate_cost(2.0, 0.5) == pytest.approx(0.7)
+
+
+def test_code_network_is_the_references():
+    """paper_code's network (spec §4.6): the 20 inverse depths 1 / (h + 0.1), one hidden layer
+    of 20, every kernel U(-0.02, 0.02), biases 0: n_theta = 20*20 + 20 + 20*1 + 1 = 441."""
+    cfg = nav.nav_config("paper_code")
+    assert cfg.features == "inverse_depth" and cfg.policy == nav.NETWORKS["code"][0]
+    assert policies.n_params(cfg.policy) == 441
+    assert nav.nav_config("thesis").features == "state"
+    assert policies.n_params(nav.nav_config("paper_code", "thesis").policy) == 1361
+    theta = policies.init(cfg.policy, jax.random.PRNGKey(0))
+    params = policies.unravel(cfg.policy, theta)["params"]
+    kernels = np.concatenate([np.ravel(params[k]["kernel"]) for k in params])
+    biases = np.concatenate([np.ravel(params[k]["bias"]) for k in params])
+    assert np.all(np.abs(kernels) <= 0.02) and np.abs(kernels).max() > 0.019
+    assert np.all(biases == 0)
+    obs = jnp.concatenate([jnp.asarray([1.0, 2.0, 0.0, 1.0]), jnp.linspace(0.0, 5.0, 20)])
+    np.testing.assert_allclose(
+        np.asarray(nav.features(obs, cfg)), 1.0 / (np.linspace(0.0, 5.0, 20) + 0.1), rtol=1e-6
+    )
+    # the network by hand: relu(x W0 + b0) W1 + b1 on the inverse depths
+    (W0, b0), (W1, b1) = ((np.asarray(params[k]["kernel"]), params[k]["bias"]) for k in params)
+    x = 1.0 / (np.linspace(0.0, 5.0, 20) + 0.1)
+    want = np.maximum(x @ W0 + b0, 0) @ W1 + b1
+    np.testing.assert_allclose(np.asarray(nav.act(theta, obs, cfg)), want, rtol=1e-5, atol=1e-7)
+    with pytest.raises(ValueError, match="network"):
+        nav.nav_config("paper_code", "resnet")
+    with pytest.raises(ValueError, match="obs_size 20"):
+        nav.nav_config("paper_code", policy=policies.PolicySpec())
