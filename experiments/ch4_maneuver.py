@@ -47,7 +47,8 @@ class Config:
       team_sizes: numbers of robots (<= 8).
       k_max: iterations (the horizon is (k_max + 1) xi).
       eps, gamma: dSLAP's inner step and reliability factor.
-      p_init, p_max: grid levels (the thesis: 4 and 5; smaller for tests).
+      p_init, p_max: grid levels (the thesis: 4 and 5; we start at 5, choices C15: at p = 4
+        ICA floods every lower-priority robot's grid; smaller for tests).
       batch: scenarios per device call.
       x64: run in float64.
     """
@@ -60,7 +61,7 @@ class Config:
     k_max: int = 200
     eps: float = 2.0
     gamma: float = 1.0
-    p_init: int = 4
+    p_init: int = 5
     p_max: int = 5
     batch: int = 8
     x64: bool = True
@@ -145,21 +146,65 @@ def simulate(config: Config, key, chunk, traced):
         parts.append(res)
     wall = time.perf_counter() - t0
     K = config.k_max + 1
-    left = []
-    for r in parts:  # did a robot start an iteration outside its safe grid (ball condition)?
-        k = np.arange(r.ball.shape[1])[None, :, None] * cfg.xi
-        alive = (r.status[:, None, :] == zermelo.ACTIVE) | (k < r.time[:, None, :])
-        left.append(np.any(alive & ~r.ball, axis=1))
+    diag = [contact_diagnostic(r, cfg.xi, K) for r in parts]
+    diag = {name: np.concatenate([d[name] for d in diag]) for name in diag[0]}
     path = parts[-1].path[-1]  # the last scenario: largest team, last configuration and field
+    shape = (T, C, F)
     return {
+        **{name: a.reshape(shape + a.shape[1:]) for name, a in diag.items()},
         "status": np.concatenate([r.status for r in parts]).reshape(T, C, F, n_max),
         "time": np.concatenate([r.time for r in parts]).reshape(T, C, F, n_max),
         "violations": np.concatenate([r.violations for r in parts]).reshape(T, C, F),
         "premise": np.concatenate([r.premise for r in parts]).reshape(T, C, F),
-        "left_safe": np.concatenate(left).reshape(T, C, F, n_max),
         "path_example": np.concatenate([path, np.repeat(path[-1:], K - len(path), axis=0)]),
         "path_iterations": np.asarray(len(path)),
         "wall_s": np.asarray(wall),
+    }
+
+
+def contact_diagnostic(r: dslap_loop.Result, xi: float, K: int) -> dict:
+    """Time-resolved safety diagnostic of a batch of runs (S scenarios, n robots).
+
+    A robot is alive at iteration k when it is still active at the start of [k xi, (k+1) xi).
+    Per scenario and iteration: how many alive robots failed the ball condition (started
+    outside ``offset h`` of their executed safe grid) and how many executed an empty safe grid.
+    Per robot with a robot contact (status ROBOT): the iteration of the contact, its partner
+    (the other robot that made contact at the same time, nearest at the last recorded segment
+    start; -1 if none is found), and whether the robot failed the ball condition or had an
+    empty safe grid in that iteration or the one before.
+
+    Returns:
+      ``left_safe`` (S, n) bool (the robot failed the ball condition in some iteration),
+      ``ball_fail_count`` and ``empty_count`` (S, K) int, ``contact_iter``, ``contact_partner``
+      (S, n) int (-1: no robot contact), ``contact_ball_fail`` and ``contact_empty`` (S, n) bool.
+    """
+    S, k_run, n = r.ball.shape
+    k = np.arange(k_run)[None, :, None]
+    alive = (r.status[:, None, :] == zermelo.ACTIVE) | (k * xi < r.time[:, None, :])
+    fail, empty = alive & ~r.ball, alive & r.empty
+    pad = ((0, 0), (0, K - k_run))
+    it = np.where(r.status == zermelo.ROBOT, np.floor(r.time / xi).astype(int), -1)
+    it = np.minimum(it, k_run - 1)
+    partner = np.full((S, n), -1)
+    flag_ball, flag_empty = np.zeros((S, n), bool), np.zeros((S, n), bool)
+    for s_, i in zip(*np.nonzero(it >= 0)):
+        ki = it[s_, i]
+        ks = [kk for kk in (ki - 1, ki) if kk >= 0]
+        flag_ball[s_, i] = fail[s_, ks, i].any()
+        flag_empty[s_, i] = empty[s_, ks, i].any()
+        same = np.flatnonzero((it[s_] >= 0) & (np.abs(r.time[s_] - r.time[s_, i]) < 1e-6))
+        same = same[same != i]
+        if same.size:
+            pos = r.path[s_, ki, -1]  # (n, 2) at the last segment start of the iteration
+            partner[s_, i] = same[np.argmin(np.linalg.norm(pos[same] - pos[i], axis=-1))]
+    return {
+        "left_safe": fail.any(axis=1),
+        "ball_fail_count": np.pad(fail.sum(axis=2), pad),
+        "empty_count": np.pad(empty.sum(axis=2), pad),
+        "contact_iter": it,
+        "contact_partner": partner,
+        "contact_ball_fail": flag_ball,
+        "contact_empty": flag_empty,
     }
 
 

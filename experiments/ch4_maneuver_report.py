@@ -121,32 +121,21 @@ def metrics(config, outputs) -> dict:
         a, b = np.polyfit(x, y, 1)
         r2 = 1 - np.sum((y - (a * x + b)) ** 2) / max(np.sum((y - y.mean()) ** 2), 1e-300)
         slope = {"slope_per_robot": float(a), "r2": float(r2)}
-    # collisions against the ball condition: robots that started some iteration outside their
-    # safe grid (Lemma 4.4.16's recursive feasibility needs xi <= h / m, here violated); a
-    # collision counts as "after leaving" when the robot, or one it touched, had left)
-    diag = {}
-    R = len(config.r_w)
-    for m, method in enumerate(config.methods):
-        explained = unexplained = 0
-        left_any = []
-        for t, n in enumerate(config.team_sizes):
-            st = outputs["status"][m * R : (m + 1) * R, t, ..., :n].reshape(-1, n)
-            tm = outputs["time"][m * R : (m + 1) * R, t, ..., :n].reshape(-1, n)
-            lf = outputs["left_safe"][m * R : (m + 1) * R, t, ..., :n].reshape(-1, n)
-            left_any.append(lf.ravel())
-            for s_, t_, l_ in zip(st, tm, lf):
-                for i in np.flatnonzero(np.isin(s_, list(KINDS.values()))):
-                    # a robot contact involves the robots stopped at that instant: it is
-                    # explained when any of them had left its safe grid
-                    group = (s_ == zermelo.ROBOT) & (t_ == t_[i]) if s_[i] == zermelo.ROBOT else []
-                    ok = l_[i] or (s_[i] == zermelo.ROBOT and np.any(l_[group]))
-                    explained += int(ok)
-                    unexplained += int(not ok)
-        diag[method] = {
-            "robots_left_safe_grid": float(np.mean(np.concatenate(left_any))),
-            "collisions_after_leaving": explained,
-            "collisions_never_left": unexplained,
+    diag = {
+        method: {
+            "robots_left_safe_grid": float(
+                np.mean(
+                    np.concatenate(
+                        [
+                            outputs["left_safe"][_rows(config, m), t, ..., :n].ravel()
+                            for t, n in enumerate(config.team_sizes)
+                        ]
+                    )
+                )
+            )
         }
+        for m, method in enumerate(config.methods)
+    }
     return {
         "safe_arrival_rate": sar,
         "safe_arrival_rate_by_r_w": sar_rw,
@@ -162,7 +151,74 @@ def metrics(config, outputs) -> dict:
         "ordering_known_dslap_robust_vanilla": _ordering(counts, have),
         "dslap_rate_vs_n": slope,
         "ball_condition": diag,
+        "contacts": contacts(config, outputs),
+        "empty_safe_grid": per_iteration(config, outputs, "empty_count"),
+        "ball_condition_failures": per_iteration(config, outputs, "ball_fail_count"),
     }
+
+
+def _rows(config, m: int) -> slice:
+    """The chunks (one per r_w) of method index m."""
+    R = len(config.r_w)
+    return slice(m * R, (m + 1) * R)
+
+
+MAX_LISTED_CONTACTS = 200
+
+
+def contacts(config, outputs) -> dict:
+    """Every robot contact as a pair, with what the pair's planners did just before it.
+
+    Per method: the number of contact pairs, how many had a robot that failed the ball
+    condition or executed an empty safe grid in the contact's iteration or the one before, and
+    the first ``MAX_LISTED_CONTACTS`` pairs ({r_w, n, config, field, pair (1-based priority
+    indices), iteration, ball_fail, empty})."""
+    out = {}
+    for m, method in enumerate(config.methods):
+        pairs = []
+        for ri, rw in enumerate(config.r_w):
+            c = m * len(config.r_w) + ri
+            for t, n in enumerate(config.team_sizes):
+                it = outputs["contact_iter"][c, t, ..., :n]  # (C, F, n)
+                for cc, f, i in zip(*np.nonzero(it >= 0)):
+                    j = int(outputs["contact_partner"][c, t, cc, f, i])
+                    if 0 <= j < i:
+                        continue  # listed from the partner's side
+                    both = [i] + ([j] if j >= 0 else [])
+                    pairs.append(
+                        {
+                            "r_w": float(rw),
+                            "n": int(n),
+                            "config": int(cc),
+                            "field": int(f),
+                            "pair": [int(i) + 1, (j + 1) if j >= 0 else None],
+                            "iteration": int(it[cc, f, i]),
+                            "ball_fail": bool(
+                                outputs["contact_ball_fail"][c, t, cc, f, both].any()
+                            ),
+                            "empty": bool(outputs["contact_empty"][c, t, cc, f, both].any()),
+                        }
+                    )
+        out[method] = {
+            "pairs": len(pairs),
+            "with_ball_failure": sum(p["ball_fail"] for p in pairs),
+            "with_empty_safe_grid": sum(p["empty"] for p in pairs),
+            "listed": pairs[:MAX_LISTED_CONTACTS],
+        }
+    return out
+
+
+def per_iteration(config, outputs, name: str) -> dict:
+    """Per method: the robot count ``name`` (alive robots with an empty safe grid, or failing
+    the ball condition) summed over every scenario, per iteration k, and in total."""
+    out = {}
+    for m, method in enumerate(config.methods):
+        counts = sum(
+            outputs[name][_rows(config, m), t].sum(axis=(0, 1, 2))
+            for t in range(len(config.team_sizes))
+        )
+        out[method] = {"per_iteration": [int(v) for v in counts], "total": int(np.sum(counts))}
+    return out
 
 
 def timing(config, outputs) -> dict:
@@ -310,14 +366,19 @@ def summarize(config, outputs, extras) -> Results:
             "",
             paper_vs_ours_table(rows),
             "",
-            "Every collision against the ball condition: "
+            "Robot contacts against what the pair's planners did in the contact's iteration or "
+            "the one before (time-resolved, `contacts` in metrics.json): "
             + "; ".join(
-                f"{LABELS[m]}: {d['collisions_after_leaving']} of "
-                f"{d['collisions_after_leaving'] + d['collisions_never_left']} collided robots "
-                "had themselves, or their partner in a robot contact, started an iteration "
-                "outside the safe grid "
-                f"({100 * d['robots_left_safe_grid']:.0f} % of robots did)"
-                for m, d in met["ball_condition"].items()
+                f"{LABELS[m]}: {d['pairs']} contact(s), {d['with_ball_failure']} with a robot "
+                f"outside its safe grid (ball condition failed), {d['with_empty_safe_grid']} "
+                "with an empty safe grid"
+                for m, d in met["contacts"].items()
+            )
+            + ". Robot-iterations with an empty safe grid: "
+            + ", ".join(f"{LABELS[m]} {d['total']}" for m, d in met["empty_safe_grid"].items())
+            + "; failing the ball condition: "
+            + ", ".join(
+                f"{LABELS[m]} {d['total']}" for m, d in met["ball_condition_failures"].items()
             )
             + ". Lemma 4.4.16 keeps a robot inside its safe grid only if the higher-priority "
             "robots move less than h per iteration (xi <= h / m = 4.8 s at h = 3.125 m, "
@@ -341,7 +402,16 @@ def summarize(config, outputs, extras) -> Results:
             "![Fig. 4.5: safe arrivals and arrival times](fig_4_5.png)",
         ]
     )
-    arrays = {k: outputs[k] for k in ("status", "time", "violations", "premise", "left_safe")}
+    names = (
+        "status",
+        "time",
+        "violations",
+        "premise",
+        "left_safe",
+        "contact_iter",
+        "contact_partner",
+    )
+    arrays = {k: outputs[k] for k in names}
     figs = {
         "fig_4_4": _figure_wind_and_paths(config, outputs),
         "fig_4_5": _figure_rates(config, met),

@@ -87,6 +87,9 @@ class Config(NamedTuple):
       sigma_f2, length_scale, sigma_e: GP prior variance, length scale (scaled units), noise std.
       basis: recursive-GP basis points per position axis.
       r_w_hat: Robust's wind bound as a fraction of v.
+      baseline_m: the rate bound m of Vanilla and Robust: "own_model" (default, Algorithm 5:
+        the supremum of the method's own model, v and v (1 + r_w_hat)) or "true_wind" (the
+        true field's bound, as dSLAP and Known; ``dslap_loop.rate_bound``).
       fr_mode: "flow" (default) or "euler" (the thesis's Discrete; see the module docstring).
       offset: start offset r0 covered by the FR boxes, as a fraction of h (ball condition).
       policy_delay: 1 (thesis: pi_k runs in iteration k + 1) or 0 (plan, then execute it).
@@ -122,6 +125,7 @@ class Config(NamedTuple):
     sigma_e: float = 0.01
     basis: int = 5
     r_w_hat: float = 0.1
+    baseline_m: str = "own_model"
     fr_mode: str = "flow"
     offset: float = 0.5
     policy_delay: int = 1
@@ -145,6 +149,8 @@ def check_config(cfg: Config, params: zermelo.Params) -> Config:
         raise ValueError(f"sl_capacity: expected 0 or a multiple of tau_bar, got {cfg.sl_capacity}")
     if cfg.successor not in ("nominal", "optimistic"):
         raise ValueError(f"successor: expected 'nominal' or 'optimistic', got {cfg.successor!r}")
+    if cfg.baseline_m not in ("own_model", "true_wind"):
+        raise ValueError(f"baseline_m: expected 'own_model' or 'true_wind', got {cfg.baseline_m!r}")
     if cfg.fr_mode not in ("flow", "euler"):
         raise ValueError(f"fr_mode: expected 'flow' or 'euler', got {cfg.fr_mode!r}")
     for name in ("eps", "xi", "gamma", "delta", "m_q", "sigma_f2", "length_scale", "sigma_e"):

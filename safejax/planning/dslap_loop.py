@@ -48,6 +48,7 @@ class Result(NamedTuple):
       premise: (S,) iterations where the ball condition and the event held for all robots.
       ball: (S, K, n) ball condition of each robot at the start of each iteration.
       event: (S, K, n) confidence event of the executed plan.
+      empty: (S, K, n) the executed plan's safe grid was empty (the robot holds u = 0).
       iterations: number of iterations run (K).
       path: (S, K, n_seg, n, 2) positions at the start of every Execute segment (m).
     """
@@ -58,6 +59,7 @@ class Result(NamedTuple):
     premise: np.ndarray
     ball: np.ndarray
     event: np.ndarray
+    empty: np.ndarray
     iterations: int
     path: np.ndarray
 
@@ -71,10 +73,21 @@ def _active(state: zermelo.State):
     return state.status == zermelo.ACTIVE
 
 
-def rate_bound(params: zermelo.Params, field):
-    """A priori bound on |dx_q / dt|: ``v + r_w v + 5 (0.02 v)`` from the field's nominal mean
-    and standard deviation (choice C6; spec §6 A5 uses the r_w = 1 value 1.05 m/s for all)."""
-    return params.speed + field.offset + 5 * field.scale
+def rate_bound(params: zermelo.Params, field, cfg: dslap.Config | None = None):
+    """A priori bound m on |dx_q / dt| (Assumption 4.2.1, the m of Algorithms 6-8).
+
+    dSLAP and Known (and every method without ``cfg``, or with ``cfg.baseline_m ==
+    "true_wind"``): ``v + r_w v + 5 (0.02 v)`` from the field's nominal mean and standard
+    deviation (choice C6; spec §6 A5 uses the r_w = 1 value 1.05 m/s for all). With
+    ``cfg.baseline_m == "own_model"`` (default; Algorithm 5: m bounds the method's own dynamic
+    model, choice C14) Vanilla uses ``v`` (no wind) and Robust ``v (1 + r_w_hat)``.
+    """
+    true = params.speed + field.offset + 5 * field.scale
+    if cfg is None or cfg.baseline_m == "true_wind" or cfg.method in ("dslap", "known"):
+        return true
+    if cfg.method == "vanilla":
+        return jnp.full_like(true, params.speed)
+    return jnp.full_like(true, params.speed * (1 + cfg.r_w_hat))
 
 
 def plan_team(cfg, params, lev: dslap.Level, gp, field, state: zermelo.State, k):
@@ -88,7 +101,7 @@ def plan_team(cfg, params, lev: dslap.Level, gp, field, state: zermelo.State, k)
     n = state.x.shape[0]
     active = _active(state)
     centres = state.x[:, :2] / params.domain
-    m_q = rate_bound(params, field)
+    m_q = rate_bound(params, field, cfg)
     b1 = jnp.full((n,), dslap.beta_1(cfg, params, lev.grid.h, m_q))
     higher = jnp.tril(jnp.ones((n, n), bool), k=-1) & active[None, :]
     goals = state.goals
@@ -171,7 +184,9 @@ def execute(cfg, params, lev: dslap.Level, plans: dslap.Plan, state: zermelo.Sta
     y = nu + cfg.sigma_e * jax.random.normal(key, nu.shape, nu.dtype)
     mask = stat[take] == zermelo.ACTIVE
     data = (jnp.swapaxes(q / params.domain, 0, 1), y.T, mask.T)
+    empty = ~jnp.any(plans.safe.reshape(n, -1), axis=1)
     log = dict(ball=ball, event=event, premise=premise, violation=premise & jnp.any(bad))
+    log["empty"] = empty
     log["path"] = starts
     return state2, data, log
 
@@ -295,6 +310,7 @@ def run(
         premise=stack["premise"].sum(1),
         ball=stack["ball"],
         event=stack["event"],
+        empty=stack["empty"],
         iterations=len(logs),
         path=stack["path"],
     )

@@ -3,6 +3,8 @@ keys, the rates recomputed from the saved outcomes, and Theorem 4.3.2's check.""
 
 import json
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -41,7 +43,24 @@ def test_metrics_match_the_saved_outcomes(run):
     with np.load(run.out / "arrays.npz") as f:
         status = f["status"]  # (method, size, config, field, n_max)
     assert status.shape == (2, 2, 2, 1, 2)
-    assert met["ball_condition"]["known"]["collisions_never_left"] == 0
+    with np.load(run.out / "arrays.npz") as f:
+        it, partner = f["contact_iter"], f["contact_partner"]
+    for m, method in enumerate(SMALL["methods"]):
+        # every robot contact is listed once, as a pair of robots that stopped together
+        robot = status[m] == zermelo.ROBOT
+        assert np.array_equal(it[m] >= 0, robot)
+        c = met["contacts"][method]
+        assert c["pairs"] == len(c["listed"]) and 2 * c["pairs"] >= robot.sum() >= c["pairs"]
+        for p in c["listed"]:
+            t = SMALL["team_sizes"].index(p["n"])
+            i, j = p["pair"][0] - 1, p["pair"][1] - 1
+            assert partner[m, t, p["config"], p["field"], i] == j
+            assert partner[m, t, p["config"], p["field"], j] == i
+        # per-iteration counts add up to the robot-iterations flagged
+        for key in ("empty_safe_grid", "ball_condition_failures"):
+            d = met[key][method]
+            assert len(d["per_iteration"]) == SMALL["k_max"] + 1
+            assert sum(d["per_iteration"]) == d["total"]
     assert np.all(status[:, 0, :, :, 1] == zermelo.ABSENT)  # the padding robot of n = 1
     for m, method in enumerate(SMALL["methods"]):
         for t, n in enumerate(SMALL["team_sizes"]):
@@ -89,3 +108,38 @@ def test_ordering_verdict_from_fisher_tests():
     assert _ordering(flipped, order)["verdict"] == "fails"
     few = {"known": (2, 2), "dslap": (2, 2), "robust": (1, 2), "vanilla": (0, 2)}
     assert _ordering(few, order)["verdict"] == "not shown"
+
+
+def _k0_plans(method, p, r_w=0.2, c=0, n=4):
+    """Every robot's k = 0 plan (safe fractions, start inside the safe grid) for the first n
+    robots of configuration c in the first field of r_w, at grid level p."""
+    from safejax.planning import al, dslap, dslap_loop
+
+    config = exp.Config(r_w=(r_w,), n_fields=1)
+    params = zermelo.Params()
+    cfg = config.planner(method)
+    lev = dslap.level(cfg, params, p)
+    field = jax.tree_util.tree_map(lambda a: a[0], exp.fields(config, 0))
+    rows = exp.SLOTS[exp.configuration(c)][:n]
+    state = zermelo.reset(params, jnp.asarray(rows[:, :3]), jnp.asarray(rows[:, 3:]))
+    gp = jax.tree_util.tree_map(
+        lambda a: jnp.broadcast_to(jnp.asarray(a), (n,) + jnp.shape(a)), dslap.sl_init(cfg)
+    )
+    plan = jax.jit(dslap_loop.plan_team, static_argnums=(0, 1, 2))
+    plans = plan(cfg, params, lev, gp, field, state, jnp.asarray(0))
+    s = dslap_loop.scaled(params, state.x)
+    _, dist = jax.vmap(lambda safe, si: al.nearest_safe(lev.grid, safe, si))(plans.safe, s)
+    frac = np.asarray(plans.safe).reshape(n, -1).mean(1)
+    return frac, np.asarray(dist) <= cfg.offset * lev.grid.h * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("method", ["dslap", "vanilla"])
+def test_k0_safe_grids_hold_every_start_at_p5_but_flood_at_p4(x64, method):
+    """The study starts at p = 5 (choices C15): at p = 4 (h = 6.25 m, the boat moves 1 m per
+    step) ICA floods the grid of every lower-priority robot of the 4-robot ring."""
+    assert exp.Config().p_init == 5
+    frac, inside = _k0_plans(method, 5)
+    assert np.all(frac > 0.3) and np.all(inside)
+    if method == "dslap":
+        frac4, inside4 = _k0_plans(method, 4)
+        assert frac4[0] > 0.5 and np.all(frac4[1:] == 0) and not inside4[1:].any()

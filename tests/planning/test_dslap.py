@@ -105,6 +105,23 @@ def test_robust_equals_dslap_before_any_data_c15(x64, field):
     assert float(prior.sigma_bar) == pytest.approx(0.05, rel=1e-9)
 
 
+def test_baselines_bound_the_rate_by_their_own_model(x64, field):
+    # Algorithm 5's m: the supremum of each method's model (Vanilla: no wind; Robust: the
+    # assumed r_w_hat v); dSLAP and Known bound the true dynamics (choice C6)
+    v = PARAMS.speed
+    true = v + float(field.offset) + 5 * float(field.scale)
+    m = {
+        meth: float(dslap_loop.rate_bound(PARAMS, field, dslap.Config(method=meth)))
+        for meth in dslap.METHODS
+    }
+    assert m == pytest.approx({"dslap": true, "known": true, "vanilla": v, "robust": 1.1 * v})
+    legacy = dslap.Config(method="vanilla", baseline_m="true_wind")
+    assert float(dslap_loop.rate_bound(PARAMS, field, legacy)) == pytest.approx(true)
+    assert float(dslap_loop.rate_bound(PARAMS, field)) == pytest.approx(true)
+    with pytest.raises(ValueError, match="baseline_m"):
+        dslap.check_config(dslap.Config(baseline_m="oracle"), PARAMS)
+
+
 def test_learning_shrinks_sigma_and_keeps_the_safe_set_growing(x64, field):
     cfg = dslap.Config(method="dslap")
     gp = dslap.sl_init(cfg)
