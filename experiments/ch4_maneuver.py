@@ -47,6 +47,9 @@ class Config:
       team_sizes: numbers of robots (<= 8).
       k_max: iterations (the horizon is (k_max + 1) xi).
       eps, gamma: dSLAP's inner step and reliability factor.
+      xi: the iteration length (s; the thesis's 8).
+      baseline_m: the rate bound of Vanilla and Robust ("own_model", Alg. 5, or "true_wind";
+        ``dslap.Config.baseline_m``).
       p_init, p_max: grid levels (the thesis: 4 and 5; we start at 5, choices C15: at p = 4
         ICA floods every lower-priority robot's grid; smaller for tests).
       batch: scenarios per device call.
@@ -61,6 +64,8 @@ class Config:
     k_max: int = 200
     eps: float = 2.0
     gamma: float = 1.0
+    xi: float = 8.0
+    baseline_m: str = "own_model"
     p_init: int = 5
     p_max: int = 5
     batch: int = 8
@@ -85,7 +90,9 @@ class Config:
         return dslap.Config(
             method=method,
             eps=self.eps,
+            xi=self.xi,
             gamma=self.gamma,
+            baseline_m=self.baseline_m,
             k_max=self.k_max,
             p_init=self.p_init,
             p_max=self.p_max,

@@ -8,6 +8,7 @@ import jax
 import numpy as np
 from matplotlib.figure import Figure
 
+from experiments import ch4_maneuver_stats as stats
 from experiments.report import Results, first_seed, paper_vs_ours_table
 from safejax.envs import wind, zermelo
 
@@ -47,43 +48,24 @@ def _rate(status, code=zermelo.ARRIVED):
     return float(np.mean(status == code)) if status.size else float("nan")
 
 
-def _ordering(counts: dict, order: list) -> dict:
-    """Fig. 4.5a's ordering Known >= dSLAP > Robust > Vanilla, decided by one-sided Fisher exact
-    tests on the pooled arrivals of adjacent methods (level 0.05): "holds" when every strict pair
-    is significant in the claimed direction and no pair is significantly reversed, "fails" when a
-    pair is significantly reversed, else "not shown" (too few robots to decide)."""
-    from scipy.stats import fisher_exact
-
-    claimed, reversed_ = {}, {}
-    for a, b in zip(order, order[1:]):
-        (ka, na), (kb, nb) = counts[a], counts[b]
-        table = [[ka, na - ka], [kb, nb - kb]]
-        claimed[f"{a}>{b}"] = float(fisher_exact(table, alternative="greater").pvalue)
-        reversed_[f"{a}>{b}"] = float(fisher_exact(table, alternative="less").pvalue)
-    strict = [f"{a}>{b}" for a, b in zip(order, order[1:]) if (a, b) != ("known", "dslap")]
-    if any(p < 0.05 for p in reversed_.values()):
-        verdict = "fails"
-    elif all(claimed[k] < 0.05 for k in strict):
-        verdict = "holds"
-    else:
-        verdict = "not shown"
-    return {
-        "verdict": verdict,
-        "holds": verdict == "holds",
-        "order_checked": order,
-        "p_claimed": claimed,
-        "p_reversed": reversed_,
-    }
+def per_scenario(config, outputs) -> tuple[dict, np.ndarray]:
+    """({method: (S,) safe arrivals per scenario}, (S,) robots per scenario), the scenarios in
+    the same order (r_w, team size, configuration, field) for every method."""
+    data = _split(config, outputs)
+    arrivals, robots = {}, None
+    for method, by_rw in data.items():
+        st = [by_rw[rw][n][0] for rw in by_rw for n in by_rw[rw]]  # (C, F, n) each
+        arrivals[method] = np.concatenate([np.sum(a == zermelo.ARRIVED, -1).ravel() for a in st])
+        robots = np.concatenate([np.full(a.shape[0] * a.shape[1], a.shape[-1]) for a in st])
+    return arrivals, robots
 
 
 def metrics(config, outputs) -> dict:
     data = _split(config, outputs)
     sar, sar_rw, pooled, scen, coll, times, viol = {}, {}, {}, {}, {}, {}, {}
-    counts = {}
     for method, by_rw in data.items():
         allst = np.concatenate([by_rw[rw][n][0].ravel() for rw in by_rw for n in by_rw[rw]])
         pooled[method] = _rate(allst)
-        counts[method] = (int(np.sum(allst == zermelo.ARRIVED)), int(allst.size))
         sar[method] = {
             str(n): _rate(np.concatenate([by_rw[rw][n][0].ravel() for rw in by_rw]))
             for n in config.team_sizes
@@ -114,6 +96,8 @@ def metrics(config, outputs) -> dict:
     n_scen = len(config.r_w) * config.n_fields * len(config.team_sizes) * config.n_configs
     order = ["known", "dslap", "robust", "vanilla"]
     have = [m for m in order if m in pooled]
+    arrivals, robots = per_scenario(config, outputs)
+    ordering = stats.ordering_tests(arrivals, robots, have)
     slope = {}
     if "dslap" in sar and len(config.team_sizes) > 1:
         x = np.asarray(config.team_sizes, float)
@@ -148,7 +132,11 @@ def metrics(config, outputs) -> dict:
         "theorem_4_3_2_violations": int(sum(viol.values())),
         "theorem_4_3_2_violations_by_method": viol,
         "theorem_4_3_2_premise_iterations": premise,
-        "ordering_known_dslap_robust_vanilla": _ordering(counts, have),
+        "ordering_known_dslap_robust_vanilla": ordering,
+        "ordering_tests": {
+            k: {"diff": v["diff"], "p_value": v["p_value"]} for k, v in ordering["pairs"].items()
+        },
+        "safe_arrival_ci": {m: stats.cluster_ci(arrivals[m], robots) for m in arrivals},
         "dslap_rate_vs_n": slope,
         "ball_condition": diag,
         "contacts": contacts(config, outputs),
@@ -326,8 +314,22 @@ def summarize(config, outputs, extras) -> Results:
         (
             "safe arrival ordering Known >= dSLAP > Robust > Vanilla (pooled)",
             "holds (Fig. 4.5a)",
-            f"{met['ordering_known_dslap_robust_vanilla']['verdict']}: {fmt} (one-sided Fisher "
-            "exact tests of adjacent methods, 0.05)",
+            f"{met['ordering_known_dslap_robust_vanilla']['verdict']}: {fmt} (one-sided paired "
+            "sign tests of adjacent methods over the shared scenarios, 0.05; "
+            + ", ".join(
+                f"{k} diff {v['diff']:+.3f} p {v['p_value']:.3g}"
+                for k, v in met["ordering_tests"].items()
+            )
+            + ")",
+        ),
+        (
+            "safe arrival rate, 95 % CI (scenario-clustered)",
+            "Fig. 4.5a (curves, no numbers)",
+            "; ".join(
+                f"{LABELS[m]} {c['rate']:.3f}"
+                + (f" [{c['ci'][0]:.3f}, {c['ci'][1]:.3f}]" if c["ci"] else "")
+                for m, c in met["safe_arrival_ci"].items()
+            ),
         ),
         ("Known - dSLAP", "small", f"{gap:.3f}"),
         (
@@ -358,7 +360,7 @@ def summarize(config, outputs, extras) -> Results:
             "Robots on the ring [20, 80]^2 swapping positions; team sizes "
             f"{list(config.team_sizes)}, {config.n_configs} configurations, "
             f"{config.n_fields} fields for each r_w in "
-            f"{list(config.r_w)}, horizon {(config.k_max + 1) * 8:.0f} s; methods "
+            f"{list(config.r_w)}, horizon {(config.k_max + 1) * config.xi:.0f} s; methods "
             f"{', '.join(LABELS[m] for m in config.methods)} share the planner (only the (mu, "
             "sigma) provider differs). Safe arrival = goal reached with no obstacle or robot "
             "contact and no domain exit, per robot. The thesis gives Fig. 4.5 as curves without "
@@ -382,7 +384,8 @@ def summarize(config, outputs, extras) -> Results:
             )
             + ". Lemma 4.4.16 keeps a robot inside its safe grid only if the higher-priority "
             "robots move less than h per iteration (xi <= h / m = 4.8 s at h = 3.125 m, "
-            "m = 0.65 m/s; the thesis's xi = 8 s, spec §6 A19); once outside, Execute follows "
+            f"m = 0.65 m/s; here xi = {config.xi:g} s, the thesis's 8 s, spec §6 A19); once "
+            "outside, Execute follows "
             "the nearest safe cell's control, which carries no guarantee.",
             "",
             "Outcome of every robot (fractions): "

@@ -70,6 +70,10 @@ def test_metrics_match_the_saved_outcomes(run):
         every = np.concatenate([status[m, t, ..., :n].ravel() for t, n in enumerate((1, 2))])
         total = met["safe_arrival_rate_pooled"][method] + sum(fr.values())
         assert total == pytest.approx(1.0) and fr["robot"] == pytest.approx(np.mean(every == 3))
+        assert met["safe_arrival_ci"][method]["rate"] == pytest.approx(
+            met["safe_arrival_rate_pooled"][method]
+        )
+    assert set(met["ordering_tests"]) == {"known>vanilla"}
     assert (run.out / "fig_4_5.png").exists() and (run.out / "fig_4_4.png").exists()
 
 
@@ -91,23 +95,38 @@ def test_bad_config():
         exp.Config(r_w=(0.0,))
     with pytest.raises(ValueError, match="^team_sizes"):
         exp.Config(team_sizes=(9,))
+    with pytest.raises(ValueError, match="^baseline_m"):
+        exp.Config(baseline_m="oracle")
+    with pytest.raises(ValueError, match="^eps: expected a divisor of xi"):
+        exp.Config(xi=3.0)
+    assert exp.Config(xi=2.0, k_max=800).planner("robust").xi == 2.0
 
 
-def test_ordering_verdict_from_fisher_tests():
-    """Hand-worked: 10/10 vs 5/10 and 5/10 vs 0/10 have one-sided Fisher p = C(10,5) / C(20,5)
-    = 252 / 15504 = 0.0163 < 0.05; two robots per method decide nothing."""
-    from experiments.ch4_maneuver_report import _ordering
+def test_ordering_from_paired_sign_tests_over_shared_scenarios():
+    """Hand-worked: on 10 scenarios of 2 robots, a beats b in 6 and ties in 4: the exact
+    one-sided sign test gives p = 2^-6 = 0.0156; the CI is the ratio estimator's."""
+    from experiments import ch4_maneuver_stats as st
 
-    order = ["known", "dslap", "robust", "vanilla"]
-    clear = {"known": (10, 10), "dslap": (10, 10), "robust": (5, 10), "vanilla": (0, 10)}
-    out = _ordering(clear, order)
-    assert out["verdict"] == "holds" and out["holds"]
-    assert out["p_claimed"]["robust>vanilla"] == pytest.approx(252 / 15504, rel=1e-9)
-    assert out["p_claimed"]["dslap>robust"] == pytest.approx(252 / 15504, rel=1e-9)
-    flipped = {**clear, "robust": (0, 10), "vanilla": (10, 10)}
-    assert _ordering(flipped, order)["verdict"] == "fails"
-    few = {"known": (2, 2), "dslap": (2, 2), "robust": (1, 2), "vanilla": (0, 2)}
-    assert _ordering(few, order)["verdict"] == "not shown"
+    robots = np.full(10, 2)
+    known = np.full(10, 2)
+    dslap = np.array([2] * 6 + [1] * 4)
+    robust = np.array([1] * 6 + [1] * 4)
+    vanilla = np.array([0] * 6 + [1] * 4)
+    arr = {"known": known, "dslap": dslap, "robust": robust, "vanilla": vanilla}
+    out = st.ordering_tests(arr, robots, ["known", "dslap", "robust", "vanilla"])
+    assert out["verdict"] == "holds"
+    assert out["pairs"]["dslap>robust"]["p_value"] == pytest.approx(2.0**-6)
+    assert out["pairs"]["dslap>robust"]["diff"] == pytest.approx((16 - 10) / 20)
+    assert out["pairs"]["known>dslap"]["discordant"] == 4  # ">=" needs no significance
+    flipped = {**arr, "robust": vanilla, "vanilla": robust}
+    assert st.ordering_tests(flipped, robots, list(arr))["verdict"] == "fails"
+    few = {m: a[:3] for m, a in arr.items()}
+    assert st.ordering_tests(few, robots[:3], list(arr))["verdict"] == "not shown"
+    ci = st.cluster_ci(dslap, robots)
+    rate = 16 / 20
+    se = np.sqrt(10 / 9 * np.sum((dslap - rate * 2) ** 2) / 20**2)
+    assert ci["rate"] == pytest.approx(rate)
+    assert ci["half_width"] == pytest.approx(1.959964 * se, rel=1e-5)
 
 
 def _k0_plans(method, p, r_w=0.2, c=0, n=4):
