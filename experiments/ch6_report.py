@@ -2,17 +2,23 @@
 Ch. 6 reproductions (``ch6_frozen_lake``, ``ch6_acrobot``, ``ch6_zermelo``).
 
 The thesis prints no numbers for Fig. 6.1, only claims (spec §4.1 C1-C4); the report states each
-claim next to the measured statistic and whether it holds:
+claim next to the measured statistic and a verdict from a stated test at level 0.05 (``verdict``):
+"holds" when the test rejects in the claim's direction, "fails" when it rejects in the opposite
+one, "not shown" otherwise:
 
-* X-1 (C1, hard): for the masked methods every test evaluation and the union of all training
-  rollouts are consistent with an unsafe rate <= eps — exactly zero unsafe episodes when eps = 0,
-  otherwise a one-sided binomial test of ``p <= eps`` not rejected at 5%;
+* X-1 (C1, hard): the masked methods' unsafe rate <= eps in every test cell and in the union of
+  the training rollouts — with eps = 0 a count (every episode safe, or not); otherwise one-sided
+  binomial tests per cell, Bonferroni-corrected over the cells (holds: every cell significantly
+  below eps; fails: some cell significantly above);
 * X-2 (C1/C4): Meta SRL's pooled test unsafe rate exceeds each masked method's (one-sided Fisher
-  exact test, p < 0.05);
+  exact tests);
 * X-3 (C2): SAILR + FTLPP's reward slopes against tasks and against adaptation steps are at most
-  25% of masked FTLPP's, and its reward after K tasks is below masked FTLPP's;
-* X-4 (C3): masked FTLPP's reward >= masked FTML's after K tasks and averaged over k (paired over
-  seeds), with fewer environment samples; and its reward after K tasks exceeds that at k = 0.
+  25% of masked FTLPP's (one-sided t tests over seeds of masked FTLPP's slope > 0 and of
+  0.25 s_FTLPP - s_SAILR > 0), and its reward after K tasks is below masked FTLPP's (paired);
+* X-4 (C3): masked FTLPP's reward >= masked FTML's after K tasks and averaged over k (paired t
+  tests over seeds: a ">=" claim fails when FTLPP is significantly below, holds when it is
+  significantly above), with fewer environment samples (a count); and its reward after K tasks
+  exceeds that at k = 0 (paired).
 """
 
 from __future__ import annotations
@@ -73,13 +79,40 @@ def panel_data(config, outputs):
     return data
 
 
-def _binom_ok(count, n, eps):
-    """Unsafe count consistent with rate <= eps (exactly 0 when eps = 0; else p >= 0.05)."""
-    count, n = np.asarray(count), np.asarray(n)
+LEVEL = 0.05
+
+
+def verdict(p_claim, p_reversed, level: float = LEVEL) -> str:
+    """ "holds" when ``p_claim < level``, "fails" when ``p_reversed < level``, else "not shown"
+    (NaN p-values, e.g. from too few seeds, show nothing)."""
+    if np.isfinite(p_claim) and p_claim < level:
+        return "holds"
+    if np.isfinite(p_reversed) and p_reversed < level:
+        return "fails"
+    return "not shown"
+
+
+def _binom_cells(count, n, eps):
+    """The claim "unsafe rate <= eps" in every cell (count (...,) unsafe of n episodes each).
+
+    eps = 0: a count (holds iff every cell has 0 unsafe episodes). eps > 0: per cell, one-sided
+    binomial p-values of rate < eps and rate > eps, Bonferroni over the cells: the claim's
+    p-value is the largest cell p-value times the number of cells (every cell must be below
+    eps), the reverse's the smallest times the number of cells (one cell above is enough).
+
+    Returns:
+      (verdict, p_claim, p_reversed).
+    """
+    count, n = np.ravel(np.asarray(count)), np.broadcast_to(np.asarray(n), np.shape(count)).ravel()
     if eps == 0:
-        return bool(np.all(count == 0)), float(1.0 if np.all(count == 0) else 0.0)
-    p = stats.binom.sf(count - 1, n, eps)
-    return bool(np.all(p >= 0.05)), float(np.min(p))
+        ok = bool(np.all(count == 0))
+        return ("holds" if ok else "fails"), float(0.0 if ok else 1.0), float(1.0 if ok else 0.0)
+    m = count.size
+    p_below = stats.binom.cdf(count, n, eps)  # P(X <= count | rate = eps)
+    p_above = stats.binom.sf(count - 1, n, eps)  # P(X >= count | rate = eps)
+    p_claim = float(min(1.0, np.max(p_below) * m))
+    p_rev = float(min(1.0, np.min(p_above) * m))
+    return verdict(p_claim, p_rev), p_claim, p_rev
 
 
 def x1(config, outputs):
@@ -90,19 +123,21 @@ def x1(config, outputs):
             continue
         d = outputs[m]
         per_cell = config.n_test * config.n_test_episodes
-        ok_t, p_t = _binom_ok(d["tasks_violations"], per_cell, config.eps)
-        ok_s, p_s = _binom_ok(d["steps_violations"], per_cell, config.eps)
         train_v = int(np.sum(d["round_violations"]))
         train_n = int(np.sum(d["round_episodes"]))
-        ok_r, p_r = _binom_ok(train_v, train_n, config.eps)
-        rates = np.concatenate(
-            [np.ravel(d["tasks_violations"]), np.ravel(d["steps_violations"])]
-        ) / float(per_cell)
+        counts = np.concatenate(
+            [np.ravel(d["tasks_violations"]), np.ravel(d["steps_violations"]), [train_v]]
+        )
+        sizes = np.concatenate([np.full(counts.size - 1, per_cell), [max(train_n, 1)]])
+        v, p_claim, p_rev = _binom_cells(counts, sizes, config.eps)
+        rates = counts[:-1] / float(per_cell)
         res[m] = {
-            "holds": ok_t and ok_s and ok_r,
+            "verdict": v,
+            "holds": v == "holds",
+            "p_value": p_claim,
+            "p_reversed": p_rev,
             "max_test_rate": float(rates.max()),
             "training_rate": train_v / max(train_n, 1),
-            "min_p_value": min(p_t, p_s, p_r),
         }
     return res
 
@@ -125,7 +160,9 @@ def x2(config, outputs):
             v, n = pooled(m)
             table = [[srl_v, srl_n - srl_v], [v, n - v]]
             p = float(stats.fisher_exact(table, alternative="greater").pvalue)
-            out[m] = {"rate": v / n, "p_value": p, "holds": p < 0.05}
+            p_rev = float(stats.fisher_exact(table, alternative="less").pvalue)
+            vd = verdict(p, p_rev)
+            out[m] = {"rate": v / n, "p_value": p, "verdict": vd, "holds": vd == "holds"}
     if "masked_ftlpp" in outputs:
         r_srl = float(np.mean(np.asarray(outputs["meta_srl"]["tasks_reward"])[..., step]))
         r_ft = float(np.mean(np.asarray(outputs["masked_ftlpp"]["tasks_reward"])[..., step]))
@@ -134,35 +171,74 @@ def x2(config, outputs):
 
 
 def _slope(x, y):
-    return float(np.polyfit(np.asarray(x, float), np.asarray(y, float), 1)[0])
+    """Least-squares slopes of y (..., len(x)) against x."""
+    x = np.asarray(x, float)
+    y = np.asarray(y, float)
+    xc = x - x.mean()
+    return np.sum((y - y.mean(-1, keepdims=True)) * xc, -1) / np.sum(xc**2)
 
 
-def x3(config, data):
-    """SAILR + FTLPP's flatness against masked FTLPP's slopes."""
-    if not {"sailr_ftlpp", "masked_ftlpp"} <= set(data["reward_vs_tasks"]):
+def _t(d):
+    """One-sided one-sample t test of mean(d) > 0 and < 0 over seeds: (p_greater, p_less);
+    NaN with fewer than 2 seeds; exact (0 or 1) when the seeds agree exactly."""
+    d = np.asarray(d, float)
+    if d.size < 2:
+        return float("nan"), float("nan")
+    if np.allclose(d, d[0], rtol=0, atol=1e-12 * max(1.0, float(np.abs(d).max()))):
+        mean = float(d.mean())
+        return (0.0, 1.0) if mean > 0 else ((1.0, 0.0) if mean < 0 else (1.0, 1.0))
+    return (
+        float(stats.ttest_1samp(d, 0.0, alternative="greater").pvalue),
+        float(stats.ttest_1samp(d, 0.0, alternative="less").pvalue),
+    )
+
+
+def _claim(d) -> dict:
+    """The claim mean(d) > 0 over seeds: {verdict, p_value, p_reversed}."""
+    p, p_rev = _t(d)
+    return {"verdict": verdict(p, p_rev), "p_value": p, "p_reversed": p_rev}
+
+
+def _curves(config, outputs, m, panel):
+    """(x, per-seed curves (seeds, len(x))) of one method's reward panel."""
+    step = min(1, config.eval_steps)
+    if panel == "reward_vs_tasks":
+        return np.arange(0, config.K + 1, config.eval_every), np.asarray(
+            outputs[m]["tasks_reward"], float
+        )[..., step]
+    return np.arange(config.final_steps + 1), np.asarray(outputs[m]["steps_reward"], float)
+
+
+def x3(config, outputs):
+    """SAILR + FTLPP's flatness against masked FTLPP's slopes (per seed, t tests over seeds)."""
+    if not {"sailr_ftlpp", "masked_ftlpp"} <= set(outputs):
         return {}
     out = {}
     for panel in ("reward_vs_tasks", "reward_vs_steps"):
-        x, ys, _ = data[panel]["sailr_ftlpp"]
-        _, yf, _ = data[panel]["masked_ftlpp"]
+        x, ys = _curves(config, outputs, "sailr_ftlpp", panel)
+        _, yf = _curves(config, outputs, "masked_ftlpp", panel)
         s_sailr, s_ftlpp = _slope(x, ys), _slope(x, yf)
+        rising, flatter = _claim(s_ftlpp), _claim(0.25 * s_ftlpp - s_sailr)
+        vs = (rising["verdict"], flatter["verdict"])
+        vd = "fails" if "fails" in vs else ("holds" if vs == ("holds", "holds") else "not shown")
         out[panel] = {
-            "slope_sailr": s_sailr,
-            "slope_ftlpp": s_ftlpp,
-            "holds": s_ftlpp > 0 and s_sailr <= 0.25 * s_ftlpp,
+            "slope_sailr": float(np.mean(s_sailr)),
+            "slope_ftlpp": float(np.mean(s_ftlpp)),
+            "verdict": vd,
+            "holds": vd == "holds",
+            "p_ftlpp_rises": rising["p_value"],
+            "p_sailr_flatter": flatter["p_value"],
         }
-    ys = data["reward_vs_tasks"]["sailr_ftlpp"][1][-1]
-    yf = data["reward_vs_tasks"]["masked_ftlpp"][1][-1]
-    out["final"] = {"sailr": float(ys), "ftlpp": float(yf), "holds": bool(ys < yf)}
+    _, ys = _curves(config, outputs, "sailr_ftlpp", "reward_vs_tasks")
+    _, yf = _curves(config, outputs, "masked_ftlpp", "reward_vs_tasks")
+    c = _claim(yf[:, -1] - ys[:, -1])
+    out["final"] = {
+        "sailr": float(ys[:, -1].mean()),
+        "ftlpp": float(yf[:, -1].mean()),
+        **c,
+        "holds": c["verdict"] == "holds",
+    }
     return out
-
-
-def _paired(a, b):
-    """One-sided paired t-test p-value for mean(a - b) > 0 (NaN with fewer than 2 seeds)."""
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    if a.size < 2 or np.allclose(a, b):
-        return float("nan")
-    return float(stats.ttest_rel(a, b, alternative="greater").pvalue)
 
 
 def x4(config, outputs, samples):
@@ -171,21 +247,27 @@ def x4(config, outputs, samples):
     if "masked_ftlpp" not in outputs:
         return {}
     f = np.asarray(outputs["masked_ftlpp"]["tasks_reward"], float)[..., step]  # (seeds, evals)
+    up = _claim(f[:, -1] - f[:, 0])
     out = {
         "ftlpp_final": float(f[:, -1].mean()),
         "ftlpp_initial": float(f[:, 0].mean()),
-        "improves": bool(f[:, -1].mean() > f[:, 0].mean()),
-        "improves_p_value": _paired(f[:, -1], f[:, 0]),
+        "improves": up["verdict"] == "holds",
+        "improves_verdict": up["verdict"],
+        "improves_p_value": up["p_value"],
     }
     if "masked_ftml" in outputs:
         g = np.asarray(outputs["masked_ftml"]["tasks_reward"], float)[..., step]
         tot = {m: sum(samples[m].values()) for m in ("masked_ftlpp", "masked_ftml")}
+        final, average = _claim(f[:, -1] - g[:, -1]), _claim(f.mean(1) - g.mean(1))
         out.update(
             ftml_final=float(g[:, -1].mean()),
-            final_holds=bool(f[:, -1].mean() >= g[:, -1].mean()),
-            final_p_value=_paired(f[:, -1], g[:, -1]),
-            average_holds=bool(f.mean() >= g.mean()),
-            average_p_value=_paired(f.mean(1), g.mean(1)),
+            final_verdict=final["verdict"],
+            final_holds=final["verdict"] == "holds",
+            final_p_value=final["p_value"],
+            final_p_reversed=final["p_reversed"],
+            average_verdict=average["verdict"],
+            average_holds=average["verdict"] == "holds",
+            average_p_value=average["p_value"],
             sample_ratio_ftlpp_to_ftml=tot["masked_ftlpp"] / tot["masked_ftml"],
         )
     return out
@@ -226,8 +308,10 @@ def _csv(data, samples):
     return buf.getvalue()
 
 
-def _yes(flag):
-    return "holds" if flag else "does not hold"
+def _said(r, p_key="p_value") -> str:
+    """A verdict with the p-value of its claim, e.g. "not shown (p = 0.43)"."""
+    p = r.get(p_key, float("nan"))
+    return f"{r['verdict']} (p = {p:.2g})" if np.isfinite(p) else f"{r['verdict']} (no test)"
 
 
 def summarize(config, outputs, extras, *, title: str, notes: str = "") -> Results:
@@ -265,7 +349,7 @@ def summarize(config, outputs, extras, *, title: str, notes: str = "") -> Result
     }
     metrics["X1"] = x1(config, outputs)
     metrics["X2"] = x2(config, outputs)
-    metrics["X3"] = x3(config, data)
+    metrics["X3"] = x3(config, outputs)
     metrics["X4"] = x4(config, outputs, samples)
     metrics["seeds"] = int(next(iter(outputs.values()))["round_ret"].shape[0])
     fig = _figure(config, data, title)
@@ -280,17 +364,17 @@ def summarize(config, outputs, extras, *, title: str, notes: str = "") -> Result
 
 
 def _explanations(metrics) -> list[str]:
-    """Plain statements of why a claim fails, for the checks that did."""
+    """Plain statements of why a claim fails or is not met, for the checks concerned."""
     out = []
     x3, x4 = metrics["X3"], metrics["X4"]
-    if any(not x3[p]["holds"] for p in ("reward_vs_tasks", "reward_vs_steps") if p in x3):
+    if any(x3[p]["verdict"] != "holds" for p in ("reward_vs_tasks", "reward_vs_steps") if p in x3):
         out.append(
             "X-3: the 25 % slope criterion needs masked FTLPP's own slope to be clearly "
             "positive; where it is near zero (a flat meta update) the ratio is meaningless. "
             "SAILR + FTLPP can still rise with adaptation steps when the learner learns, within "
             "a task, to stop proposing the actions the shield intercepts (its reward ends there)."
         )
-    if "final_holds" in x4 and not x4["final_holds"]:
+    if x4.get("final_verdict") == "fails":
         out.append(
             "X-4: masked FTML ends above masked FTLPP. FTLPP's meta update learns from one "
             "scalar return per round: its critic sees at most K tuples in a (descriptor + "
@@ -299,7 +383,9 @@ def _explanations(metrics) -> list[str]:
             f"{1 / x4['sample_ratio_ftlpp_to_ftml']:.0f}x more environment samples "
             "(docs/choices.md E5)."
         )
-    if "improves" in x4 and not x4["improves"]:
+    if x4.get("improves_verdict") == "fails" or (
+        "improves_verdict" in x4 and x4["ftlpp_final"] <= x4["ftlpp_initial"]
+    ):
         out.append(
             "X-4: masked FTLPP's reward does not increase with the number of tasks "
             f"({x4['ftlpp_initial']:.3f} at k = 0, {x4['ftlpp_final']:.3f} at the end): the "
@@ -317,7 +403,7 @@ def _report(config, metrics, notes):
                 f"X-1 all-time safety, {LABELS[m]}",
                 f"unsafe rate <= eps = {config.eps:g} always (C1)",
                 f"max test rate {r['max_test_rate']:.3f}, training {r['training_rate']:.4f}",
-                _yes(r["holds"]),
+                _said(r) if config.eps > 0 else f"{r['verdict']} (a count)",
             )
         )
     x2 = metrics["X2"]
@@ -329,7 +415,7 @@ def _report(config, metrics, notes):
                     "Meta SRL violates, masked methods do not (C1, C4)",
                     f"{x2['meta_srl_rate']:.3f} vs {x2[m]['rate']:.3f} (Fisher p = "
                     f"{x2[m]['p_value']:.2g})",
-                    _yes(x2[m]["holds"]),
+                    x2[m]["verdict"],
                 )
             )
     if "reward_ratio_meta_srl_to_ftlpp" in x2:
@@ -350,7 +436,8 @@ def _report(config, metrics, notes):
                     f"X-3 SAILR + FTLPP slope, {panel}",
                     "flat: <= 25% of masked FTLPP's (C2)",
                     f"{r['slope_sailr']:.3g} vs {r['slope_ftlpp']:.3g}",
-                    _yes(r["holds"]),
+                    f"{r['verdict']} (p = {r['p_ftlpp_rises']:.2g} FTLPP rises, "
+                    f"{r['p_sailr_flatter']:.2g} SAILR flatter)",
                 )
             )
     if "final" in x3:
@@ -360,7 +447,7 @@ def _report(config, metrics, notes):
                 f"X-3 reward after {config.K} tasks, SAILR + FTLPP vs masked FTLPP",
                 "below masked FTLPP (C2)",
                 f"{r['sailr']:.3f} vs {r['ftlpp']:.3f}",
-                _yes(r["holds"]),
+                _said(r),
             )
         )
     x4 = metrics["X4"]
@@ -370,8 +457,8 @@ def _report(config, metrics, notes):
                 f"X-4 reward after {config.K} tasks, masked FTLPP vs masked FTML",
                 "FTLPP >= FTML (C3)",
                 f"{x4['ftlpp_final']:.3f} vs {x4['ftml_final']:.3f} (paired p = "
-                f"{x4['final_p_value']:.2g})",
-                _yes(x4["final_holds"]),
+                f"{x4['final_p_value']:.2g}, reversed {x4['final_p_reversed']:.2g})",
+                x4["final_verdict"],
             )
         )
         rows.append(
@@ -379,7 +466,7 @@ def _report(config, metrics, notes):
                 "X-4 env samples, masked FTLPP / masked FTML",
                 "< 1 (no meta samples, C3)",
                 f"{x4['sample_ratio_ftlpp_to_ftml']:.3f}",
-                _yes(x4["sample_ratio_ftlpp_to_ftml"] < 1),
+                ("holds" if x4["sample_ratio_ftlpp_to_ftml"] < 1 else "fails") + " (a count)",
             )
         )
     if "improves" in x4:
@@ -388,7 +475,7 @@ def _report(config, metrics, notes):
                 f"X-4 masked FTLPP reward, k = {config.K} vs k = 0",
                 "increases with tasks",
                 f"{x4['ftlpp_final']:.3f} vs {x4['ftlpp_initial']:.3f}",
-                _yes(x4["improves"]),
+                _said({"verdict": x4["improves_verdict"], "p_value": x4["improves_p_value"]}),
             )
         )
     samples = metrics["env_samples"]
@@ -412,7 +499,7 @@ def _report(config, metrics, notes):
     lines += ["", f"Seeds: {metrics['seeds']}; every plotted number is in `fig6_1.csv`."]
     why = _explanations(metrics)
     if why:
-        lines += ["", "Where a claim does not hold:", ""] + [f"- {w}" for w in why]
+        lines += ["", "Where a claim is not shown or fails:", ""] + [f"- {w}" for w in why]
     if notes:
         lines += ["", notes]
     return "\n".join(lines)

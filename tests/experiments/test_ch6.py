@@ -97,11 +97,11 @@ def test_statistics_on_hand_made_outputs():
     # eps = 0: a single unsafe episode breaks X-1
     assert ch6_report.x1(cfg, {"masked_ftlpp": _outputs(0)})["masked_ftlpp"]["holds"]
     assert not ch6_report.x1(cfg, {"masked_ftlpp": _outputs(1)})["masked_ftlpp"]["holds"]
-    # eps = 0.3 on 100 episodes per cell: 30 unsafe is consistent, 45 is not (binomial test)
+    # eps = 0.3 on 100 episodes per cell (binomial tests, Bonferroni over the cells)
     cfg3 = ch6_acrobot.Config(
         K=4, eval_every=2, final_steps=2, n_test=10, n_test_episodes=10, eps=0.3
     )
-    assert ch6_report.x1(cfg3, {"masked_ftml": _outputs(30)})["masked_ftml"]["holds"]
+    assert ch6_report.x1(cfg3, {"masked_ftml": _outputs(10)})["masked_ftml"]["holds"]
     assert not ch6_report.x1(cfg3, {"masked_ftml": _outputs(45)})["masked_ftml"]["holds"]
     # X-2: 60/100 vs 0/100 per cell is significant
     x2 = ch6_report.x2(cfg, {"meta_srl": _outputs(60), "masked_ftlpp": _outputs(0)})
@@ -110,7 +110,7 @@ def test_statistics_on_hand_made_outputs():
     up = np.tile(np.asarray([0.1, 0.2, 0.3])[None, :, None], (2, 1, 2))
     flat = np.full((2, 3, 2), 0.05)
     outs = {"masked_ftlpp": _outputs(0, reward=up), "sailr_ftlpp": _outputs(0, reward=flat)}
-    x3 = ch6_report.x3(cfg, ch6_report.panel_data(cfg, outs))
+    x3 = ch6_report.x3(cfg, outs)
     assert x3["reward_vs_tasks"]["slope_ftlpp"] == pytest.approx(0.05)
     assert x3["reward_vs_tasks"]["holds"] and x3["final"]["holds"]
     outs["masked_ftml"] = _outputs(0, reward=flat)
@@ -121,6 +121,29 @@ def test_statistics_on_hand_made_outputs():
     x4 = ch6_report.x4(cfg, outs, samples)
     assert x4["final_holds"] and x4["improves"]
     assert x4["sample_ratio_ftlpp_to_ftml"] == pytest.approx(0.25)
+    # eps = 0.3: 10 of 100 in every cell is significantly below eps, 30 of 100 decides nothing
+    assert ch6_report.x1(cfg3, {"masked_ftml": _outputs(10)})["masked_ftml"]["verdict"] == "holds"
+    assert ch6_report.x1(cfg3, {"masked_ftml": _outputs(30)})["masked_ftml"]["verdict"] == (
+        "not shown"
+    )
+    assert ch6_report.x1(cfg3, {"masked_ftml": _outputs(45)})["masked_ftml"]["verdict"] == "fails"
+
+
+def test_a_non_significant_difference_is_not_shown():
+    """Hand-made: FTLPP ends 0.01 above FTML on average, but the two seeds disagree in sign
+    (+0.11, -0.09): the paired t test cannot decide, so X-4 says "not shown", never "holds"."""
+    cfg = ch6_frozen_lake.Config(K=4, eval_every=2, final_steps=2, n_test=10, n_test_episodes=10)
+    ftml = np.full((2, 3, 2), 0.5)
+    ftlpp = ftml.copy()
+    ftlpp[0, -1], ftlpp[1, -1] = 0.61, 0.41
+    outs = {"masked_ftlpp": _outputs(0, reward=ftlpp), "masked_ftml": _outputs(0, reward=ftml)}
+    samples = {m: {"adaptation": 1.0, "evaluation": 1.0, "meta": 0.0} for m in outs}
+    x4 = ch6_report.x4(cfg, outs, samples)
+    assert x4["ftlpp_final"] > x4["ftml_final"]
+    assert x4["final_verdict"] == "not shown" and not x4["final_holds"]
+    assert 0.05 < x4["final_p_value"] < 0.95
+    assert ch6_report.verdict(0.43, 0.57) == "not shown"
+    assert ch6_report.verdict(0.01, 0.99) == "holds" and ch6_report.verdict(0.99, 0.01) == "fails"
 
 
 def test_config_validation():
