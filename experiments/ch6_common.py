@@ -91,7 +91,7 @@ class BaseConfig:
     ftml_n_in: int = 5
     ftml_n_out: int = 5
     ftml_meta_lr: float = 1e-2
-    meta_srl_update: Literal["visitation", "last"] = "visitation"
+    meta_srl_update: Literal["visitation", "average", "last"] = "visitation"
 
     def __post_init__(self):
         check_at_least(self, ("train_seeds", "K", "n_test", "eval_every", "n_test_episodes"))

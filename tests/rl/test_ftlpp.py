@@ -185,6 +185,27 @@ def test_meta_srl_visitation_average_by_hand():
     np.testing.assert_allclose(np.asarray(state.theta_hat).reshape(16, 4), expect, atol=1e-5)
 
 
+def test_meta_srl_parameter_average_is_the_mean_of_the_adapted_policies():
+    """``meta_update="average"``: after tasks 1..k the meta parameter is the plain mean of the k
+    adapted parameters (each adaptation starts from the previous meta parameter)."""
+    cfg = meta_srl.MetaSRLConfig(meta_update="average")
+    state = meta_srl.init(FL, cfg, jax.random.PRNGKey(0))
+    adapted, start = [], state.theta_hat
+    for k in range(3):
+        key = jax.random.PRNGKey(20 + k)
+        state, _ = meta_srl.round_step(FL, cfg, state, key, None, None, TASK)
+        k_ad, _ = jax.random.split(key)
+        ad = adapt.adapt(FL, cfg.adapt, k_ad, start, TASK, FL.mask(TASK), 1, "unmasked")
+        adapted.append(np.asarray(ad.theta))
+        np.testing.assert_allclose(
+            np.asarray(state.theta_hat), np.mean(adapted, axis=0), rtol=1e-5, atol=1e-6
+        )
+        start = state.theta_hat
+    assert float(state.den[0]) == 3.0
+    with pytest.raises(ValueError, match="meta_update"):
+        meta_srl.MetaSRLConfig(meta_update="median").check()
+
+
 def test_bad_batches():
     train, test, prev = meta_tasks.frozen_lake_chain(jax.random.PRNGKey(13), 6, 4)
     ctx, nctx = online.contexts(FL, train)

@@ -7,6 +7,9 @@ after task ``k``:
   pi_i(. | s) / sum_{i<=k} d_i(s)`` with ``d_i`` the empirical state-visitation frequency of
   adapted policy ``i`` from its evaluation episodes (no extra samples); states never visited keep
   the previous meta logits; back to logits by ``log``.
+* ``meta_update="average"`` (neural policies, the thesis's weighted average read in parameter
+  space with equal weights): ``theta-hat_{k+1} = (1 / k) sum_{i<=k} theta_i``, the running mean
+  of the adapted parameters (a mixture of networks would need every past policy at run time).
 * ``meta_update="last"`` (neural policies, the authors' Acrobot code): the last adapted policy.
 
 Meta SRL does not condition on the task (``meta_param`` ignores the context).
@@ -26,7 +29,7 @@ from safejax.rl.metaenv import MetaEnv
 
 __all__ = ["MetaSRLConfig", "MetaSRLState", "init", "round_step", "meta_param", "method"]
 
-UPDATES = ("visitation", "last")
+UPDATES = ("visitation", "average", "last")
 
 
 class MetaSRLConfig(NamedTuple):
@@ -49,7 +52,7 @@ class MetaSRLConfig(NamedTuple):
 class MetaSRLState(NamedTuple):
     theta_hat: jax.Array  # (n_theta,)
     num: jax.Array  # (S, A) sum_i d_i(s) pi_i(a | s)   (visitation update)
-    den: jax.Array  # (S,) sum_i d_i(s)
+    den: jax.Array  # (S,) sum_i d_i(s); (1,) the number of adapted policies averaged (average)
 
 
 def _n_states(env: MetaEnv) -> int:
@@ -91,6 +94,10 @@ def round_step(env: MetaEnv, cfg: MetaSRLConfig, state: MetaSRLState, key, ctx, 
         old = state.theta_hat.reshape(S, env.n_actions)
         theta_hat = jnp.where((den > 0)[:, None], mix, old).reshape(-1)
         state = MetaSRLState(theta_hat, num, den)
+    elif cfg.meta_update == "average":
+        count = state.den[0]
+        mean = state.theta_hat + (ad.theta - state.theta_hat) / (count + 1.0)
+        state = state._replace(theta_hat=jnp.where(count > 0, mean, ad.theta), den=state.den + 1.0)
     else:
         state = state._replace(theta_hat=ad.theta)
     H = env.horizon
