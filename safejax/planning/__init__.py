@@ -7,7 +7,8 @@ Typical use::
     roadmap = prm.build(key, post, free_pool, n_vertices=100, k_nn=5, p_min=0.7)
     plan = prm.plan_waypoint(key, post, roadmap, start, goal)
 
-Modules: ``path_safety`` (estimators of xi(tau) = P(z > 0 along tau)), ``adaptive``
+Modules: ``path_safety`` (estimators of xi(tau) = P(z > 0 along tau)), ``orthant`` (Genz's
+separation-of-variables orthant estimator with randomized Sobol inputs), ``adaptive``
 (Algorithm 1), ``sequential`` (exact rank-one conditioning), ``baselines`` (bisection grid,
 refine-until-indefinite), ``prm`` (Algorithms 2 and 3, weighted planner), ``paths`` (arc-length
 polylines), ``surface`` / ``scenarios`` (the implicit-surface GP, the experiments' workspaces),
@@ -18,6 +19,7 @@ polylines), ``surface`` / ``scenarios`` (the implicit-surface GP, the experiment
 from safejax.planning import (
     adaptive,
     baselines,
+    orthant,
     path_safety,
     paths,
     prm,
@@ -30,6 +32,7 @@ from safejax.planning import (
 __all__ = [
     "adaptive",
     "baselines",
+    "orthant",
     "path_safety",
     "paths",
     "prm",

@@ -1,0 +1,147 @@
+"""Orthant probabilities ``P(z_1 > 0, ..., z_m > 0)``, ``z ~ N(mean, cov)``, with less arithmetic
+than plain Monte Carlo at equal accuracy (second source, Sec. 4's ``xi_m``; an option beside
+``path_safety.mc_orthant``, which stays the reproductions' estimator).
+
+* :func:`genz_weights`: Genz's separation-of-variables estimator (A. Genz, "Numerical computation
+  of multivariate normal probabilities", J. Comput. Graph. Stat. 1, 1992). With ``z = mean + L e``
+  (``L`` lower triangular) the event is ``e_i > a_i(e_<i) = -(mean_i + sum_{j<i} L_ij e_j) / L_ii``
+  for every i, so
+
+      P = E[ prod_i Phi(-a_i(e_<i)) ],   e_i ~ N(0, 1) truncated to (a_i, inf),
+
+  one normal CDF and one quantile per dimension per sample (``lax.scan`` over dimensions). The
+  weight is exact in the first dimension and whenever the coordinates are independent (zero
+  variance there), and in general far less variable than the indicator of plain Monte Carlo.
+* :func:`rqmc_uniforms`: randomized quasi-Monte Carlo inputs: the first n points of the
+  m-dimensional Sobol sequence (Joe-Kuo directions, scipy's generator, built at trace time) under
+  ``replicas`` independent random digital shifts; each replica is an unbiased estimate, their
+  spread gives an honest standard error.
+* :func:`genz_orthant`: the estimate and its standard error from plain or randomized QMC inputs.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.scipy.special import ndtr, ndtri
+
+from safejax import _checks
+from safejax.planning import sequential
+
+__all__ = ["genz_weights", "rqmc_uniforms", "genz_orthant"]
+
+_BITS = 30  # scipy's Sobol points are multiples of 2^-30
+
+
+@functools.lru_cache(maxsize=32)
+def _sobol_ints(n: int, m: int) -> np.ndarray:
+    """(n, m) uint32 integer parts of the first n unscrambled Sobol points (x 2^30)."""
+    from scipy.stats import qmc
+
+    eng = qmc.Sobol(d=m, scramble=False, bits=_BITS)
+    pts = eng.random(n) if n & (n - 1) else eng.random_base2(int(np.log2(n)))
+    return np.round(pts * 2.0**_BITS).astype(np.uint32)
+
+
+def rqmc_uniforms(key, n: int, m: int, replicas: int, dtype=jnp.float32):
+    """(replicas, n, m) uniforms in (0, 1): Sobol points with independent random digital shifts.
+
+    A digital shift XORs every point's 30-bit coordinates with one random 30-bit word per
+    dimension and replica; each shifted point set is uniformly distributed on [0, 1)^m
+    point by point (so each replica's estimate is unbiased) and keeps the Sobol net structure.
+    ``n`` a power of 2 gives the balanced nets.
+    """
+    for name, v in (("n", n), ("m", m), ("replicas", replicas)):
+        _checks.count(name, v)
+    base = jnp.asarray(_sobol_ints(int(n), int(m)))
+    shift = jax.random.bits(key, (replicas, 1, m), jnp.uint32) >> (32 - _BITS)
+    ints = jnp.bitwise_xor(base[None], shift)
+    eps = jnp.finfo(dtype).eps
+    return jnp.clip((ints.astype(dtype) + 0.5) / 2.0**_BITS, eps, 1.0 - eps)
+
+
+def genz_weights(mean, L, u, valid=None):
+    """Genz's per-sample weights ``prod_i Phi(-a_i)`` (module doc); their mean is the estimate.
+
+    Args:
+      mean: (m,) mean of z.
+      L: (m, m) lower Cholesky factor of z's covariance (positive diagonal where ``valid``).
+      u: (N, m) uniforms in (0, 1) (pseudo-random or QMC).
+      valid: optional (m,) bool; coordinates outside it impose nothing (padding).
+
+    Returns:
+      (N,) weights in [0, 1].
+    """
+    m = mean.shape[0]
+    valid = jnp.ones((m,), bool) if valid is None else valid
+    dt = mean.dtype
+    tiny = jnp.finfo(dt).tiny
+    n = u.shape[0]
+
+    def body(carry, i):
+        e, w = carry
+        li = L[i]
+        s = e @ li  # sum_{j<i} L_ij e_j (e_j = 0 for j >= i)
+        diag = jnp.where(valid[i], li[i], 1.0)
+        a = -(mean[i] + s) / diag
+        t = jnp.where(valid[i], ndtr(-a), 1.0)  # P(e_i > a_i)
+        v = jnp.clip(t * (1.0 - u[:, i]), tiny, 1.0)  # the truncated normal's upper-tail mass
+        ei = jnp.where(valid[i] & (t > 0), -ndtri(v), 0.0)
+        return (e.at[:, i].set(ei), w * t), None
+
+    init = (jnp.zeros((n, m), dt), jnp.ones((n,), dt))
+    (_, w), _ = jax.lax.scan(body, init, jnp.arange(m))
+    return w
+
+
+@functools.partial(jax.jit, static_argnames=("n_samples", "replicas", "qmc"))
+def _genz_orthant(key, mean, cov, n_samples, replicas, qmc):
+    m = mean.shape[0]
+    dt = mean.dtype
+    scale = jnp.maximum(jnp.max(jnp.abs(jnp.diagonal(cov))), jnp.finfo(dt).tiny)
+    L = jnp.linalg.cholesky(0.5 * (cov + cov.T) + sequential.JITTER * scale * jnp.eye(m, dtype=dt))
+    if qmc:
+        u = rqmc_uniforms(key, n_samples, m, replicas, dt)
+        p_r = jax.vmap(lambda uu: jnp.mean(genz_weights(mean, L, uu)))(u)
+        p = jnp.mean(p_r)
+        se = jnp.std(p_r, ddof=1) / jnp.sqrt(replicas) if replicas > 1 else jnp.nan
+    else:
+        u = jax.random.uniform(key, (n_samples, m), dt, jnp.finfo(dt).eps, 1.0)
+        w = genz_weights(mean, L, u)
+        p = jnp.mean(w)
+        se = jnp.std(w, ddof=1) / jnp.sqrt(n_samples) if n_samples > 1 else jnp.nan
+    ok = jnp.all(jnp.isfinite(L)) & jnp.all(jnp.isfinite(mean))
+    return jnp.where(ok, p, jnp.nan), jnp.where(ok, se, jnp.nan)
+
+
+def genz_orthant(key, mean, cov, n_samples: int, *, qmc: bool = True, replicas: int = 8):
+    """Genz's estimate of ``P(z > 0)``, ``z ~ N(mean, cov)``, and its standard error.
+
+    The covariance is factored with the sampling nugget of ``mc_orthant`` (``sequential.JITTER``
+    times ``max_i cov_ii``); NaN when that fails or the mean is not finite.
+
+    Args:
+      key: PRNG key.
+      mean: (m,) mean.
+      cov: (m, m) symmetric positive definite covariance.
+      n_samples: points per replica (QMC; a power of 2 gives balanced nets) or samples.
+      qmc: randomized Sobol inputs (``replicas`` independent digital shifts; the standard error
+        is the replicas' spread) or pseudo-random ones (the standard error of the N weights).
+      replicas: independent shifts (>= 2 for a standard error).
+
+    Returns:
+      ``(p, stderr)``.
+    """
+    n_samples = _checks.count("n_samples", n_samples)
+    replicas = _checks.count("replicas", replicas)
+    mean = _checks.as_array("mean", mean, ndim=1)
+    cov = _checks.as_array("cov", cov, ndim=2)
+    if cov.shape != (mean.shape[0],) * 2:
+        raise ValueError(
+            f"cov: expected shape {(mean.shape[0],) * 2} for mean {mean.shape}, got {cov.shape}"
+        )
+    dt = jnp.result_type(mean.dtype, cov.dtype, jnp.float32)
+    return _genz_orthant(key, mean.astype(dt), cov.astype(dt), n_samples, replicas, bool(qmc))
