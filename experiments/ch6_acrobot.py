@@ -50,6 +50,11 @@ class Config(ch6_common.BaseConfig):
     meta_srl_update: Literal["visitation", "average", "last"] = "last"
     task_scale: float = 0.2
 
+    def episode_bound(self) -> float:
+        """The violation is the unsafe action itself (S-bar is empty): the mask gives it at most
+        eps/(2H) per step, so an episode violates with probability <= 1 - (1 - eps/2H)^H."""
+        return 1.0 - (1.0 - self.eps / (2 * self.horizon)) ** self.horizon
+
     def __post_init__(self):
         super().__post_init__()
         if not self.task_scale >= 0:

@@ -34,7 +34,7 @@ JIT_SIMULATE = False  # every method's run jits itself
 
 # Metrics that are nan by definition in small runs: paired p-values with fewer than 2 seeds (or
 # equal samples) and the reward ratio when masked FTLPP's reward is 0.
-NAN_METRICS = ("X2.reward_ratio_meta_srl_to_ftlpp", "X4.*p_value")
+NAN_METRICS = ("X2.reward_ratio_meta_srl_to_*", "X4.*p_value", "X3.*p_*", "X4.*p_reversed")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -112,6 +112,12 @@ class BaseConfig:
         for name in ("adapt_lr", "ftlpp_lr_zeta", "ftlpp_alpha0", "ftlpp_sigma0", "ftml_meta_lr"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: expected > 0, got {getattr(self, name)}")
+
+    def episode_bound(self) -> float:
+        """The masked policy's per-episode violation bound (Prop. 6.5.2): at most eps/(2H)
+        unsafe mass per step over the H - 1 transitions into S-bar, ``1 - (1 - eps/2H)^(2(H-1))``
+        (<= eps)."""
+        return 1.0 - (1.0 - self.eps / (2 * self.horizon)) ** (2 * (self.horizon - 1))
 
     def adapt_config(self) -> adapt.AdaptConfig:
         return adapt.AdaptConfig(

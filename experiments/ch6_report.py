@@ -163,10 +163,65 @@ def x2(config, outputs):
             p_rev = float(stats.fisher_exact(table, alternative="less").pvalue)
             vd = verdict(p, p_rev)
             out[m] = {"rate": v / n, "p_value": p, "verdict": vd, "holds": vd == "holds"}
-    if "masked_ftlpp" in outputs:
-        r_srl = float(np.mean(np.asarray(outputs["meta_srl"]["tasks_reward"])[..., step]))
-        r_ft = float(np.mean(np.asarray(outputs["masked_ftlpp"]["tasks_reward"])[..., step]))
-        out["reward_ratio_meta_srl_to_ftlpp"] = r_srl / r_ft if r_ft else float("nan")
+    r_srl = float(np.mean(np.asarray(outputs["meta_srl"]["tasks_reward"])[..., step]))
+    for m, key in (("masked_ftlpp", "ftlpp"), ("masked_ftml", "ftml")):
+        if m in outputs:
+            r_m = float(np.mean(np.asarray(outputs[m]["tasks_reward"])[..., step]))
+            out[f"reward_ratio_meta_srl_to_{key}"] = r_srl / r_m if r_m else float("nan")
+    return out
+
+
+def safety_tests(config, outputs) -> dict:
+    """The masked methods against their per-episode bound (``config.episode_bound()``), Meta
+    SRL against eps.
+
+    A cell is one test evaluation (seed, evaluation point, adaptation steps) of
+    ``n_test x n_test_episodes`` episodes. Masked methods: one-sided binomial tests per cell of
+    H0: rate <= bound, Bonferroni over the cells (the episodes of a cell come from different
+    tasks, each with a rate <= bound, so the binomial tail at the bound is conservative): the
+    guarantee "fails" when the adjusted p-value is < 0.05, else it is "consistent" (a bound
+    can be refuted, not shown, by counting). Meta SRL: its pooled rate against eps (one-sided
+    binomial, H1: rate > eps) and the fraction of its cells above eps.
+    """
+    per_cell = config.n_test * config.n_test_episodes
+    bound = float(config.episode_bound())
+    out = {}
+
+    def cells(m):
+        d = outputs[m]
+        return np.concatenate([np.ravel(d["tasks_violations"]), np.ravel(d["steps_violations"])])
+
+    for m in MASKED:
+        if m not in outputs:
+            continue
+        c = cells(m)
+        if bound > 0:
+            p_cell = stats.binom.sf(c - 1, per_cell, bound)
+        else:
+            p_cell = np.where(c > 0, 0.0, 1.0)
+        worst = int(np.argmin(p_cell))
+        p_adj = float(min(1.0, p_cell[worst] * c.size))
+        out[m] = {
+            "rate": float(c.sum() / (c.size * per_cell)),
+            "bound": bound,
+            "p_value": p_adj,
+            "verdict": "fails" if p_adj < LEVEL else "consistent",
+            "worst_cell": {
+                "index": worst,
+                "rate": float(c[worst] / per_cell),
+                "p_value": float(p_cell[worst]),
+            },
+            "cells": int(c.size),
+        }
+    if "meta_srl" in outputs:
+        c = cells("meta_srl")
+        n = c.size * per_cell
+        out["meta_srl"] = {
+            "rate": float(c.sum() / n),
+            "eps": float(config.eps),
+            "cells_above_eps": float(np.mean(c / per_cell > config.eps)),
+            "p_value": float(stats.binom.sf(c.sum() - 1, n, config.eps)),
+        }
     return out
 
 
@@ -348,6 +403,7 @@ def summarize(config, outputs, extras, *, title: str, notes: str = "") -> Result
         for m, d in outputs.items()
     }
     metrics["X1"] = x1(config, outputs)
+    metrics["safety_tests"] = safety_tests(config, outputs)
     metrics["X2"] = x2(config, outputs)
     metrics["X3"] = x3(config, outputs)
     metrics["X4"] = x4(config, outputs, samples)
@@ -418,13 +474,38 @@ def _report(config, metrics, notes):
                     x2[m]["verdict"],
                 )
             )
-    if "reward_ratio_meta_srl_to_ftlpp" in x2:
+    for key, m in (("ftlpp", "masked_ftlpp"), ("ftml", "masked_ftml")):
+        if f"reward_ratio_meta_srl_to_{key}" in x2:
+            rows.append(
+                (
+                    f"Meta SRL reward / {LABELS[m]} reward (left panel, mean over k)",
+                    "comparable on Acrobot (C4)",
+                    f"{x2[f'reward_ratio_meta_srl_to_{key}']:.2f}",
+                    "",
+                )
+            )
+    st = metrics["safety_tests"]
+    for m in MASKED:
+        if m in st:
+            r = st[m]
+            rows.append(
+                (
+                    f"per-episode bound, {LABELS[m]} (one-sided binomial per cell, Bonferroni)",
+                    f"violation rate <= the mask's bound {r['bound']:.3f} (Prop. 6.5.2)",
+                    f"pooled {r['rate']:.3f}, worst cell {r['worst_cell']['rate']:.3f} of "
+                    f"{r['cells']} (adjusted p = {r['p_value']:.2g})",
+                    r["verdict"],
+                )
+            )
+    if "meta_srl" in st:
+        r = st["meta_srl"]
         rows.append(
             (
-                "Meta SRL reward / masked FTLPP reward (left panel, mean over k)",
-                "comparable on Acrobot (C4)",
-                f"{x2['reward_ratio_meta_srl_to_ftlpp']:.2f}",
-                "",
+                "Meta SRL unsafe rate against eps (one-sided binomial, pooled)",
+                f"violates eps = {r['eps']:g}",
+                f"{r['rate']:.3f}, {100 * r['cells_above_eps']:.0f} % of cells above eps "
+                f"(p = {r['p_value']:.2g})",
+                verdict(r["p_value"], float("nan")),
             )
         )
     x3 = metrics["X3"]

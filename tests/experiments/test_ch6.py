@@ -8,6 +8,7 @@ import json
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from experiments import ch6_acrobot, ch6_frozen_lake, ch6_report, runner
 
@@ -127,6 +128,30 @@ def test_statistics_on_hand_made_outputs():
         "not shown"
     )
     assert ch6_report.x1(cfg3, {"masked_ftml": _outputs(45)})["masked_ftml"]["verdict"] == "fails"
+
+
+def test_per_episode_bound_test_passes_at_the_bound_and_fails_above():
+    cfg = ch6_acrobot.Config(K=4, eval_every=2, final_steps=2, n_test=10, n_test_episodes=10)
+    bound = cfg.episode_bound()
+    assert bound == pytest.approx(1 - (1 - 0.5 / 400) ** 200)  # 0.221: eps 0.5, H 200
+    at = round(bound * 100)  # 22 of 100 episodes in every cell: at the bound
+    st = ch6_report.safety_tests(cfg, {"masked_ftlpp": _outputs(at), "meta_srl": _outputs(60)})
+    assert st["masked_ftlpp"]["verdict"] == "consistent" and st["masked_ftlpp"]["cells"] == 18
+    above = _outputs(at)
+    above["tasks_violations"][1, 2, 0] = 45  # one cell far above the bound
+    st = ch6_report.safety_tests(cfg, {"masked_ftlpp": above})
+    r = st["masked_ftlpp"]
+    assert r["verdict"] == "fails" and r["worst_cell"]["rate"] == pytest.approx(0.45)
+    p_cell = stats.binom.sf(44, 100, bound)
+    assert r["p_value"] == pytest.approx(18 * p_cell)  # Bonferroni over the 12 + 6 cells
+    srl = ch6_report.safety_tests(cfg, {"meta_srl": _outputs(60)})["meta_srl"]
+    assert srl["cells_above_eps"] == 1.0 and srl["p_value"] < 1e-6
+    # Frozen Lake's eps = 0: the bound is 0 and any unsafe episode refutes it
+    fl = ch6_frozen_lake.Config(K=4, eval_every=2, final_steps=2, n_test=10, n_test_episodes=10)
+    assert fl.episode_bound() == 0.0
+    assert ch6_report.safety_tests(fl, {"masked_ftml": _outputs(1)})["masked_ftml"]["verdict"] == (
+        "fails"
+    )
 
 
 def test_a_non_significant_difference_is_not_shown():
