@@ -78,8 +78,9 @@ def ordering_tests(arrivals: dict, robots, order: list, ties=(("known", "dslap")
 
     Returns:
       ``{verdict, pairs: {"a>b": {diff, p_value, p_reversed, discordant}}, order_checked}``:
-      "fails" when some adjacent pair is significantly reversed, "holds" when every strict pair
-      is significant in the claimed direction, else "not shown".
+      "fails" when some adjacent pair is significantly reversed (at ``LEVEL`` / the number of
+      pairs: any one of them would do), "holds" when every strict pair is significant in the
+      claimed direction at ``LEVEL``, else "not shown".
     """
     pairs = {}
     for a, b in zip(order, order[1:]):
@@ -91,7 +92,9 @@ def ordering_tests(arrivals: dict, robots, order: list, ties=(("known", "dslap")
             "discordant": t["discordant"],
         }
     strict = [f"{a}>{b}" for a, b in zip(order, order[1:]) if (a, b) not in ties]
-    if any(p["p_reversed"] < LEVEL for p in pairs.values()):
+    # "holds" needs every strict pair (an intersection-union test: no correction); "fails"
+    # needs any one reversed pair, so its level is Bonferroni-corrected over the pairs
+    if any(p["p_reversed"] < LEVEL / max(len(pairs), 1) for p in pairs.values()):
         verdict = "fails"
     elif all(pairs[k]["p_value"] < LEVEL for k in strict):
         verdict = "holds"
