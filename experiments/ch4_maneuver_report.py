@@ -315,7 +315,8 @@ def summarize(config, outputs, extras) -> Results:
             "safe arrival ordering Known >= dSLAP > Robust > Vanilla (pooled)",
             "holds (Fig. 4.5a)",
             f"{met['ordering_known_dslap_robust_vanilla']['verdict']}: {fmt} (one-sided paired "
-            "sign tests of adjacent methods over the shared scenarios, 0.05; "
+            "sign tests of adjacent methods over the shared scenarios: each at 0.05, a reversal at "
+            "0.05 / pairs; "
             + ", ".join(
                 f"{k} diff {v['diff']:+.3f} p {v['p_value']:.3g}"
                 for k, v in met["ordering_tests"].items()
