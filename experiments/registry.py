@@ -40,7 +40,6 @@ FRAMEWORK = frozenset(
         "registry",
         "rundir",
         "compare",
-        "cli",
     }
 )
 
