@@ -67,20 +67,23 @@ CONVERGENCE_TOL = 0.01  # |change of the test E[J]| called converged (about its 
 TREND_LEVEL = 0.05
 
 
-def stalled(table) -> np.ndarray:
-    """(V,) bool: learners whose Local policy stalled near its Init policy.
+def stalled(table, k_fs=None) -> np.ndarray:
+    """(V,) bool: learners that stopped and stalled near their Init policy.
 
-    A learner stalled when its Local E[J] (``table`` (V, 3 policies, 6), Init / Local / Final)
-    improved on its Init E[J] by less than ``STALL_SHARE`` of the improvement the run's best
-    Final policy reached: ``J_init - J_local < STALL_SHARE (J_init - min_j J_final_j)``. In
-    Table 5.2 this picks learners 4, 5, 7 and 8. NaN rows (padding) are False.
+    A learner stalled when it stopped (``k_fs >= 0``; every learner when ``k_fs`` is None) and
+    its Local E[J] (``table`` (V, 3 policies, 6), Init / Local / Final) improved on its Init
+    E[J] by less than ``STALL_SHARE`` of the improvement the run's best Final policy reached:
+    ``J_init - J_local < STALL_SHARE (J_init - min_j J_final_j)``. In Table 5.2 this picks
+    learners 4, 5, 7 and 8. NaN rows (padding) are False.
     """
     t = np.asarray(table, float)
     j = t[..., _col("arrival_cost")]  # (V, 3)
     ok = np.isfinite(j[:, 0])
+    if k_fs is not None:
+        ok = ok & (np.asarray(k_fs)[: ok.size] >= 0)
     if not ok.any():
         return ok
-    best = np.nanmin(j[ok, 2])
+    best = np.nanmin(j[np.isfinite(j[:, 0]), 2])
     gain = j[:, 0] - j[:, 1]
     return ok & (gain < STALL_SHARE * (j[:, 0] - best))
 
@@ -265,7 +268,7 @@ def metrics(config, outputs) -> dict:
         },
         "consensus_spread": float(finals.max() - finals.min()),
         "final_spread": _final_spread(mains, eps),
-        "stalled_fraction": _stalled_fraction(mains),
+        "stalled_fraction": _stalled_fraction(mains, outputs["k_fs"]),
         "convergence": _convergence(config, outputs),
         "q_sweep": _sweep(config, outputs),
         "table_5_3_trend": {
@@ -306,15 +309,15 @@ def _final_spread(mains, eps) -> dict:
     }
 
 
-def _stalled_fraction(mains) -> dict:
-    """Learners of the main run whose Local policy stalled (``stalled``), pooled over seeds."""
-    flags = [stalled(m) for m in mains]
+def _stalled_fraction(mains, k_fs) -> dict:
+    """Learners of the main run that stopped and stalled (``stalled``), pooled over seeds."""
+    flags = [stalled(m, k) for m, k in zip(mains, k_fs)]
     return {
         "ours": float(np.mean(np.concatenate(flags))),
         "per_seed": [int(f.sum()) for f in flags],
         "learners_seed_0": [int(i) + 1 for i in np.flatnonzero(flags[0])],
         "paper": PAPER_STALLED,
-        "rule": f"J_init - J_local < {STALL_SHARE} (J_init - min_j J_final_j)",
+        "rule": f"stopped and J_init - J_local < {STALL_SHARE} (J_init - min_j J_final_j)",
     }
 
 
@@ -355,7 +358,7 @@ def _sweep(config, outputs) -> list:
                 "first_stop": [int(k) if k >= 0 else None for k in k_fs],
                 "adoptions": int(np.sum(outputs["sweep_n_adopt"][0][j])),
                 "adopters": int(np.sum(outputs["sweep_n_adopt"][0][j] > 0)),
-                "stalled_fraction": float(np.mean(stalled(table))),
+                "stalled_fraction": float(np.mean(stalled(table, k_fs))),
                 "final_arrival_cost": float(np.mean(table[:, 2, _col("arrival_cost")])),
                 "final_safe_rate": float(np.mean(table[:, 2, _col("safe_rate")])),
                 "local_arrival_cost": float(np.mean(table[:, 1, _col("arrival_cost")])),

@@ -179,7 +179,7 @@ def report(config, m) -> str:
                     f"{', '.join(f'{v:.4f}' for v in sp['per_seed'])})",
                 ),
                 (
-                    "Stalled learners (Local < half the run's best gain; paper 4 of 8)",
+                    "Stalled learners (stopped, Local < half the run's best gain; paper 4 of 8)",
                     f"{st['ours']:.3f} of the learners (per seed {st['per_seed']}; seed 0: "
                     f"{st['learners_seed_0'] or 'none'})",
                 ),

@@ -107,6 +107,9 @@ def test_stalled_rule_picks_the_papers_stuck_learners():
         table[:, p, 1] = P["arrival_cost"][pol]
         table[:, p, 2] = P["safe_rate"][pol]
     assert np.flatnonzero(ch5_fedgen_metrics.stalled(table)).tolist() == [3, 4, 6, 7]
+    # a learner that never stopped has not stalled, however little it learned
+    k_fs = np.asarray([3, 5, 2, -1, 8, 4, 1, 6])
+    assert np.flatnonzero(ch5_fedgen_metrics.stalled(table, k_fs)).tolist() == [4, 6, 7]
     adopt = np.zeros((5, 8), bool)
     adopt[2, [3, 7]] = True  # learners 4 and 8 adopt; 8 has the lower Local safe rate
     assert ch5_fedgen_metrics.fig5_5_learner(adopt, table) == 7
