@@ -92,16 +92,42 @@ class ChunkStore:
         return sorted(c for c in found if self._tree_path(c).is_file())
 
     def save(self, chunk: int, tree: Any) -> None:
-        """Write one chunk's output pytree (numpy or jax leaves): its structure, then its values."""
+        """Write one chunk's output pytree (numpy or jax leaves): its structure, then its values.
+
+        Zero-size leaves (e.g. a sweep over no values) are described in the structure only:
+        orbax cannot store them, and their shape and dtype are all they hold."""
         io.write_json(self._tree_path(chunk), encode_tree(tree))
         io.kill_point(self._path(chunk).name)
-        self._checkpointer.save(self._path(chunk), tree, force=True)
+        values = _without_empty(tree)
+        if not jax.tree.leaves(values):
+            values = {_NO_VALUES: np.zeros(1)}  # orbax needs at least one array
+        self._checkpointer.save(self._path(chunk), values, force=True)
 
     def restore(self, chunk: int) -> Any:
         """Read one chunk's outputs back as a pytree of numpy arrays with the saved structure."""
         abstract = decode_tree(json.loads(self._tree_path(chunk).read_text()))
-        tree = self._checkpointer.restore(self._path(chunk), abstract)
-        return jax.tree.map(np.asarray, tree)
+        wanted = _without_empty(abstract)
+        stored = None
+        if jax.tree.leaves(wanted):
+            stored = self._checkpointer.restore(self._path(chunk), wanted)
+        leaves, treedef = jax.tree.flatten(abstract)
+        values = jax.tree.leaves(stored, is_leaf=lambda x: x is None) if stored else []
+        if not values:
+            values = [None] * len(leaves)
+        return treedef.unflatten(
+            [
+                np.zeros(a.shape, a.dtype) if v is None else np.asarray(v)
+                for a, v in zip(leaves, values, strict=True)
+            ]
+        )
+
+
+_NO_VALUES = "__no_values__"
+
+
+def _without_empty(tree: Any) -> Any:
+    """``tree`` with every zero-size leaf replaced by None (an empty subtree)."""
+    return jax.tree.map(lambda a: None if np.prod(np.shape(a)) == 0 else a, tree)
 
 
 def encode_tree(tree: Any) -> Any:

@@ -430,3 +430,24 @@ def test_chunk_store_with_a_relative_directory(tmp_path, monkeypatch):
     store.save(0, {"a": np.arange(3)})
     assert store.completed() == [0]
     np.testing.assert_array_equal(store.restore(0)["a"], np.arange(3))
+
+
+def test_chunk_store_keeps_zero_size_leaves(tmp_path):
+    """A sweep over no values gives (0, ...) outputs: orbax cannot store them, so only their
+    structure is saved and they come back with their shape and dtype (found when a config with
+    an empty ``q_sweep`` lost its chunk)."""
+    store = ChunkStore(tmp_path / "checkpoints", "abc")
+    store.create()
+    tree = {
+        "a": np.arange(3.0),
+        "empty": np.zeros((0, 8), np.int32),
+        "t": (np.ones(2), np.zeros(0)),
+    }
+    store.save(0, tree)
+    back = store.restore(0)
+    np.testing.assert_array_equal(back["a"], tree["a"])
+    assert back["empty"].shape == (0, 8) and back["empty"].dtype == np.int32
+    assert back["t"][0].shape == (2,) and back["t"][1].shape == (0,)
+    store.save(1, {"only": np.zeros((0, 3))})  # nothing but empty leaves
+    assert store.restore(1)["only"].shape == (0, 3)
+    assert store.completed() == [0, 1]
