@@ -29,6 +29,13 @@ its samples per round are ``U``'s plus ``n_s0 H`` (spec C-2).
 
 SAILR + FTLPP (:mod:`safejax.rl.baselines.sailr`) is this algorithm with ``execution =
 "shielded"``.
+
+``revisit`` (:class:`Revisit`, off by default; not in Alg. 11): the authors' code re-runs past
+tasks every round (spec §4.3). After step 5, for ``epochs`` epochs: each of the last ``tasks``
+past tasks is played again with the current ``zeta`` (a fresh ``theta-hat ~ zeta(. | c_j)``, its
+adaptation and evaluation), the tuples join ``D``, then ``n_grad`` gradient steps. Every
+environment step of a revisit is counted as a meta sample, so FTLPP with revisits can be compared
+with FTML at matched samples.
 """
 
 from __future__ import annotations
@@ -48,6 +55,7 @@ from safejax.rl import metaenv, online
 from safejax.rl.metaenv import MetaEnv
 
 __all__ = [
+    "Revisit",
     "FTLPPConfig",
     "FTLPPState",
     "method",
@@ -59,6 +67,14 @@ __all__ = [
     "sac_step",
     "round_step",
 ]
+
+
+class Revisit(NamedTuple):
+    """The authors' re-runs of past tasks (defaults: their Frozen Lake schedule, 50 tasks x 5
+    epochs; Acrobot: 10 x 6). Each revisit adapts with FTLPP's own ``adapt`` / ``adapt_steps``."""
+
+    tasks: int = 50  # the most recent past tasks re-run each epoch
+    epochs: int = 5
 
 
 class FTLPPConfig(NamedTuple):
@@ -81,8 +97,14 @@ class FTLPPConfig(NamedTuple):
     adapt: _adapt.AdaptConfig = _adapt.AdaptConfig()
     adapt_steps: int = 1  # U steps per round
     execution: str = "masked"  # "shielded": SAILR + FTLPP
+    revisit: Revisit | None = None  # None: Alg. 11 (one new tuple per round)
 
     def check(self) -> FTLPPConfig:
+        if self.revisit is not None:
+            if not isinstance(self.revisit, Revisit):
+                raise ValueError(f"revisit: expected None or a Revisit, got {self.revisit!r}")
+            _checks.count("revisit.tasks", self.revisit.tasks)
+            _checks.count("revisit.epochs", self.revisit.epochs)
         for name in ("n_grad", "n_samples", "n_eval", "capacity"):
             _checks.count(name, getattr(self, name))
         _checks.count("adapt_steps", self.adapt_steps, 0)
@@ -119,6 +141,16 @@ class Buffer(NamedTuple):
     size: jax.Array  # () int32
 
 
+class PastTasks(NamedTuple):
+    """The ring of the last ``Revisit.tasks`` tasks played (for the revisits)."""
+
+    ctx: jax.Array  # (R, d)
+    next_ctx: jax.Array  # (R, d)
+    task: Any  # the task pytree with a leading axis R
+    valid: jax.Array  # (R,) bool
+    size: jax.Array  # () int32
+
+
 class FTLPPState(NamedTuple):
     """Everything FTLPP carries between rounds."""
 
@@ -129,6 +161,7 @@ class FTLPPState(NamedTuple):
     opt: Any  # (zeta, q, v) optax states
     buffer: Buffer
     k: jax.Array  # () int32 rounds done
+    past: PastTasks | None = None  # with ``cfg.revisit``
 
 
 def _nets(env: MetaEnv, cfg: FTLPPConfig):
@@ -151,7 +184,9 @@ def _optimizers(cfg: FTLPPConfig):
     return optax.sgd(cfg.lr_zeta), optax.adam(cfg.lr_q), optax.adam(cfg.lr_v)
 
 
-def init(env: MetaEnv, cfg: FTLPPConfig, key, ctx_dim: int, theta_hat1=None) -> FTLPPState:
+def init(
+    env: MetaEnv, cfg: FTLPPConfig, key, ctx_dim: int, theta_hat1=None, task_template=None
+) -> FTLPPState:
     """Initial networks, optimizers and an empty ``D``.
 
     Args:
@@ -159,8 +194,12 @@ def init(env: MetaEnv, cfg: FTLPPConfig, key, ctx_dim: int, theta_hat1=None) -> 
       key: PRNG key.
       ctx_dim: size ``d`` of the task descriptor.
       theta_hat1: (n_theta,) ``theta-hat_1`` inside the box (default ``env.init_theta``).
+      task_template: a task pytree (shapes only), needed with ``cfg.revisit`` to hold the past
+        tasks.
     """
     cfg = cfg.check()
+    if cfg.revisit is not None and task_template is None:
+        raise ValueError("task_template: expected a task pytree when cfg.revisit is set, got None")
     ctx_dim = _checks.count("ctx_dim", ctx_dim)
     k_th, k_z, k_q, k_v = jax.random.split(key, 4)
     th1 = env.init_theta(k_th) if theta_hat1 is None else jnp.asarray(theta_hat1, jnp.float32)
@@ -185,7 +224,19 @@ def init(env: MetaEnv, cfg: FTLPPConfig, key, ctx_dim: int, theta_hat1=None) -> 
         jnp.zeros((K,), bool),
         jnp.asarray(0, jnp.int32),
     )
-    return FTLPPState(zeta, q, v, v, opt, buf, jnp.asarray(0, jnp.int32))
+    past = None
+    if cfg.revisit is not None:
+        R = int(cfg.revisit.tasks)
+        past = PastTasks(
+            jnp.zeros((R, ctx_dim), jnp.float32),
+            jnp.zeros((R, ctx_dim), jnp.float32),
+            jax.tree.map(
+                lambda a: jnp.zeros((R,) + jnp.shape(a), jnp.asarray(a).dtype), task_template
+            ),
+            jnp.zeros((R,), bool),
+            jnp.asarray(0, jnp.int32),
+        )
+    return FTLPPState(zeta, q, v, v, opt, buf, jnp.asarray(0, jnp.int32), past)
 
 
 def _zero_head(variables):
@@ -300,8 +351,70 @@ def _push(buf: Buffer, ctx, theta_hat, ret, next_ctx) -> Buffer:
     )
 
 
+def _play(env, cfg, state, keys, ctx, task):
+    """Steps 1-3 of a round on ``task``: ``theta-hat ~ zeta(. | ctx)``, the adaptation and the
+    evaluation, with ``keys = (k_theta, k_adapt, k_eval)``. Returns ``(theta_hat, R-hat,
+    adapted, evaluation)``."""
+    k_th, k_ad, k_ev = keys
+    theta_hat = sample_meta_param(env, cfg, state, ctx, k_th)
+    mdata = env.mask(task)
+    ad = _adapt.adapt(env, cfg.adapt, k_ad, theta_hat, task, mdata, cfg.adapt_steps, cfg.execution)
+    ev = metaenv.rollout(env, k_ev, ad.theta, task, mdata, cfg.n_eval, cfg.execution)
+    return theta_hat, jnp.mean(ev.ret), ad, ev
+
+
+def _gradient_steps(env, cfg, state, alpha, key):
+    def body(s, kk):
+        return sac_step(env, cfg, s, alpha, kk), None
+
+    return jax.lax.scan(body, state, jax.random.split(key, cfg.n_grad))[0]
+
+
+def _revisits(env, cfg, state, alpha, key):
+    """The ``cfg.revisit`` epochs over the stored past tasks (module doc).
+
+    Returns:
+      ``(state, (episodes, violations, env steps))`` of all revisits.
+    """
+    past = state.past
+    H = env.horizon
+
+    def epoch(s, kk):
+        k_play, k_grad = jax.random.split(kk)
+        keys = jax.random.split(k_play, (past.valid.shape[0], 3))
+        plays = jax.vmap(lambda k, c, t: _play(env, cfg, s, tuple(k), c, t))(
+            keys, past.ctx, past.task
+        )
+        theta_hat, ret, ad, ev = plays
+
+        def push(buf, i):
+            new = _push(buf, past.ctx[i], theta_hat[i], ret[i], past.next_ctx[i])
+            return jax.tree.map(lambda a, b: jnp.where(past.valid[i], a, b), new, buf), None
+
+        buf, _ = jax.lax.scan(push, s.buffer, jnp.arange(past.valid.shape[0]))
+        s = _gradient_steps(env, cfg, s._replace(buffer=buf), alpha, k_grad)
+        w = past.valid.astype(jnp.int32)
+        eps = jnp.sum(w * (ad.episodes + cfg.n_eval))
+        viol = jnp.sum(w * (ad.violations + jnp.sum(ev.violated.astype(jnp.int32), axis=-1)))
+        return s, (eps, viol)
+
+    state, (eps, viol) = jax.lax.scan(epoch, state, jax.random.split(key, cfg.revisit.epochs))
+    return state, (jnp.sum(eps), jnp.sum(viol), jnp.sum(eps) * H)
+
+
+def _remember(past: PastTasks, ctx, next_ctx, task) -> PastTasks:
+    i = past.size % past.valid.shape[0]
+    return PastTasks(
+        past.ctx.at[i].set(ctx),
+        past.next_ctx.at[i].set(next_ctx),
+        jax.tree.map(lambda a, b: a.at[i].set(b), past.task, task),
+        past.valid.at[i].set(True),
+        past.size + 1,
+    )
+
+
 def round_step(env: MetaEnv, cfg: FTLPPConfig, state: FTLPPState, key, ctx, next_ctx, task):
-    """One round of Alg. 11 on ``task`` (module doc, steps 1-5).
+    """One round of Alg. 11 on ``task`` (module doc, steps 1-5; then the revisits, if any).
 
     Args:
       env, cfg: static; state: ``FTLPPState``; key: PRNG key.
@@ -310,38 +423,43 @@ def round_step(env: MetaEnv, cfg: FTLPPConfig, state: FTLPPState, key, ctx, next
       task: the task pytree ``tau_k``.
 
     Returns:
-      ``(state, online.RoundLog)``.
+      ``(state, online.RoundLog)``; its samples are (adaptation, evaluation, meta) environment
+      steps, the revisits' steps counted as meta samples.
     """
     k_th, k_ad, k_ev, k_gr = jax.random.split(key, 4)
-    theta_hat = sample_meta_param(env, cfg, state, ctx, k_th)
-    mdata = env.mask(task)
-    ad = _adapt.adapt(env, cfg.adapt, k_ad, theta_hat, task, mdata, cfg.adapt_steps, cfg.execution)
-    ev = metaenv.rollout(env, k_ev, ad.theta, task, mdata, cfg.n_eval, cfg.execution)
-    ret = jnp.mean(ev.ret)
+    theta_hat, ret, ad, ev = _play(env, cfg, state, (k_th, k_ad, k_ev), ctx, task)
     state = state._replace(buffer=_push(state.buffer, ctx, theta_hat, ret, next_ctx))
     k = state.k + 1
     alpha = cfg.alpha0 / k.astype(jnp.float32)
-
-    def body(s, kk):
-        return sac_step(env, cfg, s, alpha, kk), None
-
-    state, _ = jax.lax.scan(body, state, jax.random.split(k_gr, cfg.n_grad))
+    state = _gradient_steps(env, cfg, state, alpha, k_gr)
     H = env.horizon
-    samples = jnp.asarray([ad.episodes * H, cfg.n_eval * H, 0], jnp.int32)
+    episodes = ad.episodes + cfg.n_eval
     viol = ad.violations + jnp.sum(ev.violated.astype(jnp.int32))
-    log = online.RoundLog(ret, viol, ad.episodes + cfg.n_eval, samples)
+    meta = jnp.asarray(0, jnp.int32)
+    if cfg.revisit is not None:
+        k_rev = jax.random.fold_in(key, 1)  # the Alg. 11 keys above stay as without revisits
+        state, (r_eps, r_viol, r_steps) = _revisits(env, cfg, state, alpha, k_rev)
+        episodes, viol, meta = episodes + r_eps, viol + r_viol, r_steps
+        state = state._replace(past=_remember(state.past, ctx, next_ctx, task))
+    samples = jnp.stack([ad.episodes * H, jnp.asarray(cfg.n_eval * H, jnp.int32), meta])
+    log = online.RoundLog(ret, viol, episodes, samples.astype(jnp.int32))
     return state._replace(k=k), log
 
 
-def method(env: MetaEnv, cfg: FTLPPConfig, ctx_dim: int, name: str = "masked_ftlpp"):
-    """Masked FTLPP as an ``online.Method`` (``cfg.execution = "shielded"``: SAILR + FTLPP)."""
+def method(
+    env: MetaEnv, cfg: FTLPPConfig, ctx_dim: int, name: str = "masked_ftlpp", task_template=None
+):
+    """Masked FTLPP as an ``online.Method`` (``cfg.execution = "shielded"``: SAILR + FTLPP;
+    ``task_template``: a task pytree, needed with ``cfg.revisit``)."""
     cfg = cfg.check()
     ctx_dim = _checks.count("ctx_dim", ctx_dim)
+    if cfg.revisit is not None and task_template is None:
+        raise ValueError("task_template: expected a task pytree when cfg.revisit is set, got None")
     return online.Method(
         name=name,
         execution=cfg.execution,
         adapt=cfg.adapt,
-        init=functools.partial(init, env, cfg, ctx_dim=ctx_dim),
+        init=functools.partial(init, env, cfg, ctx_dim=ctx_dim, task_template=task_template),
         round=functools.partial(round_step, env, cfg),
         meta_param=functools.partial(meta_param, env, cfg),
         ctx_dim=ctx_dim,

@@ -166,6 +166,44 @@ def test_round_sample_counters_and_safety(name):
         assert logs.violations.sum() == 0
 
 
+def test_revisit_schedule_counts_its_samples_exactly():
+    """FTLPP + revisits (the authors' re-runs of past tasks): in round k each of the last
+    min(k - 1, tasks) past tasks is played ``epochs`` times, each play adds one tuple to D and
+    (U + n_s0) episodes, counted as meta samples; without ``revisit`` nothing changes."""
+    template = jax.tree.map(
+        lambda x: x[0], meta_tasks.frozen_lake_chain(jax.random.PRNGKey(0), 2, 1)[0]
+    )
+    cfg = CFG._replace(capacity=64, revisit=ftlpp.Revisit(tasks=2, epochs=3))
+    m = ftlpp.method(FL, cfg, 16, task_template=template)
+    plain = ftlpp.method(FL, CFG._replace(capacity=64), 16)
+    train, _, _ = meta_tasks.frozen_lake_chain(jax.random.PRNGKey(11), 5, 1)
+    ctx, nctx = online.contexts(FL, train)
+
+    def rounds(method, key):
+        def body(s, inp):
+            k, t, c, nc = inp
+            return method.round(s, k, c, nc, t)
+
+        keys = jax.random.split(key, 5)
+        return jax.lax.scan(body, method.init(key), (keys, train, ctx, nctx))
+
+    state, logs = jax.tree.map(np.asarray, jax.jit(lambda k: rounds(m, k))(jax.random.PRNGKey(0)))
+    H, per_play = FL.horizon, 5 + 5  # U's episodes + n_s0
+    revisited = np.minimum(np.arange(5), 2) * 3  # plays of past tasks in rounds 1..5
+    np.testing.assert_array_equal(logs.samples[:, 2], revisited * per_play * H)
+    np.testing.assert_array_equal(logs.samples[:, :2], np.tile([5 * H, 5 * H], (5, 1)))
+    np.testing.assert_array_equal(logs.episodes, per_play * (1 + revisited))
+    assert int(state.buffer.size) == 5 + revisited.sum() and int(state.past.size) == 5
+    assert logs.violations.sum() == 0  # the revisits run masked too
+    # the new task's round is the one Alg. 11 plays: its first round equals FTLPP without revisits
+    _, plain_logs = jax.jit(lambda k: rounds(plain, k))(jax.random.PRNGKey(0))
+    assert float(plain_logs.ret[0]) == pytest.approx(float(logs.ret[0]))
+    with pytest.raises(ValueError, match="task_template"):
+        ftlpp.method(FL, cfg, 16)
+    with pytest.raises(ValueError, match="revisit.tasks"):
+        CFG._replace(revisit=ftlpp.Revisit(tasks=0)).check()
+
+
 def test_meta_srl_visitation_average_by_hand():
     cfg = meta_srl.MetaSRLConfig()
     state = meta_srl.init(FL, cfg, None)
