@@ -47,7 +47,7 @@ class Config(ch6_common.BaseConfig):
     ftml_n_in: int = 10
     ftml_n_out: int = 10
     ftml_meta_lr: float = 1e-3
-    meta_srl_update: Literal["visitation", "average", "last"] = "last"
+    meta_srl_update: Literal["visitation", "average", "last"] = "average"
     task_scale: float = 0.2
 
     def episode_bound(self) -> float:
