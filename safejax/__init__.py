@@ -1,12 +1,51 @@
 """safejax: JAX-native functional library for safe learning in multi-robot systems.
 
+Subpackages (imported on first use, so ``import safejax`` stays cheap):
+
+* ``safejax.gp`` — exact GP posteriors, kernels, fitting, streaming / nearest-neighbour GPs.
+* ``safejax.consensus`` — weight matrices, FODAC dynamic average consensus, max-consensus.
+* ``safejax.lidgpr`` — Ch. 3: agent-based, distributed (LiDGPR) and fused GP regression.
+* ``safejax.envs`` — the environments: gymnax MDPs (Frozen Lake, Acrobot), the Zermelo boats and
+  wind fields, the wheeled robot's obstacle course, their brax Envs.
+* ``safejax.planning`` — second source: path safety under a GP, GP-PRM; Ch. 4: dSLAP's grids,
+  FR boxes, OCA / ICA and the closed loop.
+* ``safejax.rl`` — Ch. 5: FedGen; Ch. 6: masked FTLPP, policy masking and the baselines.
+* ``safejax.geometry``, ``safejax.fixpoint``, ``safejax.distributed`` — shared ground: 2-d
+  geometry, least fixed points, device meshes.
+
 ``safejax.checked(fn)`` runs ``fn`` with the library's value checks active under ``jit``
 (``jax.experimental.checkify``); ``safejax.checking()`` turns them on for your own ``checkify``
 transformations. See ``safejax._checks`` for what is checked eagerly and how.
 """
 
+import importlib
+
 from safejax._checks import checked, checking
 
 __version__ = "0.1.0"
 
-__all__ = ["checked", "checking"]
+SUBPACKAGES = (
+    "consensus",
+    "distributed",
+    "envs",
+    "fixpoint",
+    "geometry",
+    "gp",
+    "lidgpr",
+    "planning",
+    "rl",
+)
+
+__all__ = ["checked", "checking", *SUBPACKAGES]
+
+
+def __getattr__(name):
+    if name in SUBPACKAGES:
+        module = importlib.import_module(f"safejax.{name}")
+        globals()[name] = module
+        return module
+    raise AttributeError(f"module 'safejax' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(SUBPACKAGES))

@@ -1,0 +1,29 @@
+"""``import safejax`` shows the house: every subpackage is reachable from the top-level module,
+imported on first use (importing safejax alone pulls in none of them)."""
+
+import subprocess
+import sys
+
+import pytest
+
+import safejax
+
+
+def test_subpackages_are_reachable_and_listed():
+    assert set(safejax.SUBPACKAGES) <= set(dir(safejax)) and set(safejax.SUBPACKAGES) <= set(
+        safejax.__all__
+    )
+    assert safejax.gp.kernels.RBF is not None and callable(safejax.gp.condition)
+    assert callable(safejax.consensus.fodac.update)
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        safejax.nope  # noqa: B018
+
+
+def test_import_is_lazy():
+    code = (
+        "import sys, safejax; "
+        "print(sorted(m for m in sys.modules if m.startswith('safejax.') and "
+        "m.split('.')[1] in safejax.SUBPACKAGES))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout
