@@ -147,6 +147,7 @@ class Config:
         return q, schedule
 
     def fedgen_config(self) -> fedgen.FedGenConfig:
+        q, q_schedule = self.stop_q()
         return fedgen.check_config(
             fedgen.FedGenConfig(
                 K=self.K,
@@ -157,8 +158,8 @@ class Config:
                 step_exponent=self.step_exponent,
                 r_sigma=self.r_sigma,
                 sigma_min=self.sigma_min,
-                q=self.stop_q()[0],
-                q_schedule=self.stop_q()[1],
+                q=q,
+                q_schedule=q_schedule,
                 bias_scale=self.bias_scale,
                 bias_schedule=self.bias_schedule,
                 fusion_uses_prev_stop=self.fusion_uses_prev_stop,
@@ -264,9 +265,8 @@ def simulate(config: Config, key, chunk, traced):
 def sweep_config(config: Config, q: float) -> fedgen.FedGenConfig:
     """The FedGen config of one q-sweep run: the study's, with ``q_sweep_K`` iterations and the
     stop threshold q (halved from iteration 101, as the code does)."""
-    return config.fedgen_config()._replace(
-        K=config.q_sweep_K, q=float(q), q_schedule=((101, q / 2),)
-    )
+    swept = dataclasses.replace(config, q=float(q), q_schedule=None)
+    return swept.fedgen_config()._replace(K=config.q_sweep_K)
 
 
 def sweep_nav_config(config: Config) -> nav.NavConfig:

@@ -103,16 +103,23 @@ def _binom_cells(count, n, eps):
     Returns:
       (verdict, p_claim, p_reversed).
     """
-    count, n = np.ravel(np.asarray(count)), np.broadcast_to(np.asarray(n), np.shape(count)).ravel()
     if eps == 0:
-        ok = bool(np.all(count == 0))
+        ok = bool(np.all(np.asarray(count) == 0))
         return ("holds" if ok else "fails"), float(0.0 if ok else 1.0), float(1.0 if ok else 0.0)
-    m = count.size
-    p_below = stats.binom.cdf(count, n, eps)  # P(X <= count | rate = eps)
-    p_above = stats.binom.sf(count - 1, n, eps)  # P(X >= count | rate = eps)
-    p_claim = float(min(1.0, np.max(p_below) * m))
-    p_rev = float(min(1.0, np.min(p_above) * m))
+    p_below, p_above = _cell_p_values(count, n, eps)
+    p_claim = float(min(1.0, np.max(p_below) * p_below.size))
+    p_rev = float(min(1.0, np.min(p_above) * p_above.size))
     return verdict(p_claim, p_rev), p_claim, p_rev
+
+
+def _cell_p_values(count, n, rate):
+    """Per cell (flattened), the one-sided binomial p-values of ``count`` unsafe of ``n``
+    episodes against ``rate``: (P(X <= count), P(X >= count)); a zero rate gives (1, 0 or 1)."""
+    count = np.ravel(np.asarray(count))
+    n = np.broadcast_to(np.asarray(n), count.shape)
+    if rate == 0:
+        return np.ones(count.shape), np.where(count > 0, 0.0, 1.0)
+    return stats.binom.cdf(count, n, rate), stats.binom.sf(count - 1, n, rate)
 
 
 def x1(config, outputs):
@@ -195,10 +202,7 @@ def safety_tests(config, outputs) -> dict:
         if m not in outputs:
             continue
         c = cells(m)
-        if bound > 0:
-            p_cell = stats.binom.sf(c - 1, per_cell, bound)
-        else:
-            p_cell = np.where(c > 0, 0.0, 1.0)
+        _, p_cell = _cell_p_values(c, per_cell, bound)
         worst = int(np.argmin(p_cell))
         p_adj = float(min(1.0, p_cell[worst] * c.size))
         out[m] = {

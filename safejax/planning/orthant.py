@@ -29,7 +29,7 @@ import numpy as np
 from jax.scipy.special import ndtr, ndtri
 
 from safejax import _checks
-from safejax.planning import sequential
+from safejax.planning import path_safety
 
 __all__ = ["genz_weights", "rqmc_uniforms", "genz_orthant"]
 
@@ -101,8 +101,7 @@ def genz_weights(mean, L, u, valid=None):
 def _genz_orthant(key, mean, cov, n_samples, replicas, qmc):
     m = mean.shape[0]
     dt = mean.dtype
-    scale = jnp.maximum(jnp.max(jnp.abs(jnp.diagonal(cov))), jnp.finfo(dt).tiny)
-    L = jnp.linalg.cholesky(0.5 * (cov + cov.T) + sequential.JITTER * scale * jnp.eye(m, dtype=dt))
+    L = path_safety.sampling_factor(cov, jnp.ones((m,), bool))
     if qmc:
         u = rqmc_uniforms(key, n_samples, m, replicas, dt)
         p_r = jax.vmap(lambda uu: jnp.mean(genz_weights(mean, L, uu)))(u)
@@ -120,8 +119,8 @@ def _genz_orthant(key, mean, cov, n_samples, replicas, qmc):
 def genz_orthant(key, mean, cov, n_samples: int, *, qmc: bool = True, replicas: int = 8):
     """Genz's estimate of ``P(z > 0)``, ``z ~ N(mean, cov)``, and its standard error.
 
-    The covariance is factored with the sampling nugget of ``mc_orthant`` (``sequential.JITTER``
-    times ``max_i cov_ii``); NaN when that fails or the mean is not finite.
+    The covariance is factored as in ``mc_orthant`` (``path_safety.sampling_factor``: the first
+    jitter of ``sampling_jitters`` that factors); NaN when none does or the mean is not finite.
 
     Args:
       key: PRNG key.

@@ -48,6 +48,7 @@ Method = Literal["adaptive", "equidistant", "union_bound", "tube"]
 __all__ = [
     "PathSafety",
     "mc_orthant",
+    "sampling_factor",
     "union_bound",
     "confidence_tube",
     "gaussian_tail_factor",
@@ -181,7 +182,7 @@ def _check_posterior(post, path=None):
 # fixed discretizations
 
 
-def _factor(cov, valid):
+def sampling_factor(cov, valid):
     """Lower Cholesky factor of ``cov + j s I`` (masked rows: identity) for the first relative
     jitter ``j`` of ``sampling_jitters`` that factors (``s = max_i cov_ii``); NaN if none does
     (``gp.exact.first_cholesky``)."""
@@ -203,7 +204,7 @@ def _mc_orthant(key, mean, cov, n_samples: int, mask=None):
     valid = jnp.ones((m,), bool) if mask is None else mask
     pair = valid[:, None] & valid[None, :]
     cov = jnp.where(pair, cov, 0.0)
-    L = _factor(cov, valid)
+    L = sampling_factor(cov, valid)
     e = jax.random.normal(key, (n_samples, m), jnp.float32).astype(mean.dtype)
     z = mean + e @ L.T
     safe = jnp.all((z > 0) | ~valid, axis=1)

@@ -339,16 +339,19 @@ def sac_step(env: MetaEnv, cfg: FTLPPConfig, state: FTLPPState, alpha, key) -> F
     return state._replace(zeta=zeta, q=q, v=v, v_target=tgt, opt=tuple(opts))
 
 
+def _ring_push(ring, **values):
+    """``ring`` (a NamedTuple with ``valid`` and ``size``) with ``values`` written at its next
+    slot, the oldest one once full; each value is a pytree matching its field's rows."""
+    i = ring.size % ring.valid.shape[0]
+    rows = {
+        k: jax.tree.map(lambda a, v: a.at[i].set(v), getattr(ring, k), v) for k, v in values.items()
+    }
+    return ring._replace(**rows, valid=ring.valid.at[i].set(True), size=ring.size + 1)
+
+
 def _push(buf: Buffer, ctx, theta_hat, ret, next_ctx) -> Buffer:
-    i = buf.size % buf.valid.shape[0]  # ring buffer: all of D while size <= capacity
-    return Buffer(
-        buf.ctx.at[i].set(ctx),
-        buf.theta_hat.at[i].set(theta_hat),
-        buf.ret.at[i].set(ret),
-        buf.next_ctx.at[i].set(next_ctx),
-        buf.valid.at[i].set(True),
-        buf.size + 1,
-    )
+    """A tuple (c_k, theta-hat_k, R-hat, c_{k+1}) into ``D`` (all of D while size <= capacity)."""
+    return _ring_push(buf, ctx=ctx, theta_hat=theta_hat, ret=ret, next_ctx=next_ctx)
 
 
 def _play(env, cfg, state, keys, ctx, task):
@@ -402,17 +405,6 @@ def _revisits(env, cfg, state, alpha, key):
     return state, (jnp.sum(eps), jnp.sum(viol), jnp.sum(eps) * H)
 
 
-def _remember(past: PastTasks, ctx, next_ctx, task) -> PastTasks:
-    i = past.size % past.valid.shape[0]
-    return PastTasks(
-        past.ctx.at[i].set(ctx),
-        past.next_ctx.at[i].set(next_ctx),
-        jax.tree.map(lambda a, b: a.at[i].set(b), past.task, task),
-        past.valid.at[i].set(True),
-        past.size + 1,
-    )
-
-
 def round_step(env: MetaEnv, cfg: FTLPPConfig, state: FTLPPState, key, ctx, next_ctx, task):
     """One round of Alg. 11 on ``task`` (module doc, steps 1-5; then the revisits, if any).
 
@@ -440,7 +432,8 @@ def round_step(env: MetaEnv, cfg: FTLPPConfig, state: FTLPPState, key, ctx, next
         k_rev = jax.random.fold_in(key, 1)  # the Alg. 11 keys above stay as without revisits
         state, (r_eps, r_viol, r_steps) = _revisits(env, cfg, state, alpha, k_rev)
         episodes, viol, meta = episodes + r_eps, viol + r_viol, r_steps
-        state = state._replace(past=_remember(state.past, ctx, next_ctx, task))
+        past = _ring_push(state.past, ctx=ctx, next_ctx=next_ctx, task=task)
+        state = state._replace(past=past)
     samples = jnp.stack([ad.episodes * H, jnp.asarray(cfg.n_eval * H, jnp.int32), meta])
     log = online.RoundLog(ret, viol, episodes, samples.astype(jnp.int32))
     return state._replace(k=k), log
