@@ -87,8 +87,9 @@ def _phases(cfg: dslap.Config, params: zermelo.Params, lev: dslap.Level):
 
     @jax.jit
     def ica(oca, centres, radii, mask):
-        lo, hi, seed, W, _ = oca
-        return dslap.ica(cfg, params, lev, lo, hi, seed, W, centres, radii, mask)
+        return dslap.ica(
+            cfg, params, lev, oca.lo, oca.hi, oca.seed, oca.W, centres, radii, mask, oca.index
+        )
 
     @jax.jit
     def al(ok, sigma, oca, goal, k):

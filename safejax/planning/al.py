@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import functools
 import itertools
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -28,6 +29,9 @@ __all__ = [
     "box_min",
     "al_dynamic_program",
     "interpolate",
+    "Corners",
+    "interpolation_weights",
+    "interpolate_with",
     "al_nominal_program",
     "nearest_safe",
 ]
@@ -81,28 +85,64 @@ def al_dynamic_program(g: _grid.Grid, rho_goal, reward, ok, lo, hi, w, *, phi: i
     Returns:
       ``(V0 (N1, N2, N3), policy (N1, N2, N3) int32)``; +inf / -1 where ``U_k(x)`` is empty.
     """
-    return _recursion(
-        rho_goal, reward, ok, w, phi, lambda V: box_min(g, V, lo, hi, widths=widths, pad=pad)
-    )
+    index = _grid.box_index(g, lo, hi, pad=pad, widths=widths)
+
+    def successor_value(V):
+        tables = _grid.box_tables(g, V, pad=pad, widths=widths, fill=jnp.inf, op=jax.lax.min)
+        return _grid.box_lookup(tables, index, jax.lax.min)
+
+    return _recursion(rho_goal, reward, ok, w, phi, successor_value)
+
+
+class Corners(NamedTuple):
+    """Precomputed trilinear interpolation (``interpolation_weights``): per corner (8), the
+    flat cell index and the weight of every query point (arrays broadcastable to its shape)."""
+
+    flat: tuple
+    weights: tuple
+
+
+def interpolation_weights(g: _grid.Grid, c) -> Corners:
+    """The 8 trilinear corners of scaled points c (positions clipped to the domain, heading
+    periodic); c is (..., 3) or three broadcastable per-axis arrays (``grid.components``)."""
+    N = g.shape
+    c = _grid.components(c)
+    u = [(c[d] - g.origin[d]) / g.h for d in range(3)]
+    i0 = [jnp.floor(a) for a in u]
+    t = [a - b for a, b in zip(u, i0)]
+    i0 = [a.astype(jnp.int32) for a in i0]
+    shape = jnp.broadcast_shapes(*(jnp.shape(a) for a in c))
+    flat, weights = [], []
+    for corner in itertools.product((0, 1), repeat=3):
+        idx = [i0[d] + corner[d] for d in range(3)]
+        wgt = 1.0
+        for d in range(3):
+            wgt = wgt * (t[d] if corner[d] else 1 - t[d])
+        i, j, k = (
+            jnp.clip(idx[0], 0, N[0] - 1),
+            jnp.clip(idx[1], 0, N[1] - 1),
+            jnp.mod(idx[2], N[2]),
+        )
+        flat.append(jnp.broadcast_to((i * N[1] + j) * N[2] + k, shape))
+        weights.append(jnp.broadcast_to(wgt, shape))
+    return Corners(tuple(flat), tuple(weights))
+
+
+def interpolate_with(V, corners: Corners):
+    """Trilinear interpolation of V (N1, N2, N3) with precomputed ``corners`` (summed in a
+    fixed order)."""
+    flat_v = V.reshape(-1)
+    out = 0.0
+    for f, wgt in zip(corners.flat, corners.weights):
+        v = flat_v.at[f].get(mode="promise_in_bounds")
+        out = out + jnp.where(wgt > 0, wgt * v, 0.0)
+    return out
 
 
 def interpolate(g: _grid.Grid, V, c):
     """Trilinear interpolation of grid values V (N1, N2, N3) at scaled points c (..., 3)
     (positions clipped to the domain, heading periodic)."""
-    N = g.shape
-    u = (c - jnp.asarray(g.origin)) / g.h
-    i0 = jnp.floor(u)
-    t = u - i0
-    i0 = i0.astype(jnp.int32)
-    out = 0.0
-    for corner in itertools.product((0, 1), repeat=3):
-        idx = [i0[..., d] + corner[d] for d in range(3)]
-        wgt = 1.0
-        for d in range(3):
-            wgt = wgt * (t[..., d] if corner[d] else 1 - t[..., d])
-        v = V[jnp.clip(idx[0], 0, N[0] - 1), jnp.clip(idx[1], 0, N[1] - 1), jnp.mod(idx[2], N[2])]
-        out = out + jnp.where(wgt > 0, wgt * v, 0.0)
-    return out
+    return interpolate_with(V, interpolation_weights(g, c))
 
 
 @functools.partial(jax.jit, static_argnames=("g", "phi"))
@@ -111,9 +151,11 @@ def al_nominal_program(g: _grid.Grid, rho_goal, reward, ok, centres, w, *, phi: 
 
     The box of a control in ``U_k(x)`` lies in X_safe (Lemma 4.4.7) and is at least one cell
     wide around its centre, so the interpolation only reads safe cells. ``centres``
-    (N1, N2, N3, U, 3) scaled; the other arguments as in ``al_dynamic_program``.
+    (N1, N2, N3, U, 3) scaled, or their precomputed ``interpolation_weights``; the
+    other arguments as in ``al_dynamic_program``.
     """
-    return _recursion(rho_goal, reward, ok, w, phi, lambda V: interpolate(g, V, centres))
+    corners = centres if isinstance(centres, Corners) else interpolation_weights(g, centres)
+    return _recursion(rho_goal, reward, ok, w, phi, lambda V: interpolate_with(V, corners))
 
 
 def nearest_safe(g: _grid.Grid, safe, s):

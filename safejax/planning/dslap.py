@@ -38,6 +38,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from safejax.envs import wind as _wind
 from safejax.envs import zermelo
@@ -51,9 +52,15 @@ __all__ = [
     "Config",
     "Level",
     "Plan",
+    "Boxes",
+    "Discrete",
+    "discrete",
+    "oca",
     "level",
     "p_schedule",
     "ExactSL",
+    "GridWind",
+    "grid_wind",
     "sl_init",
     "sl_update",
     "disturbance",
@@ -323,8 +330,25 @@ def sl_update(cfg: Config, state, Z, y, mask):
     return recursive.update(state, Z, y, mask)
 
 
+class GridWind(NamedTuple):
+    """The true wind already evaluated on a level's grid positions, ``nu`` (N1, N2) m/s
+    (``grid_wind``); accepted wherever a ``WindField`` is only read on the grid."""
+
+    nu: jax.Array
+
+
+def grid_wind(params: zermelo.Params, g: _grid.Grid, field):
+    """``nu`` (N1, N2) m/s on the positions of level ``g`` (``field``: a ``WindField`` or a
+    ``GridWind`` already evaluated there)."""
+    if isinstance(field, GridWind):
+        return field.nu
+    q = _grid.points(g)[:, :, 0, :2] * params.domain
+    return _wind.speed(field, q, params.wind_spec)
+
+
 def disturbance(cfg: Config, params: zermelo.Params, g: _grid.Grid, state, field):
-    """``(mu, sigma, sigma_bar)`` of the wind on the grid positions, (N1, N2) each (m/s)."""
+    """``(mu, sigma, sigma_bar)`` of the wind on the grid positions, (N1, N2) each (m/s)
+    (``field``: the true wind, a ``WindField`` or a ``GridWind``, read by Known only)."""
     q = _grid.points(g)[:, :, 0, :2]
     if cfg.method == "dslap":
         flat = q.reshape(-1, 2)
@@ -339,11 +363,7 @@ def disturbance(cfg: Config, params: zermelo.Params, g: _grid.Grid, state, field
         return mu.reshape(q.shape[:2]), sig, jnp.maximum(jnp.max(sig), jnp.sqrt(jnp.max(var_b)))
     zeros = jnp.zeros(q.shape[:2], q.dtype)
     if cfg.method == "known":
-        return (
-            _wind.speed(field, q * params.domain, params.wind_spec),
-            zeros,
-            jnp.zeros((), q.dtype),
-        )
+        return grid_wind(params, g, field), zeros, jnp.zeros((), q.dtype)
     if cfg.method == "robust":
         s = jnp.asarray(cfg.r_w_hat * params.speed / cfg.gamma, q.dtype)
         return zeros, zeros + s, s
@@ -351,34 +371,55 @@ def disturbance(cfg: Config, params: zermelo.Params, g: _grid.Grid, state, field
 
 
 def confidence_event(cfg: Config, params: zermelo.Params, g: _grid.Grid, mu, sigma, field):
-    """Event (4.8) on the grid positions: ``|mu - nu| <= gamma sigma`` everywhere."""
-    q = _grid.points(g)[:, :, 0, :2] * params.domain
-    nu = _wind.speed(field, q, params.wind_spec)
+    """Event (4.8) on the grid positions: ``|mu - nu| <= gamma sigma`` everywhere (``field``:
+    a ``WindField`` or a ``GridWind``)."""
+    nu = grid_wind(params, g, field)
     return jnp.all(jnp.abs(mu - nu) <= cfg.gamma * sigma + 1e-12)
 
 
 # --- Discrete, OCA, ICA, AL --------------------------------------------------------------------
 
 
+def _arc_table(cfg: Config, params: zermelo.Params, g: _grid.Grid):
+    """The known kinematics' displacement ``(d1, d2, dth)`` (m, m, rad) over one step for every
+    heading of the grid and every control, (1, 1, N3, U) each: NumPy constants, so that XLA
+    never re-evaluates the trigonometry inside the (cell, control) loops that use them."""
+    v, eps = params.speed, cfg.eps
+    theta = math.pi * (g.origin[2] + g.h * np.arange(g.shape[2]))[None, None, :, None]
+    omega = v / params.length * np.tan(np.asarray(cfg.controls, float))
+    if cfg.fr_mode == "euler":
+        d1, d2 = v * eps * np.cos(theta), v * eps * np.sin(theta)
+    else:
+        straight = np.abs(omega) < 1e-12
+        w = np.where(straight, 1.0, omega)
+        th1 = theta + omega * eps
+        d1 = np.where(straight, v * eps * np.cos(theta), v / w * (np.sin(th1) - np.sin(theta)))
+        d2 = np.where(straight, v * eps * np.sin(theta), v / w * (np.cos(theta) - np.cos(th1)))
+    shape = theta.shape[:3] + omega.shape
+    return tuple(np.broadcast_to(a, shape) for a in (d1, d2, omega * eps))
+
+
+def _centre_parts(cfg: Config, params: zermelo.Params, g: _grid.Grid, mu):
+    """FR box centre components ``(c1, c2, c3)`` in scaled units (heading not wrapped),
+    broadcastable to (N1, N2, N3, U): (N1, N2, N3, U), (1, N2, N3, U), (1, 1, N3, U).
+
+    The displacement of the known kinematics depends only on the heading and the control
+    (``_arc_table``); ``mu`` (N1, N2) m/s adds the drift ``eps mu`` along x_1.
+    """
+    D = params.domain
+    dt = mu.dtype
+    s1, s2, s3 = (o + g.h * jnp.arange(n, dtype=dt) for o, n in zip(g.origin, g.shape))
+    d1, d2, dth = (jnp.asarray(a, dt) for a in _arc_table(cfg, params, g))
+    drift = cfg.eps * mu[:, :, None, None] / D
+    c1 = s1[:, None, None, None] + (d1 / D + drift)
+    c2 = s2[None, :, None, None] + d2 / D
+    c3 = s3[None, None, :, None] + dth / math.pi
+    return c1, c2, c3
+
+
 def _centres(cfg: Config, params: zermelo.Params, g: _grid.Grid, mu):
     """FR box centres (N1, N2, N3, U, 3) in scaled units (heading not wrapped)."""
-    D, v, eps = params.domain, params.speed, cfg.eps
-    s = _grid.points(g)[:, :, :, None, :]
-    theta = math.pi * s[..., 2]
-    omega = v / params.length * jnp.tan(jnp.asarray(cfg.controls, s.dtype))
-    drift = eps * mu[:, :, None, None] / D
-    if cfg.fr_mode == "euler":
-        d1, d2 = v * eps * jnp.cos(theta), v * eps * jnp.sin(theta)
-        dth = eps * omega
-    else:
-        straight = jnp.abs(omega) < 1e-12
-        w = jnp.where(straight, 1.0, omega)
-        th1 = theta + omega * eps
-        d1 = jnp.where(straight, v * eps * jnp.cos(theta), v / w * (jnp.sin(th1) - jnp.sin(theta)))
-        d2 = jnp.where(straight, v * eps * jnp.sin(theta), v / w * (jnp.cos(theta) - jnp.cos(th1)))
-        dth = omega * eps
-    parts = jnp.broadcast_arrays(d1 / D + drift, d2 / D, dth / math.pi)
-    return s + jnp.stack(parts, axis=-1)
+    return jnp.stack(jnp.broadcast_arrays(*_centre_parts(cfg, params, g, mu)), axis=-1)
 
 
 def _obstacle(params: zermelo.Params):
@@ -386,28 +427,109 @@ def _obstacle(params: zermelo.Params):
     return lo, hi
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1, 2))
-def discrete_oca(cfg: Config, params: zermelo.Params, lev: Level, mu, sigma_bar, m_q):
-    """Discrete(p) and OCA (Alg. 6-7): FR boxes ``(lo, hi)`` and the obstacle fixed point.
+class Boxes(NamedTuple):
+    """Output of ``discrete``: the FR boxes of every (cell, control) and what reuses them.
 
-    ``mu`` (N1, N2) m/s, ``sigma_bar`` and the rate bound ``m_q`` (m/s) scalars."""
+    Attributes:
+      lo, hi: (N1, N2, N3, U, 3) int32 FR index boxes.
+      seed: (N1, N2, N3) bool obstacle-margin seeds of Alg. 6.
+      centres: (N1, N2, N3, U, 3) FR box centres (scaled).
+      index: ``grid.BoxIndex`` of the boxes (the box queries of OCA, ICA and AL).
+      corners: ``al.Corners`` of the centres (AL's nominal successors).
+    """
+
+    lo: jax.Array
+    hi: jax.Array
+    seed: jax.Array
+    centres: jax.Array
+    index: _grid.BoxIndex
+    corners: _al.Corners
+
+
+class Discrete(NamedTuple):
+    """Output of ``discrete_oca``: ``Boxes`` with OCA's fixed point ``W`` (a ``reach.SafeSet``)."""
+
+    lo: jax.Array
+    hi: jax.Array
+    seed: jax.Array
+    W: reach.SafeSet
+    centres: jax.Array
+    index: _grid.BoxIndex
+    corners: _al.Corners
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 2))
+def discrete(cfg: Config, params: zermelo.Params, lev: Level, mu, sigma_bar, m_q) -> Boxes:
+    """Discrete(p) (Sec. 4.3.2): the FR boxes of every cell and control and the obstacle seeds.
+
+    ``mu`` (N1, N2) m/s, ``sigma_bar`` and the rate bound ``m_q`` (m/s) scalars. The boxes
+    are built per axis (``_centre_parts``): only x_1 depends on ``mu`` and ``sigma_bar``.
+    """
     g = lev.grid
     R = _radius(cfg, params, g.h, sigma_bar, m_q)
-    centres = _centres(cfg, params, g, mu)
-    lo, hi = _grid.box_bounds(g, centres, R)
+    parts = _centre_parts(cfg, params, g, mu)
+    lo = [
+        jnp.ceil((c - R[d] - g.origin[d]) / g.h - 1e-9).astype(jnp.int32)
+        for d, c in enumerate(parts)
+    ]
+    hi = [
+        jnp.floor((c + R[d] - g.origin[d]) / g.h + 1e-9).astype(jnp.int32)
+        for d, c in enumerate(parts)
+    ]
     rect_lo, rect_hi = _obstacle(params)
     margin = reach.oca_margin(g.h, cfg.eps, m_q / params.domain)
     seed = reach.obstacle_seed(g, rect_lo, rect_hi, margin)
-    W = reach.oca_unsafe_update(
-        g, lo, hi, seed, pad=lev.pad, exit_value=cfg.exit_is_unsafe, widths=lev.widths
+    full = jnp.broadcast_shapes(*(c.shape for c in parts))
+    stack = lambda xs: jnp.stack([jnp.broadcast_to(x, full) for x in xs], axis=-1)  # noqa: E731
+    return Boxes(
+        stack(lo),
+        stack(hi),
+        seed,
+        stack(parts),
+        _grid.box_index(g, lo, hi, pad=lev.pad, widths=lev.widths),
+        _al.interpolation_weights(g, parts),
     )
-    return lo, hi, seed, W, centres
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def oca(cfg: Config, lev: Level, boxes: Boxes) -> Discrete:
+    """OCA + UnsafeUpdate (Alg. 6-7) on the boxes of ``discrete``."""
+    W = reach.oca_unsafe_update(
+        lev.grid,
+        None,
+        None,
+        boxes.seed,
+        pad=lev.pad,
+        exit_value=cfg.exit_is_unsafe,
+        widths=lev.widths,
+        index=boxes.index,
+    )
+    b = boxes
+    return Discrete(b.lo, b.hi, b.seed, W, b.centres, b.index, b.corners)
+
+
+def discrete_oca(cfg: Config, params: zermelo.Params, lev: Level, mu, sigma_bar, m_q) -> Discrete:
+    """Discrete(p) and OCA (Alg. 6-7): ``oca(cfg, lev, discrete(...))``."""
+    return oca(cfg, lev, discrete(cfg, params, lev, mu, sigma_bar, m_q))
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 2))
-def ica(cfg: Config, params: zermelo.Params, lev: Level, lo, hi, seed, W, centres, radii, mask):
+def ica(
+    cfg: Config,
+    params: zermelo.Params,
+    lev: Level,
+    lo,
+    hi,
+    seed,
+    W,
+    centres,
+    radii,
+    mask,
+    index=None,
+):
     """ICA (Alg. 8): seeds ``rho_inf(x_q, c_j) <= radii_j`` of the active higher-priority robots
-    (``mask``), one fixed point continued from OCA's ``W``."""
+    (``mask``), one fixed point continued from OCA's ``W`` (``index``: the boxes'
+    ``grid.BoxIndex``, computed from ``lo, hi`` when not given)."""
     extra = reach.ica_seed(lev.grid, centres, radii, mask)
     return reach.oca_unsafe_update(
         lev.grid,
@@ -418,6 +540,7 @@ def ica(cfg: Config, params: zermelo.Params, lev: Level, lo, hi, seed, W, centre
         exit_value=cfg.exit_is_unsafe,
         start=W.unsafe | extra,
         widths=lev.widths,
+        index=index,
     )
 
 
@@ -425,7 +548,7 @@ def ica(cfg: Config, params: zermelo.Params, lev: Level, lo, hi, seed, W, centre
 def active_learning(cfg: Config, params: zermelo.Params, lev: Level, ok, sigma, oca, goal, k):
     """AL (Alg. 9): the policy table of the MPC (4.3) with ``r = -sigma``, ``w = e^{-psi k}``
     (``oca``: the output of ``discrete_oca``)."""
-    lo, hi, centres = oca[0], oca[1], oca[4]
+    lo, hi = oca[0], oca[1]
     g = lev.grid
     q = _grid.points(g)[..., :2]
     goal, r_g = jnp.asarray(goal) / params.domain, params.goal_radius / params.domain
@@ -440,7 +563,8 @@ def active_learning(cfg: Config, params: zermelo.Params, lev: Level, ok, sigma, 
             g, rho, reward, ok, lo, hi, w, phi=cfg.phi, widths=lev.widths, pad=lev.pad
         )
     else:
-        _, policy = _al.al_nominal_program(g, rho, reward, ok, centres, w, phi=cfg.phi)
+        corners = oca.corners if isinstance(oca, Discrete) else oca[4]
+        _, policy = _al.al_nominal_program(g, rho, reward, ok, corners, w, phi=cfg.phi)
     return policy
 
 
@@ -484,6 +608,7 @@ def plan_after_oca(cfg, params, lev, dist, oca, field, goal, k, centres, b1, mas
     """ICA and AL of ``plan`` given the provider's ``dist = (mu, sigma, sigma_bar)`` and
     ``oca = discrete_oca(...)`` (shared by all robots when the provider is)."""
     lo, hi, seed, W = oca[:4]
-    S = ica(cfg, params, lev, lo, hi, seed, W, centres, b1 + beta_2(cfg, params, dist[2]), mask)
+    radii = b1 + beta_2(cfg, params, dist[2])
+    S = ica(cfg, params, lev, lo, hi, seed, W, centres, radii, mask, oca.index)
     policy = active_learning(cfg, params, lev, S.ok, dist[1], oca, goal, k)
     return assemble_plan(cfg, params, lev, dist, W, S, policy, field)

@@ -90,14 +90,53 @@ def rate_bound(params: zermelo.Params, field, cfg: dslap.Config | None = None):
     return jnp.full_like(true, params.speed * (1 + cfg.r_w_hat))
 
 
-def plan_team(cfg, params, lev: dslap.Level, gp, field, state: zermelo.State, k):
+class TeamCache(NamedTuple):
+    """What does not change between the iterations of one scenario at one grid level.
+
+    Attributes:
+      wind: ``dslap.GridWind``, the true wind on the grid positions (the event (4.8) and
+        Known's provider).
+      dist: the provider's ``(mu, sigma, sigma_bar)`` when it is the same for every robot and
+        every iteration (Robust, Known, Vanilla; None for dSLAP).
+      fr: ``dslap.Discrete``, its Discrete + OCA (None for dSLAP).
+    """
+
+    wind: dslap.GridWind
+    dist: tuple | None
+    fr: dslap.Discrete | None
+
+
+def _slim(cfg, boxes):
+    """The parts of ``Boxes`` / ``Discrete`` that ICA and AL read (the index and corners, the
+    box bounds only for the optimistic successor)."""
+    if cfg.successor == "optimistic":
+        return boxes._replace(centres=None)
+    return boxes._replace(lo=None, hi=None, centres=None)
+
+
+def team_cache(cfg, params, lev: dslap.Level, field) -> TeamCache:
+    """The ``TeamCache`` of one scenario (``field``: its ``WindField``)."""
+    wind = dslap.GridWind(dslap.grid_wind(params, lev.grid, field))
+    if cfg.method == "dslap":
+        return TeamCache(wind, None, None)
+    g0 = dslap.sl_init(cfg, wind.nu.dtype)  # unread: the shared providers do not learn
+    dist = dslap.disturbance(cfg, params, lev.grid, g0, wind)
+    m_q = rate_bound(params, field, cfg)
+    fr = dslap.discrete_oca(cfg, params, lev, dist[0], dist[2], m_q)
+    return TeamCache(wind, dist, _slim(cfg, fr))
+
+
+def plan_team(cfg, params, lev: dslap.Level, gp, field, state: zermelo.State, k, cache=None):
     """Broadcast and plan ``pi_k`` for every robot of one scenario (leading robot axis).
 
-    ``gp``: per-robot recursive-GP states (already updated with SL). With a provider that is
-    the same for every robot (Robust, Known, Vanilla) Discrete + OCA run once for the team.
-    Robots are planned one after another (``lax.map``): the fixed points' gathers run faster
+    ``gp``: per-robot recursive-GP states (already updated with SL). ``cache``: the scenario's
+    ``TeamCache`` at this level (computed here when not given). With a provider that is the
+    same for every robot (Robust, Known, Vanilla) Discrete + OCA come from the cache. Robots
+    are planned one after another (``lax.map``): the fixed points' gathers run faster
     unbatched on CPU than under ``vmap``.
     """
+    if cache is None:
+        cache = team_cache(cfg, params, lev, field)
     n = state.x.shape[0]
     active = _active(state)
     centres = state.x[:, :2] / params.domain
@@ -105,25 +144,33 @@ def plan_team(cfg, params, lev: dslap.Level, gp, field, state: zermelo.State, k)
     b1 = jnp.full((n,), dslap.beta_1(cfg, params, lev.grid.h, m_q))
     higher = jnp.tril(jnp.ones((n, n), bool), k=-1) & active[None, :]
     goals = state.goals
+    wind = cache.wind
 
     def rest(dist, oca, goal, mask):
-        return dslap.plan_after_oca(cfg, params, lev, dist, oca, field, goal, k, centres, b1, mask)
+        return dslap.plan_after_oca(cfg, params, lev, dist, oca, wind, goal, k, centres, b1, mask)
 
     if cfg.method == "dslap":
 
-        def one(g, goal, mask):
-            dist = dslap.disturbance(cfg, params, lev.grid, g, field)
-            oca = dslap.discrete_oca(cfg, params, lev, dist[0], dist[2], m_q)
-            return rest(dist, oca, goal, mask)
+        def first(g):
+            dist = dslap.disturbance(cfg, params, lev.grid, g, wind)
+            return dist, _slim(cfg, dslap.discrete(cfg, params, lev, dist[0], dist[2], m_q))
 
-        return jax.lax.map(lambda a: _when(a[3], one, *a[:3]), (gp, goals, higher, active))
+        def second(dist, boxes, goal, mask):
+            return rest(dist, dslap.oca(cfg, lev, boxes), goal, mask)
 
-    def shared(g0):
-        dist = dslap.disturbance(cfg, params, lev.grid, g0, field)
-        return dist, dslap.discrete_oca(cfg, params, lev, dist[0], dist[2], m_q)
+        def one(g, goal, mask, act):
+            # two branches: the boxes' index and corners cross a branch boundary, so XLA keeps
+            # them in memory instead of recomputing them inside every fixed-point pass and
+            # every reduction over the grid
+            dist, boxes = _when(act, first, g)
+            return _when(act, second, dist, boxes, goal, mask)
 
-    dist, oca = _when(jnp.any(active), shared, jax.tree_util.tree_map(lambda a: a[0], gp))
-    return jax.lax.map(lambda a: _when(a[2], rest, dist, oca, *a[:2]), (goals, higher, active))
+        return jax.lax.map(lambda a: one(*a), (gp, goals, higher, active))
+
+    def each(a):
+        return _when(a[2], rest, cache.dist, cache.fr, *a[:2])
+
+    return jax.lax.map(each, (goals, higher, active))
 
 
 def _when(pred, fn, *args):
@@ -191,10 +238,15 @@ def execute(cfg, params, lev: dslap.Level, plans: dslap.Plan, state: zermelo.Sta
     return state2, data, log
 
 
-def _plan_batch(cfg, params, lev, gp, data, fields, states, k):
+def _cache_batch(cfg, params, lev, fields):
+    return jax.lax.map(lambda f: team_cache(cfg, params, lev, f), fields)
+
+
+def _plan_batch(cfg, params, lev, gp, data, fields, states, k, caches):
     gp = jax.vmap(jax.vmap(lambda g, Z, y, m: dslap.sl_update(cfg, g, Z, y, m)))(gp, *data)
     plans = jax.lax.map(
-        lambda a: plan_team(cfg, params, lev, a[0], a[1], a[2], k), (gp, fields, states)
+        lambda a: plan_team(cfg, params, lev, a[0], a[1], a[2], k, a[3]),
+        (gp, fields, states, caches),
     )
     return gp, plans
 
@@ -205,23 +257,41 @@ def _execute_batch(cfg, params, lev, plans, states, fields, keys):
     )
 
 
+def _execute_key(cfg: dslap.Config, lev: dslap.Level):
+    """``(cfg, lev)`` with what Execute does not read reset (the method, its rate bound, the
+    box padding and widths), so that every method shares one compiled control module."""
+    d = dslap.Config()
+    cfg = cfg._replace(method=d.method, baseline_m=d.baseline_m, r_w_hat=d.r_w_hat)
+    return cfg, lev._replace(pad=(), widths=())
+
+
+def _sharded(fn, mesh, in_axes):
+    if mesh is None:
+        return jax.jit(fn)
+    shard = distributed.shard_agents(
+        fn,
+        mesh=mesh,
+        axis_name=mesh.axis_names[0],
+        in_axes=in_axes,
+        pass_axis_name=False,
+        check_vma=False,
+    )
+    return jax.jit(shard)
+
+
 @functools.cache
-def _programs(cfg, params, lev, mesh):
-    """The jitted batch steps; with a mesh the scenario axis is split over its first axis."""
+def _plan_programs(cfg, params, lev, mesh):
+    """The jitted plan and cache steps; with a mesh the scenario axis is split over its
+    first axis."""
     plan = functools.partial(_plan_batch, cfg, params, lev)
-    run = functools.partial(_execute_batch, cfg, params, lev)
-    if mesh is not None:
-        name = mesh.axis_names[0]
-        shard = functools.partial(
-            distributed.shard_agents,
-            mesh=mesh,
-            axis_name=name,
-            pass_axis_name=False,
-            check_vma=False,
-        )
-        plan = shard(plan, in_axes=(0, 0, 0, 0, None))
-        run = shard(run, in_axes=0)
-    return jax.jit(plan), jax.jit(run)
+    cache = functools.partial(_cache_batch, cfg, params, lev)
+    return _sharded(plan, mesh, (0, 0, 0, 0, None, 0)), _sharded(cache, mesh, 0)
+
+
+@functools.cache
+def _execute_program(cfg, params, lev, mesh):
+    """The jitted control module of a batch (``_execute_key`` normalizes its key)."""
+    return _sharded(functools.partial(_execute_batch, cfg, params, lev), mesh, 0)
 
 
 def run(
@@ -288,14 +358,17 @@ def run(
         jnp.zeros((S, n, tau), starts.dtype),
         jnp.zeros((S, n, tau), bool),
     )
-    logs, prev = [], None
+    logs, prev, caches = [], None, {}
     for k in range(cfg.k_max + 1):
         lev = dslap.level(cfg, params, dslap.p_schedule(cfg, k))
-        plan_fn, _ = _programs(cfg, params, lev, mesh)
-        gp, plans = plan_fn(gp, data, fields, states, jnp.asarray(k))
+        plan_fn, cache_fn = _plan_programs(cfg, params, lev, mesh)
+        if lev not in caches:  # once per level: the wind on the grid, the shared providers
+            caches = {lev: cache_fn(fields)}
+        gp, plans = plan_fn(gp, data, fields, states, jnp.asarray(k), caches[lev])
         run_plan, run_lev = (plans, lev) if (k == 0 or cfg.policy_delay == 0) else prev
         keys = jax.random.split(jax.random.fold_in(key, k), S)
-        _, exec_fn = _programs(cfg, params, run_lev, mesh)
+        cfg_x, lev_x = _execute_key(cfg, run_lev)
+        exec_fn = _execute_program(cfg_x, params, lev_x, mesh)
         states, data, log = exec_fn(run_plan, states, fields, keys)
         logs.append(jax.device_get(log))
         _progress.tick(progress, k + 1, cfg.k_max + 1)

@@ -32,6 +32,11 @@ __all__ = [
     "box_count",
     "width_range",
     "box_reduce",
+    "BoxIndex",
+    "components",
+    "box_index",
+    "box_tables",
+    "box_lookup",
 ]
 
 
@@ -144,39 +149,72 @@ def width_range(lo, hi):
     return tuple((max(1, int(a)), max(1, int(b))) for a, b in zip(w.min(0), w.max(0)))
 
 
-def box_reduce(g: Grid, values, lo, hi, *, pad, widths, fill, op):
-    """Reduce ``values`` over index boxes: ``op`` (``jax.lax.max`` / ``jax.lax.min``) of the
-    cells in ``lo..hi`` (..., 3) (inclusive), cells outside the domain worth ``fill``, heading
-    wrapped.
+class BoxIndex(NamedTuple):
+    """Precomputed lookups of index boxes in the stacked sliding-reduction tables of
+    ``box_tables`` (``box_index``): ``flat`` (...) int32 positions in the flattened tables and
+    ``empty`` (...) bool for boxes with no cell. Computing it once lets a fixed point or a
+    dynamic program reduce many value grids over the same boxes with one 1-D gather each."""
 
-    The widths of every box per axis must lie in the static ranges ``widths`` (three
-    ``(min, max)`` pairs, e.g. ``width_range``): for each width triple the sliding reduction of
-    the padded grid is one separable ``lax.reduce_window`` pass per axis, and a box is then a
-    single lookup in the table of its widths at its lower corner (empty boxes give the
-    identity of ``op``).
+    flat: jax.Array
+    empty: jax.Array
 
-    Args:
-      g: grid level.
-      values: (N1, N2, N3) grid values.
-      lo, hi: (..., 3) int index boxes; position bounds may reach ``pad`` cells outside.
-      pad: (P1, P2, P3) position padding (P3 unused: the heading wraps).
-      widths: ((a1, b1), (a2, b2), (a3, b3)) static width ranges, ``b3 < N3``.
-      fill: value of the cells outside the domain.
-      op: ``jax.lax.max`` or ``jax.lax.min``.
 
-    Returns:
-      (...,) reduced values.
-    """
-    N1, N2, N3 = g.shape
+def _widths(g: Grid, widths):
     (a1, b1), (a2, b2), (a3, b3) = ((int(a), int(b)) for a, b in widths)
-    if b3 >= N3:
-        raise ValueError(f"widths: heading boxes must be narrower than {N3} cells, got {b3}")
+    if b3 >= g.shape[2]:
+        raise ValueError(
+            f"widths: heading boxes must be narrower than {g.shape[2]} cells, got {b3}"
+        )
+    return (a1, b1), (a2, b2), (a3, b3)
+
+
+def components(x):
+    """The three per-axis components of ``x``: a (..., 3) array or a sequence of three arrays
+    (broadcastable against each other, e.g. a heading bound that depends on fewer axes)."""
+    if isinstance(x, (tuple, list)):
+        if len(x) != 3:
+            raise ValueError(f"expected 3 per-axis components, got {len(x)}")
+        return tuple(x)
+    return tuple(x[..., d] for d in range(3))
+
+
+def box_index(g: Grid, lo, hi, *, pad, widths) -> BoxIndex:
+    """The ``BoxIndex`` of boxes ``lo..hi`` for ``box_tables(g, ..., pad, widths)``.
+
+    ``lo``, ``hi``: (..., 3) int arrays or three broadcastable per-axis arrays
+    (``components``)."""
+    N1, N2, N3 = g.shape
+    (a1, b1), (a2, b2), (a3, b3) = _widths(g, widths)
     P1, P2 = int(pad[0]), int(pad[1])
+    lo, hi = components(lo), components(hi)
+    w = [h_ - l_ + 1 for l_, h_ in zip(lo, hi)]
+    i1 = jnp.clip(w[0] - a1, 0, b1 - a1)
+    i2 = jnp.clip(w[1] - a2, 0, b2 - a2)
+    i3 = jnp.clip(w[2] - a3, 0, b3 - a3)
+    t = (i1 * (b2 - a2 + 1) + i2) * (b3 - a3 + 1) + i3
+    M1, M2, M3 = N1 + 2 * P1, N2 + 2 * P2, N3 + b3
+    x1 = jnp.clip(lo[0] + P1, 0, M1 - 1)
+    x2 = jnp.clip(lo[1] + P2, 0, M2 - 1)
+    x3 = jnp.mod(lo[2], N3)
+    flat = ((t * M1 + x1) * M2 + x2) * M3 + x3
+    empty = (w[0] <= 0) | (w[1] <= 0) | (w[2] <= 0)
+    shape = jnp.broadcast_shapes(*(jnp.shape(a) for a in lo + hi))
+    return BoxIndex(jnp.broadcast_to(flat, shape).astype(jnp.int32), jnp.broadcast_to(empty, shape))
+
+
+def _identity(values, op):
     if jnp.issubdtype(values.dtype, jnp.floating):
-        ident = jnp.asarray(-jnp.inf if op is jax.lax.max else jnp.inf, values.dtype)
-    else:
-        info = jnp.iinfo(values.dtype)
-        ident = jnp.asarray(info.min if op is jax.lax.max else info.max, values.dtype)
+        return jnp.asarray(-jnp.inf if op is jax.lax.max else jnp.inf, values.dtype)
+    info = jnp.iinfo(values.dtype)
+    return jnp.asarray(info.min if op is jax.lax.max else info.max, values.dtype)
+
+
+def box_tables(g: Grid, values, *, pad, widths, fill, op):
+    """Sliding ``op``-reductions of ``values`` (N1, N2, N3) for every static width triple,
+    stacked and flattened (the table ``box_index`` points into; see ``box_reduce``)."""
+    (a1, b1), (a2, b2), (a3, b3) = _widths(g, widths)
+    P1, P2 = int(pad[0]), int(pad[1])
+    ident = _identity(values, op)
     v = jnp.concatenate([values, values[:, :, :b3]], axis=2)
     v = jnp.pad(v, ((P1, P1), (P2, P2), (0, 0)), constant_values=jnp.asarray(fill, v.dtype))
 
@@ -194,14 +232,40 @@ def box_reduce(g: Grid, values, lo, hi, *, pad, widths, fill, op):
             t2 = slide(t1, 1, w2)
             for w3 in range(a3, b3 + 1):
                 tables.append(slide(t2, 2, w3))
-    T = jnp.stack(tables)
-    w = hi - lo + 1
-    i1 = jnp.clip(w[..., 0] - a1, 0, b1 - a1)
-    i2 = jnp.clip(w[..., 1] - a2, 0, b2 - a2)
-    i3 = jnp.clip(w[..., 2] - a3, 0, b3 - a3)
-    t = (i1 * (b2 - a2 + 1) + i2) * (b3 - a3 + 1) + i3
-    x1 = jnp.clip(lo[..., 0] + P1, 0, N1 + 2 * P1 - 1)
-    x2 = jnp.clip(lo[..., 1] + P2, 0, N2 + 2 * P2 - 1)
-    x3 = jnp.mod(lo[..., 2], N3)
-    out = T[t, x1, x2, x3]
-    return jnp.where(jnp.any(w <= 0, axis=-1), ident, out)
+    return jnp.stack(tables).reshape(-1)
+
+
+def box_lookup(tables, index: BoxIndex, op):
+    """Reduced values of the boxes of ``index`` in ``tables`` (``box_tables`` with the same
+    ``op``; empty boxes give the identity of ``op``)."""
+    out = tables.at[index.flat].get(mode="promise_in_bounds")
+    return jnp.where(index.empty, _identity(tables, op), out)
+
+
+def box_reduce(g: Grid, values, lo, hi, *, pad, widths, fill, op):
+    """Reduce ``values`` over index boxes: ``op`` (``jax.lax.max`` / ``jax.lax.min``) of the
+    cells in ``lo..hi`` (..., 3) (inclusive), cells outside the domain worth ``fill``, heading
+    wrapped.
+
+    The widths of every box per axis must lie in the static ranges ``widths`` (three
+    ``(min, max)`` pairs, e.g. ``width_range``): for each width triple the sliding reduction of
+    the padded grid is one separable ``lax.reduce_window`` pass per axis, and a box is then a
+    single lookup in the table of its widths at its lower corner (empty boxes give the
+    identity of ``op``). Reducing several value grids over the same boxes: compute
+    ``box_index`` once and call ``box_lookup(box_tables(...), index, op)`` per grid.
+
+    Args:
+      g: grid level.
+      values: (N1, N2, N3) grid values.
+      lo, hi: (..., 3) int index boxes; position bounds may reach ``pad`` cells outside.
+      pad: (P1, P2, P3) position padding (P3 unused: the heading wraps).
+      widths: ((a1, b1), (a2, b2), (a3, b3)) static width ranges, ``b3 < N3``.
+      fill: value of the cells outside the domain.
+      op: ``jax.lax.max`` or ``jax.lax.min``.
+
+    Returns:
+      (...,) reduced values.
+    """
+    index = box_index(g, lo, hi, pad=pad, widths=widths)
+    tables = box_tables(g, values, pad=pad, widths=widths, fill=fill, op=op)
+    return box_lookup(tables, index, op)

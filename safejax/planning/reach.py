@@ -125,7 +125,16 @@ def ica_seed(g: _grid.Grid, centres, radii, mask):
 
 
 def oca_unsafe_update(
-    g: _grid.Grid, lo, hi, seed, *, pad, exit_value: bool = True, start=None, widths=None
+    g: _grid.Grid,
+    lo,
+    hi,
+    seed,
+    *,
+    pad,
+    exit_value: bool = True,
+    start=None,
+    widths=None,
+    index=None,
 ) -> SafeSet:
     """Algorithms 6 + 7: the least unsafe fixed point containing ``seed``.
 
@@ -140,24 +149,32 @@ def oca_unsafe_update(
         ``U(x)`` are cumulative, so continuing from there reaches the same W in fewer passes).
       widths: static per-axis (min, max) box widths (``grid.width_range``); required under
         ``jit``, computed from concrete boxes otherwise.
+      index: optional ``grid.BoxIndex`` of the boxes for these ``pad`` and ``widths``
+        (``lo``, ``hi`` are then not read and may be None).
 
     Returns:
       ``SafeSet``.
     """
     if widths is None:
+        if lo is None or hi is None:
+            raise ValueError("widths: required when the boxes come as an index (lo, hi None)")
         widths = _grid.width_range(lo, hi)
     widths = tuple((int(a), int(b)) for a, b in widths)
     start = seed if start is None else seed | start
-    return _fixed_point(g, lo, hi, seed, start, tuple(pad), bool(exit_value), widths)
+    pad = tuple(pad)
+    if index is None:
+        index = _grid.box_index(g, lo, hi, pad=pad, widths=widths)  # once: the boxes are fixed
+    return _fixed_point(g, index, seed, start, pad, bool(exit_value), widths)
 
 
-@functools.partial(jax.jit, static_argnums=(0, 5, 6, 7))
-def _fixed_point(g, lo, hi, seed, start, pad, exit_value, widths):
+@functools.partial(jax.jit, static_argnums=(0, 4, 5, 6))
+def _fixed_point(g, index, seed, start, pad, exit_value, widths):
+
     def hits(unsafe):
         m = unsafe.astype(jnp.int8)
         fill = int(exit_value)
-        hit = _grid.box_reduce(g, m, lo, hi, pad=pad, widths=widths, fill=fill, op=jax.lax.max)
-        return hit > 0
+        tables = _grid.box_tables(g, m, pad=pad, widths=widths, fill=fill, op=jax.lax.max)
+        return _grid.box_lookup(tables, index, jax.lax.max) > 0
 
     # W <- seed | {cells whose every control's box meets W}: the shared fixed point
     # (safejax.fixpoint, also Algorithm 12's); its last pass gives hits(W) for the control sets

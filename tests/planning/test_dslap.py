@@ -34,10 +34,8 @@ def _plan(cfg, p, field, centres=None, mask=None, gp=None, k=1):
 def _boxes(cfg, lev, field, gp=None):
     g = lev.grid
     mu, _, sbar = dslap.disturbance(cfg, PARAMS, g, dslap.sl_init(cfg) if gp is None else gp, field)
-    lo, hi, seed, _, _ = dslap.discrete_oca(
-        cfg, PARAMS, lev, mu, sbar, dslap_loop.rate_bound(PARAMS, field)
-    )
-    return np.asarray(lo), np.asarray(hi), np.asarray(seed)
+    fr = dslap.discrete_oca(cfg, PARAMS, lev, mu, sbar, dslap_loop.rate_bound(PARAMS, field))
+    return np.asarray(fr.lo), np.asarray(fr.hi), np.asarray(fr.seed)
 
 
 def _hits(lev, unsafe, lo, hi):
@@ -427,3 +425,32 @@ def test_plan_vmaps_over_robots(x64, field):
         np.testing.assert_array_equal(np.asarray(both.safe[i]), np.asarray(single.safe))
         np.testing.assert_array_equal(np.asarray(both.policy[i]), np.asarray(single.policy))
     assert np.asarray(both.safe[1]).sum() < np.asarray(both.safe[0]).sum()  # robot 2 avoids 1
+
+
+@pytest.mark.parametrize("method", ["dslap", "robust"])
+def test_team_planner_equals_the_single_robot_plan(x64, field, method):
+    """plan_team (the shared provider's Discrete + OCA from the scenario's TeamCache, dSLAP's
+    boxes in their own branch) equals ``dslap.plan`` run robot by robot."""
+    cfg = dslap.Config(method=method, p_init=4, p_max=4)
+    lev = dslap.level(cfg, PARAMS, 4)
+    starts, goals = _layout(3)
+    state = zermelo.reset(PARAMS, starts[0], goals[0])
+    rng = np.random.default_rng(0)
+    gps = []
+    for _ in range(3):  # a different SL batch per robot
+        Z = jnp.asarray(rng.uniform(0, 1, (20, 2)))
+        y = wind.speed(field, Z * PARAMS.domain) + 0.01 * jnp.asarray(rng.standard_normal(20))
+        gps.append(dslap.sl_update(cfg, dslap.sl_init(cfg), Z, y, jnp.ones(20, bool)))
+    gp = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *gps)
+    cache = dslap_loop.team_cache(cfg, PARAMS, lev, field)
+    team = dslap_loop.plan_team(cfg, PARAMS, lev, gp, field, state, 2, cache)
+    m_q = dslap_loop.rate_bound(PARAMS, field, cfg)
+    centres = state.x[:, :2] / PARAMS.domain
+    b1 = jnp.full((3,), dslap.beta_1(cfg, PARAMS, lev.grid.h, m_q))
+    for i in range(3):
+        mask = jnp.arange(3) < i
+        one = dslap.plan(cfg, PARAMS, lev, gps[i], field, goals[0, i], 2, centres, b1, mask, m_q)
+        for name in ("safe", "ok", "policy", "event"):
+            np.testing.assert_array_equal(getattr(team, name)[i], getattr(one, name))
+        np.testing.assert_allclose(team.sigma_bar[i], one.sigma_bar, rtol=1e-12)
+    assert 0 < int(team.safe[1].sum()) < int(team.safe[0].sum())  # robot 2 avoids robot 1
