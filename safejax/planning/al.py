@@ -95,46 +95,42 @@ def al_dynamic_program(g: _grid.Grid, rho_goal, reward, ok, lo, hi, w, *, phi: i
 
 
 class Corners(NamedTuple):
-    """Precomputed trilinear interpolation (``interpolation_weights``): per corner (8), the
-    flat cell index and the weight of every query point (arrays broadcastable to its shape)."""
+    """Trilinear interpolation data of query points (``interpolation_weights``), per axis:
+    ``i0`` the lower grid index (int32) and ``t`` the fraction towards the next one, three
+    arrays each, broadcastable to the points' shape (an axis that depends on fewer of the
+    points' axes stays small)."""
 
-    flat: tuple
-    weights: tuple
+    i0: tuple
+    t: tuple
 
 
 def interpolation_weights(g: _grid.Grid, c) -> Corners:
-    """The 8 trilinear corners of scaled points c (positions clipped to the domain, heading
-    periodic); c is (..., 3) or three broadcastable per-axis arrays (``grid.components``)."""
-    N = g.shape
+    """``Corners`` of scaled points c, (..., 3) or three broadcastable per-axis arrays
+    (``grid.components``)."""
     c = _grid.components(c)
     u = [(c[d] - g.origin[d]) / g.h for d in range(3)]
     i0 = [jnp.floor(a) for a in u]
-    t = [a - b for a, b in zip(u, i0)]
-    i0 = [a.astype(jnp.int32) for a in i0]
-    shape = jnp.broadcast_shapes(*(jnp.shape(a) for a in c))
-    flat, weights = [], []
+    t = tuple(a - b for a, b in zip(u, i0))
+    return Corners(tuple(a.astype(jnp.int32) for a in i0), t)
+
+
+def interpolate_with(g: _grid.Grid, V, corners: Corners):
+    """Trilinear interpolation of V (N1, N2, N3) at the points of ``corners`` (positions
+    clipped to the domain, heading periodic; the 8 corners summed in a fixed order)."""
+    N = g.shape
+    flat_v = V.reshape(-1)
+    out = 0.0
     for corner in itertools.product((0, 1), repeat=3):
-        idx = [i0[d] + corner[d] for d in range(3)]
+        idx = [corners.i0[d] + corner[d] for d in range(3)]
         wgt = 1.0
         for d in range(3):
-            wgt = wgt * (t[d] if corner[d] else 1 - t[d])
+            wgt = wgt * (corners.t[d] if corner[d] else 1 - corners.t[d])
         i, j, k = (
             jnp.clip(idx[0], 0, N[0] - 1),
             jnp.clip(idx[1], 0, N[1] - 1),
             jnp.mod(idx[2], N[2]),
         )
-        flat.append(jnp.broadcast_to((i * N[1] + j) * N[2] + k, shape))
-        weights.append(jnp.broadcast_to(wgt, shape))
-    return Corners(tuple(flat), tuple(weights))
-
-
-def interpolate_with(V, corners: Corners):
-    """Trilinear interpolation of V (N1, N2, N3) with precomputed ``corners`` (summed in a
-    fixed order)."""
-    flat_v = V.reshape(-1)
-    out = 0.0
-    for f, wgt in zip(corners.flat, corners.weights):
-        v = flat_v.at[f].get(mode="promise_in_bounds")
+        v = flat_v.at[(i * N[1] + j) * N[2] + k].get(mode="promise_in_bounds")
         out = out + jnp.where(wgt > 0, wgt * v, 0.0)
     return out
 
@@ -142,7 +138,7 @@ def interpolate_with(V, corners: Corners):
 def interpolate(g: _grid.Grid, V, c):
     """Trilinear interpolation of grid values V (N1, N2, N3) at scaled points c (..., 3)
     (positions clipped to the domain, heading periodic)."""
-    return interpolate_with(V, interpolation_weights(g, c))
+    return interpolate_with(g, V, interpolation_weights(g, c))
 
 
 @functools.partial(jax.jit, static_argnames=("g", "phi"))
@@ -155,7 +151,7 @@ def al_nominal_program(g: _grid.Grid, rho_goal, reward, ok, centres, w, *, phi: 
     other arguments as in ``al_dynamic_program``.
     """
     corners = centres if isinstance(centres, Corners) else interpolation_weights(g, centres)
-    return _recursion(rho_goal, reward, ok, w, phi, lambda V: interpolate_with(V, corners))
+    return _recursion(rho_goal, reward, ok, w, phi, lambda V: interpolate_with(g, V, corners))
 
 
 def nearest_safe(g: _grid.Grid, safe, s):
@@ -165,10 +161,12 @@ def nearest_safe(g: _grid.Grid, safe, s):
     Returns:
       ``(index (3,) int32, distance)``; distance +inf when no cell is safe.
     """
-    pts = _grid.points(g)
-    d = jnp.abs(pts - s)
+    s = jnp.asarray(s)
+    # the infinity norm is a max of per-axis distances: three 1-D arrays, no (..., 3) grid
+    d = [jnp.abs(o + g.h * jnp.arange(n) - s[a]) for a, (o, n) in enumerate(zip(g.origin, g.shape))]
     period = g.shape[2] * g.h
-    d = d.at[..., 2].set(jnp.minimum(d[..., 2], period - d[..., 2]))
-    dist = jnp.where(safe, jnp.max(d, axis=-1), jnp.inf)
+    d[2] = jnp.minimum(d[2], period - d[2])
+    box = jnp.maximum(jnp.maximum(d[0][:, None, None], d[1][None, :, None]), d[2][None, None, :])
+    dist = jnp.where(safe, box, jnp.inf)
     flat = jnp.argmin(dist)
     return jnp.stack(jnp.unravel_index(flat, g.shape)).astype(jnp.int32), dist.reshape(-1)[flat]

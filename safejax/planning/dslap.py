@@ -550,12 +550,13 @@ def active_learning(cfg: Config, params: zermelo.Params, lev: Level, ok, sigma, 
     (``oca``: the output of ``discrete_oca``)."""
     lo, hi = oca[0], oca[1]
     g = lev.grid
-    q = _grid.points(g)[..., :2]
+    q = _grid.points(g)[:, :, 0, :2]  # the goal distance depends on the position only
     goal, r_g = jnp.asarray(goal) / params.domain, params.goal_radius / params.domain
     if cfg.goal_metric == "inf":
         rho = _al.goal_distance_inf(q, goal, r_g)
     else:
         rho = jnp.maximum(jnp.linalg.norm(q - goal, axis=-1) - r_g, 0.0)
+    rho = jnp.broadcast_to(rho[:, :, None], g.shape)
     reward = jnp.broadcast_to(-sigma[:, :, None, None], ok.shape)
     w = jnp.exp(-cfg.psi * jnp.asarray(k, rho.dtype))
     if cfg.successor == "optimistic":

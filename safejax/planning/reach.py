@@ -119,9 +119,10 @@ def obstacle_seed(g: _grid.Grid, rect_lo, rect_hi, margin):
 def ica_seed(g: _grid.Grid, centres, radii, mask):
     """Alg. 8 seeds: cells within ``rho_inf <= radius_j`` of the broadcast position of an
     active, higher-priority robot j (``mask`` (n,) selects them; radii ``beta_1^j + beta_2^i``)."""
-    q = _positions(g)
-    d = jnp.max(jnp.abs(q[..., None, :] - jnp.asarray(centres)), axis=-1)  # (..., n)
-    return jnp.any((d <= jnp.asarray(radii)) & jnp.asarray(mask), axis=-1)
+    q = _grid.points(g)[:, :, 0, :2]  # positions only: the seeds hold for every heading
+    d = jnp.max(jnp.abs(q[..., None, :] - jnp.asarray(centres)), axis=-1)  # (N1, N2, n)
+    hit = jnp.any((d <= jnp.asarray(radii)) & jnp.asarray(mask), axis=-1)
+    return jnp.broadcast_to(hit[:, :, None], g.shape)
 
 
 def oca_unsafe_update(

@@ -1,0 +1,194 @@
+"""A NumPy / Python transcription of Algorithm 5's closed loop for one scenario of boats.
+
+The peer of ``bench_dslap``'s closed-loop row: every iteration plans each active robot with
+``numpy_dslap.plan_one`` (SL, Discrete, OCA, ICA, AL, Algorithms 5-9, on Python sets) and runs
+the control module in NumPy (``safejax.planning.dslap_loop.execute``, transcribed):
+
+* Execute (policy delay 1: ``pi_0`` covers ``[0, 2 xi)``): every ``eps`` the robot takes the
+  nearest safe cell of its scaled state (infinity norm, heading wrapped, first cell on ties)
+  and holds that cell's control; no safe cell: straight ahead.
+* The boats (``envs.zermelo``): RK4 with ``dt``, the wind of ``envs.wind`` summed in NumPy (the
+  same Horner recursion over the frequencies), events after every step in the order goal,
+  obstacle, domain exit, robot contact.
+* CollectData: the first ``tau_bar`` states at spacing ``delta`` of the iteration, labelled
+  with the wind plus N(0, sigma_e^2) noise (NumPy's generator, so the noise differs from
+  the JAX loop's and runs are not compared number for number; one plan is, in
+  ``bench_dslap``).
+
+It covers what ``numpy_dslap`` covers: method "dslap" with the default modes.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from benchmarks import numpy_dslap as ref
+from safejax.envs import wind as _wind
+
+__all__ = ["NumpyWind", "wind_speed", "step", "run"]
+
+ACTIVE, ARRIVED, OBSTACLE, ROBOT, EXIT = 0, 1, 2, 3, 4
+
+
+class NumpyWind:
+    """One ``WindField`` as NumPy arrays (its coefficients and the spec's frequency grid)."""
+
+    def __init__(self, field, spec=_wind.WindSpec()):
+        omega, theta, _ = (np.asarray(a, float) for a in _wind._grid(spec))
+        self.omega0 = float(omega[0])
+        self.step = float(omega[1] - omega[0]) if len(omega) > 1 else 0.0
+        self.cos_t, self.sin_t = np.cos(theta), np.sin(theta)
+        self.coef = np.asarray(field.coef, float)
+        self.offset, self.scale = float(field.offset), float(field.scale)
+        self.raw_mean, self.raw_std = float(field.raw_mean), float(field.raw_std)
+
+
+def wind_speed(w: NumpyWind, x):
+    """``nu`` (m/s) at positions x (..., 2) (m)."""
+    x = np.asarray(x, float)
+    proj = x[..., 0, None] * w.cos_t + x[..., 1, None] * w.sin_t
+    zr, zi = np.cos(w.step * proj), np.sin(w.step * proj)
+    pr = np.broadcast_to(w.coef[0, -1], proj.shape)
+    pi = np.broadcast_to(w.coef[1, -1], proj.shape)
+    for i in range(w.coef.shape[1] - 2, -1, -1):
+        pr, pi = pr * zr - pi * zi + w.coef[0, i], pr * zi + pi * zr + w.coef[1, i]
+    a = w.omega0 * proj
+    raw = np.sum(pr * np.cos(a) - pi * np.sin(a), axis=-1)
+    return w.offset + w.scale * (raw - w.raw_mean) / w.raw_std
+
+
+def _dynamics(params, x, u, w):
+    v = params.speed
+    nu = wind_speed(w, x[:, :2])
+    return np.stack(
+        [v * np.cos(x[:, 2]) + nu, v * np.sin(x[:, 2]), v / params.length * np.tan(u)], 1
+    )
+
+
+def step(params, x, status, t, stop_time, goals, u, w):
+    """One RK4 step of the team; returns ``(x, status, stop_time)``."""
+    dt = params.dt
+    active = status == ACTIVE
+    k1 = _dynamics(params, x, u, w)
+    k2 = _dynamics(params, x + 0.5 * dt * k1, u, w)
+    k3 = _dynamics(params, x + 0.5 * dt * k2, u, w)
+    k4 = _dynamics(params, x + dt * k3, u, w)
+    moved = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    moved[:, 2] = (moved[:, 2] + math.pi) % (2 * math.pi) - math.pi
+    x = np.where(active[:, None], moved, x)
+    q = x[:, :2]
+    (lo1, lo2), (hi1, hi2) = params.obstacle
+    arrived = active & (np.linalg.norm(q - goals, axis=1) <= params.goal_radius)
+    inside = (q[:, 0] >= lo1) & (q[:, 0] <= hi1) & (q[:, 1] >= lo2) & (q[:, 1] <= hi2)
+    obstacle = active & ~arrived & inside
+    exit_ = active & ~arrived & ~obstacle & np.any((q < 0) | (q > params.domain), axis=1)
+    still = active & ~arrived
+    d = np.linalg.norm(q[:, None] - q[None], axis=-1)
+    close = (d < 2 * params.zeta) & still[:, None] & still[None, :] & ~np.eye(len(q), dtype=bool)
+    robot = still & ~obstacle & ~exit_ & np.any(close, axis=1)
+    new = status.copy()
+    for flag, code in ((exit_, EXIT), (robot, ROBOT), (obstacle, OBSTACLE), (arrived, ARRIVED)):
+        new[flag] = code
+    stop_time = np.where(new != status, t + dt, stop_time)
+    return x, new, stop_time
+
+
+def _control(cfg, pts, period, plan, s):
+    """Execute's control at the nearest safe cell of the scaled state ``s`` (3,)."""
+    d = np.abs(pts - s)
+    d[..., 2] = np.minimum(d[..., 2], period - d[..., 2])
+    dist = np.where(plan.safe, np.max(d, axis=-1), np.inf)
+    flat = int(np.argmin(dist))
+    if not np.isfinite(dist.reshape(-1)[flat]):
+        return 0.0
+    a = int(plan.policy.reshape(-1)[flat])
+    return float(cfg.controls[a]) if a >= 0 else 0.0
+
+
+def run(cfg, params, starts, goals, field, k_iters: int, seed: int = 0, noise=None) -> dict:
+    """Algorithm 5 for one scenario (``starts`` (n, 3), ``goals`` (n, 2)) for at most
+    ``k_iters`` iterations (it stops earlier when no robot is active).
+
+    ``noise``: optional ``(k, shape) -> array``, the standard normal draws of iteration k's
+    labels (default: NumPy's generator seeded with ``seed``).
+
+    Returns:
+      ``{"status", "time", "iterations", "seconds", "plan_seconds", "robot_iterations",
+      "path"}`` (``path`` (K, n_seg, n, 2): the positions at every Execute segment start).
+    """
+    from safejax.planning import dslap  # the level's static data and beta_1
+
+    rng = np.random.default_rng(seed)
+    w = NumpyWind(field, params.wind_spec)
+    lev = dslap.level(cfg, params, cfg.p_max)
+    p, D = lev.grid.p, params.domain
+    pts = ref._points(p)
+    period = lev.grid.shape[2] * lev.grid.h
+    n = len(starts)
+    x = np.asarray(starts, float).copy()
+    goals = np.asarray(goals, float)
+    status, stop_time, t = np.zeros(n, int), np.zeros(n), 0.0
+    m_q = float(params.speed + field.offset + 5 * field.scale)  # dslap_loop.rate_bound
+    b1 = np.full(n, float(dslap.beta_1(cfg, params, lev.grid.h, m_q)))
+    gps = [ref.sl_init(cfg) for _ in range(n)]
+    data = [None] * n
+    n_seg, sub = round(cfg.xi / cfg.eps), round(cfg.eps / params.dt)
+    every = round(cfg.delta / params.dt)
+    prev, plan_s, robot_its, path, t0 = None, 0.0, 0, [], time.perf_counter()
+    k = 0
+    for k in range(k_iters):
+        active = status == ACTIVE
+        centres = x[:, :2] / D
+        tp = time.perf_counter()
+        plans = []
+        for i in range(n):
+            if not active[i]:
+                plans.append(None)
+                continue
+            higher = (np.arange(n) < i) & active
+            out = ref.plan_one(
+                cfg, params, p, gps[i], data[i], goals[i], k, centres, b1, higher, m_q
+            )
+            gps[i] = out.state
+            plans.append(out)
+            robot_its += 1
+        plan_s += time.perf_counter() - tp
+        run_plans = plans if k == 0 else prev
+        traj, stats = [x.copy()], [status.copy()]
+        seg_starts = []
+        for _ in range(n_seg):
+            seg_starts.append(x[:, :2].copy())
+            s = np.concatenate([x[:, :2] / D, x[:, 2:] / math.pi], axis=1)
+            u = np.array(
+                [
+                    _control(cfg, pts, period, run_plans[i], s[i]) if run_plans[i] else 0.0
+                    for i in range(n)
+                ]
+            )
+            for _ in range(sub):
+                x, status, stop_time = step(params, x, status, t, stop_time, goals, u, w)
+                t += params.dt
+                traj.append(x.copy())
+                stats.append(status.copy())
+        take = np.arange(cfg.tau_bar) * every
+        q = np.stack(traj)[take, :, :2]
+        z = rng.standard_normal(q.shape[:2]) if noise is None else np.asarray(noise(k, q.shape[:2]))
+        y = wind_speed(w, q) + cfg.sigma_e * z
+        mask = np.stack(stats)[take] == ACTIVE
+        data = [(q[:, i] / D, y[:, i], mask[:, i]) for i in range(n)]
+        path.append(np.stack(seg_starts))
+        prev = plans
+        if not np.any(status == ACTIVE):
+            break
+    return {
+        "status": status,
+        "time": stop_time,
+        "iterations": k + 1,
+        "seconds": time.perf_counter() - t0,
+        "plan_seconds": plan_s,
+        "robot_iterations": robot_its,
+        "path": np.stack(path),
+    }
