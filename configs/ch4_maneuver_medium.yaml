@@ -2,7 +2,7 @@
 # each, 5 configurations, teams of 1, 2 and 4 (300 scenarios, 700 robots per method), the thesis's
 # horizon (k_max = 200, 1608 s). The four methods run the same scenarios, so the ordering is
 # decided by paired sign tests and each rate gets a scenario-clustered 95 % CI (target half-width
-# <= 0.05). Cost: 1,200 scenario-runs, several hours on 2 CPU cores (README); one chunk per
+# <= 0.05). Cost: 1,200 scenario-runs, about 1-2 h on 2 CPU cores (README); one chunk per
 # (method, r_w), checkpointed, so --resume continues an interrupted run.
 experiment: ch4_maneuver
 methods: [dslap, robust, vanilla, known]
