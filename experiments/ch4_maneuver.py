@@ -35,6 +35,7 @@ NAN_METRICS = ("mean_arrival_time.*",)  # nan where no robot of a team size arri
 JIT_SIMULATE = False  # host loop over iterations; the planner and Execute jit their own pieces
 
 SLOTS = np.concatenate(zermelo.swap_layout(), axis=1)  # (8, 5): start (x, y, heading), goal
+_PER_SCENARIO = [f for f in dslap_loop.Result._fields if f != "iterations"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -135,11 +136,11 @@ def simulate(config: Config, key, chunk, traced):
     parts = []
     t0 = time.perf_counter()
     for b in range(0, len(idx), config.batch):
-        sl = slice(b, b + config.batch)
+        real = min(config.batch, len(idx) - b)
+        # a short last batch is padded with absent teams: every batch has one shape (one program)
+        sl = np.minimum(np.arange(b, b + config.batch), len(idx) - 1)
         fb = jax.tree_util.tree_map(lambda a, i=idx[sl, 2]: a[i], flds)
-        report = progress.reporter(
-            f"dSLAP iterations, scenarios {b + 1}-{min(b + config.batch, len(idx))} of {len(idx)}"
-        )
+        report = progress.reporter(f"dSLAP iterations, scenarios {b + 1}-{b + real} of {len(idx)}")
         res = dslap_loop.run(
             cfg,
             params,
@@ -147,10 +148,10 @@ def simulate(config: Config, key, chunk, traced):
             goals[sl],
             fb,
             jax.random.fold_in(key, b),
-            team=team[sl],
+            team=team[sl] & (np.arange(config.batch) < real)[:, None],
             progress=report,
         )
-        parts.append(res)
+        parts.append(res._replace(**{f: getattr(res, f)[:real] for f in _PER_SCENARIO}))
     wall = time.perf_counter() - t0
     K = config.k_max + 1
     diag = [contact_diagnostic(r, cfg.xi, K) for r in parts]

@@ -162,3 +162,19 @@ def test_k0_safe_grids_hold_every_start_at_p5_but_flood_at_p4(x64, method):
     if method == "dslap":
         frac4, inside4 = _k0_plans(method, 4)
         assert frac4[0] > 0.5 and np.all(frac4[1:] == 0) and not inside4[1:].any()
+
+
+def test_a_short_last_batch_is_padded_and_dropped(x64):
+    """4 scenarios in batches of 3 (the last one padded with absent teams) give the outcomes of
+    one batch of 4 (Known does not learn, so the label noise cannot matter)."""
+    out = {}
+    for batch in (3, 4):
+        config = exp.Config(**dict(SMALL, batch=batch))
+        out[batch] = [exp.simulate(config, jax.random.PRNGKey(0), c, None) for c in range(2)]
+    for a, b in zip(out[3], out[4]):
+        assert a["status"].shape == b["status"].shape == (2, 2, 1, 2)
+        np.testing.assert_array_equal(a["status"], b["status"])
+        np.testing.assert_allclose(a["time"], b["time"], atol=1e-9)
+        np.testing.assert_array_equal(a["empty_count"], b["empty_count"])
+    # some robots ended (they leave X within the 48-s horizon): a real comparison
+    assert any((o["status"] == zermelo.EXIT).any() for o in out[4])
