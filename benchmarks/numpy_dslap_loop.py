@@ -37,7 +37,7 @@ class NumpyWind:
     """One ``WindField`` as NumPy arrays (its coefficients and the spec's frequency grid)."""
 
     def __init__(self, field, spec=_wind.WindSpec()):
-        omega, theta, _ = (np.asarray(a, float) for a in _wind._grid(spec))
+        omega, theta, _ = (np.asarray(a, float) for a in _wind.spectral_grid(spec))
         self.omega0 = float(omega[0])
         self.step = float(omega[1] - omega[0]) if len(omega) > 1 else 0.0
         self.cos_t, self.sin_t = np.cos(theta), np.sin(theta)

@@ -40,6 +40,8 @@ __all__ = [
     "speed",
     "gradient",
     "lipschitz",
+    "spectral_grid",
+    "lattice",
 ]
 
 
@@ -96,7 +98,10 @@ def von_karman_psd(omega, length_scale, sigma=1.0):
     )
 
 
-def _grid(spec: WindSpec):
+def spectral_grid(spec: WindSpec = WindSpec()):
+    """The spectral sum's bins: frequencies ``omega`` (n_omega,) (rad/m, bin centres),
+    directions ``theta`` (n_theta,) (rad) and amplitudes ``A`` (n_omega, n_theta) from the
+    Von Karman spectrum and the spreading function."""
     d_omega = (spec.omega_max - spec.omega_min) / spec.n_omega
     omega = spec.omega_min + (jnp.arange(spec.n_omega) + 0.5) * d_omega
     if spec.spreading == "isotropic":
@@ -117,7 +122,7 @@ def _grid(spec: WindSpec):
 
 
 def _coef(spec: WindSpec, phases):
-    _, _, amp = _grid(spec)
+    _, _, amp = spectral_grid(spec)
     return jnp.stack([amp * jnp.cos(phases), amp * jnp.sin(phases)])
 
 
@@ -129,7 +134,7 @@ def _raw(spec: WindSpec, coef, x):
     ``c_i = A_i e^{i phi_i}`` and ``z = e^{i dOmega p}``: a Horner recursion over the
     frequencies, two sin/cos pairs per direction instead of one cosine per term.
     """
-    omega, theta, _ = _grid(spec)
+    omega, theta, _ = spectral_grid(spec)
     proj = x[..., 0, None] * jnp.cos(theta) + x[..., 1, None] * jnp.sin(theta)  # (..., n_theta)
     step = omega[1] - omega[0] if spec.n_omega > 1 else 0.0
     zr, zi = jnp.cos(step * proj), jnp.sin(step * proj)
@@ -141,7 +146,9 @@ def _raw(spec: WindSpec, coef, x):
     return jnp.sum(pr * jnp.cos(a) - pi * jnp.sin(a), axis=-1)
 
 
-def _lattice(spec: WindSpec, dtype):
+def lattice(spec: WindSpec = WindSpec(), dtype=jnp.float32):
+    """The standardisation lattice: ``spec.lattice ** 2`` positions (n, 2) (m) covering the
+    domain, x_1 major (the fields' mean and std are exact there)."""
     g = jnp.linspace(0.0, spec.domain, spec.lattice, dtype=dtype)
     return jnp.stack(jnp.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2)
 
@@ -152,7 +159,7 @@ def from_phases(phases, offset, scale, spec: WindSpec = WindSpec()) -> WindField
     :func:`sample` for a checked random draw."""
     dtype = phases.dtype
     coef = _coef(spec, phases)
-    raw = jax.lax.map(lambda x: _raw(spec, coef, x), _lattice(spec, dtype), batch_size=1024)
+    raw = jax.lax.map(lambda x: _raw(spec, coef, x), lattice(spec, dtype), batch_size=1024)
     return WindField(
         coef=coef,
         phases=phases,

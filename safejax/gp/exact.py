@@ -42,6 +42,7 @@ __all__ = [
     "Posterior",
     "condition",
     "predict",
+    "predict_mean",
     "predict_blocks",
     "cross_covariance",
     "sample",
@@ -238,6 +239,11 @@ def _cross_to_train(post: Posterior, Xs):
     return Ks if post.mask is None else jnp.where(post.mask[:, None], Ks, 0.0)
 
 
+@jax.jit
+def _predict_mean(post: Posterior, Xs):
+    return _means.evaluate(post.mean, Xs) + _cross_to_train(post, Xs).T @ post.alpha
+
+
 @functools.partial(jax.jit, static_argnums=2)
 def _predict(post: Posterior, Xs, full_cov: bool):
     Ks = _cross_to_train(post, Xs)
@@ -328,6 +334,24 @@ def predict(post: Posterior, Xs, full_cov: bool = False):
     _check_posterior(post)
     Xs = _check_test_inputs("Xs", Xs, post.X.shape[1])
     return _predict(post, Xs, bool(full_cov))
+
+
+def predict_mean(post: Posterior, Xs):
+    """Posterior mean ``m(Xs) + k(X, Xs)^T alpha`` (eq. 2.25) only, without the variance's
+    triangular solve.
+
+    Args:
+      post: a ``Posterior``.
+      Xs: (m, d) test inputs.
+
+    Returns:
+      (m,) the mean of the latent f.
+    """
+    _check_posterior(post)
+    Xs = _checks.as_array("Xs", Xs, ndim=2)
+    if Xs.shape[1] != post.X.shape[1]:
+        raise ValueError(f"Xs: expected {post.X.shape[1]} input dimensions, got shape {Xs.shape}")
+    return _predict_mean(post, Xs.astype(post.X.dtype))
 
 
 def predict_blocks(post: Posterior, Xs):

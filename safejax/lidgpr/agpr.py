@@ -42,7 +42,7 @@ def nn_init(n_agents: int, num_test: int, dtype) -> nn.NNState:
 
 def nn_update(state: nn.NNState, ZS, z_t, y_t) -> nn.NNState:
     """Every agent adds its new sample (Alg. 1 line 6): ``z_t (n, 2)``, ``y_t (n,)``."""
-    return jax.vmap(nn._update, in_axes=(0, None, 0, 0))(state, ZS, z_t, y_t)
+    return jax.vmap(nn.update, in_axes=(0, None, 0, 0))(state, ZS, z_t, y_t)
 
 
 def nn_predict(state: nn.NNState, params: Params, noise_var):
@@ -57,7 +57,7 @@ def nn_predict(state: nn.NNState, params: Params, noise_var):
       ``(mu (n, S), var (n, S))``.
     """
     kernel = params.kernel
-    return jax.vmap(lambda s, nv: nn._predict(s, params.ZS, kernel, nv))(state, noise_var)
+    return jax.vmap(lambda s, nv: nn.predict(s, params.ZS, kernel, nv))(state, noise_var)
 
 
 # ---------------------------------------------------------------------------------------------

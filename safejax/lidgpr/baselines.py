@@ -64,7 +64,7 @@ def cnn_step(state: nn.NNState, z_t, y_t, params: Params):
     n = params.noise_var.shape[0]
     state = nn.update_many(state, params.ZS, z_t, y_t)
     owner = jnp.mod(jnp.maximum(state.best_idx, 0), n)
-    return state, nn._predict(state, params.ZS, params.kernel, params.noise_var[owner])
+    return state, nn.predict(state, params.ZS, params.kernel, params.noise_var[owner])
 
 
 def central_full_init(params: Params, capacity: int) -> agpr.Buffer:

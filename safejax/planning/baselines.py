@@ -47,7 +47,7 @@ def _level(keys, post, paths, masks, *, num, n_samples):
         * jax.vmap(_paths.length)(paths, masks)[:, None]
     )
     pts = jax.vmap(_paths.points_at)(paths, s, masks)
-    mean, cov = _gp.exact._predict_blocks(post, pts)
+    mean, cov = _gp.exact.predict_blocks(post, pts)
     L = jnp.linalg.cholesky(cov)  # no jitter: failing is the stopping signal
     ok = jnp.all(jnp.isfinite(L), axis=(1, 2)) & jnp.all(
         jnp.diagonal(L, axis1=1, axis2=2) > 0, axis=1

@@ -53,6 +53,8 @@ __all__ = [
     "Level",
     "Plan",
     "Boxes",
+    "fr_centres",
+    "fr_half_widths",
     "Discrete",
     "discrete",
     "oca",
@@ -205,7 +207,7 @@ def _m_theta(cfg: Config, params: zermelo.Params) -> float:
     return params.speed / params.length * max(math.tan(abs(u)) for u in cfg.controls)
 
 
-def _radius(cfg: Config, params: zermelo.Params, h, sigma_bar, m_q):
+def fr_half_widths(cfg: Config, params: zermelo.Params, h, sigma_bar, m_q):
     """FR half widths (3,) in scaled units for a level of spacing h (see the module docstring)."""
     D, v = params.domain, params.speed
     if cfg.fr_mode == "euler":
@@ -243,11 +245,11 @@ class Level(NamedTuple):
 def level(cfg: Config, params: zermelo.Params, p: int) -> Level:
     """The level-p grid with its static padding (the boxes' reach outside) and box widths."""
     g = _grid.make_grid(p)
-    R = [float(r) for r in _radius(cfg, params, g.h, _sigma_max(cfg, params), cfg.m_q)]
+    R = [float(r) for r in fr_half_widths(cfg, params, g.h, _sigma_max(cfg, params), cfg.m_q)]
     step = [cfg.m_q * cfg.eps / params.domain] * 2 + [_m_theta(cfg, params) * cfg.eps / math.pi]
     pad = tuple(int(math.ceil((r + s) / g.h)) + 1 for r, s in zip(R, step))
     # a closed interval of length 2R holds floor(2R / h) or floor(2R / h) + 1 grid points
-    R0 = [float(r) for r in _radius(cfg, params, g.h, 0.0, 0.0)]
+    R0 = [float(r) for r in fr_half_widths(cfg, params, g.h, 0.0, 0.0)]
     widths = tuple(
         (max(1, int(math.floor(2 * a / g.h - 1e-6))), int(math.floor(2 * b / g.h + 1e-6)) + 1)
         for a, b in zip(R0, R)
@@ -417,7 +419,7 @@ def _centre_parts(cfg: Config, params: zermelo.Params, g: _grid.Grid, mu):
     return c1, c2, c3
 
 
-def _centres(cfg: Config, params: zermelo.Params, g: _grid.Grid, mu):
+def fr_centres(cfg: Config, params: zermelo.Params, g: _grid.Grid, mu):
     """FR box centres (N1, N2, N3, U, 3) in scaled units (heading not wrapped)."""
     return jnp.stack(jnp.broadcast_arrays(*_centre_parts(cfg, params, g, mu)), axis=-1)
 
@@ -466,7 +468,7 @@ def discrete(cfg: Config, params: zermelo.Params, lev: Level, mu, sigma_bar, m_q
     are built per axis (``_centre_parts``): only x_1 depends on ``mu`` and ``sigma_bar``.
     """
     g = lev.grid
-    R = _radius(cfg, params, g.h, sigma_bar, m_q)
+    R = fr_half_widths(cfg, params, g.h, sigma_bar, m_q)
     parts = _centre_parts(cfg, params, g, mu)
     lo = [
         jnp.ceil((c - R[d] - g.origin[d]) / g.h - 1e-9).astype(jnp.int32)

@@ -185,7 +185,7 @@ def _evaluate(key, post, polylines, masks, ids, *, opts, batch_size):
     )
     s, valid, fits = jax.vmap(positions, in_axes=(0, 0, None))(polylines, masks, spacing)
     pts = jax.vmap(_paths.points_at)(polylines, jnp.where(valid, s, 0.0), masks)
-    mean, cov = _gp.exact._predict_blocks(post, pts)  # one triangular solve for all paths
+    mean, cov = _gp.exact.predict_blocks(post, pts)  # one triangular solve for all paths
 
     def one(args):
         i, *rest = args

@@ -26,7 +26,6 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 
 from safejax.gp import exact as _exact
-from safejax.gp import means as _means
 from safejax.planning import adaptive as _adaptive
 from safejax.planning import sequential
 
@@ -69,7 +68,7 @@ def screen(key, post, pts, ids, eps, *, n_samples, num_neighbors=64, stop_rule="
     """
     B, K, _ = pts.shape
     flat = pts.reshape(B * K, -1)
-    mu = _means.evaluate(post.mean, flat) + _exact._cross_to_train(post, flat).T @ post.alpha
+    mu = _exact.predict_mean(post, flat)
     mu = mu.reshape(B, K)
     var = jax.vmap(lambda P: local_variance_bound(post, P, num_neighbors))(pts)
     sd = jnp.sqrt(jnp.maximum(var, 0.0))
@@ -78,7 +77,7 @@ def screen(key, post, pts, ids, eps, *, n_samples, num_neighbors=64, stop_rule="
     stop = _adaptive._stop_value(marginal, n_samples, stop_rule)
     certified = stop < eps / _adaptive.CERTIFICATE_MARGIN
     ends = pts[:, jnp.array([0, K - 1])]
-    mean2, cov2 = _exact._predict_blocks(post, ends)
+    mean2, cov2 = _exact.predict_blocks(post, ends)
     max_points = 2
 
     def one(args):

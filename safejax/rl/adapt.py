@@ -28,7 +28,7 @@ import jax.numpy as jnp
 from safejax.rl import metaenv
 from safejax.rl.metaenv import MetaEnv, Trajectory
 
-__all__ = ["AdaptConfig", "crpo_step", "adapt", "returns_to_go", "pg_surrogate"]
+__all__ = ["AdaptConfig", "crpo_step", "adapt", "returns_to_go", "pg_surrogate", "sarsa_critics"]
 
 RULES = ("tabular", "pg")
 
@@ -81,7 +81,7 @@ def pg_surrogate(env: MetaEnv, theta, traj: Trajectory, execution: str, signal):
     return jnp.sum(jnp.where(traj.learn, lp * adv, 0.0)) / cnt
 
 
-def _sarsa(traj: Trajectory, n_states: int, n_actions: int, gamma, lr):
+def sarsa_critics(traj: Trajectory, n_states: int, n_actions: int, gamma, lr):
     """SARSA critics (Q_r, Q_c) (S, A) over the transitions of ``traj`` in order."""
     obs, act = traj.obs, traj.action
     learn = traj.learn
@@ -108,7 +108,7 @@ def crpo_step(env: MetaEnv, cfg: AdaptConfig, theta, traj: Trajectory, execution
     reward_step = j_c <= cfg.cost_limit
     if cfg.rule == "tabular":
         n_states = env.n_theta // env.n_actions
-        q_r, q_c = _sarsa(traj, n_states, env.n_actions, env.gamma, cfg.critic_lr)
+        q_r, q_c = sarsa_critics(traj, n_states, env.n_actions, env.gamma, cfg.critic_lr)
         direction = jnp.where(reward_step, q_r, -q_c).reshape(-1) / (1.0 - env.gamma)
         return theta + cfg.lr * jax.lax.stop_gradient(direction)
     signal = jnp.where(reward_step, traj.reward, -traj.cost)

@@ -66,6 +66,7 @@ __all__ = [
     "losses",
     "sac_step",
     "round_step",
+    "buffer_push",
 ]
 
 
@@ -349,7 +350,7 @@ def _ring_push(ring, **values):
     return ring._replace(**rows, valid=ring.valid.at[i].set(True), size=ring.size + 1)
 
 
-def _push(buf: Buffer, ctx, theta_hat, ret, next_ctx) -> Buffer:
+def buffer_push(buf: Buffer, ctx, theta_hat, ret, next_ctx) -> Buffer:
     """A tuple (c_k, theta-hat_k, R-hat, c_{k+1}) into ``D`` (all of D while size <= capacity)."""
     return _ring_push(buf, ctx=ctx, theta_hat=theta_hat, ret=ret, next_ctx=next_ctx)
 
@@ -391,7 +392,7 @@ def _revisits(env, cfg, state, alpha, key):
         theta_hat, ret, ad, ev = plays
 
         def push(buf, i):
-            new = _push(buf, past.ctx[i], theta_hat[i], ret[i], past.next_ctx[i])
+            new = buffer_push(buf, past.ctx[i], theta_hat[i], ret[i], past.next_ctx[i])
             return jax.tree.map(lambda a, b: jnp.where(past.valid[i], a, b), new, buf), None
 
         buf, _ = jax.lax.scan(push, s.buffer, jnp.arange(past.valid.shape[0]))
@@ -420,7 +421,7 @@ def round_step(env: MetaEnv, cfg: FTLPPConfig, state: FTLPPState, key, ctx, next
     """
     k_th, k_ad, k_ev, k_gr = jax.random.split(key, 4)
     theta_hat, ret, ad, ev = _play(env, cfg, state, (k_th, k_ad, k_ev), ctx, task)
-    state = state._replace(buffer=_push(state.buffer, ctx, theta_hat, ret, next_ctx))
+    state = state._replace(buffer=buffer_push(state.buffer, ctx, theta_hat, ret, next_ctx))
     k = state.k + 1
     alpha = cfg.alpha0 / k.astype(jnp.float32)
     state = _gradient_steps(env, cfg, state, alpha, k_gr)

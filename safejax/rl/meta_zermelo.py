@@ -187,7 +187,7 @@ def _bounds(field: _wind.WindField, r_w, spec: _wind.WindSpec, factor: float):
     ``nu_max`` = the largest ``|nu|`` there plus ``lam`` x the largest distance to a lattice
     point (approximate, see the module doc), and the descriptor ``(r_w, mean nu over x2 > D/2,
     mean nu over x2 < D/2)``."""
-    q = _wind._lattice(spec, field.offset.dtype)
+    q = _wind.lattice(spec, field.offset.dtype)
     nu, grad = jax.vmap(jax.value_and_grad(lambda x: _wind.speed(field, x, spec)))(q)
     lam = factor * jnp.max(jnp.linalg.norm(grad, axis=-1))
     gap = spec.domain / (spec.lattice - 1) / math.sqrt(2)
@@ -203,7 +203,7 @@ def _tasks(key, lo_hi, n, spec, factor):
     r_w = jax.random.uniform(k_r, (n,), minval=lo_hi[0], maxval=lo_hi[1])
 
     def one(k, r):
-        field = _wind._sample(k, r, 0.5, spec)
+        field = _wind.sample(k, r, v=0.5, spec=spec)
         return ZermeloTask(field, r, *_bounds(field, r, spec, factor))
 
     return jax.vmap(one)(jax.random.split(k_f, n), r_w)

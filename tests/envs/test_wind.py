@@ -32,7 +32,7 @@ def test_amplitudes_carry_the_spectrum_in_the_band(x64):
     errors = []
     for n in (64, 512):
         spec = wind.WindSpec(n_omega=n)
-        _, _, amp = wind._grid(spec)
+        _, _, amp = wind.spectral_grid(spec)
         band, _ = integrate.quad(
             lambda w, s=spec: float(wind.von_karman_psd(w, s.length_scale)),
             spec.omega_min,
@@ -107,7 +107,7 @@ def test_isotropic_spreading_and_bad_input(x64):
 def test_field_equals_the_literal_spectral_sum(x64):
     # nu~(x) = sum_ij A_ij cos(Omega_i (x_1 cos theta_j + x_2 sin theta_j) + phi_ij), term by term
     field = wind.sample(jax.random.PRNGKey(4), 0.3, spec=SMALL)
-    omega, theta, amp = (np.asarray(a) for a in wind._grid(SMALL))
+    omega, theta, amp = (np.asarray(a) for a in wind.spectral_grid(SMALL))
     x = np.random.default_rng(0).uniform(0, 100, (50, 2))
     proj = x[:, 0, None] * np.cos(theta) + x[:, 1, None] * np.sin(theta)
     arg = omega[:, None] * proj[:, None, :] + np.asarray(field.phases)

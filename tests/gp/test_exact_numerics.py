@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from safejax import gp
-from safejax.gp import exact
 
 
 def _data():
@@ -22,8 +21,9 @@ def test_tiny_noise_float32_is_finite_and_close_to_float64():
     k = gp.kernels.RBF(1.0, 0.3)
     with jax.enable_x64(True):
         m64, v64 = map(np.asarray, gp.predict(gp.condition(k, X, y, 1e-6), Xs))
-    A = exact._noisy_gram(k, jnp.asarray(X, jnp.float32), jnp.full((200,), 1e-6), None)
-    assert not bool(jnp.all(jnp.isfinite(exact._cholesky(A))))
+    X32 = jnp.asarray(X, jnp.float32)
+    A = k.matrix(X32, X32) + 1e-6 * jnp.eye(200, dtype=jnp.float32)
+    assert not bool(jnp.all(jnp.isfinite(jax.lax.linalg.cholesky(A, symmetrize_input=False))))
     post = gp.condition(k, X.astype(np.float32), y.astype(np.float32), 1e-6)
     m, v = map(np.asarray, gp.predict(post, Xs.astype(np.float32)))
     assert m.dtype == np.float32

@@ -341,8 +341,8 @@ def test_true_flow_lands_in_the_fr_box_c7_c8(x64, field):
     for offset_mu, sigma in ((0.0, 0.0), (0.004, 0.004)):
         cfg = dslap.Config(method="known")
         mu = jnp.asarray(nu + offset_mu)
-        centres = np.asarray(dslap._centres(cfg, PARAMS, g, mu))
-        R = np.asarray(dslap._radius(cfg, PARAMS, g.h, jnp.asarray(sigma), m_q))
+        centres = np.asarray(dslap.fr_centres(cfg, PARAMS, g, mu))
+        R = np.asarray(dslap.fr_half_widths(cfg, PARAMS, g.h, jnp.asarray(sigma), m_q))
         lo, hi = (np.asarray(a) for a in grid.box_bounds(g, jnp.asarray(centres), jnp.asarray(R)))
         worst = 0.0
         idx = np.column_stack(
@@ -369,12 +369,14 @@ def test_local_sigma_boxes_lie_in_the_sup_sigma_box_c6(x64, field):
     cfg = dslap.Config()
     g = dslap.level(cfg, PARAMS, 4).grid
     m_q = dslap_loop.rate_bound(PARAMS, field)
-    centres = dslap._centres(cfg, PARAMS, g, jnp.zeros(g.shape[:2]))
-    lo, hi = grid.box_bounds(g, centres, dslap._radius(cfg, PARAMS, g.h, jnp.asarray(0.05), m_q))
+    centres = dslap.fr_centres(cfg, PARAMS, g, jnp.zeros(g.shape[:2]))
+    lo, hi = grid.box_bounds(
+        g, centres, dslap.fr_half_widths(cfg, PARAMS, g.h, jnp.asarray(0.05), m_q)
+    )
     rng = np.random.default_rng(8)
     for s in rng.uniform(0, 0.05, 4):
         lo_s, hi_s = grid.box_bounds(
-            g, centres, dslap._radius(cfg, PARAMS, g.h, jnp.asarray(s), m_q)
+            g, centres, dslap.fr_half_widths(cfg, PARAMS, g.h, jnp.asarray(s), m_q)
         )
         assert np.all(np.asarray(lo) <= np.asarray(lo_s)) and np.all(
             np.asarray(hi_s) <= np.asarray(hi)

@@ -31,7 +31,7 @@ def test_returns_to_go_and_sarsa_match_loops(x64):
         for t in reversed(range(r.shape[1])):
             acc = r[i, t] * w[i, t] + 0.9 * acc
             assert g[i, t] == pytest.approx(acc)
-    q_r, q_c = adapt._sarsa(traj, 16, 4, 0.9, 0.3)
+    q_r, q_c = adapt.sarsa_critics(traj, 16, 4, 0.9, 0.3)
     Q = np.zeros((2, 16, 4))
     obs, act, learn = np.asarray(traj.obs), np.asarray(traj.action), np.asarray(traj.learn)
     c = np.asarray(traj.cost)
@@ -53,7 +53,7 @@ def test_crpo_branches():
     traj = metaenv.rollout(
         FL, jax.random.PRNGKey(1), jnp.zeros(64), TASK, FL.mask(TASK), 5, "unmasked"
     )
-    q_r, q_c = adapt._sarsa(traj, 16, 4, 0.9, 0.3)
+    q_r, q_c = adapt.sarsa_critics(traj, 16, 4, 0.9, 0.3)
     new = adapt.crpo_step(FL, cfg, jnp.zeros(64), traj, "unmasked")
     viol = float(np.mean(np.asarray(traj.violated)))
     expect = (q_r if viol <= 0.3 else -q_c).reshape(-1) * 0.03 / 0.1
@@ -108,7 +108,7 @@ def test_critic_losses_decrease_on_stored_set():
     rng = np.random.default_rng(0)
     for _ in range(8):
         state = state._replace(
-            buffer=ftlpp._push(
+            buffer=ftlpp.buffer_push(
                 state.buffer,
                 jnp.asarray(rng.integers(0, 2, 16), jnp.float32),
                 jnp.asarray(rng.normal(size=64), jnp.float32),
@@ -299,6 +299,8 @@ def test_buffer_is_a_ring():
     state = ftlpp.init(FL, CFG._replace(capacity=3), jax.random.PRNGKey(16), 16)
     buf = state.buffer
     for r in range(5):
-        buf = ftlpp._push(buf, jnp.zeros(16), jnp.zeros(64), jnp.asarray(float(r)), jnp.zeros(16))
+        buf = ftlpp.buffer_push(
+            buf, jnp.zeros(16), jnp.zeros(64), jnp.asarray(float(r)), jnp.zeros(16)
+        )
     np.testing.assert_array_equal(np.asarray(buf.ret), [3.0, 4.0, 2.0])  # rounds 2, 3, 4 kept
     assert bool(jnp.all(buf.valid)) and int(buf.size) == 5
