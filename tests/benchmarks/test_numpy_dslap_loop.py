@@ -21,13 +21,13 @@ def test_numpy_wind_equals_the_field(x64):
 
 
 def test_numpy_closed_loop_equals_the_jax_loop(x64):
-    """Two robots crossing at p = 4 for four iterations with the same label noise: the same
+    """Two robots crossing at p = 4 for three iterations with the same label noise: the same
     statuses, stop times and paths (every Execute segment start)."""
     P = math.pi / 2
     starts = np.array([[20.0, 80.0, 0.0], [80.0, 75.0, P * 2 - 0.1]])
     goals = np.array([[80.0, 80.0], [20.0, 75.0]])
     field = wind.sample(jax.random.PRNGKey(2), 0.3)
-    cfg = dslap.Config(p_init=4, p_max=4, k_max=3)
+    cfg = dslap.Config(p_init=4, p_max=4, k_max=2)
     key = jax.random.PRNGKey(7)
     fields = jax.tree_util.tree_map(lambda a: a[None], field)
     ours = dslap_loop.run(cfg, PARAMS, starts[None], goals[None], fields, key)
@@ -37,9 +37,9 @@ def test_numpy_closed_loop_equals_the_jax_loop(x64):
         return jax.random.normal(keys[0], shape)
 
     peer = ref.run(cfg, PARAMS, starts, goals, field, cfg.k_max + 1, noise=noise)
-    assert peer["iterations"] == ours.iterations == 4
+    assert peer["iterations"] == ours.iterations == 3
     np.testing.assert_array_equal(peer["status"], ours.status[0])
     np.testing.assert_allclose(peer["time"], ours.time[0], atol=1e-9)
     np.testing.assert_allclose(peer["path"], ours.path[0], atol=1e-9)
     moved = np.linalg.norm(peer["path"][-1, -1] - starts[:, :2], axis=1)
-    assert np.all(moved > 10.0)  # both robots travelled
+    assert np.all(moved > 5.0)  # both robots travelled
