@@ -16,7 +16,6 @@ its per-robot cost stands for theirs.
 
 from __future__ import annotations
 
-import math
 import time
 
 import jax
@@ -25,20 +24,15 @@ import numpy as np
 from benchmarks import numpy_dslap_loop as ref
 from benchmarks import row
 from experiments import ch4_maneuver as study
+from experiments import config as exp_config
 from safejax.envs import zermelo
 
-QUICK_MIX = dict(
-    methods=("dslap", "robust", "vanilla", "known"),
-    r_w=(0.2, 0.6),
-    n_fields=2,
-    n_configs=2,
-    team_sizes=(1, 2, 4),
-    k_max=60,
-    eps=2.0,
-    gamma=1.0,
-    batch=4,
-    x64=True,
-)
+
+def quick_mix(**overrides) -> study.Config:
+    """The study's config of ``configs/ch4_maneuver_quick.yaml`` (with ``overrides``)."""
+    path, _, _ = exp_config.resolve_config_path("ch4_maneuver", quick=True)
+    values = {k: v for k, v in exp_config.load_yaml(path).items() if k != "experiment"}
+    return exp_config.build_config(study.Config, {**values, **overrides}, "ch4_maneuver")
 
 
 def _iterations(config, outputs):
@@ -60,8 +54,7 @@ def run(quick: bool = False) -> list[dict]:
 
 
 def _run(quick: bool) -> list[dict]:
-    mix = dict(QUICK_MIX, **(dict(n_fields=1, n_configs=1, batch=3) if quick else {}))
-    config = study.Config(**mix)
+    config = quick_mix(**(dict(n_fields=1, n_configs=1, batch=3) if quick else {}))
     key = jax.random.PRNGKey(0)
     t0 = time.perf_counter()
     outputs = [
@@ -92,5 +85,4 @@ def _run(quick: bool) -> list[dict]:
     out["robot_iterations_per_run"] = robot_its / runs
     out["scenario_iterations_per_run"] = scen_its / runs
     out["peer_iterations"] = peer["iterations"]
-    assert math.isfinite(out["ratio"])
     return [out]

@@ -27,10 +27,10 @@ import numpy as np
 
 from benchmarks import numpy_dslap as ref
 from safejax.envs import wind as _wind
+from safejax.envs.zermelo import ACTIVE, ARRIVED, EXIT, OBSTACLE, ROBOT
+from safejax.planning import dslap, dslap_loop
 
 __all__ = ["NumpyWind", "wind_speed", "step", "run"]
-
-ACTIVE, ARRIVED, OBSTACLE, ROBOT, EXIT = 0, 1, 2, 3, 4
 
 
 class NumpyWind:
@@ -119,8 +119,6 @@ def run(cfg, params, starts, goals, field, k_iters: int, seed: int = 0, noise=No
       ``{"status", "time", "iterations", "seconds", "plan_seconds", "robot_iterations",
       "path"}`` (``path`` (K, n_seg, n, 2): the positions at every Execute segment start).
     """
-    from safejax.planning import dslap  # the level's static data and beta_1
-
     rng = np.random.default_rng(seed)
     w = NumpyWind(field, params.wind_spec)
     lev = dslap.level(cfg, params, cfg.p_max)
@@ -131,7 +129,7 @@ def run(cfg, params, starts, goals, field, k_iters: int, seed: int = 0, noise=No
     x = np.asarray(starts, float).copy()
     goals = np.asarray(goals, float)
     status, stop_time, t = np.zeros(n, int), np.zeros(n), 0.0
-    m_q = float(params.speed + field.offset + 5 * field.scale)  # dslap_loop.rate_bound
+    m_q = float(dslap_loop.rate_bound(params, field))
     b1 = np.full(n, float(dslap.beta_1(cfg, params, lev.grid.h, m_q)))
     gps = [ref.sl_init(cfg) for _ in range(n)]
     data = [None] * n

@@ -146,9 +146,10 @@ def al_nominal_program(g: _grid.Grid, rho_goal, reward, ok, centres, w, *, phi: 
     """(4.3) with the nominal successor: the value at the FR box centre (interpolated).
 
     The box of a control in ``U_k(x)`` lies in X_safe (Lemma 4.4.7) and is at least one cell
-    wide around its centre, so the interpolation only reads safe cells. ``centres``
-    (N1, N2, N3, U, 3) scaled, or their precomputed ``interpolation_weights``; the
-    other arguments as in ``al_dynamic_program``.
+    wide around its centre, so the interpolation only reads safe cells. ``centres``: the
+    (N1, N2, N3, U, 3) box centres (scaled) or their ``interpolation_weights`` (``Corners``,
+    computed once by a caller that reuses them); the other arguments as in
+    ``al_dynamic_program``.
     """
     corners = centres if isinstance(centres, Corners) else interpolation_weights(g, centres)
     return _recursion(rho_goal, reward, ok, w, phi, lambda V: interpolate_with(g, V, corners))
@@ -163,7 +164,7 @@ def nearest_safe(g: _grid.Grid, safe, s):
     """
     s = jnp.asarray(s)
     # the infinity norm is a max of per-axis distances: three 1-D arrays, no (..., 3) grid
-    d = [jnp.abs(o + g.h * jnp.arange(n) - s[a]) for a, (o, n) in enumerate(zip(g.origin, g.shape))]
+    d = [jnp.abs(x - s[a]) for a, x in enumerate(_grid.axes(g))]
     period = g.shape[2] * g.h
     d[2] = jnp.minimum(d[2], period - d[2])
     box = jnp.maximum(jnp.maximum(d[0][:, None, None], d[1][None, :, None]), d[2][None, None, :])

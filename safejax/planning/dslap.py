@@ -52,7 +52,6 @@ __all__ = [
     "Config",
     "Level",
     "Plan",
-    "Boxes",
     "fr_centres",
     "fr_half_widths",
     "Discrete",
@@ -410,7 +409,7 @@ def _centre_parts(cfg: Config, params: zermelo.Params, g: _grid.Grid, mu):
     """
     D = params.domain
     dt = mu.dtype
-    s1, s2, s3 = (o + g.h * jnp.arange(n, dtype=dt) for o, n in zip(g.origin, g.shape))
+    s1, s2, s3 = _grid.axes(g, dt)
     d1, d2, dth = (jnp.asarray(a, dt) for a in _arc_table(cfg, params, g))
     drift = cfg.eps * mu[:, :, None, None] / D
     c1 = s1[:, None, None, None] + (d1 / D + drift)
@@ -429,12 +428,13 @@ def _obstacle(params: zermelo.Params):
     return lo, hi
 
 
-class Boxes(NamedTuple):
-    """Output of ``discrete``: the FR boxes of every (cell, control) and what reuses them.
+class Discrete(NamedTuple):
+    """Discrete(p) and OCA of one disturbance model (``discrete``, then ``oca``).
 
     Attributes:
       lo, hi: (N1, N2, N3, U, 3) int32 FR index boxes.
       seed: (N1, N2, N3) bool obstacle-margin seeds of Alg. 6.
+      W: ``reach.SafeSet`` of OCA (None before ``oca``).
       centres: (N1, N2, N3, U, 3) FR box centres (scaled).
       index: ``grid.BoxIndex`` of the boxes (the box queries of OCA, ICA and AL).
       corners: ``al.Corners`` of the centres (AL's nominal successors).
@@ -443,26 +443,16 @@ class Boxes(NamedTuple):
     lo: jax.Array
     hi: jax.Array
     seed: jax.Array
-    centres: jax.Array
-    index: _grid.BoxIndex
-    corners: _al.Corners
-
-
-class Discrete(NamedTuple):
-    """Output of ``discrete_oca``: ``Boxes`` with OCA's fixed point ``W`` (a ``reach.SafeSet``)."""
-
-    lo: jax.Array
-    hi: jax.Array
-    seed: jax.Array
-    W: reach.SafeSet
+    W: reach.SafeSet | None
     centres: jax.Array
     index: _grid.BoxIndex
     corners: _al.Corners
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 2))
-def discrete(cfg: Config, params: zermelo.Params, lev: Level, mu, sigma_bar, m_q) -> Boxes:
-    """Discrete(p) (Sec. 4.3.2): the FR boxes of every cell and control and the obstacle seeds.
+def discrete(cfg: Config, params: zermelo.Params, lev: Level, mu, sigma_bar, m_q) -> Discrete:
+    """Discrete(p) (Sec. 4.3.2): the FR boxes of every cell and control and the obstacle seeds
+    (``W`` is None: ``oca`` adds it).
 
     ``mu`` (N1, N2) m/s, ``sigma_bar`` and the rate bound ``m_q`` (m/s) scalars. The boxes
     are built per axis (``_centre_parts``): only x_1 depends on ``mu`` and ``sigma_bar``.
@@ -470,23 +460,17 @@ def discrete(cfg: Config, params: zermelo.Params, lev: Level, mu, sigma_bar, m_q
     g = lev.grid
     R = fr_half_widths(cfg, params, g.h, sigma_bar, m_q)
     parts = _centre_parts(cfg, params, g, mu)
-    lo = [
-        jnp.ceil((c - R[d] - g.origin[d]) / g.h - 1e-9).astype(jnp.int32)
-        for d, c in enumerate(parts)
-    ]
-    hi = [
-        jnp.floor((c + R[d] - g.origin[d]) / g.h + 1e-9).astype(jnp.int32)
-        for d, c in enumerate(parts)
-    ]
+    lo, hi = _grid.box_bounds(g, parts, R)
     rect_lo, rect_hi = _obstacle(params)
     margin = reach.oca_margin(g.h, cfg.eps, m_q / params.domain)
     seed = reach.obstacle_seed(g, rect_lo, rect_hi, margin)
     full = jnp.broadcast_shapes(*(c.shape for c in parts))
     stack = lambda xs: jnp.stack([jnp.broadcast_to(x, full) for x in xs], axis=-1)  # noqa: E731
-    return Boxes(
+    return Discrete(
         stack(lo),
         stack(hi),
         seed,
+        None,
         stack(parts),
         _grid.box_index(g, lo, hi, pad=lev.pad, widths=lev.widths),
         _al.interpolation_weights(g, parts),
@@ -494,8 +478,8 @@ def discrete(cfg: Config, params: zermelo.Params, lev: Level, mu, sigma_bar, m_q
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1))
-def oca(cfg: Config, lev: Level, boxes: Boxes) -> Discrete:
-    """OCA + UnsafeUpdate (Alg. 6-7) on the boxes of ``discrete``."""
+def oca(cfg: Config, lev: Level, boxes: Discrete) -> Discrete:
+    """OCA + UnsafeUpdate (Alg. 6-7) on the boxes of ``discrete``: ``boxes`` with ``W``."""
     W = reach.oca_unsafe_update(
         lev.grid,
         None,
@@ -506,8 +490,7 @@ def oca(cfg: Config, lev: Level, boxes: Boxes) -> Discrete:
         widths=lev.widths,
         index=boxes.index,
     )
-    b = boxes
-    return Discrete(b.lo, b.hi, b.seed, W, b.centres, b.index, b.corners)
+    return boxes._replace(W=W)
 
 
 def discrete_oca(cfg: Config, params: zermelo.Params, lev: Level, mu, sigma_bar, m_q) -> Discrete:
@@ -566,8 +549,7 @@ def active_learning(cfg: Config, params: zermelo.Params, lev: Level, ok, sigma, 
             g, rho, reward, ok, lo, hi, w, phi=cfg.phi, widths=lev.widths, pad=lev.pad
         )
     else:
-        corners = oca.corners if isinstance(oca, Discrete) else oca[4]
-        _, policy = _al.al_nominal_program(g, rho, reward, ok, corners, w, phi=cfg.phi)
+        _, policy = _al.al_nominal_program(g, rho, reward, ok, oca.corners, w, phi=cfg.phi)
     return policy
 
 

@@ -107,8 +107,8 @@ class TeamCache(NamedTuple):
 
 
 def _slim(cfg, boxes):
-    """The parts of ``Boxes`` / ``Discrete`` that ICA and AL read (the index and corners, the
-    box bounds only for the optimistic successor)."""
+    """The parts of a ``dslap.Discrete`` that ICA and AL read (the index and corners, the box
+    bounds only for the optimistic successor)."""
     if cfg.successor == "optimistic":
         return boxes._replace(centres=None)
     return boxes._replace(lo=None, hi=None, centres=None)

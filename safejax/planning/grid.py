@@ -26,6 +26,7 @@ from safejax import _checks
 __all__ = [
     "Grid",
     "make_grid",
+    "axes",
     "points",
     "box_bounds",
     "summed_area",
@@ -67,18 +68,34 @@ def make_grid(p: int) -> Grid:
     return Grid(p=p, shape=(n + 1, n + 1, 2 * n))
 
 
+def axes(grid: Grid, dtype=None):
+    """The scaled coordinates of the grid points along each axis: three 1-D arrays (N_d,)."""
+    return tuple(o + grid.h * jnp.arange(n, dtype=dtype) for o, n in zip(grid.origin, grid.shape))
+
+
 def points(grid: Grid):
     """Scaled states of every cell, shape ``grid.shape + (3,)``."""
-    axes = [o + grid.h * jnp.arange(n) for o, n in zip(grid.origin, grid.shape)]
-    return jnp.stack(jnp.meshgrid(*axes, indexing="ij"), axis=-1)
+    return jnp.stack(jnp.meshgrid(*axes(grid), indexing="ij"), axis=-1)
 
 
 def box_bounds(grid: Grid, centre, radius, tol: float = 1e-9):
     """Index boxes ``lo, hi`` (..., 3) int32 of the grid points in ``[centre - R, centre + R]``.
 
     Position bounds may fall outside ``0..N-1`` (the box leaves the domain); the heading bounds
-    are left unwrapped (``box_count`` wraps them).
+    are left unwrapped (``box_count`` wraps them). ``centre`` given as three per-axis arrays
+    (``components``) gives ``lo, hi`` as three per-axis arrays of the same shapes.
     """
+    if isinstance(centre, (tuple, list)):
+        parts = components(centre)
+        lo = tuple(
+            jnp.ceil((c - radius[d] - grid.origin[d]) / grid.h - tol).astype(jnp.int32)
+            for d, c in enumerate(parts)
+        )
+        hi = tuple(
+            jnp.floor((c + radius[d] - grid.origin[d]) / grid.h + tol).astype(jnp.int32)
+            for d, c in enumerate(parts)
+        )
+        return lo, hi
     o = jnp.asarray(grid.origin)
     lo = jnp.ceil((centre - radius - o) / grid.h - tol).astype(jnp.int32)
     hi = jnp.floor((centre + radius - o) / grid.h + tol).astype(jnp.int32)
