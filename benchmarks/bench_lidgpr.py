@@ -31,7 +31,7 @@ import numpy as np
 from benchmarks import row
 from safejax import lidgpr
 from safejax.consensus import graphs
-from safejax.lidgpr import fgpr, scenario
+from safejax.lidgpr import fgpr, scenarios
 
 N_AGENTS = 4
 GRID = 40
@@ -43,8 +43,8 @@ PAPER_RATE = 1000.0  # predictions per second per agent reported in the disserta
 
 def _problem(T, dtype, seed=0):
     """Params, inputs ``(T + 1, n, 2)``, observations ``(T + 1, n)`` and ``W_seq (T + 1, n, n)``."""
-    ZS = scenario.grid(GRID, dtype=dtype)
-    agg = scenario.subgrid_indices(GRID, 2)
+    ZS = scenarios.grid(GRID, dtype=dtype)
+    agg = scenarios.subgrid_indices(GRID, 2)
     params = lidgpr.make_params(ZS, agg, SIGMA_F2, LENGTHSCALE, jnp.asarray(NOISE_VAR, dtype))
     rng = np.random.default_rng(seed)
     Z = rng.uniform(1.0, 10.0, (T + 1, N_AGENTS, 2)).astype(dtype)

@@ -104,11 +104,11 @@ def sl_init(cfg) -> GPState:
     """Prior ``N(0, K(B, B))`` on a ``basis x basis`` lattice of scaled positions."""
     b = np.linspace(0.0, 1.0, cfg.basis)
     basis = np.stack(np.meshgrid(b, b, indexing="ij"), -1).reshape(-1, 2)
-    Kbb = _rbf(basis, basis, cfg.sigma_f2, cfg.length_scale)
+    Kbb = _rbf(basis, basis, cfg.sigma_f2, cfg.lengthscale)
     jitter = 1e4 * np.finfo(np.float64).eps * np.mean(np.diag(Kbb))
     chol = np.linalg.cholesky(Kbb + jitter * np.eye(len(basis)))
     return GPState(
-        basis, chol, np.zeros(len(basis)), Kbb, cfg.sigma_e**2, cfg.sigma_f2, cfg.length_scale
+        basis, chol, np.zeros(len(basis)), Kbb, cfg.sigma_e**2, cfg.sigma_f2, cfg.lengthscale
     )
 
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from safejax import lidgpr
 from safejax.consensus import graphs
-from safejax.lidgpr import scenario
+from safejax.lidgpr import scenarios
 
 
 def signal(z):
@@ -34,8 +34,8 @@ def main(num_agents=16, T=60):
     noise_var = jax.random.uniform(k_noise, (num_agents,), minval=0.01, maxval=0.25)
     Y = signal(Z) + jnp.sqrt(noise_var) * jax.random.normal(k_obs, (T, num_agents))
 
-    ZS = scenario.grid(30, 0.0, 10.0)  # test set Z*
-    agg = scenario.subgrid_indices(30, 3)  # communicated subset Z_agg
+    ZS = scenarios.grid(30, 0.0, 10.0)  # test set Z*
+    agg = scenarios.subgrid_indices(30, 3)  # communicated subset Z_agg
     params = lidgpr.make_params(ZS, agg, sigma_f2=1.0, lengthscale=0.7, noise_var=noise_var)
     cfg = lidgpr.LiDGPRConfig(fusion_weight="unit")
     W_seq = jnp.broadcast_to(W, (T, num_agents, num_agents))

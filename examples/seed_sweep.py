@@ -11,21 +11,21 @@ import jax.numpy as jnp
 
 from safejax import lidgpr
 from safejax.consensus import graphs
-from safejax.lidgpr import scenario
+from safejax.lidgpr import scenarios
 
 T = 40
-ZS = scenario.grid(20)
-AGG = scenario.subgrid_indices(20, 2)
-Z_TRAJ = scenario.spiral_trajectories(T)
+ZS = scenarios.grid(20)
+AGG = scenarios.subgrid_indices(20, 2)
+Z_TRAJ = scenarios.spiral_trajectories(T)
 W_SEQ = jax.vmap(graphs.lidgpr_alternating)(jnp.arange(T))
 
 
 def run(key):
     """One seed -> (final MSE of LiDGPR (NN), final MSE of agent-based GPR (NN)), robot 1."""
     k_sig, k_noise, k_obs = jax.random.split(key, 3)
-    signal = scenario.sine_signal(k_sig, ZS)
+    signal = scenarios.sine_signal(k_sig, ZS)
     noise_var = jax.random.uniform(k_noise, (4,), minval=1e-3, maxval=0.25)
-    Y = scenario.observations(k_obs, signal, Z_TRAJ, noise_var)
+    Y = scenarios.observations(k_obs, signal, Z_TRAJ, noise_var)
     params = lidgpr.make_params(ZS, AGG, sigma_f2=3.0, lengthscale=0.5, noise_var=noise_var)
     eta = signal(ZS)
 

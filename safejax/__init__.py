@@ -10,8 +10,8 @@ Subpackages (imported on first use, so ``import safejax`` stays cheap):
 * ``safejax.planning`` — second source: path safety under a GP, GP-PRM; Ch. 4: dSLAP's grids,
   FR boxes, OCA / ICA and the closed loop.
 * ``safejax.rl`` — Ch. 5: FedGen; Ch. 6: masked FTLPP, policy masking and the baselines.
-* ``safejax.geometry``, ``safejax.fixpoint``, ``safejax.distributed`` — shared ground: 2-d
-  geometry, least fixed points, device meshes.
+* ``safejax.geometry``, ``safejax.fixpoint``, ``safejax.buffers``, ``safejax.distributed`` —
+  shared ground: 2-d geometry, least fixed points, ring buffers, device meshes.
 
 ``safejax.checked(fn)`` runs ``fn`` with the library's value checks active under ``jit``
 (``jax.experimental.checkify``); ``safejax.checking()`` turns them on for your own ``checkify``
@@ -25,6 +25,7 @@ from safejax._checks import checked, checking
 __version__ = "0.1.0"
 
 SUBPACKAGES = (
+    "buffers",
     "consensus",
     "distributed",
     "envs",

@@ -127,7 +127,7 @@ def shard_agents(
     pass_axis_name: bool = True,
     check_vma: bool = True,
 ) -> Callable:
-    """Run a per-agent-block function with the agents split over the mesh axis ``axis_name``.
+    """Ch. 3: run a per-agent-block function with the agents split over the mesh axis ``axis_name``.
 
     A thin wrapper over ``jax.shard_map`` with vmap-like axis arguments.
 

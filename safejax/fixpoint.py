@@ -39,7 +39,8 @@ class FixedPoint(NamedTuple):
 def unsafe_fixed_point(
     hits: Callable, seed, *, start=None, max_passes: int | None = None
 ) -> FixedPoint:
-    """Least ``W ⊇ seed`` with ``W = seed ∪ {x : hits(W)[x, a] for every a}`` (while_loop).
+    """Ch. 4, Alg. 7; Ch. 6, Alg. 12 (C2)-(C3): least ``W ⊇ seed`` with
+    ``W = seed ∪ {x : hits(W)[x, a] for every a}`` (while_loop).
 
     The generic core of Alg. 12 lines 13-23 ((C2) then (C3)) and of dSLAP's UnsafeUpdate:
     a state joins ``W`` when every control can reach ``W``. ``hits`` must be monotone in its

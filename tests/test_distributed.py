@@ -18,7 +18,7 @@ import pytest
 
 from safejax import distributed, lidgpr
 from safejax.consensus import fodac, graphs, max_consensus
-from safejax.lidgpr import scenario
+from safejax.lidgpr import scenarios
 
 N_AGENTS, T, M, N_SEEDS = 8, 12, 3, 16
 LI_FIELDS = lidgpr.StepOutput._fields
@@ -107,14 +107,14 @@ def _li_problem():
     """
     rng = np.random.default_rng(5)
     noise_var = rng.uniform(0.05, 0.6, N_AGENTS)
-    ZS = scenario.grid(10, dtype=jnp.float64)
-    params = lidgpr.make_params(ZS, scenario.subgrid_indices(10), 1.0, 1.0, noise_var)
+    ZS = scenarios.grid(10, dtype=jnp.float64)
+    params = lidgpr.make_params(ZS, scenarios.subgrid_indices(10), 1.0, 1.0, noise_var)
     Z0 = rng.uniform(1.0, 10.0, (1, N_AGENTS, 2))
     Z_traj = np.clip(Z0 + np.cumsum(rng.normal(0.0, 0.8, (T, N_AGENTS, 2)), axis=0), 1.0, 10.0)
     # A Sec. 3.5 sine signal with mean square 0.25 over Z* (drawn in NumPy: no extra compiles).
     alpha, w = 0.1 * rng.normal(size=10), rng.normal(size=(10, 2))
     raw = np.sin(np.asarray(ZS) @ w.T) @ alpha
-    signal = scenario.SineSignal(
+    signal = scenarios.SineSignal(
         jnp.asarray(alpha), jnp.asarray(w), jnp.asarray(np.sqrt(0.25 / np.mean(raw**2)))
     )
     Y = np.sin(Z_traj @ w.T) @ alpha * float(signal.beta)
@@ -129,7 +129,7 @@ def _li_errors(out, eta):
 
 def _li_mc_run(key, params, Z_traj, signal, W_seq):
     """One Monte Carlo run: fresh noise, LiDGPR, per-step per-agent errors ``(T, n)``."""
-    Y = scenario.observations(key, signal, Z_traj, params.noise_var)
+    Y = scenarios.observations(key, signal, Z_traj, params.noise_var)
     cfg = LI_CASES["theory"]
     _, err = lidgpr.run(params, Z_traj, Y, W_seq, cfg, _li_errors, readout_args=signal(params.ZS))
     return err

@@ -9,7 +9,7 @@ from safejax import _progress
 from safejax.rl import fedgen as fg
 from safejax.rl import meta_tasks, online
 from safejax.rl import synthetic as syn
-from safejax.rl.baselines import meta_srl
+from safejax.rl.meta_baselines import meta_srl
 
 
 def test_tick_eager_traced_and_off():

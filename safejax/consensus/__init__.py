@@ -1,12 +1,23 @@
-"""Consensus over time-varying graphs: weight matrices, assumption checks, FODAC, max-consensus."""
+"""Consensus over graphs.
 
-from safejax.consensus import bounds, fodac, graphs
+============== ===============================================================================
+``graphs``     weight matrices and the Ch. 3 assumption checks (Assumption 3.2.1, product
+               invariance), the LiDGPR graph sequences of Sec. 3.5
+``fodac``      FODAC dynamic average consensus (Ch. 3, eq. (3.6)): ``init`` / ``update``
+``bounds``     its tracking-error and disagreement bounds
+``max_consensus`` max-consensus and Floodset over time-varying graphs (Sec. 3.3.4)
+``lexmin``     lexicographic min-consensus of whole entries (Ch. 5, FedGen's P2P Cloud)
+============== ===============================================================================
+"""
+
+from safejax.consensus import bounds, fodac, graphs, lexmin
 from safejax.consensus.bounds import disagreement_contraction, tracking_error_bound
 from safejax.consensus.graphs import (
     check_product_invariance,
     check_weights,
     complete,
     connectivity_period,
+    diameter,
     edge_sets,
     has_product_invariance,
     is_doubly_stochastic,
@@ -31,6 +42,7 @@ __all__ = [
     "check_weights",
     "complete",
     "connectivity_period",
+    "diameter",
     "disagreement_contraction",
     "edge_sets",
     "fodac",
@@ -40,6 +52,7 @@ __all__ = [
     "is_doubly_stochastic",
     "is_periodically_strongly_connected",
     "is_strongly_connected",
+    "lexmin",
     "lidgpr_alternating",
     "lidgpr_pair_matrix",
     "lidgpr_ring_matrix",

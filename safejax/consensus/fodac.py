@@ -45,7 +45,7 @@ class FodacState(NamedTuple):
 
 
 def init(r0) -> FodacState:
-    """Start FODAC from the initial references, ``X(0) = R(0)``.
+    """Ch. 3, Alg. 3: start FODAC from the initial references, ``X(0) = R(0)``.
 
     Args:
       r0: ``(n_agents, ...)`` initial reference signals.
@@ -72,7 +72,7 @@ def mix(weights, x, axis_name: str | None = None):
 
 
 def update(state: FodacState, r, weights, *, axis_name: str | None = None) -> FodacState:
-    """One FODAC step ``X(t) = W X(t-1) + R(t) - R(t-1)``.
+    """Ch. 3, Alg. 3: one FODAC step ``X(t) = W X(t-1) + R(t) - R(t-1)``.
 
     Args:
       state: the state after step ``t-1``.

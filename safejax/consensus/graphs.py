@@ -403,7 +403,8 @@ def connectivity_period(W_seq, *, atol=None) -> int | None:
 
 
 def transition_products(W_seq, t_max: int) -> np.ndarray:
-    """``Phi(t + 1, 1) = A(t) A(t-1) ... A(1)`` for ``t = 1..t_max``; ``(t_max, n, n)`` float64.
+    """Ch. 3, eq. 3.18: ``Phi(t + 1, 1) = A(t) A(t-1) ... A(1)`` for ``t = 1..t_max``;
+    ``(t_max, n, n)`` float64.
 
     The state-transition matrices of ``X(t + 1) = A(t) X(t)`` (eq. (3.18) uses
     ``Phi(t, l) = prod_{tau=l}^{t-1} A(tau)``, later factors on the left).
@@ -447,3 +448,26 @@ def check_product_invariance(W_seq, *, atol=None, name: str = "W_seq"):
             f"{name}: the products A(t)...A(1) differ between t > 1 (Assumption 3.3.6 fails)"
         )
     return arr
+
+
+def diameter(adj) -> int:
+    """Diameter (in hops) of a strongly connected graph: the rounds a flooding procedure
+    (``max_consensus``, ``lexmin.min_consensus``) needs on it.
+
+    Args:
+      adj: ``(V, V)`` bool adjacency with self-loops (host array).
+
+    Raises:
+      ValueError: the graph is not strongly connected.
+    """
+    adj = np.asarray(adj)
+    if adj.ndim != 2 or adj.shape[0] != adj.shape[1]:
+        raise ValueError(f"adjacency: expected a square (V, V) matrix, got shape {adj.shape}")
+    v = adj.shape[0]
+    adj = adj.astype(bool) | np.eye(v, dtype=bool)
+    reach = np.eye(v, dtype=bool)  # reachable within d hops
+    for d in range(v):
+        if reach.all():
+            return d
+        reach = (reach.astype(np.int64) @ adj.astype(np.int64)) > 0
+    raise ValueError("adjacency: expected a connected graph, got a disconnected one")

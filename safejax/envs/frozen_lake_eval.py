@@ -32,6 +32,9 @@ class ExactEval(NamedTuple):
 def exact_eval(T, holes, probs, H: int, gamma, *, init=0, goal=None, goal_reward=GOAL_REWARD):
     """Expected return and violation probability of a stationary policy, by forward DP.
 
+    The library's one forward evaluator of a tabular MDP ``T[s, a, s']`` (Frozen Lake's
+    oracle, and ``rl.masking.exact_violation`` with no goal).
+
     The episode is the one ``frozen_lake.step`` produces over ``H`` steps: from the state
     distribution ``d_t`` of live (non-terminal) states, ``f = sum_{s,a} d_t(s) pi(a|s)
     T[s, a, :]`` is the mass arriving at step t; its part on the goal pays
@@ -43,7 +46,7 @@ def exact_eval(T, holes, probs, H: int, gamma, *, init=0, goal=None, goal_reward
       T: (S, A, S) transition probabilities.
       holes: (S,) or (n, n) bool unsafe states (absorbing; the episode ends there).
       probs: (S, A) policy pi(a|s) (rows of probabilities summing to 1).
-      H: horizon (Python int >= 1): number of steps.
+      H: horizon (Python int >= 0): number of steps (0: only the initial mass counts).
       gamma: discount in [0, 1] (1 gives the undiscounted return).
       init: start state index (int in [0, S)) or (S,) initial distribution (default 0, the
         top-left S of the chain's maps).
@@ -67,7 +70,7 @@ def exact_eval(T, holes, probs, H: int, gamma, *, init=0, goal=None, goal_reward
     if probs.shape != (S, A):
         raise ValueError(f"probs: expected shape {(S, A)} to match T, got {probs.shape}")
     _checks.stochastic_rows("probs", probs, "rows pi(.|s)")
-    H = _checks.count("H", H)
+    H = _checks.count("H", H, minimum=0)
     gamma = _checks.in_range("gamma", gamma, 0.0, 1.0)
     init = _checks.index_or_distribution("init", init, S, T.dtype)
     goal = _indicator("goal", S - 1 if goal is None else goal, S)

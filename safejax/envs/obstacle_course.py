@@ -1,5 +1,5 @@
-"""The obstacle course of Ch. 5 (FedGen, Sec. 5.5): a car-like robot crossing a random field of
-round obstacles, seen through 20 depth beams (spec ch5 §4.1-4.6).
+"""Ch. 5, eq. 5.1, Sec. 5.5: FedGen's obstacle course, a car-like robot crossing a random field
+of round obstacles, seen through 20 depth beams (spec ch5 §4.1-4.6).
 
 The arena is [-5, 5] x [0, 10] with walls on the left, right and bottom; the top is open and the
 goal is the half-plane ``x2 > y_goal``. A course E has ``n_obs ~ UniformInt{n_obs_min..n_obs_max}``
@@ -111,6 +111,12 @@ class CourseConfig(NamedTuple):
     kruzkov_alpha: float = 0.1
     arrival_index_offset: int = 0
     x0: tuple = (0.0, 1.0, math.pi / 2)
+
+    def check(self) -> CourseConfig:
+        """This config, validated as ``course_config`` validates (``ValueError`` naming the
+        field)."""
+        fields = self._asdict()
+        return course_config(fields.pop("preset"), **fields)
 
 
 _PRESETS = {

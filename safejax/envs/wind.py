@@ -178,7 +178,7 @@ def _sample(key, r_w, v, spec: WindSpec):
 
 
 def sample(key, r_w, *, v: float = 0.5, spec: WindSpec = WindSpec()) -> WindField:
-    """Draw one field with domain mean ``r_w v`` and standard deviation ``0.02 v``.
+    """Ch. 4, Sec. 4.5.1: draw a field with domain mean ``r_w v`` and standard deviation ``0.02 v``.
 
     Args:
       key: PRNG key (vmap over keys for a batch of fields).
@@ -201,7 +201,8 @@ def sample(key, r_w, *, v: float = 0.5, spec: WindSpec = WindSpec()) -> WindFiel
 
 
 def speed(field: WindField, x, spec: WindSpec = WindSpec()):
-    """Wind speed nu(x) along x_1 at positions x (..., 2) (m/s); one field (no batch axes)."""
+    """Ch. 4, Sec. 4.5.1: wind speed nu(x) along x_1 at positions x (..., 2) (m/s); one field
+    (no batch axes)."""
     x = jnp.asarray(x)
     return field.offset + field.scale * (_raw(spec, field.coef, x) - field.raw_mean) / (
         field.raw_std

@@ -37,6 +37,7 @@ __all__ = [
     "reset",
     "step",
     "hold",
+    "in_obstacle",
 ]
 
 CONTROLS = (-0.3 * math.pi, -0.15 * math.pi, 0.0, 0.15 * math.pi, 0.3 * math.pi)
@@ -120,7 +121,7 @@ def _wrap(theta):
 
 
 def rk4(params: Params, x, u, field):
-    """One RK4 step of ``dt`` (heading wrapped to [-pi, pi))."""
+    """Ch. 4, Sec. 4.2: one RK4 step of ``dt`` (heading wrapped to [-pi, pi))."""
     dt = params.dt
     k1 = dynamics(params, x, u, field)
     k2 = dynamics(params, x + 0.5 * dt * k1, u, field)
@@ -130,7 +131,12 @@ def rk4(params: Params, x, u, field):
     return out.at[2].set(_wrap(out[2]))
 
 
-def _in_obstacle(params: Params, q):
+def in_obstacle(params: Params, q):
+    """Whether positions ``q`` (..., 2) (m) lie in the closed obstacle box (``step``'s test).
+
+    Operators only, so NumPy in gives NumPy out (host-side checks keep float64) and jax in gives
+    jax out.
+    """
     (lo1, lo2), (hi1, hi2) = params.obstacle
     return (q[..., 0] >= lo1) & (q[..., 0] <= hi1) & (q[..., 1] >= lo2) & (q[..., 1] <= hi2)
 
@@ -140,7 +146,7 @@ def _outside(params: Params, q):
 
 
 def reset(params: Params, starts, goals) -> State:
-    """Team at ``starts`` (n, 3) with goal centres ``goals`` (n, 2); all robots active.
+    """Ch. 4, Sec. 4.2: team at ``starts`` (n, 3) with goal centres ``goals`` (n, 2); all active.
 
     Raises ``ValueError`` when a start lies inside the obstacle or outside X, or a goal outside
     the domain (eagerly, and under ``jit`` in checked mode, ``safejax.checked``).
@@ -152,7 +158,7 @@ def reset(params: Params, starts, goals) -> State:
             f"starts/goals: expected (n, 3) and (n, 2), got {starts.shape} and {goals.shape}"
         )
     _checks.check(
-        "starts", ~jnp.any(_in_obstacle(params, starts[:, :2])), "a start lies inside the obstacle"
+        "starts", ~jnp.any(in_obstacle(params, starts[:, :2])), "a start lies inside the obstacle"
     )
     in_x = ~jnp.any(_outside(params, starts[:, :2]))
     _checks.check("starts", in_x, f"expected positions in [0, {params.domain}]^2")
@@ -165,7 +171,8 @@ def reset(params: Params, starts, goals) -> State:
 
 
 def step(params: Params, state: State, controls, field) -> tuple[State, Events]:
-    """Advance the team by ``dt`` with steering angles ``controls`` (n,) in a wind ``field``.
+    """Ch. 4, Sec. 4.2: advance the team by ``dt`` with steering angles ``controls`` (n,) in a wind
+    ``field``.
 
     Only active robots move; events are checked after the step, in the order goal, obstacle,
     domain exit, robot collision (between active robots, centres closer than ``2 zeta``).
@@ -175,7 +182,7 @@ def step(params: Params, state: State, controls, field) -> tuple[State, Events]:
     x = jnp.where(active[:, None], moved, state.x)
     q = x[:, :2]
     arrived = active & (jnp.linalg.norm(q - state.goals, axis=1) <= params.goal_radius)
-    obstacle = active & ~arrived & _in_obstacle(params, q)
+    obstacle = active & ~arrived & in_obstacle(params, q)
     exit_ = active & ~arrived & ~obstacle & _outside(params, q)
     still = active & ~arrived
     d = jnp.linalg.norm(q[:, None] - q[None], axis=-1)

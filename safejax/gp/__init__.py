@@ -1,5 +1,16 @@
 """Gaussian-process core: kernels, exact posterior, fitting, streaming, recursive GP, aggregation.
 
+=============== ==============================================================================
+``exact``       exact regression, R&W Alg. 2.1 (``condition`` / ``predict`` are re-exported)
+``kernels``     RBF, Matern 3/2 and 5/2, sums / products, as pytrees (a new kernel goes here)
+``means``       prior mean functions
+``fit``         type-II maximum likelihood of the hyperparameters (``gp.fit`` is the function)
+``nn``          1-NN GP regression on a fixed test set (LiDGPR's local model, Ch. 3 Alg. 2)
+``streaming``   fixed-capacity streaming exact GP, O(capacity^2) per observation
+``recursive``   Huber's recursive GP on basis vectors (dSLAP's SL, Ch. 4)
+``aggregation`` product-of-experts rules
+=============== ==============================================================================
+
 Typical use::
 
     from safejax import gp
@@ -8,7 +19,7 @@ Typical use::
     mean, var = gp.predict(post, Xs)
 """
 
-from safejax.gp import aggregation, kernels, means, recursive, streaming
+from safejax.gp import aggregation, exact, kernels, means, nn, recursive, streaming
 from safejax.gp.exact import (
     Posterior,
     condition,
@@ -20,21 +31,18 @@ from safejax.gp.exact import (
 )
 from safejax.gp.fit import FitResult, fit
 
-try:
-    from safejax.gp import nn  # noqa: F401
-except ImportError:
-    pass
-
 __all__ = [
     "FitResult",
     "Posterior",
     "aggregation",
     "condition",
     "cross_covariance",
+    "exact",
     "fit",
     "kernels",
     "log_marginal_likelihood",
     "means",
+    "nn",
     "predict",
     "predict_blocks",
     "recursive",

@@ -206,6 +206,21 @@ class _Stationary(Kernel):
         # profile(0) = 1 for every stationary kernel here.
         return self.variance * jnp.ones(X.shape[:1], X.dtype)
 
+    def of_sqdist(self, d2):
+        """The kernel as a function of squared Euclidean distances ``d2`` (any shape):
+        ``variance * profile(d2 / lengthscale^2)`` elementwise (isotropic lengthscale only).
+
+        Raises:
+          ValueError: an ARD (per-dimension) lengthscale, for which a distance alone does not
+            determine the kernel.
+        """
+        if jnp.ndim(self.lengthscale) != 0:
+            raise ValueError(
+                "lengthscale: of_sqdist needs a scalar lengthscale, got shape "
+                f"{jnp.shape(self.lengthscale)}"
+            )
+        return self.variance * self.profile(jnp.asarray(d2) / self.lengthscale**2)
+
 
 def _safe_sqrt(r2):
     """sqrt with a zero (not nan) gradient at 0."""

@@ -206,7 +206,7 @@ def _num_valid(num_valid, n):
 
 
 def predict(state: NNState, Xs, kernel, noise, mean=None):
-    """1-NN GPR prediction (Alg. 2, lines 4-5): full GPR (2.1) on the nearest pair.
+    """Ch. 3, Alg. 2: 1-NN GPR prediction (lines 4-5): full GPR (2.1) on the nearest pair.
 
     Args:
       state: the nearest-neighbour state.

@@ -5,12 +5,15 @@
 * :mod:`~safejax.lidgpr.fgpr` -- fused GPR (Algorithm 4),
 * :mod:`~safejax.lidgpr.lidgpr` -- LiDGPR (Algorithm 1): config, init, step, run,
 * :mod:`~safejax.lidgpr.sharded` -- :func:`run_sharded`, the agents split over devices,
-* :mod:`~safejax.lidgpr.baselines` -- agent full GPR, cNN-GPR, centralized full GPR (Sec. 3.5),
+* :mod:`~safejax.lidgpr.gpr_baselines` -- agent full GPR, cNN-GPR, centralized full GPR (Sec. 3.5),
 * :mod:`~safejax.lidgpr.bounds` -- Theorems 3.3.3 and 3.3.8 and the steady-state closed form,
-* :mod:`~safejax.lidgpr.constants` -- problem parameters, derived constants, sigma_f^2 rules.
+* :mod:`~safejax.lidgpr.constants` -- problem parameters, derived constants, sigma_f^2 rules,
+* :mod:`~safejax.lidgpr.scenarios` -- the Sec. 3.5 signals, trajectories and grids (eq. 3.1).
 """
 
-from safejax.lidgpr import agpr, baselines, bounds, dgpr, fgpr
+import sys as _sys
+
+from safejax.lidgpr import agpr, bounds, dgpr, fgpr, gpr_baselines, scenarios
 from safejax.lidgpr.constants import (
     Constants,
     Params,
@@ -28,7 +31,7 @@ __all__ = [
     "Params",
     "StepOutput",
     "agpr",
-    "baselines",
+    "gpr_baselines",
     "bounds",
     "choose_sigma_f2",
     "constants",
@@ -38,5 +41,12 @@ __all__ = [
     "make_params",
     "run",
     "run_sharded",
+    "scenarios",
     "step",
 ]
+
+# Deprecated alias (0.1.0): the module was ``safejax.lidgpr.baselines``.
+baselines = gpr_baselines
+_sys.modules[f"{__name__}.baselines"] = gpr_baselines
+scenario = scenarios  # deprecated alias (0.1.0): the module was ``safejax.lidgpr.scenario``
+_sys.modules[f"{__name__}.scenario"] = scenarios

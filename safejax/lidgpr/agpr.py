@@ -16,6 +16,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from safejax import buffers
 from safejax.gp import exact, nn
 from safejax.lidgpr.constants import Params
 
@@ -41,12 +42,12 @@ def nn_init(n_agents: int, num_test: int, dtype) -> nn.NNState:
 
 
 def nn_update(state: nn.NNState, ZS, z_t, y_t) -> nn.NNState:
-    """Every agent adds its new sample (Alg. 1 line 6): ``z_t (n, 2)``, ``y_t (n,)``."""
+    """Ch. 3, Alg. 2: every agent adds its sample (Alg. 1 line 6): ``z_t (n, 2)``, ``y_t (n,)``."""
     return jax.vmap(nn.update, in_axes=(0, None, 0, 0))(state, ZS, z_t, y_t)
 
 
 def nn_predict(state: nn.NNState, params: Params, noise_var):
-    """Alg. 2 lines 4-5 for every agent and test point.
+    """Ch. 3, Alg. 2: lines 4-5 for every agent and test point.
 
     Args:
       state: stacked nearest-neighbour states ``(n, S, ...)``.
@@ -103,18 +104,13 @@ def buffer_push(buf: Buffer, X_new, y_new, noise_new) -> Buffer:
       noise_new: ``(..., m)`` noise variances.
 
     Returns:
-      The buffer with ``count + m`` rows; writing past the capacity is clamped by
-      ``dynamic_update_slice`` (callers keep ``T <= T_max``).
+      The buffer with ``count + m`` rows (``safejax.buffers.write``: past the capacity the
+      oldest rows are overwritten; the Ch. 3 baselines keep ``T <= T_max``).
     """
-    axis = buf.y.ndim - 1
-    zero = jnp.zeros((), jnp.int32)
-    start = [zero] * axis + [buf.count]
-    return Buffer(
-        X=jax.lax.dynamic_update_slice(buf.X, X_new.astype(buf.X.dtype), [*start, zero]),
-        y=jax.lax.dynamic_update_slice(buf.y, y_new.astype(buf.y.dtype), start),
-        noise=jax.lax.dynamic_update_slice(buf.noise, noise_new.astype(buf.noise.dtype), start),
-        count=buf.count + y_new.shape[-1],
+    X, y, noise = buffers.write(
+        (buf.X, buf.y, buf.noise), buf.count, (X_new, y_new, noise_new), axis=buf.y.ndim - 1
     )
+    return Buffer(X=X, y=y, noise=noise, count=buf.count + y_new.shape[-1])
 
 
 def _masked_gpr(kernel, X, y, noise, count, Xs):

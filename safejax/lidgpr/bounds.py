@@ -24,6 +24,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from safejax.gp import kernels
 from safejax.lidgpr.constants import Params, _constants, f2, kappa_d2
 from safejax.lidgpr.fgpr import weight
 
@@ -38,11 +39,12 @@ __all__ = [
 
 
 def _kappa(d, sigma_f2, lengthscale):
-    return sigma_f2 * jnp.exp(-0.5 * (d / lengthscale) ** 2)
+    """The SE kernel ``kappa`` at distance ``d``."""
+    return kernels.RBF(sigma_f2, lengthscale).of_sqdist(jnp.square(d))
 
 
 def thm333_part1(noise_var, sigma_f2, lengthscale, dispersion):
-    """Theorem 3.3.3 Part I.
+    """Ch. 3, Thm. 3.3.3: Part I, bounds of the aGPR variance.
 
     Args:
       noise_var: ``(n,)`` noise variances.
@@ -73,7 +75,7 @@ def _k_star_a(params: Params, nearest):
 
 
 def thm333_part2_lb(nn_d2, nearest, params: Params, h=0.0):
-    """Theorem 3.3.3 Part II: explicit lower bound ``gamma_LB`` of ``var - var~``.
+    """Ch. 3, Thm. 3.3.3: Part II, explicit lower bound ``gamma_LB`` of ``var - var~``.
 
     Args:
       nn_d2: ``(n, S)`` squared distance of each test point to each agent's data
@@ -100,7 +102,7 @@ def thm333_part2_lb(nn_d2, nearest, params: Params, h=0.0):
 
 
 def thm338_part1(noise_var, sigma_f2, lengthscale, dispersion, eps, ell_eta, norm_eta):
-    """Theorem 3.3.8 Part I bound of ``|mu(z*) - eta(z*)|``.
+    """Ch. 3, Thm. 3.3.8: Part I bound of ``|mu(z*) - eta(z*)|``.
 
     Args:
       noise_var: ``(n,)``; sigma_f2, lengthscale: ``()``.
@@ -117,7 +119,8 @@ def thm338_part1(noise_var, sigma_f2, lengthscale, dispersion, eps, ell_eta, nor
 
 
 def thm338_part2_proxy(v, nearest, params: Params):
-    """Theorem 3.3.8 Part II proxy ``v (2 q1 + v q2)`` of the squared-error change (choices A9).
+    """Ch. 3, Thm. 3.3.8: Part II proxy ``v (2 q1 + v q2)`` of the squared-error change
+    (choices A9).
 
     Args:
       v: ``(n, S)`` correction gains (``StepOutput.v``).

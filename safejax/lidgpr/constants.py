@@ -1,4 +1,4 @@
-"""Problem parameters and derived constants of LiDGPR (Sec. 3.3.3-3.3.4, Table 3.1).
+"""Ch. 3, Lemma 3.4.1: LiDGPR's parameters and derived constants (Sec. 3.3.3-3.3.4, Table 3.1).
 
 With ``s_i^2`` the noise variance of agent ``i`` and ``sf2 = kappa(0)`` the signal variance:
 
@@ -62,8 +62,9 @@ class Params(NamedTuple):
 
 
 def kappa_d2(params: Params, d2):
-    """``kappa`` of a squared distance: ``sigma_f2 exp(-d2 / (2 l^2))``, elementwise."""
-    return params.sigma_f2 * jnp.exp(-0.5 * d2 / params.lengthscale**2)
+    """``kappa`` of a squared distance: ``sigma_f2 exp(-d2 / (2 l^2))``, elementwise (the SE
+    kernel of ``params.kernel`` as a function of ``d2``)."""
+    return params.kernel.of_sqdist(d2)
 
 
 def make_params(ZS, agg_idx, sigma_f2, lengthscale, noise_var, *, dtype=None) -> Params:

@@ -43,7 +43,7 @@ class DGPRState(NamedTuple):
 
 
 def references(mu_agg, var_agg):
-    """Reference signals (Alg. 3): ``mu_agg, var_agg (n, M)`` -> ``R (n, 3, M)``."""
+    """Ch. 3, Alg. 3: reference signals ``mu_agg, var_agg (n, M)`` -> ``R (n, 3, M)``."""
     return jnp.stack([mu_agg / var_agg, 1.0 / var_agg, var_agg], axis=-2)
 
 
@@ -55,7 +55,7 @@ def prior_references(n_agents: int, num_agg: int, sigma_f2, dtype):
 
 
 def init(n_agents: int, num_agg: int, sigma_f2, dtype, delay: int = 0) -> DGPRState:
-    """Initial state (Alg. 1 line 3), for ``delay`` in {0, 1}."""
+    """Ch. 3, Alg. 3: initial state (Alg. 1 line 3), for ``delay`` in {0, 1}."""
     r0 = prior_references(n_agents, num_agg, sigma_f2, dtype)
     state0 = fodac.init(r0 if delay == 0 else jnp.zeros_like(r0))
     return DGPRState(fodac=state0, r_last=r0)

@@ -66,7 +66,7 @@ class FusedOutput(NamedTuple):
 
 
 def weight(kind: str, c, psi):
-    """Fusion weight ``w`` replacing ``max{0, c - psi_i}`` of Alg. 4 (choices A2); in [0, 1]."""
+    """Ch. 3, Alg. 4: fusion weight ``w`` in [0, 1] replacing ``max{0, c - psi_i}`` (choices A2)."""
     if kind == "theory":
         return jnp.maximum(0.0, c - psi)
     if kind == "gated_unit":
@@ -126,7 +126,7 @@ def _ratio(m, x):
 
 
 def fuse(mu, var, mu_hat, var_hat, var_ave, w, params: Params) -> FusedOutput:
-    """Algorithm 4 for one agent.
+    """Ch. 3, Alg. 4: fused GPR for one agent.
 
     Args:
       mu: ``(S,)`` aGPR mean on Z*.

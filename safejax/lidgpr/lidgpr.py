@@ -52,6 +52,10 @@ class LiDGPRConfig:
     local: str = "nn"
     capacity: int | None = None
 
+    def check(self) -> LiDGPRConfig:
+        """This config: validated at construction already (``check`` is every config's method)."""
+        return self
+
     def __post_init__(self):
         if self.fusion_weight not in fgpr.FUSION_WEIGHTS:
             raise ValueError(
@@ -125,7 +129,7 @@ def _check_cfg(cfg):
 
 
 def init(params: Params, n_agents: int, cfg: LiDGPRConfig = LiDGPRConfig()) -> LiDGPRState:
-    """Initial state (Alg. 1 line 3): no data, FODAC at the prior references.
+    """Ch. 3, Alg. 1: initial state (line 3): no data, FODAC at the prior references.
 
     Args:
       params: the problem (:func:`safejax.lidgpr.make_params`).
@@ -227,7 +231,7 @@ def _check_data(params, z, y, z_name, y_name, n_local=None):
 
 
 def step(state: LiDGPRState, z_t, y_t, W, params: Params, cfg=LiDGPRConfig(), *, axis_name=None):
-    """One iteration of Algorithm 1 for all agents.
+    """Ch. 3, Alg. 1: one iteration of LiDGPR for all agents.
 
     Args:
       state: the state after iteration ``t - 1``.
@@ -285,7 +289,7 @@ def run(
     readout_args=None,
     axis_name=None,
 ):
-    """Algorithm 1 over ``T`` iterations (one ``lax.scan``, jitted; ``vmap`` it over seeds).
+    """Ch. 3, Alg. 1: ``T`` iterations (one ``lax.scan``, jitted; ``vmap`` it over seeds).
 
     Args:
       params: the problem (:func:`safejax.lidgpr.make_params`).

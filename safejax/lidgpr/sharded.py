@@ -50,7 +50,7 @@ def run_sharded(
     *,
     axis_name: str = "agents",
 ):
-    """:func:`safejax.lidgpr.run` with the agents split over the mesh axis ``axis_name``.
+    """Ch. 3: :func:`safejax.lidgpr.run` with the agents split over the mesh axis ``axis_name``.
 
     Args:
       params: the problem; its ``noise_var (n,)`` is split over the devices, the rest replicated.

@@ -1,4 +1,31 @@
-"""Planning under GP uncertainty: path safety (seed 2), GP-PRM, workspaces.
+"""Planning under uncertainty, in two wings that share only ``safejax.geometry``.
+
+**Second source — path safety under a GP and GP-PRM** (its Algorithms 1-3 and appendix):
+
+=================== ===========================================================================
+``path_safety``     estimators of xi(tau) = P(z > 0 along tau): Monte Carlo, tails, union bound
+``adaptive``        Algorithm 1 (adaptive discretization of a path)
+``orthant``         Genz's separation-of-variables orthant estimator, randomized Sobol inputs
+``sequential``      exact rank-one conditioning along a path
+``screen``          exact screening of edges that Algorithm 1 ends at their end points
+``path_baselines``  the bisection grid (A.4.3), refine-until-indefinite (Table A.1)
+``prm``             Algorithms 2 and 3 (GP-PRM roadmap, waypoint planning), weighted planner
+``paths``           arc-length polylines
+``surface``         the implicit-surface GP of the workspaces
+``scenarios``       the experiments' workspaces (toy, thin obstacle, exploration, runtime)
+``toy``             the 1-D example of A.4.3
+=================== ===========================================================================
+
+**Ch. 4 — dSLAP for the Zermelo boats** (Algorithms 5-9; import these modules explicitly):
+
+=================== ===========================================================================
+``grid``            the multi-grid (Sec. 4.3.2), box index tables and box queries
+``reach``           forward-reachability boxes (Discrete) and the OCA fixed point (Algs. 6, 7)
+``dslap``           one robot-iteration SL -> Discrete -> OCA -> ICA -> AL (Alg. 5, Alg. 8)
+``al``              active learning, Algorithm 9 / MPC (4.3), as an exact dynamic program
+``dslap_loop``      Algorithm 5's closed loop for a team (computation and control modules)
+``dslap_bounds``    Theorems 4.3.2 and 4.3.3 and their side conditions
+=================== ===========================================================================
 
 Typical use::
 
@@ -7,23 +34,21 @@ Typical use::
     roadmap = prm.build(key, post, free_pool, n_vertices=100, k_nn=5, p_min=0.7)
     plan = prm.plan_waypoint(key, post, roadmap, start, goal)
 
-Modules: ``path_safety`` (estimators of xi(tau) = P(z > 0 along tau)), ``orthant`` (Genz's
-separation-of-variables orthant estimator with randomized Sobol inputs), ``adaptive``
-(Algorithm 1), ``sequential`` (exact rank-one conditioning), ``baselines`` (bisection grid,
-refine-until-indefinite), ``prm`` (Algorithms 2 and 3, weighted planner), ``paths`` (arc-length
-polylines), ``surface`` / ``scenarios`` (the implicit-surface GP, the experiments' workspaces),
-``toy`` (the 1-D example of A.4.3). Obstacles and their segment tests are ``safejax.geometry``
-(``safejax.planning.geometry`` is a deprecated alias of it).
+Obstacles and their segment tests are ``safejax.geometry`` (``safejax.planning.geometry`` is a
+deprecated alias of it, ``safejax.planning.baselines`` one of ``path_baselines``).
 """
+
+import sys as _sys
 
 from safejax.planning import (
     adaptive,
-    baselines,
     orthant,
+    path_baselines,
     path_safety,
     paths,
     prm,
     scenarios,
+    screen,
     sequential,
     surface,
     toy,
@@ -31,13 +56,18 @@ from safejax.planning import (
 
 __all__ = [
     "adaptive",
-    "baselines",
     "orthant",
+    "path_baselines",
     "path_safety",
     "paths",
     "prm",
     "scenarios",
+    "screen",
     "sequential",
     "surface",
     "toy",
 ]
+
+# Deprecated alias (0.1.0): the module was ``safejax.planning.baselines``.
+baselines = path_baselines
+_sys.modules[f"{__name__}.baselines"] = path_baselines

@@ -166,7 +166,7 @@ def adaptive_orthant(
     initial=None,
     certify: bool = True,
 ) -> AdaptiveResult:
-    """Algorithm 1 on K ordered candidates (no input checks; see ``path_safety.adaptive``).
+    """Second source, Alg. 1: K ordered candidates (no input checks; see ``path_safety.adaptive``).
 
     Args:
       key: PRNG key.

@@ -69,7 +69,7 @@ def _recursion(rho_goal, reward, ok, w, phi, successor_value):
 
 @functools.partial(jax.jit, static_argnames=("g", "phi", "widths", "pad"))
 def al_dynamic_program(g: _grid.Grid, rho_goal, reward, ok, lo, hi, w, *, phi: int, widths, pad):
-    """Value and policy of (4.3) with optimistic successors (the thesis's reading).
+    """Ch. 4, eq. (4.3): value and policy with optimistic successors (the thesis's reading).
 
     Args:
       g: grid level (static).
@@ -143,7 +143,7 @@ def interpolate(g: _grid.Grid, V, c):
 
 @functools.partial(jax.jit, static_argnames=("g", "phi"))
 def al_nominal_program(g: _grid.Grid, rho_goal, reward, ok, centres, w, *, phi: int):
-    """(4.3) with the nominal successor: the value at the FR box centre (interpolated).
+    """Ch. 4, eq. (4.3) with the nominal successor: the value at the FR box centre (interpolated).
 
     The box of a control in ``U_k(x)`` lies in X_safe (Lemma 4.4.7) and is at least one cell
     wide around its centre, so the interpolation only reads safe cells. ``centres``: the

@@ -40,6 +40,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from safejax import buffers
 from safejax.envs import wind as _wind
 from safejax.envs import zermelo
 from safejax.gp import exact, kernels, recursive
@@ -80,7 +81,7 @@ __all__ = [
 METHODS = ("dslap", "robust", "known", "vanilla")
 
 
-class Config(NamedTuple):
+class _ConfigFields(NamedTuple):
     """dSLAP constants (Sec. 4.5 and spec ch4 §4.4, §6 A4-A5; hashable, static under jit).
 
     Attributes:
@@ -92,7 +93,9 @@ class Config(NamedTuple):
       m_q: largest bound on the position rates |dx_q / dt| (m/s) (static shapes); each run
         passes its own ``m_q <= Config.m_q`` (``dslap_loop.rate_bound``).
       lam_wind: Lipschitz bound of the wind (1/s) (max |grad nu| over 600 fields is 0.017).
-      sigma_f2, length_scale, sigma_e: GP prior variance, length scale (scaled units), noise std.
+      sigma_f2, lengthscale, sigma_e: GP prior (signal) variance, length scale (scaled units)
+        and the noise standard deviation (a std, as the thesis's sigma_e; the GP's noise
+        variance is ``sigma_e**2``).
       basis: recursive-GP basis points per position axis.
       r_w_hat: Robust's wind bound as a fraction of v.
       baseline_m: the rate bound m of Vanilla and Robust: "own_model" (default, Algorithm 5:
@@ -129,7 +132,7 @@ class Config(NamedTuple):
     m_q: float = 1.05
     lam_wind: float = 0.02
     sigma_f2: float = 0.0025
-    length_scale: float = 1.0
+    lengthscale: float = 1.0
     sigma_e: float = 0.01
     basis: int = 5
     r_w_hat: float = 0.1
@@ -143,6 +146,28 @@ class Config(NamedTuple):
     successor: str = "nominal"
     sl: str = "recursive"
     sl_capacity: int = 0
+
+
+class Config(_ConfigFields):
+    __doc__ = _ConfigFields.__doc__
+    __slots__ = ()
+
+    def __new__(cls, *args, length_scale=None, **kwargs):
+        if length_scale is not None:  # deprecated spelling (0.1.0)
+            if "lengthscale" in kwargs:
+                raise ValueError("length_scale: deprecated alias of lengthscale; pass only one")
+            kwargs["lengthscale"] = length_scale
+        return super().__new__(cls, *args, **kwargs)
+
+    def check(self, params: zermelo.Params) -> Config:
+        """This config, validated against the boats' ``params`` (``ValueError`` naming the
+        field): ``check_config(self, params)``."""
+        return check_config(self, params)
+
+    @property
+    def length_scale(self) -> float:
+        """Deprecated alias of ``lengthscale``."""
+        return self.lengthscale
 
 
 def check_config(cfg: Config, params: zermelo.Params) -> Config:
@@ -161,7 +186,7 @@ def check_config(cfg: Config, params: zermelo.Params) -> Config:
         raise ValueError(f"baseline_m: expected 'own_model' or 'true_wind', got {cfg.baseline_m!r}")
     if cfg.fr_mode not in ("flow", "euler"):
         raise ValueError(f"fr_mode: expected 'flow' or 'euler', got {cfg.fr_mode!r}")
-    for name in ("eps", "xi", "gamma", "delta", "m_q", "sigma_f2", "length_scale", "sigma_e"):
+    for name in ("eps", "xi", "gamma", "delta", "m_q", "sigma_f2", "lengthscale", "sigma_e"):
         if not getattr(cfg, name) > 0:
             raise ValueError(f"{name}: expected > 0, got {getattr(cfg, name)}")
     ratio = cfg.xi / cfg.eps
@@ -279,7 +304,7 @@ class Plan(NamedTuple):
 
 
 def beta_1(cfg: Config, params: zermelo.Params, h, m_q):
-    """Alg. 8 broadcast radius ``2 xi m + 2 zeta + m eps + 2 h`` in scaled units (with
+    """Ch. 4, Alg. 8: broadcast radius ``2 xi m + 2 zeta + m eps + 2 h`` in scaled units (with
     ``policy_delay = 0`` a plan covers one iteration, so ``xi m`` replaces ``2 xi m``)."""
     D = params.domain
     xi = cfg.xi * (1 + cfg.policy_delay) / 2
@@ -300,7 +325,7 @@ class ExactSL(NamedTuple):
 
 
 def _kernel(cfg: Config):
-    return kernels.RBF(variance=cfg.sigma_f2, lengthscale=cfg.length_scale)
+    return kernels.RBF(variance=cfg.sigma_f2, lengthscale=cfg.lengthscale)
 
 
 def sl_init(cfg: Config, dtype=jnp.float64):
@@ -316,18 +341,13 @@ def sl_init(cfg: Config, dtype=jnp.float64):
 
 
 def sl_update(cfg: Config, state, Z, y, mask):
-    """SL of Alg. 5: one batch (Z (b, 2) scaled positions, y (b,) m/s, mask (b,)). Only dSLAP
-    learns; the baselines keep their fixed providers."""
+    """Ch. 4, Alg. 5 (SL): one batch (Z (b, 2) scaled positions, y (b,) m/s, mask (b,)). Only
+    dSLAP learns; the baselines keep their fixed providers."""
     if cfg.method != "dslap":
         return state
     if cfg.sl == "exact":
-        idx = (state.count + jnp.arange(Z.shape[0])) % state.y.shape[0]
-        return ExactSL(
-            state.Z.at[idx].set(Z),
-            state.y.at[idx].set(y),
-            state.mask.at[idx].set(mask),
-            state.count + Z.shape[0],
-        )
+        rows = buffers.write((state.Z, state.y, state.mask), state.count, (Z, y, mask))
+        return ExactSL(*rows, state.count + Z.shape[0])
     return recursive.update(state, Z, y, mask)
 
 
@@ -348,8 +368,9 @@ def grid_wind(params: zermelo.Params, g: _grid.Grid, field):
 
 
 def disturbance(cfg: Config, params: zermelo.Params, g: _grid.Grid, state, field):
-    """``(mu, sigma, sigma_bar)`` of the wind on the grid positions, (N1, N2) each (m/s)
-    (``field``: the true wind, a ``WindField`` or a ``GridWind``, read by Known only)."""
+    """Ch. 4, Sec. 4.3.1: ``(mu, sigma, sigma_bar)`` of the wind on the grid positions, (N1, N2)
+    each (m/s) (``field``: the true wind, a ``WindField`` or a ``GridWind``, read by Known
+    only)."""
     q = _grid.points(g)[:, :, 0, :2]
     if cfg.method == "dslap":
         flat = q.reshape(-1, 2)
@@ -372,8 +393,8 @@ def disturbance(cfg: Config, params: zermelo.Params, g: _grid.Grid, state, field
 
 
 def confidence_event(cfg: Config, params: zermelo.Params, g: _grid.Grid, mu, sigma, field):
-    """Event (4.8) on the grid positions: ``|mu - nu| <= gamma sigma`` everywhere (``field``:
-    a ``WindField`` or a ``GridWind``)."""
+    """Ch. 4, eq. (4.8): the event on the grid positions: ``|mu - nu| <= gamma sigma`` everywhere
+    (``field``: a ``WindField`` or a ``GridWind``)."""
     nu = grid_wind(params, g, field)
     return jnp.all(jnp.abs(mu - nu) <= cfg.gamma * sigma + 1e-12)
 
@@ -451,8 +472,8 @@ class Discrete(NamedTuple):
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 2))
 def discrete(cfg: Config, params: zermelo.Params, lev: Level, mu, sigma_bar, m_q) -> Discrete:
-    """Discrete(p) (Sec. 4.3.2): the FR boxes of every cell and control and the obstacle seeds
-    (``W`` is None: ``oca`` adds it).
+    """Ch. 4, Sec. 4.3.2: Discrete(p), the FR boxes of every cell and control and the obstacle
+    seeds (``W`` is None: ``oca`` adds it).
 
     ``mu`` (N1, N2) m/s, ``sigma_bar`` and the rate bound ``m_q`` (m/s) scalars. The boxes
     are built per axis (``_centre_parts``): only x_1 depends on ``mu`` and ``sigma_bar``.
@@ -479,7 +500,7 @@ def discrete(cfg: Config, params: zermelo.Params, lev: Level, mu, sigma_bar, m_q
 
 @functools.partial(jax.jit, static_argnums=(0, 1))
 def oca(cfg: Config, lev: Level, boxes: Discrete) -> Discrete:
-    """OCA + UnsafeUpdate (Alg. 6-7) on the boxes of ``discrete``: ``boxes`` with ``W``."""
+    """Ch. 4, Alg. 6-7: OCA + UnsafeUpdate on the boxes of ``discrete``: ``boxes`` with ``W``."""
     W = reach.oca_unsafe_update(
         lev.grid,
         None,
@@ -494,7 +515,7 @@ def oca(cfg: Config, lev: Level, boxes: Discrete) -> Discrete:
 
 
 def discrete_oca(cfg: Config, params: zermelo.Params, lev: Level, mu, sigma_bar, m_q) -> Discrete:
-    """Discrete(p) and OCA (Alg. 6-7): ``oca(cfg, lev, discrete(...))``."""
+    """Ch. 4, Alg. 6-7: Discrete(p) and OCA: ``oca(cfg, lev, discrete(...))``."""
     return oca(cfg, lev, discrete(cfg, params, lev, mu, sigma_bar, m_q))
 
 
@@ -512,8 +533,8 @@ def ica(
     mask,
     index=None,
 ):
-    """ICA (Alg. 8): seeds ``rho_inf(x_q, c_j) <= radii_j`` of the active higher-priority robots
-    (``mask``), one fixed point continued from OCA's ``W`` (``index``: the boxes'
+    """Ch. 4, Alg. 8 (ICA): seeds ``rho_inf(x_q, c_j) <= radii_j`` of the active higher-priority
+    robots (``mask``), one fixed point continued from OCA's ``W`` (``index``: the boxes'
     ``grid.BoxIndex``, computed from ``lo, hi`` when not given)."""
     extra = reach.ica_seed(lev.grid, centres, radii, mask)
     return reach.oca_unsafe_update(
@@ -531,7 +552,7 @@ def ica(
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 2))
 def active_learning(cfg: Config, params: zermelo.Params, lev: Level, ok, sigma, oca, goal, k):
-    """AL (Alg. 9): the policy table of the MPC (4.3) with ``r = -sigma``, ``w = e^{-psi k}``
+    """Ch. 4, Alg. 9 (AL): the policy table of the MPC (4.3) with ``r = -sigma``, ``w = e^{-psi k}``
     (``oca``: the output of ``discrete_oca``)."""
     lo, hi = oca[0], oca[1]
     g = lev.grid
@@ -576,7 +597,7 @@ def plan(
 
 
 def beta_2(cfg: Config, params: zermelo.Params, sigma_bar):
-    """Alg. 8 ``beta_2 = eps gamma sigma_bar`` in scaled units."""
+    """Ch. 4, Alg. 8: ``beta_2 = eps gamma sigma_bar`` in scaled units."""
     return cfg.eps * cfg.gamma * sigma_bar / params.domain
 
 

@@ -20,7 +20,9 @@ __all__ = ["Bounds", "theorem_bounds"]
 
 
 class Bounds(NamedTuple):
-    """Attributes:
+    """Ch. 4, Thm. 4.3.2, 4.3.3: the one-iteration and all-time safety bounds and their conditions.
+
+    Attributes:
     one_iteration: Theorem 4.3.2's lower bound (may be negative: vacuous).
     all_time: Theorem 4.3.3's lower bound.
     gamma_needed: the least gamma for which ``all_time >= level``.

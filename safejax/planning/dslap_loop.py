@@ -127,7 +127,7 @@ def team_cache(cfg, params, lev: dslap.Level, field) -> TeamCache:
 
 
 def plan_team(cfg, params, lev: dslap.Level, gp, field, state: zermelo.State, k, cache=None):
-    """Broadcast and plan ``pi_k`` for every robot of one scenario (leading robot axis).
+    """Ch. 4, Alg. 5: broadcast and plan ``pi_k`` for each robot of a scenario (leading robot axis).
 
     ``gp``: per-robot recursive-GP states (already updated with SL). ``cache``: the scenario's
     ``TeamCache`` at this level (computed here when not given). With a provider that is the
@@ -195,7 +195,7 @@ def _control(cfg, lev: dslap.Level, plans: dslap.Plan, s):
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 2))
 def execute(cfg, params, lev: dslap.Level, plans: dslap.Plan, state: zermelo.State, field, key):
-    """Control module of one iteration for one scenario.
+    """Ch. 4, Alg. 5: control module of one iteration for one scenario.
 
     Returns:
       ``(state, (Z (n, tau_bar, 2), y (n, tau_bar), mask (n, tau_bar)), log)`` with ``log`` a
@@ -305,7 +305,7 @@ def run(
     mesh=None,
     progress=None,
 ) -> Result:
-    """Algorithm 5 for a batch of scenarios.
+    """Ch. 4, Alg. 5: the closed loop for a batch of scenarios.
 
     Args:
       cfg: ``dslap.Config``; params: ``zermelo.Params``.

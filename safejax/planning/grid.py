@@ -62,7 +62,7 @@ class Grid(NamedTuple):
 
 
 def make_grid(p: int) -> Grid:
-    """The level-p grid of the scaled state space (p >= 1)."""
+    """Ch. 4, Sec. 4.3.2: the level-p grid of the scaled state space (p >= 1)."""
     p = _checks.count("p", p)
     n = 2**p
     return Grid(p=p, shape=(n + 1, n + 1, 2 * n))
@@ -196,7 +196,7 @@ def components(x):
 
 
 def box_index(g: Grid, lo, hi, *, pad, widths) -> BoxIndex:
-    """The ``BoxIndex`` of boxes ``lo..hi`` for ``box_tables(g, ..., pad, widths)``.
+    """Ch. 4, Sec. 4.3.2: ``BoxIndex`` of boxes ``lo..hi`` for ``box_tables(g, ..., pad, widths)``.
 
     ``lo``, ``hi``: (..., 3) int arrays or three broadcastable per-axis arrays
     (``components``)."""
@@ -260,9 +260,9 @@ def box_lookup(tables, index: BoxIndex, op):
 
 
 def box_reduce(g: Grid, values, lo, hi, *, pad, widths, fill, op):
-    """Reduce ``values`` over index boxes: ``op`` (``jax.lax.max`` / ``jax.lax.min``) of the
-    cells in ``lo..hi`` (..., 3) (inclusive), cells outside the domain worth ``fill``, heading
-    wrapped.
+    """Ch. 4, Sec. 4.3.2: reduce ``values`` over index boxes: ``op`` (``jax.lax.max`` /
+    ``jax.lax.min``) of the cells in ``lo..hi`` (..., 3) (inclusive), cells outside the domain
+    worth ``fill``, heading wrapped.
 
     The widths of every box per axis must lie in the static ranges ``widths`` (three
     ``(min, max)`` pairs, e.g. ``width_range``): for each width triple the sliding reduction of

@@ -117,7 +117,8 @@ def _genz_orthant(key, mean, cov, n_samples, replicas, qmc):
 
 
 def genz_orthant(key, mean, cov, n_samples: int, *, qmc: bool = True, replicas: int = 8):
-    """Genz's estimate of ``P(z > 0)``, ``z ~ N(mean, cov)``, and its standard error.
+    """Second source, Sec. 4: Genz's estimate of ``P(z > 0)``, ``z ~ N(mean, cov)``, and its
+    standard error.
 
     The covariance is factored as in ``mc_orthant`` (``path_safety.sampling_factor``: the first
     jitter of ``sampling_jitters`` that factors); NaN when none does or the mean is not finite.

@@ -41,7 +41,7 @@ from safejax.gp import exact as _exact
 from safejax.planning import adaptive as _adaptive
 from safejax.planning import paths as _paths
 from safejax.planning import sequential
-from safejax.planning.baselines import bisection_fractions, until_indefinite
+from safejax.planning.path_baselines import bisection_fractions, until_indefinite
 
 Method = Literal["adaptive", "equidistant", "union_bound", "tube"]
 
@@ -213,8 +213,9 @@ def _mc_orthant(key, mean, cov, n_samples: int, mask=None):
     return _nan_unless(ok, p, jnp.sqrt(p * (1.0 - p) / n_samples))
 
 
-def mc_orthant(key, mean, cov, n_samples: int):
-    """Monte Carlo estimate of the orthant probability ``P(z_1 > 0, ..., z_m > 0)``.
+def mc_orthant(key, mean, cov, n_samples: int, mask=None):
+    """Second source, Sec. 4: Monte Carlo estimate of the orthant probability
+    ``P(z_1 > 0, ..., z_m > 0)``.
 
     ``z ~ N(mean, cov)`` is sampled as ``mean + chol(cov + j I) e`` with ``e ~ N(0, I)`` and a
     relative jitter ``j = 1e-6 max_i cov_ii`` (choices B2), raised x10 at a time while the
@@ -230,13 +231,21 @@ def mc_orthant(key, mean, cov, n_samples: int):
       cov: (m, m) covariance, symmetric positive definite up to the tolerance ``PSD_TOL``
         of its dtype (checked eagerly, and in checked mode under ``jit``).
       n_samples: N >= 1, a Python int (static).
+      mask: optional (m,) bool, the coordinates that count (padding rows where False are left
+        out exactly: fixed shapes for a batch of paths with different numbers of points).
 
     Returns:
       ``(p, stderr)``: the estimate and its binomial standard error ``sqrt(p (1 - p) / N)``.
     """
     n_samples = _checks.count("n_samples", n_samples)
     mean, cov = _check_gaussian(mean, cov, definite=True)
-    return _mc_orthant(key, mean, cov, n_samples)
+    if mask is not None:
+        mask = jnp.asarray(mask)
+        if mask.shape != mean.shape or mask.dtype != bool:
+            raise ValueError(
+                f"mask: expected a bool array of shape {mean.shape}, got {mask.dtype} {mask.shape}"
+            )
+    return _mc_orthant(key, mean, cov, n_samples, mask)
 
 
 def _marginal_sd(var):
@@ -250,7 +259,8 @@ def _union_bound(mean, var):
 
 
 def union_bound(mean, var):
-    """Lower bound ``max(0, 1 - sum_i P(z_i <= 0))`` on ``P(all z_i > 0)`` (Boole).
+    """Second source, union-bound baseline: ``max(0, 1 - sum_i P(z_i <= 0))`` <= ``P(all z_i > 0)``
+    (Boole).
 
     Args:
       mean: (m,) marginal means; var: (m,) marginal variances >= 0 (0 = deterministic). A
@@ -272,7 +282,7 @@ def union_bound(mean, var):
 
 
 def gaussian_tail_factor(eps):
-    """``alpha(eps) = sqrt(2 log(1/eps))``: ``2 Phi(-alpha) <= eps`` (seed 2, Lemma 6).
+    """Second source, Lemma 6: ``alpha(eps) = sqrt(2 log(1/eps))``: ``2 Phi(-alpha) <= eps``.
 
     The same Gaussian tail as the dissertation's confidence factor: with ``gamma = alpha(eps)``
     the per-point failure probability ``e^{-gamma^2 / 2}`` of Lemma 4.4.1 is ``eps``.
@@ -282,7 +292,8 @@ def gaussian_tail_factor(eps):
 
 
 def confidence_tube(mean, var, gamma):
-    """Deterministic tube test ``min_i (mu_i - gamma sigma_i) > 0`` (dissertation Ch. 4).
+    """Second source, tube baseline: deterministic test ``min_i (mu_i - gamma sigma_i) > 0``
+    (dissertation Ch. 4).
 
     Args:
       mean: (m,) marginal means; var: (m,) marginal variances; gamma: confidence factor >= 0.
@@ -313,7 +324,7 @@ def adaptive(
     selection: _adaptive.Selection = "greedy",
     estimator: str = "indicator",
 ) -> _adaptive.AdaptiveResult:
-    """Algorithm 1 (adaptive cost evaluation) on K ordered candidates of a path.
+    """Second source, Alg. 1: adaptive cost evaluation on K ordered candidates of a path.
 
     Args:
       key: PRNG key.
@@ -451,7 +462,8 @@ def path_safety(
     selection: _adaptive.Selection = "greedy",
     estimator: str = "indicator",
 ) -> PathSafety:
-    """Safety probability of a polyline path under a GP safety field (safe <=> g > 0).
+    """Second source, Sec. 4: safety probability of a polyline path under a GP safety field
+    (safe <=> g > 0).
 
     Args:
       key: PRNG key (unused by the deterministic methods).

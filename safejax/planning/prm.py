@@ -309,7 +309,7 @@ def _until_indefinite(key, post, polylines, masks, ids, opts):
 def build(
     key, post, pool, *, n_vertices=100, k_nn=5, p_min=0.7, first=0, batch_size=None, **opts
 ) -> Roadmap:
-    """Algorithm 2: GP-PRM construction.
+    """Second source, Alg. 2: GP-PRM construction.
 
     Args:
       key: PRNG key (edge (i, j) of the sampled vertices uses ``fold_in(key, i * n + j)``).
@@ -422,7 +422,7 @@ def plan_waypoint(
     batch_size=None,
     **opts,
 ) -> Plan:
-    """Algorithm 3: waypoint planning; every waypoint's simple path scored jointly.
+    """Second source, Alg. 3: waypoint planning; every waypoint's simple path scored jointly.
 
     For each waypoint ``x_w`` (in a shuffled order) the candidate is ShortestPath(x'_s, x_w)
     followed by ShortestPath(x_w, x'_g) (Euclidean edge lengths), kept when no vertex repeats.

@@ -56,7 +56,7 @@ class SafeSet(NamedTuple):
 
 
 def fr_boxes(g: _grid.Grid, centre_fn, controls, radius, tol: float = 1e-9):
-    """Index boxes of FR(x, u) for every cell and control.
+    """Ch. 4, Sec. 4.3.2: index boxes of FR(x, u) for every cell and control.
 
     Args:
       g: the grid level.
@@ -77,7 +77,8 @@ def fr_boxes(g: _grid.Grid, centre_fn, controls, radius, tol: float = 1e-9):
 
 
 def fr_radius(h, eps, gamma, sigma_bar, m, Lam):
-    """Per-dimension FR half widths ``R_d = eps gamma sigma_bar_d + alpha_d + h`` (spec §6 A1).
+    """Ch. 4, Sec. 4.3.2: per-dimension FR half widths ``R_d = eps gamma sigma_bar_d + alpha_d + h``
+    (spec §6 A1).
 
     ``alpha_d = 2 h + 2 eps h sum_e Lam_de + eps^2 sum_e Lam_de m_e`` bounds the flow's deviation
     over ``eps`` (Lipschitz constants ``Lam`` (3, 3), rate bounds ``m`` (3,), scaled units);
@@ -95,7 +96,7 @@ def oca_margin(h, eps, m_q):
 
 
 def ica_radius(h, eps, xi, m_q, zeta):
-    """Alg. 8 broadcast radius ``beta_1 = 2 xi m + 2 zeta + m eps + 2 h`` (reach over two
+    """Ch. 4, Alg. 8: broadcast radius ``beta_1 = 2 xi m + 2 zeta + m eps + 2 h`` (reach over two
     iterations of length ``xi`` plus the robot radii and the grid margin)."""
     return 2 * xi * m_q + 2 * zeta + m_q * eps + 2 * h
 
@@ -105,7 +106,7 @@ def _positions(g: _grid.Grid):
 
 
 def obstacle_seed(g: _grid.Grid, rect_lo, rect_hi, margin):
-    """Alg. 6 line 3: cells with ``rho_inf(x_q, X_O) <= m eps + h`` (every heading).
+    """Ch. 4, Alg. 6 line 3: cells with ``rho_inf(x_q, X_O) <= m eps + h`` (every heading).
 
     ``X_O`` is the axis-aligned rectangle ``[rect_lo, rect_hi]`` in scaled position coordinates
     (position only), ``rho_inf(q, X_O) = max_d (|q_d - centre_d| - w_d / 2)_+``.
@@ -117,8 +118,9 @@ def obstacle_seed(g: _grid.Grid, rect_lo, rect_hi, margin):
 
 
 def ica_seed(g: _grid.Grid, centres, radii, mask):
-    """Alg. 8 seeds: cells within ``rho_inf <= radius_j`` of the broadcast position of an
-    active, higher-priority robot j (``mask`` (n,) selects them; radii ``beta_1^j + beta_2^i``)."""
+    """Ch. 4, Alg. 8: seeds, the cells within ``rho_inf <= radius_j`` of the broadcast position of
+    an active, higher-priority robot j (``mask`` (n,) selects them; radii
+    ``beta_1^j + beta_2^i``)."""
     q = _grid.points(g)[:, :, 0, :2]  # positions only: the seeds hold for every heading
     d = jnp.max(jnp.abs(q[..., None, :] - jnp.asarray(centres)), axis=-1)  # (N1, N2, n)
     hit = jnp.any((d <= jnp.asarray(radii)) & jnp.asarray(mask), axis=-1)
@@ -137,7 +139,7 @@ def oca_unsafe_update(
     widths=None,
     index=None,
 ) -> SafeSet:
-    """Algorithms 6 + 7: the least unsafe fixed point containing ``seed``.
+    """Ch. 4, Alg. 6-7: the least unsafe fixed point containing ``seed``.
 
     Args:
       g: grid level (static).

@@ -59,7 +59,8 @@ def local_variance_bound(post, P, num_neighbors: int):
 
 @functools.partial(jax.jit, static_argnames=("n_samples", "num_neighbors", "stop_rule"))
 def screen(key, post, pts, ids, eps, *, n_samples, num_neighbors=64, stop_rule="point"):
-    """Certify paths (B, K, d candidates each) and estimate ``xi_hat_2`` for the certified ones.
+    """Second source, Alg. 1 (certificate): certify paths (B, K, d candidates each) and estimate
+    ``xi_hat_2`` for the certified ones.
 
     Returns:
       ``(certified (B,) bool, result)`` where ``result`` is an ``AdaptiveResult`` batch (only

@@ -1,4 +1,5 @@
-"""Exact sequential conditioning of a Gaussian vector, sample by sample (seed 2, spec §7).
+"""Second source, Alg. 1, Thm. 1: exact sequential conditioning of a Gaussian vector, sample by
+sample (spec §7).
 
 The path-safety estimators work on a fixed candidate set: K parameter values along a path with
 joint posterior ``z ~ N(mu, Sigma)``. Monte Carlo samples of the selected coordinates are drawn

@@ -301,7 +301,8 @@ def _mean(post, P):
 
 
 def posterior_mean(post: gp.Posterior, P, *, chunk: int = 4096):
-    """Posterior mean only, ``m(P) + k(P, X) alpha`` (R&W eq. 2.25), in chunks of rows.
+    """Second source, implicit surface: posterior mean only, ``m(P) + k(P, X) alpha``
+    (R&W eq. 2.25), in chunks of rows.
 
     Cheaper than ``gp.predict`` (no triangular solves) for dense probes such as
     ``scenarios.negative_interval_width``. Assumes an unmasked posterior (``post.mask is None``).

@@ -1,4 +1,4 @@
-"""The 1-D toy safety model of seed 2, A.4.3.
+"""Second source, Sec. A.4.3: the 1-D toy safety model.
 
 Ground truth ``g(x) = 0.3 + (x - 5) / 80 + sin(1000 / x^2) / 4`` on [5, 25], observed with
 Gaussian noise; a GP trained on 1000 noisy observations is the safety model of the path

@@ -9,7 +9,7 @@ Chapter 6: ``masking`` (Algorithm 12: backward sets, the inevitably-unsafe fixed
 masked policy), ``metaenv`` (task families and episodes under a mask, none or SAILR's shield),
 ``meta_tasks`` (Frozen Lake and Acrobot families), ``meta_zermelo`` (the boat family with masks
 from the dSLAP safe grid), ``adapt`` (CRPO adaptation ``U``), ``ftlpp`` (Algorithm 11),
-``baselines`` (Meta SRL, masked FTML, SAILR + FTLPP), ``online`` (the Fig. 6.1 protocol: one
+``meta_baselines`` (Meta SRL, masked FTML, SAILR + FTLPP), ``online`` (the Fig. 6.1 protocol: one
 jitted training run per method) and ``soft_pi`` (exact soft policy iteration, Theorem 6.4.1);
 ``brax_masked_boat`` (the boat family as a ``brax.envs.Env``; import it explicitly, it loads brax).
 
@@ -22,14 +22,16 @@ Typical use::
     est = es.nes_gradient(loss_fn, theta, sigma, key, n_pairs=30)
 """
 
+import sys as _sys
+
 from safejax.rl import (
     adapt,
-    baselines,
     es,
     fedgen,
     ftlpp,
     generalization,
     masking,
+    meta_baselines,
     meta_tasks,
     meta_zermelo,
     metaenv,
@@ -42,12 +44,12 @@ from safejax.rl import (
 
 __all__ = [
     "adapt",
-    "baselines",
     "es",
     "fedgen",
     "ftlpp",
     "generalization",
     "masking",
+    "meta_baselines",
     "meta_tasks",
     "meta_zermelo",
     "metaenv",
@@ -57,3 +59,9 @@ __all__ = [
     "soft_pi",
     "synthetic",
 ]
+
+# Deprecated alias (0.1.0): the package was ``safejax.rl.baselines``.
+baselines = meta_baselines
+_sys.modules[f"{__name__}.baselines"] = meta_baselines
+for _name in meta_baselines.__all__:
+    _sys.modules[f"{__name__}.baselines.{_name}"] = getattr(meta_baselines, _name)

@@ -125,8 +125,8 @@ class Adapted(NamedTuple):
 
 
 def adapt(env: MetaEnv, cfg: AdaptConfig, key, theta, task, mdata, steps: int, execution: str):
-    """``steps`` CRPO steps from ``theta`` on ``task``, each on ``cfg.episodes`` fresh episodes
-    (``U(theta-hat; tau)`` of Alg. 11 line 4). Returns ``Adapted``."""
+    """Ch. 6, Alg. 11: ``steps`` CRPO steps from ``theta`` on ``task``, each on ``cfg.episodes``
+    fresh episodes (``U(theta-hat; tau)`` of line 4). Returns ``Adapted``."""
 
     def body(carry, k):
         th, viol = carry

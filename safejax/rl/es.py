@@ -116,7 +116,8 @@ def nes_gradient(
     shaping: str = "none",
     sigma_grad_clip: float | None = None,
 ) -> NESEstimate:
-    """Antithetic NES estimate of the gradients of ``E_{theta ~ N(mu, sigma^2)}[L(theta)]``.
+    """Ch. 5, Alg. 10: antithetic NES estimate of the gradients of
+    ``E_{theta ~ N(mu, sigma^2)}[L(theta)]``.
 
     Args:
       fitness: ``theta (n,) -> ()``; vmapped internally over the ``2P`` perturbed parameters (it
@@ -212,7 +213,8 @@ def surrogate_cost(rho, J, weight=0.1):
 
 
 def es_step(mu, sigma, est: NESEstimate, lr, lr_sigma, sigma_min=1e-4):
-    """Plain NES descent step: ``(mu - lr g_mu, max(sigma - lr_sigma g_sigma, sigma_min))``.
+    """Ch. 5, Alg. 10: plain NES descent step
+    ``(mu - lr g_mu, max(sigma - lr_sigma g_sigma, sigma_min))``.
 
     The thesis's update of ``(mu, sigma)`` (Algorithm 10 line 10 with ``lr = r/k^rho``); the floor
     ``sigma_min`` keeps the search distribution proper (the only projection, our addition).

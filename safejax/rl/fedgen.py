@@ -43,6 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from safejax import _checks, _progress
+from safejax.consensus import graphs, lexmin
 from safejax.rl import es
 from safejax.rl import generalization as _gen
 
@@ -65,7 +66,6 @@ __all__ = [
 ]
 
 _TOPOLOGIES = ("star", "isolated", "graph")
-_BIG = np.iinfo(np.int32).max
 
 
 class OracleOutput(NamedTuple):
@@ -79,7 +79,7 @@ class OracleOutput(NamedTuple):
 
 
 class FedGenConfig(NamedTuple):
-    """Hyperparameters of Algorithm 10 (hashable; static under jit)."""
+    """Ch. 5, Alg. 10: FedGen's hyperparameters (hashable; static under jit)."""
 
     K: int = 220  # iterations (A16)
     gamma: float = 0.01  # confidence of the local bias
@@ -96,6 +96,10 @@ class FedGenConfig(NamedTuple):
     topology: str = "star"  # "star" | "isolated" | "graph"
     adjacency: tuple | None = None  # (V, V) tuple of tuples of bools, for "graph"
     q_schedule: tuple = ()  # ((k_start, q), ...): threshold q from iteration k_start on
+
+    def check(self) -> FedGenConfig:
+        """This config, validated (``ValueError`` naming the field): ``check_config(self)``."""
+        return check_config(self)
 
 
 class Cloud(NamedTuple):
@@ -145,17 +149,6 @@ class StepLog(NamedTuple):
 
 # ----------------------------------------------------------------------------------------------
 # validation
-
-
-def _diameter(adj: np.ndarray) -> int:
-    """Diameter of a strongly connected graph (adj with self-loops); ValueError otherwise."""
-    v = adj.shape[0]
-    reach = np.eye(v, dtype=bool)  # reachable within d hops
-    for d in range(v):
-        if reach.all():
-            return d
-        reach = (reach.astype(np.int64) @ adj.astype(np.int64)) > 0
-    raise ValueError("adjacency: expected a connected graph, got a disconnected one")
 
 
 def _adjacency(cfg: FedGenConfig, n_learners: int | None = None) -> np.ndarray:
@@ -217,7 +210,7 @@ def check_config(cfg: FedGenConfig) -> FedGenConfig:
     if cfg.topology == "graph":
         if cfg.adjacency is None:
             raise ValueError("adjacency: expected a (V, V) table for topology='graph', got None")
-        _diameter(_adjacency(cfg))
+        graphs.diameter(_adjacency(cfg))
     elif cfg.adjacency is not None:
         raise ValueError(f"adjacency: expected None for topology={cfg.topology!r}")
     return cfg
@@ -228,12 +221,12 @@ def check_config(cfg: FedGenConfig) -> FedGenConfig:
 
 
 def bias(cfg: FedGenConfig, k):
-    """Local bias used at iteration k: ``scale(k) * hoeffding_bias(gamma, n_env * n_init)``.
+    """Local bias used at iteration k: ``scale(k) * thm531_bias(gamma, n_env * n_init)``.
 
     ``scale(k)`` is the scale of the ``bias_schedule`` entry with the largest ``k_start <= k``,
     or ``bias_scale`` when there is none. ``k`` may be traced.
     """
-    b0 = _gen.hoeffding_bias(cfg.gamma, cfg.n_env * cfg.n_init)
+    b0 = _gen.thm531_bias(cfg.gamma, cfg.n_env * cfg.n_init)
     return scheduled(cfg.bias_scale, cfg.bias_schedule, k) * b0
 
 
@@ -241,7 +234,8 @@ Q_C_CODE = 0.1029  # the code's q_c = 2 b_gamma ell (ell = 0.1; spec ch5 §2.4)
 
 
 def stop_threshold(n_theta: int, q_c: float = Q_C_CODE) -> float:
-    """The code's stop threshold on ||z||: ``q = 2 sqrt(n_theta) q_c`` (spec ch5 §2.4).
+    """Ch. 5, Thm. 5.3.6: the code's stop threshold on ||z||, ``q = 2 sqrt(n_theta) q_c``
+    (spec ch5 §2.4).
 
     ``||z||`` of a noise-dominated NES estimate grows like ``sqrt(n_theta)``, so a threshold
     that keeps the code's stop rate on another network scales with it (docs/choices.md D13).
@@ -275,46 +269,15 @@ def scheduled(value, schedule, k):
     return out
 
 
-def _first(m):
-    """One-hot of the first True along the last axis (all False where none)."""
-    return m & (jnp.cumsum(m.astype(jnp.int32), axis=-1) == 1)
-
-
-def _lexmin(score, it, owner, mask):
-    """One-hot (..., C) of the lexicographic min of (score, it, owner) over the last axis, among
-    the entries where ``mask``."""
-    s = jnp.where(mask, score, jnp.inf)
-    m = mask & (s == jnp.min(s, -1, keepdims=True))
-    t = jnp.where(m, it, _BIG)
-    m = m & (t == jnp.min(t, -1, keepdims=True))
-    o = jnp.where(m, owner, _BIG)
-    return _first(m & (o == jnp.min(o, -1, keepdims=True)))
-
-
-def _pick(entries: Cloud, onehot) -> Cloud:
-    """The entry (of C) flagged by ``onehot`` (..., C), as an exact masked sum (cheaper to
-    compile than a batched gather)."""
-
-    def pick(a):
-        oh = onehot.reshape(onehot.shape + (1,) * (a.ndim - 1))
-        zero = jnp.zeros((), a.dtype)
-        return jnp.sum(jnp.where(oh, a, zero), axis=onehot.ndim - 1, dtype=a.dtype)
-
-    return jax.tree_util.tree_map(pick, entries)
-
-
-def _select(entries: Cloud, mask) -> Cloud:
-    """Rows of ``entries`` (C entries) picked per row of mask (M, C) by the lexmin rule."""
-    return _pick(entries, _lexmin(entries.score, entries.it, entries.owner, mask))
+def _cloud_key(c: Cloud):
+    return c.score, c.it, c.owner
 
 
 def min_consensus(views: Cloud, adj: np.ndarray, rounds: int) -> Cloud:
     """``rounds`` synchronous rounds of min-consensus: each node keeps the lexicographic min
-    of (score, it, owner) over its neighbours (adj (V, V) bool with self-loops)."""
-    mask = jnp.asarray(adj)
-    for _ in range(rounds):
-        views = _select(views, mask)
-    return views
+    of (score, it, owner) over its neighbours (adj (V, V) bool with self-loops);
+    ``safejax.consensus.lexmin.min_consensus`` with the Cloud's key."""
+    return lexmin.min_consensus(views, adj, rounds, _cloud_key)
 
 
 def _where(cond, new: Cloud, old: Cloud) -> Cloud:
@@ -332,11 +295,11 @@ def _merge(cloud: Cloud, cand: Cloud, cfg: FedGenConfig) -> Cloud:
     """
     if cfg.topology != "graph":
         s = cand.score
-        best = _pick(cand, _first(s == jnp.min(s)))  # first index on ties
+        best = lexmin.pick(cand, lexmin.first_true(s == jnp.min(s)))  # first index on ties
         return _where(best.score < cloud.score, best, cloud)
     views = _where(cand.score < cloud.score, cand, cloud)  # each node merges its own candidate
     adj = _adjacency(cfg, cand.score.shape[0])
-    return min_consensus(views, adj, _diameter(adj))
+    return min_consensus(views, adj, graphs.diameter(adj))
 
 
 def _empty_cloud(v: int, n: int, dtype, cfg: FedGenConfig) -> Cloud:
@@ -388,7 +351,7 @@ def init(theta0, sigma0, cfg: FedGenConfig) -> FedState:
 
 
 def step(state: FedState, k, root_key, oracle, cfg: FedGenConfig, learner_ids):
-    """One FedGen iteration k >= 1 (Algorithm 10, lines 4-28). Pure; k may be traced.
+    """Ch. 5, Alg. 10: one FedGen iteration k >= 1 (lines 4-28). Pure; k may be traced.
 
     Args:
       state: ``FedState`` holding iteration k-1.

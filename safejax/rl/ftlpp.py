@@ -27,7 +27,7 @@ at zero weights and bias ``atanh(theta-hat_1 / theta_max)`` and its log-std head
 a test task is the mean ``theta_max tanh(mu(c))`` (SAC convention). FTLPP takes no meta samples:
 its samples per round are ``U``'s plus ``n_s0 H`` (spec C-2).
 
-SAILR + FTLPP (:mod:`safejax.rl.baselines.sailr`) is this algorithm with ``execution =
+SAILR + FTLPP (:mod:`safejax.rl.meta_baselines.sailr`) is this algorithm with ``execution =
 "shielded"``.
 
 ``revisit`` (:class:`Revisit`, off by default; not in Alg. 11): the authors' code re-runs past
@@ -49,7 +49,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from safejax import _checks
+from safejax import _checks, buffers
 from safejax.rl import adapt as _adapt
 from safejax.rl import metaenv, online
 from safejax.rl.metaenv import MetaEnv
@@ -79,7 +79,7 @@ class Revisit(NamedTuple):
 
 
 class FTLPPConfig(NamedTuple):
-    """Settings of Alg. 11 (defaults: spec §2.5 / §4.6 for Frozen Lake, except zeta's plain
+    """Ch. 6, Alg. 11: settings (defaults: spec §2.5 / §4.6 for Frozen Lake, except zeta's plain
     gradient steps, ``n_grad = 5`` and ``sigma0 = 0.3``: docs/choices.md E5)."""
 
     hidden: tuple = (128, 128)  # zeta and V
@@ -280,7 +280,7 @@ def log_zeta(env: MetaEnv, cfg: FTLPPConfig, zeta, ctx, theta_hat):
 
 
 def sample_meta_param(env: MetaEnv, cfg: FTLPPConfig, state: FTLPPState, ctx, key):
-    """``theta-hat ~ zeta_xi(. | ctx)`` (n_theta,) (Alg. 11 line 19)."""
+    """Ch. 6, Alg. 11: ``theta-hat ~ zeta_xi(. | ctx)`` (n_theta,) (line 19)."""
     return _sample(env, cfg, state.zeta, ctx, key, 1)[0][0]
 
 
@@ -343,11 +343,9 @@ def sac_step(env: MetaEnv, cfg: FTLPPConfig, state: FTLPPState, alpha, key) -> F
 def _ring_push(ring, **values):
     """``ring`` (a NamedTuple with ``valid`` and ``size``) with ``values`` written at its next
     slot, the oldest one once full; each value is a pytree matching its field's rows."""
-    i = ring.size % ring.valid.shape[0]
-    rows = {
-        k: jax.tree.map(lambda a, v: a.at[i].set(v), getattr(ring, k), v) for k, v in values.items()
-    }
-    return ring._replace(**rows, valid=ring.valid.at[i].set(True), size=ring.size + 1)
+    fields = {k: getattr(ring, k) for k in values} | {"valid": ring.valid}
+    rows = buffers.push(fields, ring.size, values | {"valid": True})
+    return ring._replace(**rows, size=ring.size + 1)
 
 
 def buffer_push(buf: Buffer, ctx, theta_hat, ret, next_ctx) -> Buffer:
@@ -407,7 +405,7 @@ def _revisits(env, cfg, state, alpha, key):
 
 
 def round_step(env: MetaEnv, cfg: FTLPPConfig, state: FTLPPState, key, ctx, next_ctx, task):
-    """One round of Alg. 11 on ``task`` (module doc, steps 1-5; then the revisits, if any).
+    """Ch. 6, Alg. 11: one round on ``task`` (module doc, steps 1-5; then the revisits, if any).
 
     Args:
       env, cfg: static; state: ``FTLPPState``; key: PRNG key.
@@ -443,8 +441,8 @@ def round_step(env: MetaEnv, cfg: FTLPPConfig, state: FTLPPState, key, ctx, next
 def method(
     env: MetaEnv, cfg: FTLPPConfig, ctx_dim: int, name: str = "masked_ftlpp", task_template=None
 ):
-    """Masked FTLPP as an ``online.Method`` (``cfg.execution = "shielded"``: SAILR + FTLPP;
-    ``task_template``: a task pytree, needed with ``cfg.revisit``)."""
+    """Ch. 6, Alg. 11: masked FTLPP as an ``online.Method`` (``cfg.execution = "shielded"``:
+    SAILR + FTLPP; ``task_template``: a task pytree, needed with ``cfg.revisit``)."""
     cfg = cfg.check()
     ctx_dim = _checks.count("ctx_dim", ctx_dim)
     if cfg.revisit is not None and task_template is None:

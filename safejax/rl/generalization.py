@@ -29,6 +29,7 @@ from typing import NamedTuple
 from safejax import _checks
 
 __all__ = [
+    "thm531_bias",
     "hoeffding_bias",
     "t1_upper",
     "t2_lower",
@@ -41,6 +42,7 @@ __all__ = [
     "Thm537Bound",
     "thm537_kappa",
     "thm537_bound",
+    "riemann_zeta",
 ]
 
 
@@ -55,8 +57,8 @@ def _gamma(gamma) -> float:
     return g
 
 
-def hoeffding_bias(gamma, n_samples) -> float:
-    """Local bias ``b_gamma = sqrt(ln(2/gamma) / (2 N))`` of Theorem 5.3.1.
+def thm531_bias(gamma, n_samples) -> float:
+    """Ch. 5, Thm. 5.3.1: local bias ``b_gamma = sqrt(ln(2/gamma) / (2 N))``.
 
     Args:
       gamma: confidence parameter in (0, 1).
@@ -68,6 +70,9 @@ def hoeffding_bias(gamma, n_samples) -> float:
     g = _gamma(gamma)
     n = _checks.count("n_samples", n_samples)
     return math.sqrt(math.log(2.0 / g) / (2.0 * n))
+
+
+hoeffding_bias = thm531_bias  # the same bound by its inequality's name (Hoeffding)
 
 
 def t1_upper(y, b):
@@ -105,7 +110,7 @@ def gamma_for(n, b) -> float:
 
 
 def max_adoptions(b_min) -> int:
-    """Lemma 5.4.5: a learner adopts the Cloud's parameter at most ``floor(1 / b_min)`` times.
+    """Ch. 5, Lemma 5.4.5: a learner adopts the Cloud's parameter at most ``floor(1/b_min)`` times.
 
     Each adoption lowers zeta (init 1, always >= 0) by more than ``b_min``.
     """
@@ -114,14 +119,14 @@ def max_adoptions(b_min) -> int:
 
 
 def q_auto(noise_var) -> float:
-    """Data-driven threshold ``q = 4 sigma_hat`` with ``sigma_hat^2`` the estimated
-    ``E||z - grad eta||^2`` (the smallest q allowed by Theorem 5.3.6)."""
+    """Ch. 5, Thm. 5.3.6: data-driven threshold ``q = 4 sigma_hat`` with ``sigma_hat^2`` the
+    estimated ``E||z - grad eta||^2`` (the smallest q the theorem allows)."""
     v = _checks.host_positive("noise_var", noise_var, allow_zero=True)
     return 4.0 * math.sqrt(v)
 
 
 class StoppingCheck(NamedTuple):
-    """Conditions of Theorem 5.3.6 / Lemmas 5.4.6-5.4.7."""
+    """Ch. 5, Thm. 5.3.6: its conditions and those of Lemmas 5.4.6-5.4.7."""
 
     step_ok: bool  # r <= 1 / (2 L_grad)
     threshold_ok: bool  # q >= 4 sigma
@@ -129,7 +134,7 @@ class StoppingCheck(NamedTuple):
 
 
 def thm536_conditions(r, q, lipschitz_grad, sigma) -> StoppingCheck:
-    """Check ``r <= 1/(2 L_grad)`` and ``q >= 4 sigma`` (Theorem 5.3.6).
+    """Ch. 5, Thm. 5.3.6: check ``r <= 1/(2 L_grad)`` and ``q >= 4 sigma``.
 
     Args:
       r: initial step size (> 0).
@@ -168,10 +173,10 @@ def thm537_kappa(r_max, step_exponent, lipschitz, sigma_max, eps0) -> float:
     sig = _checks.host_positive("sigma_max", sigma_max, allow_zero=True)
     e0 = _checks.host_positive("eps0", eps0)
     big_r = lip**2 + (1.0 + (4.0 * e0 + 2.0 * math.sqrt(e0)) ** 2) * sig**2
-    return big_r * r * _zeta(2.0 * rho) / e0
+    return big_r * r * riemann_zeta(2.0 * rho) / e0
 
 
-def _zeta(s: float) -> float:
+def riemann_zeta(s: float) -> float:
     """Riemann zeta(s) for s > 1 by direct summation plus the Euler-Maclaurin tail."""
     m = 1000
     head = math.fsum(k ** (-s) for k in range(1, m))
@@ -193,7 +198,7 @@ def thm537_bound(
     eps2,
     eps3,
 ) -> Thm537Bound:
-    """Global-convergence bound of Theorem 5.3.7, equations (5.5)-(5.6).
+    """Ch. 5, Thm. 5.3.7: global-convergence bound, equations (5.5)-(5.6).
 
         gap  = L_eta (q_max + eps1) / alpha + eps2 + 2 eps3 b_max                       (5.5)
         prob = 1 - sigma_max^2/eps1^2 - 2 exp(-2 eps2^2) - 1/eps3 - (1 - beta)^|V| - kappa (5.6)

@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 
 from safejax import _checks
+from safejax.envs import frozen_lake_eval
 from safejax.fixpoint import FixedPoint, unsafe_fixed_point
 
 __all__ = [
@@ -133,7 +134,7 @@ def _check_mode(mode):
 
 
 def backward_reach(T, eps, H):
-    """One-step backward sets (6.6) / Alg. 12 lines 3-11 as a bool tensor.
+    """Ch. 6, Alg. 12: one-step backward sets (6.6) / lines 3-11 as a bool tensor.
 
     Args:
       T: (S, A, S) transition probabilities ``T[s, a, s'] = T^S(s' | s, a)``.
@@ -156,7 +157,7 @@ def _backward_reach(T, eps, H):
 
 
 def inevitable_unsafe(reach, unsafe0):
-    """eps-inevitably unsafe states and eps-unsafe actions (Alg. 12 lines 13-23).
+    """Ch. 6, Alg. 12: eps-inevitably unsafe states and eps-unsafe actions (lines 13-23).
 
     The least fixed point of (C1)-(C3): ``au = any(reach & sbar[None, None, :], -1)`` and
     ``sbar' = unsafe0 | all(au, -1)``, iterated until unchanged.
@@ -186,7 +187,7 @@ def _active(sbar, au):
 
 
 def mask_from_model(T, unsafe0, eps, H) -> Mask:
-    """Algorithm 12 from a known model: ``backward_reach`` then ``inevitable_unsafe``.
+    """Ch. 6, Alg. 12: the mask from a known model, ``backward_reach`` then ``inevitable_unsafe``.
 
     Args:
       T: (S, A, S) transition probabilities.
@@ -222,7 +223,8 @@ def _restricted(z, g):
 
 
 def masked_log_probs(logits, au, active, eps, H, mode: str = "exact"):
-    """Log-probabilities of the masked policy ``pi_check = pi_theta * m`` (Alg. 12 lines 25-33).
+    """Ch. 6, Alg. 12: log-probabilities of the masked policy ``pi_check = pi_theta * m``
+    (lines 25-33).
 
     Where ``active`` and ``A^u`` is neither empty nor all of ``A``:
 
@@ -365,7 +367,8 @@ def lookahead_unsafe_actions(
 
 
 def worst_case_violation(T, unsafe0, sbar, au, eps, H: int, mode: str = "exact"):
-    """Largest violation probability over the masked policy class, from each start state.
+    """Ch. 6, Prop. 6.5.2: largest violation probability over the masked policy class, from each
+    start state.
 
     Backward DP over (time-varying) Markov policies, ``W_{H-1} = 1[S^unsafe]``,
     ``Q_t = T W_{t+1}``; on ``S^unsafe`` ``W_t = 1``; where the mask is active
@@ -422,27 +425,20 @@ def exact_violation(T, unsafe0, probs, H: int, s0):
     S, A, _ = T.shape
     unsafe0 = _check_shape("unsafe0", unsafe0, (S,)).astype(bool)
     probs = _checks.stochastic_rows("probs", _check_shape("probs", probs, (S, A)), "rows pi(.|s)")
-    p0 = _checks.index_or_distribution("s0", s0, S, T.dtype)
     H = _checks.count("H", H)
-    return _exact(T, unsafe0, probs.astype(T.dtype), p0, H)
-
-
-@functools.partial(jax.jit, static_argnames="H")
-def _exact(T, unsafe0, probs, p0, H):
-    keep = (~unsafe0).astype(T.dtype)
-
-    def step(_, c):
-        p, v = c
-        p = jnp.einsum("s,sa,sat->t", p, probs, T)
-        return p * keep, v + jnp.sum(p * unsafe0)
-
-    _, v = jax.lax.fori_loop(0, H - 1, step, (p0 * keep, jnp.sum(p0 * unsafe0)))
-    return v
+    # The forward DP of frozen_lake_eval.exact_eval: H - 1 transitions, unsafe states
+    # absorbing, no goal.
+    no_goal = jnp.zeros((S,), bool)
+    out = frozen_lake_eval.exact_eval(
+        T, unsafe0, probs.astype(T.dtype), H - 1, 1.0, init=s0, goal=no_goal
+    )
+    return out.violation
 
 
 def violation_bound(eps, H: int, transitions: int | None = None) -> float:
-    """``1 - (1 - eps / (2H))^n``: ``n = 2H`` is Prop. 6.5.2's bound on the masked class,
-    ``n = H`` Lemma 6.5.5's for the deterministic safe policy (host float)."""
+    """Ch. 6, Prop. 6.5.2; Lemma 6.5.5: ``1 - (1 - eps / (2H))^n``; ``n = 2H`` is Prop. 6.5.2's
+    bound on the masked class, ``n = H`` Lemma 6.5.5's for the deterministic safe policy
+    (host float)."""
     eps = _checks.host_positive("eps", eps, allow_zero=True)
     if eps >= 1:
         raise ValueError(f"eps: expected values in [0, 1), got {eps!r}")

@@ -88,6 +88,8 @@ __all__ = [
     "zermelo_policy_spec",
     "grid_of",
     "fr_index_boxes",
+    "fr_radius",
+    "fr_centre",
     "unsafe_seed",
     "safe_set",
     "cell_of",
@@ -136,6 +138,22 @@ class BoatConfig(NamedTuple):
         """The single-boat task (``envs.boat``) whose step this family takes."""
         return boat.BoatSpec(self.params, self.substeps, self.start, self.goal, self.bonus)
 
+    def check(self) -> BoatConfig:
+        """This config, validated (``ValueError`` naming the field)."""
+        _checks.count("p", self.p, minimum=2)
+        _checks.count("n_headings", self.n_headings, minimum=4)
+        _checks.count("substeps", self.substeps)
+        D = self.params.domain
+        x1, x2, _ = self.start
+        (lo1, lo2), (hi1, hi2) = self.params.obstacle
+        if not (0 < x1 < D and 0 < x2 < D) or (lo1 <= x1 <= hi1 and lo2 <= x2 <= hi2):
+            raise ValueError(f"start: expected a free position in (0, {D})^2, got {self.start!r}")
+        if not all(0 < c < D for c in self.goal) or len(self.goal) != 2:
+            raise ValueError(f"goal: expected a centre in (0, {D})^2, got {self.goal!r}")
+        for name in ("slack", "lip_factor", "lip_max", "wind_max"):
+            _checks.host_positive(name, getattr(self, name))
+        return self
+
 
 class ZermeloTask(NamedTuple):
     """One task (a pytree; batch axes lead on every leaf).
@@ -160,21 +178,8 @@ def boat_config(
 ) -> BoatConfig:
     """A checked ``BoatConfig`` (``kw``: start, goal, bonus, slack, lip_factor, lip_max,
     wind_max); ``spec`` is the ``wind.WindSpec`` of the tasks' fields."""
-    p = _checks.count("p", p, minimum=2)
-    n_headings = _checks.count("n_headings", n_headings, minimum=4)
-    substeps = _checks.count("substeps", substeps)
     params = zermelo.Params(wind_spec=spec)
-    cfg = BoatConfig(params=params, substeps=substeps, p=p, n_headings=n_headings, **kw)
-    D = cfg.params.domain
-    x1, x2, _ = cfg.start
-    (lo1, lo2), (hi1, hi2) = cfg.params.obstacle
-    if not (0 < x1 < D and 0 < x2 < D) or (lo1 <= x1 <= hi1 and lo2 <= x2 <= hi2):
-        raise ValueError(f"start: expected a free position in (0, {D})^2, got {cfg.start!r}")
-    if not all(0 < c < D for c in cfg.goal) or len(cfg.goal) != 2:
-        raise ValueError(f"goal: expected a centre in (0, {D})^2, got {cfg.goal!r}")
-    for name in ("slack", "lip_factor", "lip_max", "wind_max"):
-        _checks.host_positive(name, getattr(cfg, name))
-    return cfg
+    return BoatConfig(params=params, substeps=substeps, p=p, n_headings=n_headings, **kw).check()
 
 
 # ----------------------------------------------------------------------------------------------
@@ -245,7 +250,7 @@ def _kappa(g: _grid.Grid) -> float:
     return g.shape[2] * g.h / (2 * math.pi)  # scaled heading units per radian
 
 
-def _radius(cfg: BoatConfig, g: _grid.Grid, lip, nu_max):
+def fr_radius(cfg: BoatConfig, g: _grid.Grid, lip, nu_max):
     """Index-box half widths (3,) in scaled units (module doc)."""
     D, v, T = cfg.params.domain, cfg.params.speed, cfg.step_time
     r, r_th = D * g.h / 2, math.pi / g.shape[2]
@@ -264,8 +269,8 @@ def _margin(cfg: BoatConfig, g: _grid.Grid, nu_max):
 def _static(cfg: BoatConfig, g: _grid.Grid):
     """Static padding and box-width ranges for tasks within the caps (as ``dslap.level``)."""
     with jax.ensure_compile_time_eval():
-        R0 = [float(x) for x in _radius(cfg, g, 0.0, 0.0)]
-        R1 = [float(x) for x in _radius(cfg, g, cfg.lip_max, cfg.wind_max)]
+        R0 = [float(x) for x in fr_radius(cfg, g, 0.0, 0.0)]
+        R1 = [float(x) for x in fr_radius(cfg, g, cfg.lip_max, cfg.wind_max)]
     step = (cfg.params.speed + cfg.wind_max) * cfg.step_time / cfg.params.domain
     pad = tuple(int(math.ceil((r + step) / g.h)) + 1 for r in R1)
     widths = tuple(
@@ -277,7 +282,7 @@ def _static(cfg: BoatConfig, g: _grid.Grid):
     return pad, widths
 
 
-def _centre(cfg: BoatConfig, g: _grid.Grid, nu_grid, s, u):
+def fr_centre(cfg: BoatConfig, g: _grid.Grid, nu_grid, s, u):
     """Box centre (3,) in scaled units from the grid point ``s`` (heading not wrapped)."""
     D, v, T, L = cfg.params.domain, cfg.params.speed, cfg.step_time, cfg.params.length
     kap = _kappa(g)
@@ -299,8 +304,8 @@ def fr_index_boxes(cfg: BoatConfig, task: ZermeloTask):
     g = grid_of(cfg)
     pts = _grid.points(g)
     nu_grid = _wind.speed(task.field, pts[:, :, 0, :2] * cfg.params.domain, cfg.params.wind_spec)
-    R = _radius(cfg, g, task.lip, task.nu_max)
-    centre = functools.partial(_centre, cfg, g, nu_grid)
+    R = fr_radius(cfg, g, task.lip, task.nu_max)
+    centre = functools.partial(fr_centre, cfg, g, nu_grid)
     return reach.fr_boxes(g, centre, jnp.asarray(zermelo.CONTROLS, pts.dtype), R)
 
 
@@ -318,7 +323,8 @@ def unsafe_seed(cfg: BoatConfig, task: ZermeloTask):
 
 @functools.partial(jax.jit, static_argnums=0)
 def safe_set(cfg: BoatConfig, task: ZermeloTask) -> reach.SafeSet:
-    """OCA + UnsafeUpdate (Alg. 6-7 = Alg. 12's fixed point) of one task on the mask grid."""
+    """Ch. 6, beyond the thesis: OCA + UnsafeUpdate (Ch. 4's Alg. 6-7 = Alg. 12's fixed point) of
+    one task on the mask grid."""
     g = grid_of(cfg)
     pad, widths = _static(cfg, g)
     lo, hi = fr_index_boxes(cfg, task)

@@ -89,6 +89,10 @@ class NavConfig(NamedTuple):
     sigma_grad_clip: float | None = None
     shaping: str = "none"
 
+    def check(self) -> NavConfig:
+        """This config, validated (``ValueError`` naming the field): ``check_config(self)``."""
+        return check_config(self)
+
 
 def nav_config(preset: str = "thesis", network: str | None = None, **overrides) -> NavConfig:
     """The oracle of a preset, with keyword overrides.

@@ -229,7 +229,7 @@ def soft_q(R, P, zeta, alpha, gamma) -> jax.Array:
 def soft_policy_iteration(
     R, P, alpha, gamma, *, tol=None, max_iter: int = 100, zeta0=None
 ) -> SoftPI:
-    """Exact soft policy iteration, update (6.4), to the limit ``zeta_alpha`` of Theorem 6.4.1.
+    """Ch. 6, Thm. 6.4.1: exact soft policy iteration, update (6.4), to the limit ``zeta_alpha``.
 
     ``zeta^{(l+1)}(. | tau) = softmax(Q^{zeta^{(l)}}_alpha(tau, .) / alpha)`` from ``zeta0``
     (uniform by default) in a ``lax.while_loop`` until ``max |zeta^{(l+1)} - zeta^{(l)}| < tol``
@@ -282,7 +282,7 @@ def optimality_gap(R, zeta) -> jax.Array:
 
 
 def regret_bound(alphas, n: int, gamma, init_gap) -> jax.Array:
-    """Theorem 6.4.1's regret bound ``sum_{k=1}^{K-1} alpha_k log n / (1 - gamma) + init_gap``.
+    """Ch. 6, Thm. 6.4.1: regret bound ``sum_{k=1}^{K-1} alpha_k log n / (1 - gamma) + init_gap``.
 
     Args:
       alphas: (K - 1,) entropy weights ``alpha_1 .. alpha_{K-1}`` (> 0); ``alpha_k`` is the

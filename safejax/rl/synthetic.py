@@ -1,4 +1,4 @@
-"""Synthetic oracles with known basins for checking the FedGen theory (spec 5.2).
+"""Ch. 5, Lemma 5.3.5: synthetic oracles with known basins to check the FedGen theory (spec 5.2).
 
 The objective is a product of Gaussian wells, always in [0, 1] and nonconvex:
 

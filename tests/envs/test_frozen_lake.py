@@ -345,8 +345,8 @@ def test_bad_input_elsewhere():
     with pytest.raises(ValueError, match="keep"):
         fl.flip_tiles(jax.random.PRNGKey(0), small, keep=1.5)
     T, probs = fl.transition_matrix(small), jnp.full((4, 4), 0.25)
-    with pytest.raises(ValueError, match="H: expected an int >= 1"):
-        fl.exact_eval(T, small.holes, probs, 0, 0.9, init=0, goal=3)
+    with pytest.raises(ValueError, match="H: expected an int >= 0"):
+        fl.exact_eval(T, small.holes, probs, -1, 0.9, init=0, goal=3)
     with pytest.raises(ValueError, match="probs: expected shape"):
         fl.exact_eval(T, small.holes, probs[:3], 5, 0.9, init=0, goal=3)
     with pytest.raises(ValueError, match="gamma"):

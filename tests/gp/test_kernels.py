@@ -52,6 +52,16 @@ def test_wide_inputs_use_vmapped_evaluate(x64):
     np.testing.assert_allclose(K.Matern32(0.7, 2.5).matrix(X1, X2), peer(X1, X2), rtol=1e-12)
 
 
+@pytest.mark.parametrize("make", [K.RBF, K.Matern32, K.Matern52], ids=["rbf", "m32", "m52"])
+def test_of_sqdist_is_the_kernel_of_a_distance(make, x64):
+    X1, X2 = _data(jnp.float64)
+    k = make(1.3, 0.7)
+    d2 = np.sum((np.asarray(X1)[:, None] - np.asarray(X2)[None]) ** 2, -1)
+    np.testing.assert_allclose(k.of_sqdist(d2), k.matrix(X1, X2), rtol=1e-13)
+    with pytest.raises(ValueError, match="lengthscale"):
+        make(1.0, np.array([0.5, 1.0, 2.0])).of_sqdist(d2)
+
+
 def test_algebra_sum_product_scale(x64):
     X1, X2 = _data(jnp.float64)
     a, b = K.RBF(1.5, 0.5), K.Matern32(0.7, 1.1)

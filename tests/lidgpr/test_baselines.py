@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from safejax import gp, lidgpr
-from safejax.lidgpr import agpr, baselines
+from safejax.lidgpr import agpr, gpr_baselines
 
 _SPEC = importlib.util.spec_from_file_location(
     "lidgpr_oracle", pathlib.Path(__file__).with_name("oracle.py")
@@ -50,7 +50,7 @@ def test_u19_padded_equals_unpadded(x64):
 
 
 def test_agent_full_equals_numpy(x64):
-    _, (mu, var) = baselines.run(_params(), Z_TRAJ, Y, "agent_full", capacity=T + 3)
+    _, (mu, var) = gpr_baselines.run(_params(), Z_TRAJ, Y, "agent_full", capacity=T + 3)
     for t in (0, 4, T - 1):
         for i in range(N):
             m, v = oracle.full_gpr(
@@ -61,7 +61,7 @@ def test_agent_full_equals_numpy(x64):
 
 
 def test_central_full_heteroscedastic_equals_numpy(x64):
-    _, (mu, var) = baselines.run(_params(), Z_TRAJ, Y, "central_full")
+    _, (mu, var) = gpr_baselines.run(_params(), Z_TRAJ, Y, "central_full")
     for t in (0, 5, T - 1):
         Zp = Z_TRAJ[: t + 1].reshape(-1, 2)
         yp = Y[: t + 1].reshape(-1)
@@ -69,12 +69,12 @@ def test_central_full_heteroscedastic_equals_numpy(x64):
         np.testing.assert_allclose(mu[t], m, rtol=1e-10, atol=1e-10)
         np.testing.assert_allclose(var[t], v, rtol=1e-10, atol=1e-10)
     # pooled data never hurts: central variance <= every agent's full-GPR variance
-    _, (_, var_a) = baselines.run(_params(), Z_TRAJ, Y, "agent_full")
+    _, (_, var_a) = gpr_baselines.run(_params(), Z_TRAJ, Y, "agent_full")
     assert np.all(np.asarray(var)[:, None] <= np.asarray(var_a) + 1e-12)
 
 
 def test_cnn_owner_noise_equals_brute_force(x64):
-    _, (mu, var) = baselines.run(_params(), Z_TRAJ, Y, "cnn")
+    _, (mu, var) = gpr_baselines.run(_params(), Z_TRAJ, Y, "cnn")
     for t in (0, 3, T - 1):
         Zp = Z_TRAJ[: t + 1].reshape(-1, 2)  # stream order: step-major, agent-minor
         yp = Y[: t + 1].reshape(-1)
@@ -90,10 +90,10 @@ def test_cnn_owner_noise_equals_brute_force(x64):
 def test_bad_input(x64):
     p = _params()
     with pytest.raises(ValueError, match="method"):
-        baselines.run(p, Z_TRAJ, Y, "bcm")
+        gpr_baselines.run(p, Z_TRAJ, Y, "bcm")
     with pytest.raises(ValueError, match="capacity"):
-        baselines.run(p, Z_TRAJ, Y, "agent_full", capacity=T - 1)
+        gpr_baselines.run(p, Z_TRAJ, Y, "agent_full", capacity=T - 1)
     with pytest.raises(ValueError, match="Z_traj"):
-        baselines.run(p, Z_TRAJ[:-1], Y, "cnn")
+        gpr_baselines.run(p, Z_TRAJ[:-1], Y, "cnn")
     with pytest.raises(ValueError, match="Y"):
-        baselines.run(p, Z_TRAJ, np.full_like(Y, np.nan), "cnn")
+        gpr_baselines.run(p, Z_TRAJ, np.full_like(Y, np.nan), "cnn")

@@ -53,7 +53,7 @@ def test_signed_distance_matches_host_and_jit_vmap(x64):
     x = np.random.default_rng(0).random((7, 5, 2))
     ref = G.host_signed_distance(obs, x)
     np.testing.assert_allclose(G.signed_distance(obs, x), ref, atol=1e-12)
-    np.testing.assert_allclose(jax.jit(G._sd)(obs, jnp.asarray(x)), ref, atol=1e-12)
+    np.testing.assert_allclose(jax.jit(G.signed_distance)(obs, jnp.asarray(x)), ref, atol=1e-12)
     vm = jax.vmap(lambda p: G.signed_distance(obs, p))(jnp.asarray(x.reshape(-1, 2)))
     np.testing.assert_allclose(vm, ref.reshape(-1), atol=1e-12)
 

@@ -112,7 +112,7 @@ def test_equidistant_is_mc_orthant_at_the_spaced_points(x64, edge_gp):
     cap = res.s.shape[0]
     pad_mean = jnp.zeros(cap).at[:m].set(mean)
     pad_cov = jnp.eye(cap).at[:m, :m].set(cov)
-    want = ps._mc_orthant(key, pad_mean, pad_cov, 3000, jnp.arange(cap) < m)
+    want = ps.mc_orthant(key, pad_mean, pad_cov, 3000, jnp.arange(cap) < m)
     assert float(res.prob) == float(want[0])
     # the same estimator without the padding, within Monte Carlo error
     p, se = ps.mc_orthant(jax.random.PRNGKey(6), mean, cov, 3000)

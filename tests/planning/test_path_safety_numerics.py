@@ -63,13 +63,13 @@ def test_nan_input_under_jit_gives_nan_not_zero():
         res = f(bad, method)
         assert np.isnan(float(res.prob)) and np.isnan(float(res.stderr)), method
     mean, cov = jnp.ones(3), jnp.eye(3).at[0, 1].set(jnp.nan)
-    p, se = jax.jit(ps._mc_orthant, static_argnums=3)(jax.random.PRNGKey(0), mean, cov, 64)
+    p, se = jax.jit(ps.mc_orthant, static_argnums=3)(jax.random.PRNGKey(0), mean, cov, 64)
     assert np.isnan(float(p)) and np.isnan(float(se))
 
 
 def test_failed_factorization_under_jit_gives_nan():
     cov = jnp.array([[1.0, 2.0], [2.0, 1.0]])  # eigenvalue -1: no jitter of the ladder factors
-    p, se = jax.jit(ps._mc_orthant, static_argnums=3)(jax.random.PRNGKey(0), jnp.ones(2), cov, 64)
+    p, se = jax.jit(ps.mc_orthant, static_argnums=3)(jax.random.PRNGKey(0), jnp.ones(2), cov, 64)
     assert np.isnan(float(p)) and np.isnan(float(se))
 
 

@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from safejax.consensus import graphs
 from safejax.rl import fedgen as fg
 from safejax.rl import generalization as gen
 from safejax.rl import synthetic as syn
@@ -437,8 +438,8 @@ def test_diameter_matches_networkx():
             g = nx.from_numpy_array(a.astype(int))
             if nx.is_connected(g):
                 n_conn += 1
-                assert fg._diameter(a) == nx.diameter(g)
+                assert graphs.diameter(a) == nx.diameter(g)
             else:
                 with pytest.raises(ValueError, match="connected"):
-                    fg._diameter(a)
+                    graphs.diameter(a)
     assert n_conn > 20

@@ -13,7 +13,7 @@ from scipy import stats
 
 from safejax.envs import frozen_lake
 from safejax.rl import adapt, ftlpp, meta_tasks, metaenv, online
-from safejax.rl.baselines import ftml, meta_srl
+from safejax.rl.meta_baselines import ftml, meta_srl
 
 FL = meta_tasks.frozen_lake_env()
 CFG = ftlpp.FTLPPConfig(hidden=(32, 32), q_hidden=(32, 32), capacity=8)

@@ -31,6 +31,7 @@ from safejax.rl import synthetic as syn
 )
 def test_hoeffding_table(n, b01, b05):  # spec 1.4 table
     assert abs(gen.hoeffding_bias(0.01, n) - b01) < 5e-5
+    assert gen.thm531_bias is gen.hoeffding_bias  # the theorem's name and the inequality's
     assert abs(gen.hoeffding_bias(0.05, n) - b05) < 5e-5
 
 
@@ -66,7 +67,7 @@ def test_max_adoptions_and_stopping_constants():
 
 def test_thm537():
     for s in (1.4, 1.5, 2.0, 1.9):  # the Gamma series sum_k k^(-2 rho)
-        assert gen._zeta(s) == pytest.approx(scipy.special.zeta(s), rel=1e-10)
+        assert gen.riemann_zeta(s) == pytest.approx(scipy.special.zeta(s), rel=1e-10)
     e0, sig, lip, r, rho = 0.04, 0.5, 0.1, 0.01, 0.75
     want = (
         (lip**2 + (1 + (4 * e0 + 2 * math.sqrt(e0)) ** 2) * sig**2)

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from safejax.envs import wind, zermelo
+from safejax.planning import grid
 from safejax.rl import brax_masked_boat, metaenv, policies
 from safejax.rl import meta_zermelo as mz
 
@@ -167,11 +168,11 @@ def _centres(s, u, task):
     g = mz.grid_of(CFG)
     q = _grid_points()[:, :, 0, :2] * 100
     nu_grid = wind.speed(task.field, q, SPEC)
-    return jax.vmap(lambda p, uu: mz._centre(CFG, g, nu_grid, p, uu))(s, u)
+    return jax.vmap(lambda p, uu: mz.fr_centre(CFG, g, nu_grid, p, uu))(s, u)
 
 
 def _grid_points():
-    return mz._grid.points(mz.grid_of(CFG))
+    return grid.points(mz.grid_of(CFG))
 
 
 def test_fr_boxes_contain_rk4_successors_of_random_cell_states(tasks):
@@ -196,7 +197,7 @@ def test_fr_boxes_contain_rk4_successors_of_random_cell_states(tasks):
         x0 = np.column_stack([s0[:, :2] * 100, (s0[:, 2] + 1) / kap - math.pi]).astype(np.float32)
         ends = np.asarray(_flow(jnp.asarray(x0), jnp.asarray(u), task.field))
         lo, hi = (np.asarray(b) for b in mz.fr_index_boxes(CFG, task))
-        R = np.asarray(mz._radius(CFG, g, task.lip, task.nu_max))
+        R = np.asarray(mz.fr_radius(CFG, g, task.lip, task.nu_max))
         c = np.asarray(_centres(jnp.asarray(p0), jnp.asarray(u), task))
         turn = (ends[:, 2] - x0[:, 2] + math.pi) % (2 * math.pi) - math.pi
         s_end = np.column_stack([ends[:, :2] / 100, s0[:, 2] + kap * turn])  # heading unwrapped

@@ -94,7 +94,8 @@ def subgrid_indices(num_per_side: int, stride: int = 2):
 
 
 def observations(key, signal: SineSignal, Z_traj, noise_var):
-    """Noisy samples ``y^i(t) = eta(z^i(t)) + e^i(t)``, ``e^i(t) ~ N(0, noise_var[i])`` (eq. 3.1).
+    """Ch. 3, eq. 3.1: noisy samples ``y^i(t) = eta(z^i(t)) + e^i(t)``,
+    ``e^i(t) ~ N(0, noise_var[i])``.
 
     Args:
       key: PRNG key.

@@ -8,6 +8,6 @@
   fixed backup policy instead of the mask.
 """
 
-from safejax.rl.baselines import ftml, meta_srl, sailr
+from safejax.rl.meta_baselines import ftml, meta_srl, sailr
 
 __all__ = ["ftml", "meta_srl", "sailr"]

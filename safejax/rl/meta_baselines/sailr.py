@@ -1,4 +1,5 @@
-"""SAILR + FTLPP (spec ch6 §4.4): FTLPP's meta update, SAILR's shield instead of the mask.
+"""Ch. 6, Sec. 6.6: SAILR + FTLPP (spec ch6 §4.4), FTLPP's meta update, SAILR's shield instead
+of the mask.
 
 SAILR [174] executes the learner's proposal ``a ~ pi_theta`` unless the fixed backup policy's
 cost advantage ``A^c_mu(s, a)`` exceeds ``eta = eps / (2H)``; then the backup ``mu`` controls

@@ -22,7 +22,8 @@ __all__ = ["bisection_fractions", "until_indefinite"]
 
 
 def bisection_fractions(num_points: int) -> np.ndarray:
-    """The bisection grid of A.4.3 as fractions of the path: 0, 1, 1/2, 1/4, 3/4, 1/8, ...
+    """Second source, A.4.3 baseline: the bisection grid as fractions of the path: 0, 1, 1/2, 1/4,
+    3/4, 1/8, ...
 
     Args:
       num_points: how many points (>= 2).
@@ -77,7 +78,8 @@ def until_indefinite(
     max_level: int = 10,
     keys_per_path: bool = False,
 ):
-    """Equidistant baseline of Table A.1: refine until the predictive covariance is indefinite.
+    """Second source, Table A.1 baseline: equidistant, refined until the predictive covariance is
+    indefinite.
 
     Level l uses ``2**l + 1`` equally spaced points (nested designs, so by Theorem 1 each level
     can only lower the estimate; choices B3). A path stops at the first level whose covariance has

@@ -1,4 +1,5 @@
-"""Meta SRL [172] (Khattar et al., ICLR 2023) as the Fig. 6.1 baseline (spec ch6 §4.4, A18).
+"""Ch. 6, Sec. 6.6: Meta SRL [172] (Khattar et al., ICLR 2023) as the Fig. 6.1 baseline
+(spec ch6 §4.4, A18).
 
 Within a task: CRPO adaptation **without** the mask (``execution="unmasked"``). Meta update
 after task ``k``:

@@ -1,4 +1,5 @@
-"""Masked FTML [168] (Finn et al., ICML 2019) with the Alg. 12 mask (spec ch6 §4.4, A20).
+"""Ch. 6, Sec. 6.6: masked FTML [168] (Finn et al., ICML 2019) with the Alg. 12 mask
+(spec ch6 §4.4, A20).
 
 Follow the Meta Leader: after adapting and evaluating on task ``tau_k`` (masked, as FTLPP), the
 task joins a buffer of all past tasks, and ``n_meta`` meta steps follow. Each samples
@@ -20,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from safejax import buffers
 from safejax.rl import adapt as _adapt
 from safejax.rl import metaenv, online
 from safejax.rl.metaenv import MetaEnv
@@ -92,10 +94,9 @@ def round_step(env: MetaEnv, cfg: FTMLConfig, state: FTMLState, key, ctx, next_c
     mdata = env.mask(task)
     ad = _adapt.adapt(env, cfg.adapt, k_ad, state.theta_hat, task, mdata, cfg.adapt_steps, "masked")
     ev = metaenv.rollout(env, k_ev, ad.theta, task, mdata, cfg.n_eval, "masked")
-    i = state.size % cfg.capacity
-    tasks = jax.tree.map(lambda b, x: b.at[i].set(x), state.tasks, task)
+    tasks = buffers.push(state.tasks, state.size, task)
     size = state.size + 1
-    valid = jnp.arange(cfg.capacity) < size
+    valid = buffers.valid(size, cfg.capacity)
     opt = optax.adam(cfg.meta_lr)
 
     def meta_step(carry, k):
