@@ -24,7 +24,7 @@ import numpy as np
 from benchmarks import numpy_dslap_loop as ref
 from benchmarks import row
 from experiments import ch4_maneuver as study
-from experiments import config as exp_config
+from experiments.framework import config as exp_config
 from safejax.envs import zermelo
 
 

@@ -35,10 +35,26 @@ the command-line options override them. Every other key must be a field of the m
 ``Literal[...]``, ``tuple[T, ...]`` / ``tuple[T1, T2]`` (lists become tuples), ``X | None``.
 Range checks are the dataclass's ``__post_init__``, which raises ``ValueError("key: ...")``.
 
+Layout
+======
+
+``experiments/framework/`` is the runner (``cli``, ``registry``, ``config``, ``runner``,
+``checkpoint``, ``rundir``, ``io``, ``report``, ``compare``, ``progress``); every other package
+``experiments/<name>/`` is one reproduction, found by the registry by its folder (names starting
+with ``_`` hold code several reproductions share, e.g. ``_ch6``). A reproduction's package is::
+
+    experiments/<name>/__init__.py   what it reproduces (source section); re-exports the protocol
+    experiments/<name>/problem.py    Config, the scenario, what both run and report need
+    experiments/<name>/run.py        simulate (and measure): imports problem, never report
+    experiments/<name>/report.py     summarize, figures, report text: imports problem, never run
+
+A new reproduction: copy this layout, add ``configs/<name>.yaml`` and ``<name>_quick.yaml`` and a
+test under ``tests/experiments/``.
+
 Experiment protocol
 ===================
 
-An experiment is a module ``experiments/<name>.py`` with::
+A reproduction's package ``experiments.<name>`` exposes::
 
     DESCRIPTION = "one line shown by `python -m experiments list`"
 
@@ -64,8 +80,7 @@ An experiment is a module ``experiments/<name>.py`` with::
     def measure(config) -> dict:       # optional: wall-clock timings etc., outside jit
         ...
 
-    JIT_SIMULATE = False               # optional (default True): simulate jits its own pieces and
-                                       # the runner only vmaps it over seeds / sweep values
+    JIT_SIMULATE = False               # optional (default True): host-side mode, see below
     NAN_METRICS = ("checks.E4.*",)     # optional: metrics paths (fnmatch) that may be nan / inf
 
 ``simulate(config, key, chunk, traced)``
@@ -76,6 +91,19 @@ An experiment is a module ``experiments/<name>.py`` with::
     keys from ``traced``, never from ``config``: in a vmapped sweep ``config`` holds the base
     value. Everything else that sets array shapes or Python control flow comes from ``config``.
     All chunks must return the same pytree structure, shapes and dtypes.
+
+Two modes of ``simulate``
+    *Traced* (``JIT_SIMULATE = True``, the default): ``simulate`` is pure jax and each chunk is
+    ONE ``jit(vmap(simulate))`` call over the seeds and traced sweep values (used by the tests'
+    toy experiments and available to any reproduction written as one program).
+    *Host-side* (``JIT_SIMULATE = False``): ``simulate`` is ordinary Python that calls jitted
+    library functions (``dslap_loop.run``, ``fedgen.run``, ``online.run``, GP-PRM's NumPy /
+    SciPy graph search) and may loop on the host; the runner vmaps it over seeds / sweep values
+    but does not jit it, so one executable is compiled per piece instead of per chunk, and
+    caches and progress bars work. Keys, chunking, checkpoints and ``--resume`` are the same in
+    both modes. Every reproduction of the seeds uses the host-side mode (their loops mix
+    jitted pieces with host work: roadmaps, per-level grids, per-method programs); the README's
+    reproduction table says so.
 
 ``summarize(config, outputs, extras)``
     Runs once, outside jit, after all chunks. ``outputs`` is the pytree of ``simulate`` with its
@@ -115,7 +143,7 @@ What the runner does
   computes the rest; the result is bit-identical to an uninterrupted run, also after ``kill -9``.
   Checkpoints are kept, so ``--resume`` of a finished run only re-runs ``summarize`` (useful
   while working on plots). Nothing is deleted without ``--overwrite``; the folder rules and the
-  lock (one run per folder) are in :mod:`experiments.rundir`.
+  lock (one run per folder) are in :mod:`experiments.framework.rundir`.
 - Each run folder ``results/NAME/<UTC timestamp>-<config hash>/`` holds ``config.yaml``
   (resolved, re-runnable), ``metrics.json``, ``timing.json`` (if the experiment measured
   wall-clock times), ``arrays.npz``, ``<figure>.png``, ``<table>.csv``, ``report.md`` (a header
@@ -126,13 +154,56 @@ What the runner does
 - ``reproduce`` runs every ``configs/<name>.yaml`` (``_quick`` variants with ``--quick``) and
   rebuilds ``docs/reproduction.md`` from the most recent run of each experiment.
 
-Python API: :func:`experiments.runner.run_experiment` (same arguments as the command line, plus
-``configs_dir``, ``results_root``, ``progress`` and ``on_chunk``, a callback after each computed
-chunk that tests use to interrupt a run) returns ``Run(out, run_id, results, sweep)``;
-:func:`experiments.runner.compute_outputs` runs the chunks of one config without any files;
-:func:`experiments.runner.reproduce` is ``python -m experiments reproduce``.
+Python API: :func:`experiments.framework.runner.run_experiment` (same arguments as the command
+line, plus ``configs_dir``, ``results_root``, ``progress`` and ``on_chunk``, a callback after each
+computed chunk that tests use to interrupt a run) returns ``Run(out, run_id, results, sweep)``;
+:func:`experiments.framework.runner.compute_outputs` runs the chunks of one config without any
+files; :func:`experiments.framework.runner.reproduce` is ``python -m experiments reproduce``.
 """
 
-from experiments.report import Results, paper_vs_ours_table
+import importlib
+import importlib.abc
+import importlib.util
+import sys
+
+from experiments.framework.report import Results, paper_vs_ours_table
 
 __all__ = ["Results", "paper_vs_ours_table"]
+
+# Deprecated module paths: ``experiments.runner`` etc. moved to ``experiments.framework``.
+_MOVED = {
+    name: f"experiments.framework.{name}"
+    for name in (
+        "runner",
+        "registry",
+        "config",
+        "io",
+        "checkpoint",
+        "report",
+        "rundir",
+        "compare",
+        "progress",
+    )
+}
+
+
+class _MovedFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
+    """Imports ``experiments.<old>`` as the module that now lives in ``experiments.framework``."""
+
+    def find_spec(self, fullname, path=None, target=None):
+        prefix, _, name = fullname.rpartition(".")
+        if prefix != "experiments" or name not in _MOVED:
+            return None
+        return importlib.util.spec_from_loader(fullname, self)
+
+    def create_module(self, spec):
+        module = importlib.import_module(_MOVED[spec.name.rpartition(".")[2]])
+        sys.modules[spec.name] = module
+        return module
+
+    def exec_module(self, module):
+        pass
+
+
+if not any(isinstance(f, _MovedFinder) for f in sys.meta_path):
+    sys.meta_path.append(_MovedFinder())

@@ -71,3 +71,120 @@ def test_the_scan_catches_a_private_use():
     assert len(found) == 4, found
     # from inside gp, gp's own privates are allowed: only the planning and envs uses remain
     assert len(_violations(source, "safejax.gp.probe")) == 2
+
+
+# --- layers and circles --------------------------------------------------------------------
+
+# The house's layers, lowest first: a package may import its own layer or lower ones only.
+LAYERS = (
+    {"_checks", "_progress", "fixpoint", "buffers", "geometry", "distributed", "testing"},
+    {"gp", "consensus", "envs"},
+    {"lidgpr", "planning"},
+    {"rl"},
+)
+LAYER = {name: i for i, names in enumerate(LAYERS) for name in names}
+
+
+def _imports(path: pathlib.Path):
+    """Top-level safejax packages / modules imported anywhere in a file (function bodies too)."""
+    tree = ast.parse(path.read_text())
+    doc = ast.get_docstring(tree) or ""
+    if doc.startswith("Deprecated alias"):
+        return set()  # an alias module re-exports from where the code moved
+    found = set()
+    for node in ast.walk(tree):
+        names = []
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("safejax"):
+            names = (
+                [f"{node.module}.{a.name}" for a in node.names]
+                if node.module == "safejax"
+                else [node.module]
+            )
+        elif isinstance(node, ast.Import):
+            names = [a.name for a in node.names if a.name.startswith("safejax.")]
+        found |= {n.split(".")[1] for n in names if n.count(".") >= 1}
+    return found
+
+
+def _package_graph():
+    graph = {}
+    for path in ROOT.rglob("*.py"):
+        rel = path.relative_to(ROOT).parts
+        if len(rel) == 1 and rel[0] == "__init__.py":
+            continue
+        pkg = rel[0].removesuffix(".py")
+        graph.setdefault(pkg, set()).update(_imports(path) - {pkg})
+    return graph
+
+
+def test_packages_import_only_their_layer_or_lower_ones():
+    graph = _package_graph()
+    assert set(graph) <= set(LAYER), set(graph) - set(LAYER)  # a new package needs a layer
+    upward = [f"{a} -> {b}" for a, deps in graph.items() for b in deps if LAYER[b] > LAYER[a]]
+    assert not upward, upward
+
+
+def test_no_import_circle_between_packages():
+    graph = _package_graph()
+    state = {}
+
+    def visit(node, stack):
+        state[node] = "open"
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == "open":
+                raise AssertionError(" -> ".join([*stack, node, nxt]))
+            if nxt not in state:
+                visit(nxt, [*stack, node])
+        state[node] = "done"
+
+    for node in sorted(graph):
+        if node not in state:
+            visit(node, [])
+
+
+EXPERIMENTS = ROOT.parent / "experiments"
+
+
+def test_reproduction_reports_never_import_their_run_side():
+    packages = [p for p in EXPERIMENTS.iterdir() if (p / "__init__.py").is_file()]
+    assert len(packages) >= 12 and (EXPERIMENTS / "framework").is_dir()
+    bad = []
+    for pkg in packages:
+        for name in ("report.py", "problem.py"):
+            path = pkg / name
+            if not path.is_file():
+                continue
+            for node in ast.walk(ast.parse(path.read_text())):
+                mods = []
+                if isinstance(node, ast.ImportFrom) and node.module:
+                    mods = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+                elif isinstance(node, ast.Import):
+                    mods = [a.name for a in node.names]
+                if any(m.startswith("experiments.") and m.endswith(".run") for m in mods):
+                    bad.append(f"{pkg.name}/{name}")
+    assert not bad, bad
+    # the framework never imports a reproduction (the registry finds them by folder)
+    for path in (EXPERIMENTS / "framework").glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module:
+                top = node.module.split(".")
+                assert top[0] != "experiments" or top[1:2] in ([], ["framework"]), (path, top)
+
+
+def test_every_library_config_has_check():
+    """One config idiom: an immutable, hashable record with a ``check()`` that returns it
+    validated (``ValueError`` naming the field); the library's entry points call it."""
+    import importlib
+    import inspect
+
+    configs = []
+    for path in sorted(ROOT.rglob("*.py")):
+        tree = ast.parse(path.read_text())
+        names = [n.name for n in tree.body if isinstance(n, ast.ClassDef)]
+        names = [n for n in names if n.endswith("Config") and not n.startswith("_")]
+        if names:
+            module = importlib.import_module(_module(path).removesuffix(".__init__"))
+            configs += [getattr(module, n) for n in names]
+    assert len(configs) >= 10
+    missing = [c.__qualname__ for c in configs if not inspect.isfunction(getattr(c, "check", None))]
+    assert not missing, missing

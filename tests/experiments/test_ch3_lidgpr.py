@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from experiments import runner
+from experiments.framework import runner
 
 SMALL = {
     "n_signals": 2,

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from experiments import ch4_maneuver as exp
-from experiments import runner
+from experiments.framework import runner
 from safejax.envs import zermelo
 
 SMALL = {
@@ -105,7 +105,7 @@ def test_bad_config():
 def test_ordering_from_paired_sign_tests_over_shared_scenarios():
     """Hand-worked: on 10 scenarios of 2 robots, a beats b in 6 and ties in 4: the exact
     one-sided sign test gives p = 2^-6 = 0.0156; the CI is the ratio estimator's."""
-    from experiments import ch4_maneuver_stats as st
+    from experiments.ch4_maneuver import stats as st
 
     robots = np.full(10, 2)
     known = np.full(10, 2)

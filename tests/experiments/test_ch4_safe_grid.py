@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from experiments import ch4_safe_grid as sg
-from experiments import runner
+from experiments.framework import runner
 from safejax.envs import zermelo
 from safejax.planning import al
 from safejax.planning import grid as _grid

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from experiments import runner
+from experiments.framework import runner
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from experiments import ch5_fedgen, ch5_fedgen_metrics, runner
+from experiments import ch5_fedgen
+from experiments.ch5_fedgen import metrics as ch5_fedgen_metrics
+from experiments.framework import runner
 from safejax.rl import generalization
 
 SMALL = {
@@ -65,7 +67,7 @@ def test_bounds_are_counted_against_the_y_sample(run):
     met = json.loads((run.out / "metrics.json").read_text())
     with np.load(run.out / "arrays.npz") as f:
         y, curve = f["y"], f["curve"]
-    ks = ch5_fedgen_metrics.checkpoints(ch5_fedgen.Config(**SMALL))
+    ks = ch5_fedgen.checkpoints(ch5_fedgen.Config(**SMALL))
     b = generalization.hoeffding_bias(0.01, 40)
     assert met["bound_b"] == pytest.approx(b)
     yk = y[ks]
@@ -112,8 +114,8 @@ def test_stalled_rule_picks_the_papers_stuck_learners():
     assert np.flatnonzero(ch5_fedgen_metrics.stalled(table, k_fs)).tolist() == [4, 6, 7]
     adopt = np.zeros((5, 8), bool)
     adopt[2, [3, 7]] = True  # learners 4 and 8 adopt; 8 has the lower Local safe rate
-    assert ch5_fedgen_metrics.fig5_5_learner(adopt, table) == 7
-    assert ch5_fedgen_metrics.fig5_5_learner(np.zeros((5, 8), bool), table) == 0
+    assert ch5_fedgen.fig5_5_learner(adopt, table) == 7
+    assert ch5_fedgen.fig5_5_learner(np.zeros((5, 8), bool), table) == 0
 
 
 def test_trend_is_a_one_sided_t_test_on_the_slope():

@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from experiments import ch6_acrobot, ch6_frozen_lake, ch6_report, runner
+from experiments import ch6_acrobot, ch6_frozen_lake
+from experiments._ch6 import report as ch6_report
+from experiments.framework import runner
 
 TINY = {
     "train_seeds": 2,

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from experiments import compare, runner
-from experiments.__main__ import main
-from experiments.config import ConfigError
+from experiments.framework import compare, runner
+from experiments.framework.cli import main
+from experiments.framework.config import ConfigError
 
 TOY = Path(__file__).resolve().parent / "configs" / "toy.yaml"
 

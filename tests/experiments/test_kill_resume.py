@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from experiments import io, rundir, runner
-from experiments.checkpoint import ChunkStore
+from experiments.framework import io, rundir, runner
+from experiments.framework.checkpoint import ChunkStore
 
 REPO = Path(__file__).resolve().parents[2]
 TINY = {
@@ -61,7 +61,7 @@ def run_cli(env, name, args, out, kill_before=None):
 # reference reuses the resume's compiled programs, so a case costs two processes, not three.
 _RESUME_THEN_REFERENCE = """
 import json, sys
-from experiments.__main__ import main
+from experiments.framework.cli import main
 resume, reference = json.loads(sys.argv[1])
 print(json.dumps([main(resume), main(reference)]))
 """

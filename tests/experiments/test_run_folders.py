@@ -16,11 +16,11 @@ from pathlib import Path
 
 import pytest
 
-from experiments import io, rundir
-from experiments.__main__ import main
-from experiments.checkpoint import ChunkStore
-from experiments.config import ConfigError, build_config
-from experiments.registry import load_experiment
+from experiments.framework import io, rundir
+from experiments.framework.checkpoint import ChunkStore
+from experiments.framework.cli import main
+from experiments.framework.config import ConfigError, build_config
+from experiments.framework.registry import load_experiment
 
 REPO = Path(__file__).resolve().parents[2]
 MODULE = "tests.experiments.tuple_experiment"
@@ -268,7 +268,7 @@ def test_experiment_outside_the_package_needs_allow_module(tmp_path, capsys):
 
 
 def test_a_rerun_killed_before_report_md_leaves_the_folder_incomplete(tmp_path, capsys, config):
-    from experiments.report import latest_runs
+    from experiments.framework.report import latest_runs
 
     results = tmp_path / "results"
     out = results / "tup" / "run-1"

@@ -19,12 +19,12 @@ import PIL.Image
 import pytest
 import yaml
 
-from experiments import io, progress, runner
-from experiments.__main__ import main
-from experiments.checkpoint import ChunkStore
-from experiments.config import ConfigError, build_config, resolve_config_path
-from experiments.registry import load_experiment
-from experiments.report import build_reproduction_doc, paper_vs_ours_table
+from experiments.framework import io, progress, runner
+from experiments.framework.checkpoint import ChunkStore
+from experiments.framework.cli import main
+from experiments.framework.config import ConfigError, build_config, resolve_config_path
+from experiments.framework.registry import load_experiment
+from experiments.framework.report import build_reproduction_doc, paper_vs_ours_table
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIGS = Path(__file__).resolve().parent / "configs"
@@ -177,7 +177,7 @@ class Interrupt(Exception):
 
 
 def test_progress_inside_chunks(tmp_path, capsys):
-    """The chunk bar and, under it, what each chunk reports (``experiments.progress``)."""
+    """The chunk bar and, under it, what each chunk reports (``experiments.framework.progress``)."""
     runner.run_experiment(TOY, out=tmp_path / "p", progress=True, allow_module=True)
     err = capsys.readouterr().err
     for c in range(3):

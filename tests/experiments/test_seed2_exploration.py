@@ -7,8 +7,8 @@ import networkx as nx
 import numpy as np
 import pytest
 
-from experiments import runner
 from experiments import seed2_exploration as ex
+from experiments.framework import runner
 from safejax import geometry
 from safejax.planning import prm, scenarios
 

@@ -6,8 +6,9 @@ import json
 import numpy as np
 import pytest
 
-from experiments import runner
 from experiments import seed2_runtime as rt
+from experiments.framework import runner
+from safejax.planning import scenarios
 
 SMALL = {
     "scenarios": ("fig2e",),
@@ -60,7 +61,7 @@ def test_equidistant_baseline_refines_further_than_adaptive(arrays):
 
 
 def test_planned_paths_start_and_end_near_the_scenario_ends(run, arrays):
-    sc = {s.name: s for s in rt.scenarios.fig2_scenarios()}["fig2e"]
+    sc = {s.name: s for s in scenarios.fig2_scenarios()}["fig2e"]
     for m in range(2):
         path = arrays["plan_path"][0, m]
         path = path[~np.isnan(path[:, 0])]

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from experiments import seed2_thin_obstacle as exp
-from experiments import seed2_thin_obstacle_report as rep
+from experiments.seed2_thin_obstacle import report as rep
 from safejax.planning import path_safety as ps
 from safejax.planning import prm
 

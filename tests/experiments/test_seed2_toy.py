@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from experiments import runner
 from experiments import seed2_toy as st
-from experiments import seed2_toy_report as rep
+from experiments.framework import runner
+from experiments.seed2_toy import report as rep
 from safejax.planning import path_safety as ps
 
 SMALL = {

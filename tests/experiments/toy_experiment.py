@@ -15,7 +15,8 @@ import jax.numpy as jnp
 import numpy as np
 from matplotlib.figure import Figure
 
-from experiments import Results, paper_vs_ours_table, progress
+from experiments import Results, paper_vs_ours_table
+from experiments.framework import progress
 from safejax import _progress
 
 DESCRIPTION = "Monte Carlo estimate of a Gaussian mean (test experiment for the runner)"

@@ -18,7 +18,7 @@ import jax
 import numpy as np
 
 from experiments import Results
-from experiments.config import ALLOW_NONFINITE
+from experiments.framework.config import ALLOW_NONFINITE
 
 DESCRIPTION = "host-side experiment with tuple outputs (test of the runner)"
 TRACED = ()

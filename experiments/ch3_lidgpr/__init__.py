@@ -1,0 +1,38 @@
+"""Reproduction of Sec. 3.5 (Figs. 3.2-3.5): LiDGPR against five benchmarks on 4 robots.
+
+Four robots on spiral trajectories learn a sum-of-sines signal on [1, 10]^2 over the alternating
+graph of Sec. 3.5; 10 signals x 10 noise draws = 100 simulations (one chunk per signal, the noise
+draws vmapped). Methods: LiDGPR (NN) with the printed fusion weight and with the unit
+weight, agent-based GPR (NN), agent-based GPR (full), LiDGPR (full), cNN-GPR, centralized full
+GPR. Per iteration we keep, for every robot, the mean over Z* of the latent variance and the
+squared error, the gains of LiDGPR (NN) over agent-based GPR (NN) and the bound terms of Theorems
+3.3.3 and 3.3.8; at the last iteration the full maps, for the figures.
+
+Package layout: :mod:`~experiments.ch3_lidgpr.problem` (Config, the scenario),
+:mod:`~experiments.ch3_lidgpr.run` (simulate, measure), :mod:`~experiments.ch3_lidgpr.report`
+(summarize, figures, report text).
+"""
+
+from experiments.ch3_lidgpr.problem import (
+    DESCRIPTION,
+    NAN_METRICS,
+    NN_WEIGHTS,
+    TRACED,
+    Config,
+    num_chunks,
+)
+from experiments.ch3_lidgpr.report import summarize
+from experiments.ch3_lidgpr.run import JIT_SIMULATE, measure, simulate
+
+__all__ = [
+    "DESCRIPTION",
+    "JIT_SIMULATE",
+    "NAN_METRICS",
+    "NN_WEIGHTS",
+    "TRACED",
+    "Config",
+    "measure",
+    "num_chunks",
+    "simulate",
+    "summarize",
+]

@@ -1,0 +1,17 @@
+"""The runner and everything around it; no reproduction lives here.
+
+============== ==========================================================================
+module         what it does
+============== ==========================================================================
+``cli``        ``python -m experiments {run,reproduce,compare,list}``
+``registry``   finds the reproductions (one package per folder) and checks their protocol
+``config``     YAML configs -> typed, validated ``Config`` dataclasses; paths; fingerprints
+``runner``     runs the chunks (``jit(vmap(simulate))`` or host-side), writes a run folder
+``checkpoint`` one orbax checkpoint per chunk, ``--resume``
+``rundir``     run-folder rules and the one-run-per-folder lock
+``io``         atomic writes (JSON, YAML, npz, PNG, text)
+``report``     ``Results``, paper-vs-ours tables, ``docs/reproduction.md``
+``compare``    ``python -m experiments compare``
+``progress``   the progress bar inside a chunk
+============== ==========================================================================
+"""

@@ -1,0 +1,82 @@
+"""Config and scenario set-up of ``seed2_runtime`` (Table A.1 of seed 2), shared by simulate and
+the report."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from experiments.framework.config import check_at_least
+from safejax.planning import scenarios, surface
+
+DESCRIPTION = "Seed 2 Table A.1: GP-PRM creation and planning time, adaptive vs equidistant"
+TRACED = ()
+METHODS = ("adaptive", "equidistant")
+MAX_PATH = 64  # capacity for the stored planned path (vertices)
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """Configuration of the Table A.1 study (defaults = paper scale).
+
+    Attributes:
+      scenarios: names from ``scenarios.fig2_scenarios()``.
+      n_runs: timed repetitions per scenario and method (mean +- std reported).
+      warmup: untimed runs per scenario and method before the timed ones (compilation).
+      n_vertices, k_nn, p_min: Algorithm 2 (Sec. 7.2: 100, 5, 0.7).
+      n_samples, eps: Monte Carlo samples and Eq. (5) tolerance (3000, 0.01).
+      num_candidates: Algorithm 1 candidates per edge.
+      max_level: last refinement level of the equidistant baseline (2**level + 1 points).
+      pool_size: uniform configurations from which free ones (posterior mean > 0) are drawn.
+      data_seed: seed of the implicit-surface data.
+      x64: run in float64.
+    """
+
+    scenarios: tuple[str, ...] = ("fig2b", "fig2c", "fig2d", "fig2e")
+    n_runs: int = 10
+    warmup: int = 2
+    n_vertices: int = 100
+    k_nn: int = 5
+    p_min: float = 0.7
+    n_samples: int = 3000
+    eps: float = 0.01
+    num_candidates: int = 64
+    max_level: int = 10
+    pool_size: int = 4000
+    data_seed: int = 0
+    x64: bool = True
+
+    def __post_init__(self):
+        known = {s.name for s in scenarios.fig2_scenarios()}
+        if not self.scenarios or not set(self.scenarios) <= known:
+            raise ValueError(
+                f"scenarios: expected names from {sorted(known)}, got {self.scenarios}"
+            )
+        check_at_least(
+            self, ("n_runs", "n_vertices", "k_nn", "n_samples", "pool_size", "max_level")
+        )
+        if self.warmup < 0:
+            raise ValueError(f"warmup: expected an integer >= 0, got {self.warmup}")
+        if self.k_nn >= self.n_vertices:
+            raise ValueError(f"k_nn: expected fewer than n_vertices, got {self.k_nn}")
+        if not 0.0 <= self.p_min < 1.0:
+            raise ValueError(f"p_min: expected a value in [0, 1), got {self.p_min}")
+        if not 0.0 < self.eps < 1.0:
+            raise ValueError(f"eps: expected a value in (0, 1), got {self.eps}")
+        if self.num_candidates < 2:
+            raise ValueError(f"num_candidates: expected >= 2, got {self.num_candidates}")
+
+
+def num_chunks(config: Config) -> int:
+    return len(config.scenarios)
+
+
+def setup(config: Config, name: str):
+    """Scenario, GP posterior and free pool (posterior mean > 0, choices B6)."""
+    sc = {s.name: s for s in scenarios.fig2_scenarios()}[name]
+    X, z = scenarios.scenario_data(sc, config.data_seed)
+    post = surface.fit_surface(sc.model, X, z)
+    pool = np.random.default_rng(config.data_seed).uniform(0, 1, (config.pool_size, 2))
+    pool = pool[np.asarray(surface.posterior_mean(post, pool)) > 0]
+    return sc, post, pool

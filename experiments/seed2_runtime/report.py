@@ -1,0 +1,221 @@
+"""Metrics, figures and report of the ``seed2_runtime`` reproduction (Table A.1 of seed 2)."""
+
+from __future__ import annotations
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from experiments.framework.report import Results, first_seed, paper_vs_ours_table
+from experiments.seed2_runtime.problem import METHODS
+from safejax.planning import scenarios
+
+# Table A.1 (seconds, mean +- std; Intel i7-6500U laptop, Python 3.5 + NumPy)
+PAPER = {
+    "fig2b": {"adaptive": ((7.8, 0.1), (51, 4)), "equidistant": ((14, 2.7), (66, 6))},
+    "fig2c": {"adaptive": ((8.2, 0.2), (53, 3)), "equidistant": ((16, 2.0), (74, 2))},
+    "fig2d": {"adaptive": ((7.3, 0.7), (48, 1)), "equidistant": ((16, 2.1), (85, 7))},
+    "fig2e": {"adaptive": ((7.7, 0.2), (48, 3)), "equidistant": ((13, 2.0), (70, 3))},
+}
+
+
+def _stats(x):
+    std = float(np.std(x, ddof=1)) if len(x) > 1 else 0.0
+    return {"mean": float(np.mean(x)), "std": std, "median": float(np.median(x))}
+
+
+def _fmt(ms):
+    return f"{ms['mean']:.3g} ± {ms['std']:.2g}"
+
+
+def metrics(config, outputs) -> dict:
+    """Per scenario mean +- std of creation / planning time, points per edge, ratios."""
+    names = config.scenarios
+    out = {"creation_s": {}, "planning_s": {}, "points_per_edge": {}, "compile_s": {}}
+    for m, method in enumerate(METHODS):
+        for key in ("creation_s", "planning_s"):
+            out[key][method] = {n: _stats(outputs[key][c, :, m]) for c, n in enumerate(names)}
+        out["points_per_edge"][method] = float(np.mean(outputs["points_per_edge"][:, :, m]))
+        out["compile_s"][method] = {
+            n: float(outputs["compile_s"][c, m]) for c, n in enumerate(names)
+        }
+    ratio = {}
+    for key in ("creation_s", "planning_s"):
+        t = outputs[key]
+        ratio[key] = {
+            n: float(np.mean(t[c, :, 1]) / np.mean(t[c, :, 0])) for c, n in enumerate(names)
+        }
+    out["equidistant_over_adaptive"] = ratio
+    out["points_per_edge_by_scenario"] = {
+        method: {
+            n: float(np.mean(outputs["points_per_edge"][c, :, m])) for c, n in enumerate(names)
+        }
+        for m, method in enumerate(METHODS)
+    }
+    out["plan"] = {
+        method: {
+            "p_mean": float(np.mean(outputs["plan_p"][:, :, m])),
+            "collisions": int(np.sum(outputs["plan_collides"][:, :, m])),
+            "plans": int(outputs["plan_p"][:, :, m].size),
+        }
+        for m, method in enumerate(METHODS)
+    }
+    out["edges_evaluated_mean"] = float(np.mean(outputs["edges_evaluated"]))
+    out["total_s_adaptive"] = {
+        n: _stats(outputs["creation_s"][c, :, 0] + outputs["planning_s"][c, :, 0])
+        for c, n in enumerate(names)
+    }
+    out["paper"] = {n: PAPER[n] for n in names}
+    return out
+
+
+def _figure_times(config, met) -> Figure:
+    fig = Figure(figsize=(10, 4))
+    names = config.scenarios
+    x = np.arange(len(names))
+    for i, key in enumerate(("creation_s", "planning_s")):
+        ax = fig.add_subplot(1, 2, i + 1)
+        for m, method in enumerate(METHODS):
+            ours = [met[key][method][n]["mean"] for n in names]
+            err = [met[key][method][n]["std"] for n in names]
+            paper = [PAPER[n][method][i][0] for n in names]
+            ax.bar(x + (m - 0.5) * 0.38, ours, 0.36, yerr=err, label=f"ours {method}")
+            ax.plot(x + (m - 0.5) * 0.38, paper, "k^" if m else "kv", label=f"paper {method}")
+        ax.set_yscale("log")
+        ax.set_xticks(x, names)
+        ax.set_ylabel("seconds")
+        ax.set_title(key.replace("_s", "").capitalize() + " time")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def _figure_paths(config, outputs) -> Figure:
+    named = {s.name: s for s in scenarios.fig2_scenarios()}
+    n = len(config.scenarios)
+    fig = Figure(figsize=(3.2 * n, 3.4))
+    for c, name in enumerate(config.scenarios):
+        sc = named[name]
+        ax = fig.add_subplot(1, n, c + 1)
+        obs = sc.obstacles
+        for (cx, cy), r in zip(np.asarray(obs.centers), np.asarray(obs.radii)):
+            ax.add_patch(_circle(cx, cy, r))
+        for lo, hi in zip(np.asarray(obs.lo), np.asarray(obs.hi)):
+            ax.add_patch(_box(lo, hi))
+        for m, (method, style) in enumerate(zip(METHODS, ("r-", "b--"))):
+            path = outputs["plan_path"][c, m]
+            ax.plot(path[:, 0], path[:, 1], style, lw=1.5, label=method)
+        ax.plot(*sc.start, "go")
+        ax.plot(*sc.goal, "g*", ms=10)
+        ax.set_xlim(0, 1)
+        ax.set_ylim(0, 1)
+        ax.set_aspect("equal")
+        ax.set_title(name)
+        if c == 0:
+            ax.legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    return fig
+
+
+def _circle(cx, cy, r):
+    from matplotlib.patches import Circle
+
+    return Circle((cx, cy), r, color="0.6")
+
+
+def _box(lo, hi):
+    from matplotlib.patches import Rectangle
+
+    return Rectangle(tuple(lo), *(np.asarray(hi) - np.asarray(lo)), color="0.6")
+
+
+def summarize(config, outputs, extras) -> Results:
+    outputs = first_seed(outputs, extras)
+    met = metrics(config, outputs)
+    rows = []
+    for name in config.scenarios:
+        for method in METHODS:
+            for i, key in enumerate(("creation_s", "planning_s")):
+                pm, ps_ = PAPER[name][method][i]
+                rows.append(
+                    (
+                        f"{name} {method} {key.removesuffix('_s')} (s)",
+                        f"{pm} ± {ps_}",
+                        _fmt(met[key][method][name]),
+                        "laptop i7-6500U vs 2-core CPU" if i == 0 and method == "adaptive" else "",
+                    )
+                )
+    ratio = met["equidistant_over_adaptive"]
+    paper_cr = [
+        PAPER[n]["equidistant"][0][0] / PAPER[n]["adaptive"][0][0] for n in config.scenarios
+    ]
+    paper_pl = [
+        PAPER[n]["equidistant"][1][0] / PAPER[n]["adaptive"][1][0] for n in config.scenarios
+    ]
+    rows += [
+        (
+            "equidistant / adaptive, creation",
+            f"{min(paper_cr):.2f}-{max(paper_cr):.2f}",
+            f"{min(ratio['creation_s'].values()):.2f}-{max(ratio['creation_s'].values()):.2f}",
+        ),
+        (
+            "equidistant / adaptive, planning",
+            f"{min(paper_pl):.2f}-{max(paper_pl):.2f}",
+            f"{min(ratio['planning_s'].values()):.2f}-{max(ratio['planning_s'].values()):.2f}",
+        ),
+        (
+            "points per edge (adaptive / equidistant)",
+            None,
+            "{adaptive:.2f} / {equidistant:.2f}".format(**met["points_per_edge"]),
+        ),
+        (
+            "planned paths in collision (adaptive / equidistant)",
+            "0 / 0 (no violations, Sec. A.4.1)",
+            f"{met['plan']['adaptive']['collisions']} / {met['plan']['equidistant']['collisions']}"
+            f" of {met['plan']['adaptive']['plans']}",
+        ),
+    ]
+    total = met["total_s_adaptive"]
+    body = "\n".join(
+        [
+            "Roadmap creation (Algorithm 2) and waypoint planning (Algorithm 3) on four "
+            f"Sec. 7.2-like scenarios, {config.n_runs} runs each; n_V = {config.n_vertices}, "
+            f"k_NN = {config.k_nn}, p_min = {config.p_min}, N = {config.n_samples}, "
+            f"eps = {config.eps}. Times exclude the first (compiling) calls of each method, "
+            "reported as `compile_s` in metrics.json.",
+            "",
+            paper_vs_ours_table(rows),
+            "",
+            "Adaptive creation + planning per scenario, mean / median (s): "
+            + ", ".join(f"{n} {v['mean']:.2f} / {v['median']:.2f}" for n, v in total.items())
+            + " (paper 55-61 s on its laptop). Every run builds a new roadmap, and a run whose "
+            "roadmap has a new number of edges or candidate paths compiles again, which spreads "
+            "the times; the warm cost of one roadmap (same shapes, `python -m benchmarks`) is "
+            "lower, 1.2 s for fig2b.",
+            "",
+            "![Creation and planning times, ours (bars) and the paper (triangles)](times.png)",
+            "",
+            "![Planned paths of the last run](paths.png)",
+            "",
+            "### Where we differ and why",
+            "",
+            "* **Geometry.** The paper's Fig. 2b-e scenarios are not published; ours are analogues "
+            "(4-5 circles and boxes in the unit square), so only the relative numbers compare.",
+            "* **Absolute times.** Ours are one to two orders of magnitude below the paper's: "
+            "every "
+            "edge's posterior comes from one batched triangular solve, the adaptive loop is "
+            "compiled, and edges whose marginals already prove Eq. (5) skip the loop (choices B7).",
+            "* **Collisions.** A planned path that clips an obstacle has a high probability under "
+            "the GP as well (both evaluators agree): the implicit-surface model with l = 0.08 and "
+            "noise std 0.1 cannot resolve the small discs (r = 0.05) of our geometry, which is a "
+            "limit of the model, not of the evaluation.",
+            "* **Ratios.** The equidistant baseline refines by doubling until the Cholesky factor "
+            "fails (choices B3); how the paper's baseline stepped is not stated, so its cost "
+            "ratio to the adaptive method need not match the paper's.",
+        ]
+    )
+    return Results(
+        metrics=met,
+        arrays=outputs,
+        figures={"times": _figure_times(config, met), "paths": _figure_paths(config, outputs)},
+        report=body,
+    )

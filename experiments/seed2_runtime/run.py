@@ -1,0 +1,87 @@
+"""simulate of ``seed2_runtime`` (Table A.1 of seed 2): the timed roadmap creation and planning
+runs of one scenario per chunk."""
+
+from __future__ import annotations
+
+import time
+
+import jax
+import numpy as np
+
+from experiments.seed2_runtime.problem import MAX_PATH, METHODS, Config, setup
+from safejax import geometry
+from safejax.planning import prm
+
+JIT_SIMULATE = False  # host-side roadmap and graph search; the estimators jit their own pieces
+
+
+def _options(config: Config, method: str) -> dict:
+    if method == "adaptive":
+        return dict(
+            method="adaptive",
+            eps=config.eps,
+            n_samples=config.n_samples,
+            num_candidates=config.num_candidates,
+        )
+    return dict(method="until_indefinite", n_samples=config.n_samples, max_level=config.max_level)
+
+
+def _once(config, sc, post, pool, method, key, first):
+    opts = _options(config, method)
+    t0 = time.perf_counter()
+    rm = prm.build(
+        key,
+        post,
+        pool,
+        n_vertices=config.n_vertices,
+        k_nn=config.k_nn,
+        p_min=config.p_min,
+        first=first,
+        **opts,
+    )
+    t1 = time.perf_counter()
+    plan_opts = {k: v for k, v in opts.items() if k != "num_candidates"}
+    plan = prm.plan_waypoint(jax.random.fold_in(key, 1), post, rm, sc.start, sc.goal, **plan_opts)
+    t2 = time.perf_counter()
+    return rm, plan, t1 - t0, t2 - t1
+
+
+def simulate(config: Config, key, chunk, traced):
+    sc, post, pool = setup(config, config.scenarios[int(chunk)])
+    R, M = config.n_runs, len(METHODS)
+    out = {
+        "creation_s": np.zeros((R, M)),
+        "planning_s": np.zeros((R, M)),
+        "compile_s": np.zeros(M),
+        "points_per_edge": np.zeros((R, M)),
+        "edges_evaluated": np.zeros((R, M), np.int64),
+        "edges_kept": np.zeros((R, M), np.int64),
+        "candidates": np.zeros((R, M), np.int64),
+        "plan_p": np.zeros((R, M)),
+        "plan_collides": np.zeros((R, M), bool),
+        "plan_path": np.full((M, MAX_PATH, 2), np.nan),
+    }
+    for m, method in enumerate(METHODS):
+        t0 = time.perf_counter()
+        for w in range(config.warmup):  # compiles (shapes vary a little with the roadmap)
+            _once(config, sc, post, pool, method, jax.random.fold_in(key, 10**6 + w), w)
+        out["compile_s"][m] = time.perf_counter() - t0
+        for r in range(R):
+            first = int(np.random.default_rng(r).integers(len(pool)))
+            rm, plan, tc, tp = _once(
+                config, sc, post, pool, method, jax.random.fold_in(key, r), first
+            )
+            out["creation_s"][r, m], out["planning_s"][r, m] = tc, tp
+            out["points_per_edge"][r, m] = float(np.mean(rm.evaluated["n_points"]))
+            out["edges_evaluated"][r, m] = len(rm.evaluated["pairs"])
+            out["edges_kept"][r, m] = len(rm.edges)
+            out["candidates"][r, m] = plan.candidates
+            out["plan_p"][r, m] = plan.p
+            if len(plan.path):
+                out["plan_collides"][r, m] = bool(
+                    geometry.polyline_collides(sc.obstacles, plan.path)
+                )
+                if r == R - 1:
+                    k = min(len(plan.path), MAX_PATH)
+                    out["plan_path"][m, :k] = plan.path[:k]
+    return out
