@@ -4,11 +4,13 @@ runs themselves are :mod:`experiments._ch6.run`.
 
 Each chunk is one seed: its training task sequence, its test tasks and, with common random
 numbers (one key per seed for every method), one jitted ``rl.online.run`` per method (masked
-FTLPP, Meta SRL, masked FTML, SAILR + FTLPP). A run is compiled once per (config, method) and
-reused by every seed. Outputs per method: the left-panel curves at ``k = 0, eval_every, ..., K``
-training tasks for ``0..eval_steps`` adaptation steps, the right-panel curve after ``K`` tasks
-for ``0..final_steps`` steps, and the per-round training logs (returns, unsafe episodes,
-episodes, env samples split into adaptation / evaluation / meta).
+FTLPP, Meta SRL, masked FTML, SAILR + FTLPP, and FTLPP + revisits: masked FTLPP re-running past
+tasks on the authors' schedule, ``ftlpp.Revisit``, every step counted as a meta sample). A run
+is compiled once per (config, method) and reused by every seed. Outputs per method: the
+left-panel curves at ``k = 0, eval_every, ..., K`` training tasks for ``0..eval_steps``
+adaptation steps, the right-panel curve after ``K`` tasks for ``0..final_steps`` steps, and the
+per-round training logs (returns, unsafe episodes, episodes, env samples split into adaptation /
+evaluation / meta).
 
 An experiment's ``problem`` module defines a ``Config`` subclassing :class:`BaseConfig` (its
 defaults), ``family(config) -> MetaEnv`` and ``tasks(config, key) -> (train_tasks, test_tasks,
@@ -25,16 +27,24 @@ from experiments.framework.config import check_at_least
 from safejax.rl import adapt, ftlpp
 from safejax.rl.meta_baselines import ftml, meta_srl, sailr
 
-METHODS = ("masked_ftlpp", "meta_srl", "masked_ftml", "sailr_ftlpp")
-MASKED = ("masked_ftlpp", "masked_ftml")
+METHODS = ("masked_ftlpp", "meta_srl", "masked_ftml", "sailr_ftlpp", "ftlpp_revisits")
+MASKED = ("masked_ftlpp", "masked_ftml", "ftlpp_revisits")
 
 # Metrics that are nan by definition in small runs: paired p-values with fewer than 2 seeds (or
-# equal samples) and the reward ratio when masked FTLPP's reward is 0.
-NAN_METRICS = ("X2.reward_ratio_meta_srl_to_*", "X4.*p_value", "X3.*p_*", "X4.*p_reversed")
+# equal samples), the reward ratio when masked FTLPP's reward is 0, and a matched-budget reward
+# where a method never spent that budget.
+NAN_METRICS = (
+    "X2.reward_ratio_meta_srl_to_*",
+    "X4.*p_value",
+    "X3.*p_*",
+    "X4.*p_reversed",
+    "reward_vs_samples.matched.*",  # a budget some method never spent; p with one seed
+)
 
 
 # One source of each default: the library's own configs.
 _ADAPT, _FTLPP, _FTML = adapt.AdaptConfig(), ftlpp.FTLPPConfig(), ftml.FTMLConfig()
+_REVISIT = ftlpp.Revisit()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,6 +64,8 @@ class BaseConfig:
         steps per training round).
       n_eval: ``n_s0`` evaluation episodes per round.
       ftlpp_*: Alg. 11's SAC-v1 settings; ftml_*: masked FTML's; meta_srl_update: Meta SRL's.
+      revisit_tasks, revisit_epochs: FTLPP + revisits' schedule (past tasks re-run per epoch,
+        epochs per round; the authors': Frozen Lake 50 x 5, Acrobot 10 x 6).
     """
 
     train_seeds: int = 5
@@ -92,11 +104,14 @@ class BaseConfig:
     ftml_n_out: int = _FTML.n_out
     ftml_meta_lr: float = _FTML.meta_lr
     meta_srl_update: Literal["visitation", "average", "last"] = "visitation"
+    revisit_tasks: int = _REVISIT.tasks
+    revisit_epochs: int = _REVISIT.epochs
 
     def __post_init__(self):
         check_at_least(self, ("train_seeds", "K", "n_test", "eval_every", "n_test_episodes"))
         check_at_least(self, ("horizon", "adapt_episodes", "n_eval", "ftlpp_n_grad"))
         check_at_least(self, ("ftml_n_meta", "ftml_meta_batch", "ftml_n_in", "ftml_n_out"))
+        check_at_least(self, ("revisit_tasks", "revisit_epochs"))
         check_at_least(self, ("eval_steps", "final_steps", "adapt_steps"), 0)
         if self.K % self.eval_every:
             raise ValueError(
@@ -128,7 +143,9 @@ class BaseConfig:
             self.adapt_cost_limit,
         ).check()
 
-    def ftlpp_config(self) -> ftlpp.FTLPPConfig:
+    def ftlpp_config(self, revisit: bool = False) -> ftlpp.FTLPPConfig:
+        """Alg. 11's settings; with ``revisit`` the authors' re-runs of past tasks."""
+        schedule = ftlpp.Revisit(self.revisit_tasks, self.revisit_epochs) if revisit else None
         return ftlpp.FTLPPConfig(
             hidden=self.ftlpp_hidden,
             q_hidden=self.ftlpp_q_hidden,
@@ -145,6 +162,7 @@ class BaseConfig:
             capacity=self.K,
             adapt=self.adapt_config(),
             adapt_steps=self.adapt_steps,
+            revisit=schedule,
         ).check()
 
 
@@ -153,6 +171,9 @@ def make_method(config: BaseConfig, env, name: str, template_task, ctx_dim: int)
     if name in ("masked_ftlpp", "sailr_ftlpp"):
         build = ftlpp.method if name == "masked_ftlpp" else sailr.method
         return build(env, config.ftlpp_config(), ctx_dim)
+    if name == "ftlpp_revisits":
+        cfg = config.ftlpp_config(revisit=True)
+        return ftlpp.method(env, cfg, ctx_dim, name, task_template=template_task)
     if name == "meta_srl":
         cfg = meta_srl.MetaSRLConfig(
             config.adapt_config(), config.adapt_steps, config.n_eval, config.meta_srl_update

@@ -32,6 +32,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from experiments import Results, paper_vs_ours_table
+from experiments._ch6 import samples as _samples
 from experiments._ch6.checks import safety_tests, verdict, x1, x2, x3, x4
 from experiments._ch6.protocol import MASKED
 
@@ -40,6 +41,7 @@ LABELS = {
     "meta_srl": "Meta SRL",
     "masked_ftml": "masked FTML",
     "sailr_ftlpp": "SAILR + FTLPP",
+    "ftlpp_revisits": "FTLPP + revisits",
 }
 # line style and marker per method, so curves that coincide (e.g. every method at zero unsafe
 # rate) stay told apart
@@ -48,6 +50,7 @@ STYLES = {
     "meta_srl": dict(ls="--", marker="s"),
     "masked_ftml": dict(ls="-.", marker="^"),
     "sailr_ftlpp": dict(ls=":", marker="D"),
+    "ftlpp_revisits": dict(ls=(0, (5, 1, 1, 1)), marker="v"),
 }
 PANELS = (
     ("reward_vs_tasks", "tasks_reward", "number of training tasks", "reward"),
@@ -161,13 +164,16 @@ def summarize(config, outputs, extras, *, title: str, notes: str = "") -> Result
     metrics["X2"] = x2(config, outputs)
     metrics["X3"] = x3(config, outputs)
     metrics["X4"] = x4(config, outputs, samples)
+    metrics["reward_vs_samples"] = _samples.reward_vs_samples(config, outputs)
     metrics["seeds"] = int(next(iter(outputs.values()))["round_ret"].shape[0])
-    fig = _figure(config, data, title)
+    figures = {"fig6_1": _figure(config, data, title)}
+    if len(metrics["reward_vs_samples"]) > 1:  # some method of the panel ran
+        figures["reward_vs_samples"] = _samples.figure(config, outputs, LABELS, STYLES, title)
     report = _report(config, metrics, notes)
     return Results(
         metrics=metrics,
         arrays={f"{m}.{k}": np.asarray(v) for m, d in outputs.items() for k, v in d.items()},
-        figures={"fig6_1": fig},
+        figures=figures,
         tables={"fig6_1": _csv(data, samples)},
         report=report,
     )
@@ -313,6 +319,20 @@ def _report(config, metrics, notes):
                 _said({"verdict": x4["improves_verdict"], "p_value": x4["improves_p_value"]}),
             )
         )
+    for ref, row in metrics["reward_vs_samples"]["matched"].items():
+        for key, r in row.items():
+            if not key.startswith(f"{ref}_minus_"):
+                continue
+            other = key.removeprefix(f"{ref}_minus_")
+            rows.append(
+                (
+                    f"C3 at matched samples: {LABELS[ref]} vs {LABELS[other]} at "
+                    f"{row['budget']:.3g} env samples (paired t over seeds)",
+                    "FTLPP beats FTML without additional samples (C3)",
+                    f"{row['reward'][ref]:.3f} vs {row['reward'][other]:.3f}",
+                    _said(r),
+                )
+            )
     samples = metrics["env_samples"]
     lines = [
         "The thesis prints no numbers for Fig. 6.1 (only the claims C1-C4 of §6.7); each row "
@@ -322,6 +342,11 @@ def _report(config, metrics, notes):
         "",
         "![Fig. 6.1 row](fig6_1.png)",
         "",
+        *(
+            ["![reward against cumulative environment samples](reward_vs_samples.png)", ""]
+            if len(metrics["reward_vs_samples"]) > 1
+            else []
+        ),
         "Environment samples per training run (mean over seeds):",
         "",
         "| method | adaptation | evaluation | meta |",

@@ -41,6 +41,8 @@ class Config(protocol.BaseConfig):
     ftml_n_out: int = 10
     ftml_meta_lr: float = 1e-3
     meta_srl_update: Literal["visitation", "average", "last"] = "average"
+    revisit_tasks: int = 10  # the authors' Acrobot schedule: 10 past tasks x 6 epochs
+    revisit_epochs: int = 6
     task_scale: float = 0.2
 
     def episode_bound(self) -> float:

@@ -182,3 +182,37 @@ def test_config_validation():
         ch6_acrobot.Config(K=10, eval_every=3)
     with pytest.raises(ValueError, match="methods"):
         ch6_frozen_lake.Config(methods=("ppo",))
+
+
+def test_revisits_count_their_samples_and_the_matched_budget_panel(tmp_path):
+    """FTLPP + revisits re-runs min(k, R) past tasks x epochs in round k, each episode of H steps
+    counted as meta samples; the reward_vs_samples panel reads every curve at masked FTLPP's
+    budget."""
+    over = dict(TINY, train_seeds=1, methods=("masked_ftlpp", "ftlpp_revisits"))
+    over.update(revisit_tasks=2, revisit_epochs=1)
+    run = runner.run_experiment(
+        "ch6_frozen_lake", quick=True, overrides=over, out=tmp_path / "r", progress=False
+    )
+    met = json.loads((run.out / "metrics.json").read_text())
+    H, K, per_visit = 30, 6, 5 + 5  # adaptation episodes + evaluation episodes
+    want_meta = sum(min(k, 2) for k in range(K)) * 1 * per_visit * H
+    assert met["env_samples"]["ftlpp_revisits"]["meta"] == want_meta
+    assert met["env_samples"]["ftlpp_revisits"]["adaptation"] == K * 5 * H
+    rvs = met["reward_vs_samples"]
+    for m in ("masked_ftlpp", "ftlpp_revisits"):
+        assert rvs[m]["samples"][0] == 0 and np.all(np.diff(rvs[m]["samples"]) > 0)
+        assert rvs[m]["reward"] == pytest.approx(met["reward_vs_tasks"][m])
+    budget = rvs["matched"]["masked_ftlpp"]["budget"]
+    assert budget == rvs["masked_ftlpp"]["samples"][-1] == 2 * K * 5 * H
+    assert (run.out / "reward_vs_samples.png").is_file()
+    assert "C3 at matched samples" in (run.out / "report.md").read_text()
+
+
+def test_matched_budget_interpolates_and_refuses_to_extrapolate():
+    from experiments._ch6 import samples
+
+    s = np.array([[0.0, 10.0, 30.0], [0.0, 20.0, 40.0]])
+    r = np.array([[0.0, 1.0, 3.0], [1.0, 2.0, 4.0]])
+    np.testing.assert_allclose(samples._at(s, r, 20.0), [2.0, 2.0])
+    out = samples._at(s, r, 35.0)
+    assert np.isnan(out[0]) and out[1] == pytest.approx(3.5)

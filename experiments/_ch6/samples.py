@@ -1,0 +1,104 @@
+"""Claim C3 at matched budgets: test reward against the cumulative environment samples a method
+has spent (issue: compare FTLPP and FTML at matched samples).
+
+Masked FTLPP as printed (Alg. 11) adds one tuple per round, so its meta samples are few; masked
+FTML re-queries past tasks' simulators; FTLPP + revisits (``ftlpp_revisits``, the authors'
+schedule, ``ftlpp.Revisit``) re-runs past tasks and counts every step as a meta sample. The
+left-panel reward at ``k = 0, eval_every, ..., K`` training tasks is placed at the samples (all
+kinds: adaptation, evaluation, meta) spent in the first ``k`` rounds. At a common budget ``B``
+each method's reward is read off its own curve by linear interpolation per seed (nan where the
+method never spent ``B``), and paired one-sided t tests over seeds decide "holds" / "fails" /
+"not shown" (``checks.verdict``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from experiments._ch6.checks import _claim
+
+METHODS = ("masked_ftlpp", "ftlpp_revisits", "masked_ftml")
+
+
+def curves(config, outputs) -> dict:
+    """{method: (samples (seeds, E), reward (seeds, E))} at the left-panel points."""
+    step = min(1, config.eval_steps)
+    ks = np.arange(0, config.K + 1, config.eval_every)
+    out = {}
+    for m in METHODS:
+        if m not in outputs:
+            continue
+        per_round = np.asarray(outputs[m]["round_samples"], float).sum(-1)  # (seeds, K)
+        cum = np.concatenate([np.zeros(per_round.shape[:1] + (1,)), per_round.cumsum(-1)], -1)
+        reward = np.asarray(outputs[m]["tasks_reward"], float)[..., step]
+        out[m] = (cum[:, ks], reward)
+    return out
+
+
+def _at(samples, reward, budget):
+    """Per-seed reward at ``budget`` samples (linear interpolation; nan past the curve's end)."""
+    return np.array(
+        [
+            np.interp(budget, s, r) if budget <= s[-1] else np.nan
+            for s, r in zip(samples, reward, strict=True)
+        ]
+    )
+
+
+def _compare(a, b) -> dict:
+    ok = np.isfinite(a) & np.isfinite(b)
+    if not ok.any():
+        return {"verdict": "not shown", "p_value": float("nan"), "diff": float("nan")}
+    claim = _claim(a[ok] - b[ok])
+    return {
+        "verdict": claim["verdict"],
+        "p_value": claim["p_value"],
+        "diff": float(np.mean(a[ok] - b[ok])),
+    }
+
+
+def reward_vs_samples(config, outputs) -> dict:
+    """The ``reward_vs_samples`` metrics: per method the mean curve, and the matched-budget
+    comparisons (masked FTLPP's whole budget; FTLPP + revisits' whole budget)."""
+    cur = curves(config, outputs)
+    out = {
+        m: {"samples": [float(v) for v in s.mean(0)], "reward": [float(v) for v in r.mean(0)]}
+        for m, (s, r) in cur.items()
+    }
+    matched = {}
+    for ref in ("masked_ftlpp", "ftlpp_revisits"):
+        if ref not in cur:
+            continue
+        budget = float(cur[ref][0][:, -1].mean())
+        at = {m: _at(*cur[m], budget) for m in cur}
+        row = {
+            "budget": budget,
+            "reward": {
+                m: float(np.nanmean(v)) if np.isfinite(v).any() else float("nan")
+                for m, v in at.items()
+            },
+        }
+        for m in cur:
+            if m != ref:
+                row[f"{ref}_minus_{m}"] = _compare(at[ref], at[m])
+        matched[ref] = row
+    out["matched"] = matched
+    return out
+
+
+def figure(config, outputs, labels, styles, title):
+    """Reward against cumulative environment samples (log x), mean over seeds."""
+    cur = curves(config, outputs)
+    fig = Figure(figsize=(5.5, 3.6))
+    ax = fig.subplots()
+    for m, (s, r) in cur.items():
+        x = np.maximum(s.mean(0), 1.0)
+        ax.plot(x, r.mean(0), label=labels[m], ms=3, **styles[m])
+    ax.set_xscale("log")
+    ax.set_xlabel("cumulative environment samples (all kinds; k = 0 drawn at 1)")
+    ax.set_ylabel("test reward")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
