@@ -156,6 +156,7 @@ def summarize(config, outputs, extras) -> Results:
             "mean": float(np.mean(measured["predictions_per_second"])) if measured else None,
         },
         "timing_fit": measured.get("timing_fit"),
+        "timing_fits": measured.get("timing_fits"),
         "timing": measured,
     }
     metrics = {
@@ -274,6 +275,34 @@ def _fmt(x):
     return "n/a" if x is None else f"{x:.4g}"
 
 
+def _fit_rows(fits) -> list:
+    """Rows of the paper's growth fits of the step time (ms) against t beside ours."""
+    if not fits:
+        return []
+    nn, brute, full = fits["lidgpr_nn_ms"], fits["bruteforce_nn_ms"], fits["lidgpr_full_ms_cubic"]
+    cubic = " ".join(f"{c:+.3g} t^{3 - i}" for i, c in enumerate(full[:-1])) + f" {full[-1]:+.3g}"
+    return [
+        (
+            "LiDGPR (NN) step time vs t (ms, linear fit)",
+            "33.2 t + 200 (O(t): a scan over the local data)",
+            f"{nn['slope']:.3g} t + {nn['intercept']:.3g}",
+            "streaming NN (one comparison per new point): flat in t",
+        ),
+        (
+            "brute-force NN prediction vs t (ms, linear fit)",
+            "(the paper's O(t) NN)",
+            f"{brute['slope']:.3g} t + {brute['intercept']:.3g}",
+            "ours, the same 1-NN posterior by a scan: grows with t",
+        ),
+        (
+            "LiDGPR (full) step time vs t (ms, cubic fit)",
+            "0.256 t^3 - 0.1 t^2 - 0.512 t + 27.6",
+            cubic.replace("t^1", "t").replace("+-", "-"),
+            "O(t^3); this machine",
+        ),
+    ]
+
+
 def _report(config, metrics, timing) -> str:
     f = metrics["final_robot1"]
     c = metrics["checks"]
@@ -336,6 +365,7 @@ def _report(config, metrics, timing) -> str:
             _fmt(tf.get("intercept_s_per_point")),
             "",
         ),
+        *_fit_rows(timing.get("timing_fits")),
     ]
     e4 = c["E4_gain_near_other_robots_vs_elsewhere"]
     body = [

@@ -185,6 +185,32 @@ def _step_time(config: Config, cfg: lidgpr.LiDGPRConfig, t_points, key):
     return np.asarray(out)
 
 
+@jax.jit
+def _bruteforce_nn_var(Z, params):
+    """1-NN GPR variance at every test point for every agent, the nearest datum found by a scan
+    over all ``t`` stored points (``Z`` (n, t, 2)): the O(t) prediction the paper timed."""
+    d2 = jnp.sum((params.ZS[None, :, None, :] - Z[:, None, :, :]) ** 2, -1)  # (n, S, t)
+    k = params.kernel.of_sqdist(jnp.min(d2, -1))
+    return params.sigma_f2 - k**2 / (params.sigma_f2 + params.noise_var[:, None])
+
+
+def _bruteforce_time(config: Config, t_points, key):
+    """Median wall time of the brute-force 1-NN prediction for 4 agents after t local points."""
+    ZS, agg, _, _ = _problem(config)
+    noise_var = jnp.array([0.05, 0.1, 0.15, 0.2], ZS.dtype)
+    params = lidgpr.make_params(ZS, agg, config.sigma_f2, config.lengthscale, noise_var)
+    out = []
+    for t in t_points:
+        Z = jax.random.uniform(jax.random.fold_in(key, t), (4, t, 2), ZS.dtype, 1.0, 10.0)
+        out.append(_timed(_bruteforce_nn_var, Z, params, reps=config.timing_reps))
+    return np.asarray(out)
+
+
+def _linear_ms(t, seconds) -> dict:
+    slope, intercept = np.polyfit(np.asarray(t, float), np.asarray(seconds) * 1e3, 1)
+    return {"slope": float(slope), "intercept": float(intercept)}
+
+
 def measure(config: Config) -> dict:
     """Wall-clock timings (outside jit): LiDGPR (NN) and (full) step time against t."""
     key = jax.random.key(1)
@@ -199,6 +225,7 @@ def measure(config: Config) -> dict:
         config, lidgpr.LiDGPRConfig(local="full", capacity=1), config.timing_full_points, key
     )
     cubic = np.polyfit(t_full, step_full * 1e3, min(3, len(t_full) - 1))
+    brute = _bruteforce_time(config, config.timing_points, key)
     return {
         "t_points": t_nn.tolist(),
         "step_seconds_nn": step_nn.tolist(),
@@ -210,4 +237,14 @@ def measure(config: Config) -> dict:
         "t_points_full": t_full.tolist(),
         "step_seconds_full": step_full.tolist(),
         "full_cubic_fit_ms": [float(c) for c in cubic],
+        "step_seconds_bruteforce_nn": brute.tolist(),
+        "timing_fits": {  # step time of all 4 agents (ms) against t, as the paper fits it
+            "lidgpr_nn_ms": _linear_ms(t_nn, step_nn),
+            "bruteforce_nn_ms": _linear_ms(t_nn, brute),
+            "lidgpr_full_ms_cubic": [float(c) for c in cubic],
+            "paper": {
+                "lidgpr_nn_ms": {"slope": 33.2, "intercept": 200.0},
+                "lidgpr_full_ms_cubic": [0.256, -0.1, -0.512, 27.6],
+            },
+        },
     }

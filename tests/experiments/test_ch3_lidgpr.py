@@ -2,6 +2,8 @@
 
 import json
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -30,7 +32,13 @@ def test_metrics_keys_and_files(run):
     for key in ("mse", "variance", "pareto", "bounds"):
         assert key in metrics
     timing = json.loads((run.out / "timing.json").read_text())  # wall clock: not in metrics
-    assert {"predictions_per_second", "timing_fit"} <= set(timing)
+    assert {"predictions_per_second", "timing_fit", "timing_fits"} <= set(timing)
+    assert set(timing["timing_fits"]) == {
+        "lidgpr_nn_ms",
+        "bruteforce_nn_ms",
+        "lidgpr_full_ms_cubic",
+        "paper",
+    }
     assert not {"predictions_per_second", "timing_fit", "timing"} & set(metrics)
     methods = {"lidgpr_nn", "lidgpr_nn_unit", "agent_nn", "agent_full", "lidgpr_full", "cnn"}
     assert methods | {"central_full"} == set(metrics["mse"]["robot1"])
@@ -76,3 +84,22 @@ def test_e7_timing_fit_and_thm333_part1(run):
     b = m["bounds"]["thm333_part1"]
     lo, up, var = (np.asarray(b[k]) for k in ("lower", "upper", "measured_agent_nn_variance"))
     assert np.all(lo <= var + 1e-6) and np.all(var <= up + 1e-6)
+
+
+def test_the_timed_bruteforce_nn_is_the_streaming_nn_posterior(x64):
+    """The O(t) scan timed against the paper's NN fit gives the variance of the streaming NN."""
+    from experiments.ch3_lidgpr import run as ch3_run
+    from safejax import lidgpr
+    from safejax.lidgpr import agpr, scenarios
+
+    ZS = scenarios.grid(6, dtype=jnp.float64)
+    noise = jnp.array([0.05, 0.1, 0.15, 0.2])
+    params = lidgpr.make_params(ZS, scenarios.subgrid_indices(6), 1.3, 0.9, noise)
+    Z = jax.random.uniform(jax.random.PRNGKey(0), (4, 7, 2), jnp.float64, 1.0, 10.0)
+    state = agpr.nn_init(4, ZS.shape[0], jnp.float64)
+    for t in range(7):
+        state = agpr.nn_update(state, ZS, Z[:, t], jnp.zeros(4))
+    _, want = agpr.nn_predict(state, params, noise)
+    np.testing.assert_allclose(ch3_run._bruteforce_nn_var(Z, params), want, rtol=1e-12)
+    fits = ch3_run._linear_ms([1, 2, 3], [0.001, 0.002, 0.003])  # seconds -> ms
+    assert fits["slope"] == pytest.approx(1.0) and abs(fits["intercept"]) < 1e-9
