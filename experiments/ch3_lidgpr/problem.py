@@ -27,6 +27,9 @@ NAN_METRICS = ("checks.E4_gain_near_other_robots_vs_elsewhere.*",)
 NN_WEIGHTS = ("theory", "unit")
 
 
+_LIDGPR = lidgpr.LiDGPRConfig()  # one source of each default: the library's config
+
+
 @dataclasses.dataclass(frozen=True)
 class Config:
     """Configuration of the Sec. 3.5 study (defaults = paper scale, T per choices A6).
@@ -58,7 +61,7 @@ class Config:
     sigma_f2: float = 3.0
     sigma_f2_rule: Literal["fixed", "eq3.4", "eq3.4_minus"] = "fixed"
     lengthscale: float = 0.5
-    fodac_delay: int = 0
+    fodac_delay: int = _LIDGPR.fodac_delay
     timing_points: tuple = (100, 250, 500, 1000)
     timing_full_points: tuple = (25, 50, 100, 200)
     timing_reps: int = 20

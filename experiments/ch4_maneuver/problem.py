@@ -24,6 +24,9 @@ NAN_METRICS = ("mean_arrival_time.*",)  # nan where no robot of a team size arri
 SLOTS = np.concatenate(zermelo.swap_layout(), axis=1)  # (8, 5): start (x, y, heading), goal
 
 
+_DSLAP = dslap.Config()  # one source of each default: the library's config
+
+
 @dataclasses.dataclass(frozen=True)
 class Config:
     """The study's size (defaults = paper scale: 10 r_w x 60 fields x 5 sizes x 10 configs).
@@ -48,13 +51,13 @@ class Config:
     n_fields: int = 60
     n_configs: int = 10
     team_sizes: tuple[int, ...] = (1, 2, 4, 6, 8)
-    k_max: int = 200
-    eps: float = 2.0
-    gamma: float = 1.0
-    xi: float = 8.0
-    baseline_m: str = "own_model"
+    k_max: int = _DSLAP.k_max
+    eps: float = _DSLAP.eps
+    gamma: float = _DSLAP.gamma
+    xi: float = _DSLAP.xi
+    baseline_m: str = _DSLAP.baseline_m
     p_init: int = 5
-    p_max: int = 5
+    p_max: int = _DSLAP.p_max
     batch: int = 8
     x64: bool = True
 

@@ -20,6 +20,10 @@ N_TRAJ = 3  # unseen courses of Fig. 5.5
 COLUMNS = ("dist_cost", "arrival_cost", "safe_rate", "cost_code", "collision_rate", "timeout_rate")
 
 
+# one source of each default: the library's configs
+_FEDGEN, _NAV = fedgen.FedGenConfig(), nav.NavConfig()
+
+
 @dataclasses.dataclass(frozen=True)
 class Config:
     """The study (defaults = paper scale with the code's constants, spec §2.4).
@@ -56,21 +60,21 @@ class Config:
     n_learners: int = 8
     team_sizes: tuple[int, ...] = (1, 2, 4, 6, 8)
     train_seeds: int = 3
-    K: int = 220
-    n_env: int = 10
-    n_init: int = 1
-    n_pairs: int = 30
-    gamma: float = 0.01
+    K: int = _FEDGEN.K
+    n_env: int = _FEDGEN.n_env
+    n_init: int = _FEDGEN.n_init
+    n_pairs: int = _NAV.n_pairs
+    gamma: float = _FEDGEN.gamma
     r: float = 0.02
     step_exponent: float = 0.0
-    r_sigma: float = 0.001
-    sigma_min: float = 1e-4
+    r_sigma: float = _FEDGEN.r_sigma
+    sigma_min: float = _FEDGEN.sigma_min
     q: float | None = None
     q_schedule: tuple[tuple[int, float], ...] | None = None
     q_c: float = fedgen.Q_C_CODE
     bias_scale: float = 1 / 7.5
     bias_schedule: tuple[tuple[int, float], ...] = ((101, 0.01),)
-    fusion_uses_prev_stop: bool = True
+    fusion_uses_prev_stop: bool = _FEDGEN.fusion_uses_prev_stop
     y_envs: int | None = None
     test_envs: int = 10000
     curve_envs: int = 1000
