@@ -31,14 +31,14 @@ METHODS = ("masked_ftlpp", "meta_srl", "masked_ftml", "sailr_ftlpp", "ftlpp_revi
 MASKED = ("masked_ftlpp", "masked_ftml", "ftlpp_revisits")
 
 # Metrics that are nan by definition in small runs: paired p-values with fewer than 2 seeds (or
-# equal samples), the reward ratio when masked FTLPP's reward is 0, and a matched-budget reward
-# where a method never spent that budget.
+# equal samples), the reward ratio when masked FTLPP's reward is 0, and the matched-budget tests
+# with one seed.
 NAN_METRICS = (
     "X2.reward_ratio_meta_srl_to_*",
     "X4.*p_value",
     "X3.*p_*",
     "X4.*p_reversed",
-    "reward_vs_samples.matched.*",  # a budget some method never spent; p with one seed
+    "reward_vs_samples.matched.*.p_value",  # one seed: no test
 )
 
 

@@ -319,20 +319,17 @@ def _report(config, metrics, notes):
                 _said({"verdict": x4["improves_verdict"], "p_value": x4["improves_p_value"]}),
             )
         )
-    for ref, row in metrics["reward_vs_samples"]["matched"].items():
-        for key, r in row.items():
-            if not key.startswith(f"{ref}_minus_"):
-                continue
-            other = key.removeprefix(f"{ref}_minus_")
-            rows.append(
-                (
-                    f"C3 at matched samples: {LABELS[ref]} vs {LABELS[other]} at "
-                    f"{row['budget']:.3g} env samples (paired t over seeds)",
-                    "FTLPP beats FTML without additional samples (C3)",
-                    f"{row['reward'][ref]:.3f} vs {row['reward'][other]:.3f}",
-                    _said(r),
-                )
+    for pair, r in metrics["reward_vs_samples"]["matched"].items():
+        a, b = pair.split("_vs_")
+        rows.append(
+            (
+                f"{LABELS[a]} vs {LABELS[b]} at {r['budget']:.3g} env samples (paired t over "
+                "seeds, each read off its own reward-vs-samples curve)",
+                r["claim"],
+                f"{r[a]:.3f} vs {r[b]:.3f}",
+                _said(r),
             )
+        )
     samples = metrics["env_samples"]
     lines = [
         "The thesis prints no numbers for Fig. 6.1 (only the claims C1-C4 of §6.7); each row "

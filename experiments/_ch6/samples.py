@@ -1,14 +1,14 @@
 """Claim C3 at matched budgets: test reward against the cumulative environment samples a method
-has spent (issue: compare FTLPP and FTML at matched samples).
+has spent.
 
 Masked FTLPP as printed (Alg. 11) adds one tuple per round, so its meta samples are few; masked
 FTML re-queries past tasks' simulators; FTLPP + revisits (``ftlpp_revisits``, the authors'
 schedule, ``ftlpp.Revisit``) re-runs past tasks and counts every step as a meta sample. The
 left-panel reward at ``k = 0, eval_every, ..., K`` training tasks is placed at the samples (all
-kinds: adaptation, evaluation, meta) spent in the first ``k`` rounds. At a common budget ``B``
-each method's reward is read off its own curve by linear interpolation per seed (nan where the
-method never spent ``B``), and paired one-sided t tests over seeds decide "holds" / "fails" /
-"not shown" (``checks.verdict``).
+kinds: adaptation, evaluation, meta) spent in the first ``k`` rounds. For each pair of
+``PAIRS`` both methods are read at the smaller of their two total budgets (so both spent it),
+each off its own curve by linear interpolation per seed, and a paired one-sided t test over
+seeds decides "holds" / "fails" / "not shown" (``checks.verdict``).
 """
 
 from __future__ import annotations
@@ -46,43 +46,39 @@ def _at(samples, reward, budget):
     )
 
 
-def _compare(a, b) -> dict:
-    ok = np.isfinite(a) & np.isfinite(b)
-    if not ok.any():
-        return {"verdict": "not shown", "p_value": float("nan"), "diff": float("nan")}
-    claim = _claim(a[ok] - b[ok])
-    return {
-        "verdict": claim["verdict"],
-        "p_value": claim["p_value"],
-        "diff": float(np.mean(a[ok] - b[ok])),
-    }
+# (a, b, claim): the paired claim "a's reward >= b's at the smaller of their two budgets"
+PAIRS = (
+    ("masked_ftlpp", "masked_ftml", "masked FTLPP >= masked FTML at equal samples (C3)"),
+    ("ftlpp_revisits", "masked_ftml", "FTLPP + revisits >= masked FTML at equal samples (C3)"),
+    ("ftlpp_revisits", "masked_ftlpp", "revisits help FTLPP at equal samples (ours)"),
+)
 
 
 def reward_vs_samples(config, outputs) -> dict:
-    """The ``reward_vs_samples`` metrics: per method the mean curve, and the matched-budget
-    comparisons (masked FTLPP's whole budget; FTLPP + revisits' whole budget)."""
+    """The ``reward_vs_samples`` metrics: per method the mean curve (``samples``, ``reward``),
+    and under ``matched`` per pair of ``PAIRS`` both rewards at the smaller of the two methods'
+    total budgets (mean over seeds), their paired difference and its one-sided t test."""
     cur = curves(config, outputs)
     out = {
         m: {"samples": [float(v) for v in s.mean(0)], "reward": [float(v) for v in r.mean(0)]}
         for m, (s, r) in cur.items()
     }
     matched = {}
-    for ref in ("masked_ftlpp", "ftlpp_revisits"):
-        if ref not in cur:
+    for a, b, claim in PAIRS:
+        if a not in cur or b not in cur:
             continue
-        budget = float(cur[ref][0][:, -1].mean())
-        at = {m: _at(*cur[m], budget) for m in cur}
-        row = {
+        budget = float(min(cur[a][0][:, -1].min(), cur[b][0][:, -1].min()))  # every seed spent it
+        ra, rb = _at(*cur[a], budget), _at(*cur[b], budget)
+        test = _claim(ra - rb)
+        matched[f"{a}_vs_{b}"] = {
+            "claim": claim,
             "budget": budget,
-            "reward": {
-                m: float(np.nanmean(v)) if np.isfinite(v).any() else float("nan")
-                for m, v in at.items()
-            },
+            a: float(ra.mean()),
+            b: float(rb.mean()),
+            "diff": float(np.mean(ra - rb)),
+            "p_value": test["p_value"],
+            "verdict": test["verdict"],
         }
-        for m in cur:
-            if m != ref:
-                row[f"{ref}_minus_{m}"] = _compare(at[ref], at[m])
-        matched[ref] = row
     out["matched"] = matched
     return out
 

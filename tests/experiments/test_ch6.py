@@ -202,10 +202,12 @@ def test_revisits_count_their_samples_and_the_matched_budget_panel(tmp_path):
     for m in ("masked_ftlpp", "ftlpp_revisits"):
         assert rvs[m]["samples"][0] == 0 and np.all(np.diff(rvs[m]["samples"]) > 0)
         assert rvs[m]["reward"] == pytest.approx(met["reward_vs_tasks"][m])
-    budget = rvs["matched"]["masked_ftlpp"]["budget"]
-    assert budget == rvs["masked_ftlpp"]["samples"][-1] == 2 * K * 5 * H
+    pair = rvs["matched"]["ftlpp_revisits_vs_masked_ftlpp"]  # the smaller budget: FTLPP's
+    assert pair["budget"] == rvs["masked_ftlpp"]["samples"][-1] == 2 * K * 5 * H
+    assert pair["masked_ftlpp"] == pytest.approx(rvs["masked_ftlpp"]["reward"][-1])
+    assert pair["diff"] == pytest.approx(pair["ftlpp_revisits"] - pair["masked_ftlpp"])
     assert (run.out / "reward_vs_samples.png").is_file()
-    assert "C3 at matched samples" in (run.out / "report.md").read_text()
+    assert "revisits help FTLPP at equal samples" in (run.out / "report.md").read_text()
 
 
 def test_matched_budget_interpolates_and_refuses_to_extrapolate():
