@@ -184,11 +184,10 @@ def test_config_validation():
         ch6_frozen_lake.Config(methods=("ppo",))
 
 
-def test_revisits_count_their_samples_and_the_matched_budget_panel(tmp_path):
+def test_revisits_count_their_samples(tmp_path):
     """FTLPP + revisits re-runs min(k, R) past tasks x epochs in round k, each episode of H steps
-    counted as meta samples; the reward_vs_samples panel reads every curve at masked FTLPP's
-    budget."""
-    over = dict(TINY, train_seeds=1, methods=("masked_ftlpp", "ftlpp_revisits"))
+    counted as meta samples; its reward_vs_samples curve starts at 0 and rises with them."""
+    over = dict(TINY, train_seeds=1, methods=("ftlpp_revisits",))
     over.update(revisit_tasks=2, revisit_epochs=1)
     run = runner.run_experiment(
         "ch6_frozen_lake", quick=True, overrides=over, out=tmp_path / "r", progress=False
@@ -198,16 +197,33 @@ def test_revisits_count_their_samples_and_the_matched_budget_panel(tmp_path):
     want_meta = sum(min(k, 2) for k in range(K)) * 1 * per_visit * H
     assert met["env_samples"]["ftlpp_revisits"]["meta"] == want_meta
     assert met["env_samples"]["ftlpp_revisits"]["adaptation"] == K * 5 * H
-    rvs = met["reward_vs_samples"]
-    for m in ("masked_ftlpp", "ftlpp_revisits"):
-        assert rvs[m]["samples"][0] == 0 and np.all(np.diff(rvs[m]["samples"]) > 0)
-        assert rvs[m]["reward"] == pytest.approx(met["reward_vs_tasks"][m])
-    pair = rvs["matched"]["ftlpp_revisits_vs_masked_ftlpp"]  # the smaller budget: FTLPP's
-    assert pair["budget"] == rvs["masked_ftlpp"]["samples"][-1] == 2 * K * 5 * H
-    assert pair["masked_ftlpp"] == pytest.approx(rvs["masked_ftlpp"]["reward"][-1])
-    assert pair["diff"] == pytest.approx(pair["ftlpp_revisits"] - pair["masked_ftlpp"])
+    curve = met["reward_vs_samples"]["ftlpp_revisits"]
+    assert curve["samples"][0] == 0 and np.all(np.diff(curve["samples"]) > 0)
+    assert curve["samples"][-1] == 2 * K * 5 * H + want_meta
+    assert curve["reward"] == pytest.approx(met["reward_vs_tasks"]["ftlpp_revisits"])
     assert (run.out / "reward_vs_samples.png").is_file()
-    assert "revisits help FTLPP at equal samples" in (run.out / "report.md").read_text()
+
+
+def test_matched_budget_pairs_on_hand_made_curves():
+    from experiments._ch6 import samples
+
+    cfg = ch6_frozen_lake.Config(K=4, eval_every=2, eval_steps=1)
+    per_round = {"masked_ftlpp": 10, "masked_ftml": 40}  # samples per round, every seed
+    rewards = {"masked_ftlpp": [0.0, 0.5, 1.0], "masked_ftml": [0.0, 2.0, 4.0]}
+    outputs = {
+        m: {
+            "round_samples": np.tile([[[per_round[m], 0, 0]]], (3, 4, 1)),  # (seeds, K, 3)
+            "tasks_reward": np.tile(np.asarray(rewards[m])[None, :, None], (3, 1, 2)),
+        }
+        for m in per_round
+    }
+    out = samples.reward_vs_samples(cfg, outputs)
+    assert out["masked_ftml"]["samples"] == [0.0, 80.0, 160.0]
+    pair = out["matched"]["masked_ftlpp_vs_masked_ftml"]
+    # FTLPP's whole budget, 40 samples, is half of FTML's first interval: FTML's reward there 1.0
+    assert pair["budget"] == 40.0 and pair["masked_ftlpp"] == 1.0 and pair["masked_ftml"] == 1.0
+    assert pair["diff"] == 0.0 and pair["verdict"] == "not shown"
+    assert set(out["matched"]) == {"masked_ftlpp_vs_masked_ftml"}  # no revisits: one pair
 
 
 def test_matched_budget_interpolates_and_refuses_to_extrapolate():
