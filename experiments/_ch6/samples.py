@@ -36,7 +36,7 @@ def curves(config, outputs) -> dict:
     return out
 
 
-def _at(samples, reward, budget):
+def at_budget(samples, reward, budget):
     """Per-seed reward at ``budget`` samples (linear interpolation; nan past the curve's end)."""
     return np.array(
         [
@@ -68,7 +68,7 @@ def reward_vs_samples(config, outputs) -> dict:
         if a not in cur or b not in cur:
             continue
         budget = float(min(cur[a][0][:, -1].min(), cur[b][0][:, -1].min()))  # every seed spent it
-        ra, rb = _at(*cur[a], budget), _at(*cur[b], budget)
+        ra, rb = at_budget(*cur[a], budget), at_budget(*cur[b], budget)
         test = _claim(ra - rb)
         matched[f"{a}_vs_{b}"] = {
             "claim": claim,

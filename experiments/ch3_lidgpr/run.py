@@ -186,7 +186,7 @@ def _step_time(config: Config, cfg: lidgpr.LiDGPRConfig, t_points, key):
 
 
 @jax.jit
-def _bruteforce_nn_var(Z, params):
+def bruteforce_nn_var(Z, params):
     """1-NN GPR variance at every test point for every agent, the nearest datum found by a scan
     over all ``t`` stored points (``Z`` (n, t, 2)): the O(t) prediction the paper timed."""
     d2 = jnp.sum((params.ZS[None, :, None, :] - Z[:, None, :, :]) ** 2, -1)  # (n, S, t)
@@ -202,11 +202,12 @@ def _bruteforce_time(config: Config, t_points, key):
     out = []
     for t in t_points:
         Z = jax.random.uniform(jax.random.fold_in(key, t), (4, t, 2), ZS.dtype, 1.0, 10.0)
-        out.append(_timed(_bruteforce_nn_var, Z, params, reps=config.timing_reps))
+        out.append(_timed(bruteforce_nn_var, Z, params, reps=config.timing_reps))
     return np.asarray(out)
 
 
-def _linear_ms(t, seconds) -> dict:
+def linear_fit_ms(t, seconds) -> dict:
+    """Least-squares line ``slope t + intercept`` of times in ms (``seconds`` x 1e3) against t."""
     slope, intercept = np.polyfit(np.asarray(t, float), np.asarray(seconds) * 1e3, 1)
     return {"slope": float(slope), "intercept": float(intercept)}
 
@@ -239,8 +240,8 @@ def measure(config: Config) -> dict:
         "full_cubic_fit_ms": [float(c) for c in cubic],
         "step_seconds_bruteforce_nn": brute.tolist(),
         "timing_fits": {  # step time of all 4 agents (ms) against t, as the paper fits it
-            "lidgpr_nn_ms": _linear_ms(t_nn, step_nn),
-            "bruteforce_nn_ms": _linear_ms(t_nn, brute),
+            "lidgpr_nn_ms": linear_fit_ms(t_nn, step_nn),
+            "bruteforce_nn_ms": linear_fit_ms(t_nn, brute),
             "lidgpr_full_ms_cubic": [float(c) for c in cubic],
             "paper": {
                 "lidgpr_nn_ms": {"slope": 33.2, "intercept": 200.0},

@@ -51,8 +51,7 @@ from experiments.seed2_thin_obstacle.problem import (
     synthetic_equidistant,
 )
 from experiments.seed2_thin_obstacle.report import summarize, wall_crossing_counts
-from experiments.seed2_thin_obstacle.run import JIT_SIMULATE, mean_minimum, simulate
-from experiments.seed2_thin_obstacle.run import _synthetic_row as _synthetic_row  # for the tests
+from experiments.seed2_thin_obstacle.run import JIT_SIMULATE, mean_minimum, simulate, synthetic_row
 
 __all__ = [
     "DESCRIPTION",
@@ -74,5 +73,6 @@ __all__ = [
     "synthetic",
     "synthetic_capacity",
     "synthetic_equidistant",
+    "synthetic_row",
     "wall_crossing_counts",
 ]

@@ -54,7 +54,9 @@ def _along(config, key, post, segments, method, kind):
     return res, time.perf_counter() - t0
 
 
-def _synthetic_row(config, key, method):
+def synthetic_row(config, key, method):
+    """One method's estimate on the synthetic crossing: ``(probability, number of points, the
+    points' positions)``."""
     if method == "adaptive":
         t, mean, cov = synthetic(config)
         res = ps.adaptive(
@@ -81,7 +83,7 @@ def simulate(config: Config, key, chunk, traced):
     cap = max(config.max_points, *(capacity(config, m, "crossing") for m in METHODS))
     fam = offset_family(config, sc.crossing)
     off, _ = _along(config, k_off, post, fam, method, "crossing")
-    syn_p, syn_m, syn_s = _synthetic_row(config, k_syn, method)
+    syn_p, syn_m, syn_s = synthetic_row(config, k_syn, method)
 
     # 2. GP-PRM
     opts_e, opts_p = options(config, method, "edge"), options(config, method, "path")

@@ -100,6 +100,6 @@ def test_the_timed_bruteforce_nn_is_the_streaming_nn_posterior(x64):
     for t in range(7):
         state = agpr.nn_update(state, ZS, Z[:, t], jnp.zeros(4))
     _, want = agpr.nn_predict(state, params, noise)
-    np.testing.assert_allclose(ch3_run._bruteforce_nn_var(Z, params), want, rtol=1e-12)
-    fits = ch3_run._linear_ms([1, 2, 3], [0.001, 0.002, 0.003])  # seconds -> ms
+    np.testing.assert_allclose(ch3_run.bruteforce_nn_var(Z, params), want, rtol=1e-12)
+    fits = ch3_run.linear_fit_ms([1, 2, 3], [0.001, 0.002, 0.003])  # seconds -> ms
     assert fits["slope"] == pytest.approx(1.0) and abs(fits["intercept"]) < 1e-9

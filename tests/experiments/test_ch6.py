@@ -231,6 +231,6 @@ def test_matched_budget_interpolates_and_refuses_to_extrapolate():
 
     s = np.array([[0.0, 10.0, 30.0], [0.0, 20.0, 40.0]])
     r = np.array([[0.0, 1.0, 3.0], [1.0, 2.0, 4.0]])
-    np.testing.assert_allclose(samples._at(s, r, 20.0), [2.0, 2.0])
-    out = samples._at(s, r, 35.0)
+    np.testing.assert_allclose(samples.at_budget(s, r, 20.0), [2.0, 2.0])
+    out = samples.at_budget(s, r, 35.0)
     assert np.isnan(out[0]) and out[1] == pytest.approx(3.5)

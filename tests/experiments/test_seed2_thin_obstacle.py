@@ -45,7 +45,7 @@ def test_synthetic_dip(x64):
     t, mean, _ = exp.synthetic_equidistant(SMALL, SMALL.coarse_spacing)
     assert t.shape == (51,) and float(jnp.min(mean)) >= 0.3 - 0.4 * np.exp(-2.0) - 1e-12
     key = jax.random.PRNGKey(0)
-    rows = {m: exp._synthetic_row(SMALL, key, m) for m in exp.METHODS}
+    rows = {m: exp.synthetic_row(SMALL, key, m) for m in exp.METHODS}
     assert rows["coarse"][0] > 0.9 and rows["coarse"][1] == 51
     assert rows["fine"][0] < 0.05 and rows["fine"][1] == 101
     p, m, s = rows["adaptive"]
