@@ -260,3 +260,27 @@ def x4(config, outputs, samples):
             sample_ratio_ftlpp_to_ftml=tot["masked_ftlpp"] / tot["masked_ftml"],
         )
     return out
+
+
+def sigma0_sweep(config, outputs, runs) -> dict:
+    """{sigma0: masked FTLPP's reward curve against tasks and whether it increases (paired t over
+    seeds of the last minus the first point)}: the main run at ``ftlpp_sigma0`` and the
+    ``sigma0_sweep`` runs (``runs``: name -> outputs)."""
+    step = min(1, config.eval_steps)
+    curves = {}
+    if "masked_ftlpp" in outputs:
+        curves[config.ftlpp_sigma0] = outputs["masked_ftlpp"]
+    for name, out in runs.items():
+        curves[config.sigma0_sweep[int(name.rsplit("_", 1)[1])]] = out
+    result = {}
+    for sigma0, out in sorted(curves.items()):
+        f = np.asarray(out["tasks_reward"], float)[..., step]
+        up = _claim(f[:, -1] - f[:, 0])
+        result[f"{sigma0:g}"] = {
+            "reward_vs_tasks": [float(v) for v in f.mean(0)],
+            "initial": float(f[:, 0].mean()),
+            "final": float(f[:, -1].mean()),
+            "improves_verdict": up["verdict"],
+            "improves_p_value": up["p_value"],
+        }
+    return result

@@ -29,6 +29,7 @@ from safejax.rl.meta_baselines import ftml, meta_srl, sailr
 
 METHODS = ("masked_ftlpp", "meta_srl", "masked_ftml", "sailr_ftlpp", "ftlpp_revisits")
 MASKED = ("masked_ftlpp", "masked_ftml", "ftlpp_revisits")
+SIGMA0_RUN = "masked_ftlpp_sigma0_"  # + index into BaseConfig.sigma0_sweep
 
 # Metrics that are nan by definition in small runs: paired p-values with fewer than 2 seeds (or
 # equal samples), the reward ratio when masked FTLPP's reward is 0, and the matched-budget tests
@@ -39,6 +40,7 @@ NAN_METRICS = (
     "X3.*p_*",
     "X4.*p_reversed",
     "reward_vs_samples.matched.*.p_value",  # one seed: no test
+    "sigma0_sweep.*.improves_p_value",
 )
 
 
@@ -64,6 +66,8 @@ class BaseConfig:
         steps per training round).
       n_eval: ``n_s0`` evaluation episodes per round.
       ftlpp_*: Alg. 11's SAC-v1 settings; ftml_*: masked FTML's; meta_srl_update: Meta SRL's.
+      sigma0_sweep: extra masked FTLPP runs with these initial exploration scales (ours; metrics
+        key ``sigma0_sweep``, beside the ``ftlpp_sigma0`` of the main run).
       revisit_tasks, revisit_epochs: FTLPP + revisits' schedule (past tasks re-run per epoch,
         epochs per round; the authors': Frozen Lake 50 x 5, Acrobot 10 x 6).
     """
@@ -106,6 +110,7 @@ class BaseConfig:
     meta_srl_update: Literal["visitation", "average", "last"] = "visitation"
     revisit_tasks: int = _REVISIT.tasks
     revisit_epochs: int = _REVISIT.epochs
+    sigma0_sweep: tuple[float, ...] = ()
 
     def __post_init__(self):
         check_at_least(self, ("train_seeds", "K", "n_test", "eval_every", "n_test_episodes"))
@@ -124,9 +129,15 @@ class BaseConfig:
         unknown = sorted(set(self.methods) - set(METHODS))
         if unknown or not self.methods:
             raise ValueError(f"methods: expected a non-empty subset of {METHODS}, got {unknown}")
+        if not all(s > 0 for s in self.sigma0_sweep):
+            raise ValueError(f"sigma0_sweep: expected values > 0, got {self.sigma0_sweep}")
         for name in ("adapt_lr", "ftlpp_lr_zeta", "ftlpp_alpha0", "ftlpp_sigma0", "ftml_meta_lr"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: expected > 0, got {getattr(self, name)}")
+
+    def run_names(self) -> tuple[str, ...]:
+        """The runs of a seed: ``methods``, then one masked FTLPP per ``sigma0_sweep`` value."""
+        return self.methods + tuple(f"{SIGMA0_RUN}{i}" for i in range(len(self.sigma0_sweep)))
 
     def episode_bound(self) -> float:
         """The masked policy's per-episode violation bound (Prop. 6.5.2): at most eps/(2H)
@@ -171,6 +182,9 @@ def make_method(config: BaseConfig, env, name: str, template_task, ctx_dim: int)
     if name in ("masked_ftlpp", "sailr_ftlpp"):
         build = ftlpp.method if name == "masked_ftlpp" else sailr.method
         return build(env, config.ftlpp_config(), ctx_dim)
+    if name.startswith(SIGMA0_RUN):
+        sigma0 = config.sigma0_sweep[int(name.removeprefix(SIGMA0_RUN))]
+        return ftlpp.method(env, config.ftlpp_config()._replace(sigma0=sigma0), ctx_dim, name)
     if name == "ftlpp_revisits":
         cfg = config.ftlpp_config(revisit=True)
         return ftlpp.method(env, cfg, ctx_dim, name, task_template=template_task)

@@ -33,8 +33,8 @@ from matplotlib.figure import Figure
 
 from experiments import Results, paper_vs_ours_table
 from experiments._ch6 import samples as _samples
-from experiments._ch6.checks import safety_tests, verdict, x1, x2, x3, x4
-from experiments._ch6.protocol import MASKED
+from experiments._ch6.checks import safety_tests, sigma0_sweep, verdict, x1, x2, x3, x4
+from experiments._ch6.protocol import MASKED, SIGMA0_RUN
 
 LABELS = {
     "masked_ftlpp": "masked FTLPP",
@@ -129,6 +129,9 @@ def _said(r, p_key="p_value") -> str:
 def summarize(config, outputs, extras, *, title: str, notes: str = "") -> Results:
     """Metrics, figure, CSV and report of one Fig. 6.1 row."""
     outputs = _flatten_seed_axis(outputs, extras)
+    all_outputs = outputs
+    sweep_runs = {m: d for m, d in outputs.items() if m.startswith(SIGMA0_RUN)}
+    outputs = {m: d for m, d in outputs.items() if m not in sweep_runs}
     data = panel_data(config, outputs)
     samples = {
         m: {
@@ -165,6 +168,7 @@ def summarize(config, outputs, extras, *, title: str, notes: str = "") -> Result
     metrics["X3"] = x3(config, outputs)
     metrics["X4"] = x4(config, outputs, samples)
     metrics["reward_vs_samples"] = _samples.reward_vs_samples(config, outputs)
+    metrics["sigma0_sweep"] = sigma0_sweep(config, outputs, sweep_runs) if sweep_runs else {}
     metrics["seeds"] = int(next(iter(outputs.values()))["round_ret"].shape[0])
     figures = {"fig6_1": _figure(config, data, title)}
     if len(metrics["reward_vs_samples"]) > 1:  # some method of the panel ran
@@ -172,7 +176,7 @@ def summarize(config, outputs, extras, *, title: str, notes: str = "") -> Result
     report = _report(config, metrics, notes)
     return Results(
         metrics=metrics,
-        arrays={f"{m}.{k}": np.asarray(v) for m, d in outputs.items() for k, v in d.items()},
+        arrays={f"{m}.{k}": np.asarray(v) for m, d in all_outputs.items() for k, v in d.items()},
         figures=figures,
         tables={"fig6_1": _csv(data, samples)},
         report=report,
@@ -328,6 +332,15 @@ def _report(config, metrics, notes):
                 r["claim"],
                 f"{r[a]:.3f} vs {r[b]:.3f}",
                 _said(r),
+            )
+        )
+    for sigma0, r in metrics["sigma0_sweep"].items():
+        rows.append(
+            (
+                f"masked FTLPP reward, k = {config.K} vs k = 0, sigma0 = {sigma0} (ours)",
+                "(flat if the exploration scale forces it)",
+                f"{r['final']:.3f} vs {r['initial']:.3f}",
+                _said({"verdict": r["improves_verdict"], "p_value": r["improves_p_value"]}),
             )
         )
     samples = metrics["env_samples"]

@@ -65,7 +65,7 @@ def simulate_seed(module, config: BaseConfig, key) -> dict:
     test_ctx = jax.vmap(env.descriptor)(test_ctx_tasks)
     template = jax.tree.map(lambda x: x[0], train)
     out = {}
-    for name in config.methods:
+    for name in config.run_names():
         fn = _compiled(module, config, name, env, template)
         res = fn(k_run, (train, ctx, next_ctx), (test, test_ctx))
         out[name] = {

@@ -234,3 +234,22 @@ def test_matched_budget_interpolates_and_refuses_to_extrapolate():
     np.testing.assert_allclose(samples.at_budget(s, r, 20.0), [2.0, 2.0])
     out = samples.at_budget(s, r, 35.0)
     assert np.isnan(out[0]) and out[1] == pytest.approx(3.5)
+
+
+def test_sigma0_sweep_runs_masked_ftlpp_at_each_scale(tmp_path):
+    """A sigma0_sweep run at the main run's own sigma0 reproduces it exactly (same keys); each
+    scale gets its curve and its increase test under the metrics key ``sigma0_sweep``."""
+    over = dict(TINY, train_seeds=1, methods=("masked_ftlpp",), sigma0_sweep=(0.3, 0.05))
+    run = runner.run_experiment(
+        "ch6_frozen_lake", quick=True, overrides=over, out=tmp_path / "s", progress=False
+    )
+    met = json.loads((run.out / "metrics.json").read_text())
+    arrays = np.load(run.out / "arrays.npz")
+    np.testing.assert_array_equal(
+        arrays["masked_ftlpp_sigma0_0.tasks_reward"], arrays["masked_ftlpp.tasks_reward"]
+    )
+    assert set(met["sigma0_sweep"]) == {"0.3", "0.05"}
+    assert met["sigma0_sweep"]["0.3"]["reward_vs_tasks"] == met["reward_vs_tasks"]["masked_ftlpp"]
+    assert set(met["reward_vs_tasks"]) == {"masked_ftlpp"}  # the sweep runs are not methods
+    with pytest.raises(ValueError, match="sigma0_sweep"):
+        ch6_frozen_lake.Config(sigma0_sweep=(0.1, 0.0))
