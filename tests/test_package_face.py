@@ -27,3 +27,26 @@ def test_import_is_lazy():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+def test_deprecated_module_paths_are_the_moved_modules():
+    """The renamed modules keep their old import paths (CHANGELOG 0.1.0)."""
+    import importlib
+
+    import experiments
+
+    pairs = {
+        "safejax.lidgpr.baselines": "safejax.lidgpr.gpr_baselines",
+        "safejax.lidgpr.scenario": "safejax.lidgpr.scenarios",
+        "safejax.planning.baselines": "safejax.planning.path_baselines",
+        "safejax.rl.baselines": "safejax.rl.meta_baselines",
+        "safejax.rl.baselines.ftml": "safejax.rl.meta_baselines.ftml",
+        "experiments.runner": "experiments.framework.runner",
+        "experiments.config": "experiments.framework.config",
+    }
+    for old, new in pairs.items():
+        assert importlib.import_module(old) is importlib.import_module(new), old
+    from experiments import registry  # the attribute form of the old path
+
+    assert registry is importlib.import_module("experiments.framework.registry")
+    assert experiments.Results is importlib.import_module("experiments.framework.report").Results

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import stats
 
-from experiments._ch6.protocol import MASKED
+from experiments._ch6.protocol import MASKED, SIGMA0_RUN
 
 LEVEL = 0.05
 
@@ -188,6 +188,11 @@ def _claim(d) -> dict:
     return {"verdict": verdict(p, p_rev), "p_value": p, "p_reversed": p_rev}
 
 
+def _increase(f) -> dict:
+    """The claim that reward curves ``f`` (seeds, evals) end above where they start."""
+    return _claim(f[:, -1] - f[:, 0])
+
+
 def _curves(config, outputs, m, panel):
     """(x, per-seed curves (seeds, len(x))) of one method's reward panel."""
     step = min(1, config.eval_steps)
@@ -232,11 +237,10 @@ def x3(config, outputs):
 
 def x4(config, outputs, samples):
     """Masked FTLPP against masked FTML (paired over seeds), and its improvement with k."""
-    step = min(1, config.eval_steps)
     if "masked_ftlpp" not in outputs:
         return {}
-    f = np.asarray(outputs["masked_ftlpp"]["tasks_reward"], float)[..., step]  # (seeds, evals)
-    up = _claim(f[:, -1] - f[:, 0])
+    _, f = _curves(config, outputs, "masked_ftlpp", "reward_vs_tasks")  # (seeds, evals)
+    up = _increase(f)
     out = {
         "ftlpp_final": float(f[:, -1].mean()),
         "ftlpp_initial": float(f[:, 0].mean()),
@@ -245,7 +249,7 @@ def x4(config, outputs, samples):
         "improves_p_value": up["p_value"],
     }
     if "masked_ftml" in outputs:
-        g = np.asarray(outputs["masked_ftml"]["tasks_reward"], float)[..., step]
+        _, g = _curves(config, outputs, "masked_ftml", "reward_vs_tasks")
         tot = {m: sum(samples[m].values()) for m in ("masked_ftlpp", "masked_ftml")}
         final, average = _claim(f[:, -1] - g[:, -1]), _claim(f.mean(1) - g.mean(1))
         out.update(
@@ -266,16 +270,16 @@ def sigma0_sweep(config, outputs, runs) -> dict:
     """{sigma0: masked FTLPP's reward curve against tasks and whether it increases (paired t over
     seeds of the last minus the first point)}: the main run at ``ftlpp_sigma0`` and the
     ``sigma0_sweep`` runs (``runs``: name -> outputs)."""
-    step = min(1, config.eval_steps)
-    curves = {}
+    scale = {m: config.sigma0_sweep[int(m.removeprefix(SIGMA0_RUN))] for m in runs}
+    runs = dict(runs)
     if "masked_ftlpp" in outputs:
-        curves[config.ftlpp_sigma0] = outputs["masked_ftlpp"]
-    for name, out in runs.items():
-        curves[config.sigma0_sweep[int(name.rsplit("_", 1)[1])]] = out
+        runs["masked_ftlpp"] = outputs["masked_ftlpp"]
+        scale["masked_ftlpp"] = config.ftlpp_sigma0
     result = {}
-    for sigma0, out in sorted(curves.items()):
-        f = np.asarray(out["tasks_reward"], float)[..., step]
-        up = _claim(f[:, -1] - f[:, 0])
+    for m in sorted(runs, key=scale.get):
+        _, f = _curves(config, runs, m, "reward_vs_tasks")
+        up = _increase(f)
+        sigma0 = scale[m]
         result[f"{sigma0:g}"] = {
             "reward_vs_tasks": [float(v) for v in f.mean(0)],
             "initial": float(f[:, 0].mean()),

@@ -16,22 +16,20 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-from experiments._ch6.checks import _claim
+from experiments._ch6.checks import _claim, _curves
 
 METHODS = ("masked_ftlpp", "ftlpp_revisits", "masked_ftml")
 
 
 def curves(config, outputs) -> dict:
     """{method: (samples (seeds, E), reward (seeds, E))} at the left-panel points."""
-    step = min(1, config.eval_steps)
-    ks = np.arange(0, config.K + 1, config.eval_every)
     out = {}
     for m in METHODS:
         if m not in outputs:
             continue
+        ks, reward = _curves(config, outputs, m, "reward_vs_tasks")
         per_round = np.asarray(outputs[m]["round_samples"], float).sum(-1)  # (seeds, K)
         cum = np.concatenate([np.zeros(per_round.shape[:1] + (1,)), per_round.cumsum(-1)], -1)
-        reward = np.asarray(outputs[m]["tasks_reward"], float)[..., step]
         out[m] = (cum[:, ks], reward)
     return out
 

@@ -167,17 +167,23 @@ def _step_var(state, z, y, W, params, cfg):
     return lidgpr.step(state, z, y, W, params, cfg)[1].var
 
 
-def _step_time(config: Config, cfg: lidgpr.LiDGPRConfig, t_points, key):
-    """Median wall time of one LiDGPR step for all 4 agents after t local points."""
+def _timing_params(config: Config):
+    """The problem the timings use: the config's Z*, 4 agents of fixed noise variances."""
     ZS, agg, _, _ = _problem(config)
     noise_var = jnp.array([0.05, 0.1, 0.15, 0.2], ZS.dtype)
-    params = lidgpr.make_params(ZS, agg, config.sigma_f2, config.lengthscale, noise_var)
+    return lidgpr.make_params(ZS, agg, config.sigma_f2, config.lengthscale, noise_var)
+
+
+def _step_time(config: Config, cfg: lidgpr.LiDGPRConfig, t_points, key):
+    """Median wall time of one LiDGPR step for all 4 agents after t local points."""
+    params = _timing_params(config)
+    dtype = params.ZS.dtype
     out = []
     for t in t_points:
         kz, ky = jax.random.split(jax.random.fold_in(key, t))
-        Z = jax.random.uniform(kz, (t + 1, 4, 2), ZS.dtype, 1.0, 10.0)
-        Y = jax.random.normal(ky, (t + 1, 4), ZS.dtype)
-        W = jnp.broadcast_to(graphs.lidgpr_ring_matrix(ZS.dtype), (t, 4, 4))
+        Z = jax.random.uniform(kz, (t + 1, 4, 2), dtype, 1.0, 10.0)
+        Y = jax.random.normal(ky, (t + 1, 4), dtype)
+        W = jnp.broadcast_to(graphs.lidgpr_ring_matrix(dtype), (t, 4, 4))
         cfg_t = dataclasses.replace(cfg, capacity=t + 1) if cfg.local == "full" else cfg
         state, _ = lidgpr.run(params, Z[:-1], Y[:-1], W, cfg_t)
         args = (state, Z[-1], Y[-1], W[-1], params, cfg_t)
@@ -196,12 +202,10 @@ def bruteforce_nn_var(Z, params):
 
 def _bruteforce_time(config: Config, t_points, key):
     """Median wall time of the brute-force 1-NN prediction for 4 agents after t local points."""
-    ZS, agg, _, _ = _problem(config)
-    noise_var = jnp.array([0.05, 0.1, 0.15, 0.2], ZS.dtype)
-    params = lidgpr.make_params(ZS, agg, config.sigma_f2, config.lengthscale, noise_var)
+    params = _timing_params(config)
     out = []
     for t in t_points:
-        Z = jax.random.uniform(jax.random.fold_in(key, t), (4, t, 2), ZS.dtype, 1.0, 10.0)
+        Z = jax.random.uniform(jax.random.fold_in(key, t), (4, t, 2), params.ZS.dtype, 1.0, 10.0)
         out.append(_timed(bruteforce_nn_var, Z, params, reps=config.timing_reps))
     return np.asarray(out)
 

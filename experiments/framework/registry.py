@@ -191,9 +191,6 @@ def describe_available(
         if name in seen:
             continue
         try:
-            module = import_experiment_module(name)
-            if not hasattr(module, "simulate"):
-                continue  # a helper module (plots, report text) of an experiment
             description = load_experiment(name).description
         except Exception as err:
             description = f"(cannot load: {' '.join(str(err).split())})"

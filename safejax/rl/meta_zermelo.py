@@ -145,8 +145,7 @@ class BoatConfig(NamedTuple):
         _checks.count("substeps", self.substeps)
         D = self.params.domain
         x1, x2, _ = self.start
-        (lo1, lo2), (hi1, hi2) = self.params.obstacle
-        if not (0 < x1 < D and 0 < x2 < D) or (lo1 <= x1 <= hi1 and lo2 <= x2 <= hi2):
+        if not (0 < x1 < D and 0 < x2 < D) or zermelo.in_obstacle(self.params, np.array([x1, x2])):
             raise ValueError(f"start: expected a free position in (0, {D})^2, got {self.start!r}")
         if not all(0 < c < D for c in self.goal) or len(self.goal) != 2:
             raise ValueError(f"goal: expected a centre in (0, {D})^2, got {self.goal!r}")
