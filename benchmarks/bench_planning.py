@@ -15,6 +15,13 @@ give the same probabilities as ours on the same normals before timing; (b)
 ``numpy_path_safety.direct``: Algorithm 1 read literally, fresh joint samples of all candidates in
 every iteration.
 
+Row (iv), edges per second at equal standard error: every contender evaluates every edge with
+the samples it needs for a standard error of at most ``TARGET_SE`` there. The literal NumPy
+Algorithm 1 (indicator, binomial error) needs ``p (1 - p) / TARGET_SE^2`` samples (p of the
+paper estimator on that edge); ours (``BEST``: Genz's truncated draws with randomized Sobol
+normals) doubles each edge's N, from ``N_MIN`` in powers of 2, until its own reported standard
+error is below the target, and is then timed warm on the edges grouped by N.
+
 Row (iii) times roadmap creation plus waypoint planning (Algorithm 3) from start to goal
 against the paper's Table A.1 (7.8 s + 51 s for Fig. 2b on an i7-6500U laptop): a ratio of
 absolute times on different machines, shown for scale only.
@@ -31,6 +38,9 @@ from benchmarks import numpy_path_safety as ref
 from safejax.planning import prm, scenarios, surface
 
 OPTS = dict(eps=0.01, n_samples=3000, num_candidates=64, max_points=64)
+TARGET_SE = 0.002  # row (iv): the standard error every contender reaches on every edge
+BEST = dict(estimator="genz", qmc=True, replicas=8)  # our lowest-variance option
+N_MIN, N_MAX = 64, 2**16
 PAPER_FIG2B_S = 7.8 + 51.0  # Table A.1, adaptive creation + planning
 
 
@@ -98,6 +108,8 @@ def _run(quick: bool) -> list[dict]:
         row("edge_safety", case, t_ours, "numpy literal Alg. 1 (edge by edge)", t_dir),
     ]
 
+    rows.append(_equal_se_row(key, post, segs, ids, model, p_ours, sub, quick))
+
     def creation_and_planning():
         rm = prm.build(key, post, pool, n_vertices=100, k_nn=5, p_min=0.7, **OPTS)
         plan = prm.plan_waypoint(key, post, rm, sc.start, sc.goal, eps=eps, n_samples=N)
@@ -109,3 +121,42 @@ def _run(quick: bool) -> list[dict]:
         row("gp_prm_fig2b", "create + plan, n_V=100", t_total, "paper Table A.1", PAPER_FIG2B_S)
     )
     return rows
+
+
+def _equal_se_row(key, post, segs, ids, model, p_paper, sub, quick):
+    """Row (iv) (module doc): edges per second when both reach ``TARGET_SE`` on every edge."""
+    n_edges = len(segs)
+    opts = {**OPTS, **BEST}
+    n_ours = np.full(n_edges, N_MIN)
+
+    def groups():
+        return {int(n): np.flatnonzero(n_ours == n) for n in np.unique(n_ours)}
+
+    def evaluate():
+        out = np.zeros(n_edges)
+        for n, idx in groups().items():
+            r = prm.evaluate_paths(key, post, segs[idx], ids=ids[idx], **{**opts, "n_samples": n})
+            out[idx] = np.asarray(r.stderr)
+        return out
+
+    se = evaluate()
+    while np.any((se > TARGET_SE) & (n_ours < N_MAX)):
+        n_ours = np.where(se > TARGET_SE, np.minimum(2 * n_ours, N_MAX), n_ours)
+        se = evaluate()
+    t_ours = median_time(evaluate, 2 if quick else 5)
+    var = np.clip(p_paper * (1.0 - p_paper), 0.0, None)
+    n_lit = np.clip(np.ceil(var / TARGET_SE**2), N_MIN, N_MAX).astype(int)
+
+    def numpy_direct():
+        rng = np.random.default_rng(0)
+        for e in range(sub):
+            mean, cov = model.joint(ref.edge_points(segs[e, 0], segs[e, 1], OPTS["num_candidates"]))
+            ref.direct(mean, cov, rng, int(n_lit[e]), OPTS["eps"])
+
+    t_dir = median_time(numpy_direct, 1) * n_edges / sub
+    case = (
+        f"{n_edges} edges at SE <= {TARGET_SE}: ours Genz + RQMC, median N {int(np.median(n_ours))}"
+        f" (max {int(n_ours.max())}, worst SE {se.max():.2g}); literal N median "
+        f"{int(np.median(n_lit))} (max {int(n_lit.max())})"
+    )
+    return row("edges_per_s_equal_se", case, t_ours, "numpy literal Alg. 1 at its own N", t_dir)

@@ -33,12 +33,13 @@ from typing import Literal, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from safejax.planning import qmc as _qmc
 from safejax.planning import sequential
 
 StopRule = Literal["point", "ucb"]
 Selection = Literal["greedy", "intervals"]
 
-__all__ = ["AdaptiveResult", "adaptive_orthant", "sequential_orthant"]
+__all__ = ["AdaptiveResult", "adaptive_orthant", "initial_normals", "sequential_orthant"]
 
 
 class AdaptiveResult(NamedTuple):
@@ -46,7 +47,8 @@ class AdaptiveResult(NamedTuple):
 
     Attributes:
       prob: the in-loop estimate ``xi_hat`` at termination (the path's safety probability p).
-      stderr: its binomial Monte Carlo standard error ``sqrt(p (1 - p) / N)``.
+      stderr: its standard error (``sequential.stderr``: binomial ``sqrt(p (1 - p) / N)`` under
+        the indicator, the replicas' spread with randomized QMC normals).
       n_points: m, the number of discretization points used (>= 2).
       order: (max_points,) int32 candidate indices in the order they were added; -1 past m.
       selected: (K,) bool, the candidates used.
@@ -132,8 +134,8 @@ class _Carry(NamedTuple):
     converged: jax.Array
 
 
-def _add(carry: _Carry, j) -> _Carry:
-    state = sequential.select(carry.state, j)
+def _add(carry: _Carry, j, estimator) -> _Carry:
+    state = sequential.select(carry.state, j, estimator)
     return carry._replace(
         state=state,
         m=carry.m + 1,
@@ -150,7 +152,16 @@ CERTIFICATE_MARGIN = 10.0
 
 @functools.partial(
     jax.jit,
-    static_argnames=("n_samples", "max_points", "stop_rule", "selection", "estimator", "certify"),
+    static_argnames=(
+        "n_samples",
+        "max_points",
+        "stop_rule",
+        "selection",
+        "estimator",
+        "certify",
+        "qmc",
+        "replicas",
+    ),
 )
 def adaptive_orthant(
     key,
@@ -165,6 +176,8 @@ def adaptive_orthant(
     estimator: sequential.Estimator = "indicator",
     initial=None,
     certify: bool = True,
+    qmc: bool = False,
+    replicas: int = 8,
 ) -> AdaptiveResult:
     """Second source, Alg. 1: K ordered candidates (no input checks; see ``path_safety.adaptive``).
 
@@ -177,13 +190,19 @@ def adaptive_orthant(
       max_points: capacity of the discretization (m never exceeds it).
       stop_rule: "point" (``r_hat < eps``, the paper) or "ucb" (``r_hat + 2 se < eps``).
       selection: "greedy" or "intervals" (Fig. A.2 cache with the lazy re-check).
-      estimator: "indicator" (the paper) or "rao_blackwell".
+      estimator: "indicator" (the paper), "rao_blackwell" (the residual risks only) or "genz"
+        (truncated draws and weights: ``sequential``'s module doc).
       initial: optional (n0,) int candidate indices to start with (distinct, n0 <= max_points);
         default the two end points ``(0, K - 1)``.
       certify: skip the loop when the marginals already guarantee Eq. (5) (``max_t
         P(z_t <= 0) < eps / CERTIFICATE_MARGIN``); the initial points use the same draws either
         way, so only the MC decision can differ (choices B7). Under ``vmap`` both branches run;
         ``lax.map`` without a batch size skips the loop for real.
+      qmc: randomized Sobol normals (``qmc.rqmc_normals``: ``replicas`` independent digital
+        shifts of ``n_samples / replicas`` points; the standard error is their spread) instead
+        of pseudo-random ones. Candidate columns take Sobol dimensions in bisection order (the
+        end points the first two).
+      replicas: independent shifts under ``qmc`` (>= 2; must divide ``n_samples``).
 
     Returns:
       An ``AdaptiveResult``.
@@ -192,8 +211,8 @@ def adaptive_orthant(
     dtype = mean.dtype
     initial = jnp.asarray([0, K - 1] if initial is None else initial, jnp.int32)
     cov = cov + sequential.JITTER * jnp.max(jnp.abs(jnp.diagonal(cov))) * jnp.eye(K, dtype=dtype)
-    k_init, k_rest = jax.random.split(key)
-    E_init = jax.random.normal(k_init, (n_samples, initial.shape[0]), jnp.float32).astype(dtype)
+    k_rest, E_init, E_all = initial_normals(key, n_samples, K, initial, dtype, qmc, replicas)
+    replicas = replicas if qmc else 1
     sd = jnp.sqrt(jnp.maximum(jnp.diagonal(cov), 0.0))
     marginal = jnp.max(jax.scipy.special.ndtr(-mean / sd))  # >= r_m(t) for every m and t
     certified = _stop_value(marginal, n_samples, stop_rule) < eps / CERTIFICATE_MARGIN
@@ -204,29 +223,68 @@ def adaptive_orthant(
         stop_rule=stop_rule,
         selection=selection,
         estimator=estimator,
+        replicas=replicas,
     )
     if not certify:
-        return run(k_rest, mean, cov, eps, initial, E_init)
+        return run(k_rest, mean, cov, eps, initial, E_init, E_all)
+    only = functools.partial(_initial_only, estimator=estimator, replicas=replicas)
     return jax.lax.cond(
         certified,
-        lambda: _initial_only(mean, cov, initial, E_init, marginal, n_samples, max_points, K),
-        lambda: run(k_rest, mean, cov, eps, initial, E_init),
+        lambda: only(mean, cov, initial, E_init, marginal, n_samples, max_points, K),
+        lambda: run(k_rest, mean, cov, eps, initial, E_init, E_all),
     )
 
 
-def _initial_only(mean, cov, initial, E_init, marginal, n_samples, max_points, K):
+def initial_normals(key, n_samples, K, initial, dtype, qmc=False, replicas=8):
+    """The normals of the initial points, shared by the certified branch and the loop.
+
+    Returns ``(k_rest, E_init (N, n0), E_all)``: pseudo-random, ``E_init`` comes from its own
+    key and ``E_all`` is None (the loop draws the other columns from ``k_rest``); under ``qmc``
+    ``E_all`` (N, K) holds every column and ``E_init`` is its initial columns.
+    """
+    k_init, k_rest = jax.random.split(key)
+    if qmc:
+        E_all = _qmc.rqmc_normals(k_rest, n_samples, K, replicas, dtype, dims=_bisection_dims(K))
+        return k_rest, E_all[:, initial], E_all
+    E_init = jax.random.normal(k_init, (n_samples, initial.shape[0]), jnp.float32)
+    return k_rest, E_init.astype(dtype), None
+
+
+def _bisection_dims(K: int) -> tuple:
+    """(K,) Sobol dimension of each candidate: 0, K - 1, then the midpoints level by level."""
+    order, seen, queue = [0, K - 1], {0, K - 1}, [(0, K - 1)]
+    while queue:
+        lo, hi = queue.pop(0)
+        mid = (lo + hi) // 2
+        if mid not in seen:
+            order.append(mid)
+            seen.add(mid)
+        if mid - lo > 1:
+            queue.append((lo, mid))
+        if hi - mid > 1:
+            queue.append((mid, hi))
+    order += [j for j in range(K) if j not in seen]
+    dims = [0] * K
+    for d, j in enumerate(order):
+        dims[j] = d
+    return tuple(dims)
+
+
+def _initial_only(
+    mean, cov, initial, E_init, marginal, n_samples, max_points, K, *, estimator, replicas
+):
     """Algorithm 1 when Eq. (5) holds before any point is added: only the initial points."""
     state = sequential.init(None, mean[initial], cov[initial][:, initial], n_samples, 0.0, E_init)
     n0 = initial.shape[0]
     xi = []
     for i in range(n0):
-        state = sequential.select(state, i)
+        state = sequential.select(state, i, estimator)
         xi.append(sequential.xi(state))
     nan = jnp.full((max_points,), jnp.nan, mean.dtype)
     prob = xi[-1]
     return AdaptiveResult(
         prob=prob,
-        stderr=jnp.sqrt(prob * (1.0 - prob) / n_samples),
+        stderr=sequential.stderr(state, replicas),
         n_points=jnp.asarray(n0, jnp.int32),
         order=jnp.full((max_points,), -1, jnp.int32).at[:n0].set(initial),
         selected=jnp.zeros((K,), bool).at[initial].set(True),
@@ -238,12 +296,27 @@ def _initial_only(mean, cov, initial, E_init, marginal, n_samples, max_points, K
 
 
 def _run(
-    key, mean, cov, eps, initial, E_init, *, n_samples, max_points, stop_rule, selection, estimator
+    key,
+    mean,
+    cov,
+    eps,
+    initial,
+    E_init,
+    E=None,
+    *,
+    n_samples,
+    max_points,
+    stop_rule,
+    selection,
+    estimator,
+    replicas,
 ):
-    """The loop of Algorithm 1 (``cov`` already carries the nugget)."""
+    """The loop of Algorithm 1 (``cov`` already carries the nugget; ``E`` the QMC normals)."""
     K = mean.shape[0]
     dtype = mean.dtype
-    E = jax.random.normal(key, (n_samples, K), jnp.float32).astype(dtype).at[:, initial].set(E_init)
+    if E is None:
+        E = jax.random.normal(key, (n_samples, K), jnp.float32).astype(dtype)
+        E = E.at[:, initial].set(E_init)
     nan = jnp.full((max_points,), jnp.nan, dtype)
     carry = _Carry(
         state=sequential.init(None, mean, cov, n_samples, 0.0, E),
@@ -258,7 +331,9 @@ def _run(
         converged=jnp.asarray(False),
     )
 
-    carry = jax.lax.fori_loop(0, initial.shape[0], lambda i, c: _add(c, initial[i]), carry)
+    carry = jax.lax.fori_loop(
+        0, initial.shape[0], lambda i, c: _add(c, initial[i], estimator), carry
+    )
 
     def body(c: _Carry) -> _Carry:
         r = sequential.residual_risk(c.state, estimator)
@@ -286,7 +361,7 @@ def _run(
 
         def grow(c):
             left, right = _neighbours(c.state.selected, j)
-            c = _add(c, j)
+            c = _add(c, j, estimator)
             if selection == "intervals":  # Fig. A.2: the two intervals next to t* are recomputed
                 idx = jnp.arange(K)
                 c = c._replace(cache=cache, fresh=(idx > left) & (idx < right))
@@ -298,7 +373,7 @@ def _run(
     prob = sequential.xi(carry.state)
     return AdaptiveResult(
         prob=prob,
-        stderr=jnp.sqrt(prob * (1.0 - prob) / n_samples),
+        stderr=sequential.stderr(carry.state, replicas),
         n_points=carry.m,
         order=carry.order,
         selected=carry.state.selected,

@@ -12,10 +12,9 @@ than plain Monte Carlo at equal accuracy (second source, Sec. 4's ``xi_m``; an o
   one normal CDF and one quantile per dimension per sample (``lax.scan`` over dimensions). The
   weight is exact in the first dimension and whenever the coordinates are independent (zero
   variance there), and in general far less variable than the indicator of plain Monte Carlo.
-* :func:`rqmc_uniforms`: randomized quasi-Monte Carlo inputs: the first n points of the
-  m-dimensional Sobol sequence (Joe-Kuo directions, scipy's generator, built at trace time) under
-  ``replicas`` independent random digital shifts; each replica is an unbiased estimate, their
-  spread gives an honest standard error.
+* :func:`rqmc_uniforms` (``planning.qmc``): randomized quasi-Monte Carlo inputs, Sobol points
+  under independent random digital shifts; each replica is an unbiased estimate, their spread
+  gives an honest standard error.
 * :func:`genz_orthant`: the estimate and its standard error from plain or randomized QMC inputs.
 """
 
@@ -25,42 +24,13 @@ import functools
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jax.scipy.special import ndtr, ndtri
 
 from safejax import _checks
 from safejax.planning import path_safety
+from safejax.planning.qmc import replica_stderr, rqmc_uniforms
 
 __all__ = ["genz_weights", "rqmc_uniforms", "genz_orthant"]
-
-_BITS = 30  # scipy's Sobol points are multiples of 2^-30
-
-
-@functools.lru_cache(maxsize=32)
-def _sobol_ints(n: int, m: int) -> np.ndarray:
-    """(n, m) uint32 integer parts of the first n unscrambled Sobol points (x 2^30)."""
-    from scipy.stats import qmc
-
-    eng = qmc.Sobol(d=m, scramble=False, bits=_BITS)
-    pts = eng.random(n) if n & (n - 1) else eng.random_base2(int(np.log2(n)))
-    return np.round(pts * 2.0**_BITS).astype(np.uint32)
-
-
-def rqmc_uniforms(key, n: int, m: int, replicas: int, dtype=jnp.float32):
-    """(replicas, n, m) uniforms in (0, 1): Sobol points with independent random digital shifts.
-
-    A digital shift XORs every point's 30-bit coordinates with one random 30-bit word per
-    dimension and replica; each shifted point set is uniformly distributed on [0, 1)^m
-    point by point (so each replica's estimate is unbiased) and keeps the Sobol net structure.
-    ``n`` a power of 2 gives the balanced nets.
-    """
-    for name, v in (("n", n), ("m", m), ("replicas", replicas)):
-        _checks.count(name, v)
-    base = jnp.asarray(_sobol_ints(int(n), int(m)))
-    shift = jax.random.bits(key, (replicas, 1, m), jnp.uint32) >> (32 - _BITS)
-    ints = jnp.bitwise_xor(base[None], shift)
-    eps = jnp.finfo(dtype).eps
-    return jnp.clip((ints.astype(dtype) + 0.5) / 2.0**_BITS, eps, 1.0 - eps)
 
 
 def genz_weights(mean, L, u, valid=None):
@@ -104,9 +74,9 @@ def _genz_orthant(key, mean, cov, n_samples, replicas, qmc):
     L = path_safety.sampling_factor(cov, jnp.ones((m,), bool))
     if qmc:
         u = rqmc_uniforms(key, n_samples, m, replicas, dt)
-        p_r = jax.vmap(lambda uu: jnp.mean(genz_weights(mean, L, uu)))(u)
-        p = jnp.mean(p_r)
-        se = jnp.std(p_r, ddof=1) / jnp.sqrt(replicas) if replicas > 1 else jnp.nan
+        w = jax.vmap(lambda uu: genz_weights(mean, L, uu))(u).reshape(-1)
+        p = jnp.mean(w)
+        se = replica_stderr(w, replicas) if replicas > 1 else jnp.nan
     else:
         u = jax.random.uniform(key, (n_samples, m), dt, jnp.finfo(dt).eps, 1.0)
         w = genz_weights(mean, L, u)

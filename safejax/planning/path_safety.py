@@ -40,7 +40,18 @@ from safejax import gp as _gp
 from safejax.gp import exact as _exact
 from safejax.planning import adaptive as _adaptive
 from safejax.planning import paths as _paths
-from safejax.planning import sequential
+from safejax.planning import qmc as _qmc
+from safejax.planning._path_checks import (  # noqa: F401  (re-exported)
+    PSD_TOL,
+    SAMPLING_JITTER,
+    _check_eps,
+    _check_gaussian,
+    _check_path,
+    _check_posterior,
+    _check_sampling,
+    _gp_dims,
+    sampling_jitters,
+)
 from safejax.planning.path_baselines import bisection_fractions, until_indefinite
 
 Method = Literal["adaptive", "equidistant", "union_bound", "tube"]
@@ -58,26 +69,6 @@ __all__ = [
     "bisection_fractions",
     "until_indefinite",
 ]
-
-# Relative diagonal jitter for sampling from a joint covariance (as in the authors' earlier MC
-# code: 1e-6; choices B2); Algorithm 1 adds the same nugget.
-SAMPLING_JITTER = sequential.JITTER
-
-# Tolerance of the symmetry and (semi-)definiteness checks, relative to max_i cov_ii. A float32
-# posterior covariance ``k(P, P) - V^T V`` loses about n eps of the *prior* variance to
-# cancellation, which is 1e-5 .. 1e-3 of a small posterior variance; float64 loses ~1e-13.
-PSD_TOL = {np.dtype(np.float32): 1e-3, np.dtype(np.float64): 1e-8}
-
-
-def sampling_jitters(dtype) -> tuple[float, ...]:
-    """Relative jitters tried in turn by ``mc_orthant``'s Cholesky: ``SAMPLING_JITTER``, then x10
-    until 10 x the loosest eigenvalue the check accepts (float32: 1e-6 .. 1e-2; float64: 1e-6,
-    1e-5), so every covariance that passes the check factors; the first success is used."""
-    top = 10.0 * max(PSD_TOL[np.dtype(dtype)], SAMPLING_JITTER)
-    out = [SAMPLING_JITTER]
-    while out[-1] < top * (1 - 1e-9):
-        out.append(out[-1] * 10.0)
-    return tuple(out)
 
 
 class PathSafety(NamedTuple):
@@ -104,81 +95,6 @@ class PathSafety(NamedTuple):
 
 
 # ----------------------------------------------------------------------------------------------
-# validation
-
-
-def _check_eps(eps):
-    eps = _checks.as_array("eps", eps)
-    if eps.ndim != 0:
-        raise ValueError(f"eps: expected a scalar in (0, 1), got shape {eps.shape}")
-    xp, v = _checks.values(eps)
-    _checks.check("eps", (v > 0) & (v < 1), "expected a value in (0, 1), got {}", v)
-    return eps
-
-
-def _check_gaussian(mean, cov, *, definite: bool):
-    """Shapes, finiteness, symmetry and (semi-)definiteness of a joint Gaussian.
-
-    Symmetry: ``max |cov - cov^T| <= tol s``; definiteness: ``lambda_min(cov) >= -tol s`` (semi)
-    or ``>= -max(tol, SAMPLING_JITTER) s`` (definite up to the jitter), with
-    ``s = max_i cov_ii`` and ``tol = PSD_TOL[dtype]``. Eager for concrete values, ``checkify``
-    checks in checked mode under tracing (same messages).
-    """
-    mean = _checks.as_array("mean", mean, ndim=1)
-    cov = _checks.as_array("cov", cov, ndim=2)
-    m = mean.shape[0]
-    if m < 1:
-        raise ValueError("mean: expected at least one coordinate, got shape (0,)")
-    if cov.shape != (m, m):
-        raise ValueError(f"cov: expected shape ({m}, {m}) to match mean, got {cov.shape}")
-    dtype = jnp.result_type(mean.dtype, cov.dtype, jnp.float32)
-    mean, cov = mean.astype(dtype), cov.astype(dtype)
-    if not (_checks.is_concrete(cov) or _checks.checking_enabled()):
-        return mean, cov
-    xp, c = _checks.values(cov)
-    if xp is np:
-        c = c.astype(np.float64)
-    tol = PSD_TOL[np.dtype(dtype)]
-    scale = xp.maximum(xp.max(xp.abs(xp.diagonal(c))), np.finfo(np.float64).tiny)
-    _checks.check("cov", xp.max(xp.abs(c - c.T)) <= tol * scale, "expected a symmetric matrix")
-    finite = xp.all(xp.isfinite(c))
-    low = xp.min(xp.linalg.eigvalsh(xp.where(finite, 0.5 * (c + c.T), 0.0)))
-    if definite:
-        ok = low >= -max(tol, SAMPLING_JITTER) * scale
-        _checks.check("cov", ok, "expected a positive-definite matrix")
-    else:
-        _checks.check("cov", low >= -tol * scale, "expected a positive semi-definite matrix")
-    return mean, cov
-
-
-def _check_path(path, mask):
-    path = _checks.as_array("path", path, ndim=2)
-    if path.shape[0] < 2:
-        raise ValueError(f"path: expected at least two points, got shape {path.shape}")
-    if mask is not None:
-        mask = jnp.asarray(mask)
-        if mask.shape != path.shape[:1] or mask.dtype != jnp.bool_:
-            raise ValueError(f"mask: expected a ({path.shape[0]},) bool array, got {mask.shape}")
-        if _checks.is_concrete(mask) and int(np.sum(np.asarray(mask))) < 2:
-            raise ValueError("path: expected at least two valid points under mask")
-    return path.astype(jnp.result_type(path.dtype, jnp.float32)), mask
-
-
-def _gp_dims(post) -> int:
-    """Input dimension of a ``gp.Posterior`` (ValueError naming ``post`` for anything else)."""
-    if not isinstance(post, _gp.Posterior):
-        raise ValueError(f"post: expected a safejax.gp.Posterior, got {type(post).__name__}")
-    return post.X.shape[1]
-
-
-def _check_posterior(post, path=None):
-    """``post`` is a Posterior and ``path`` (if given) has its number of input dimensions."""
-    d = _gp_dims(post)
-    if path is not None and path.shape[1] != d:
-        raise ValueError(f"path: expected (P, {d}) vertices to match the GP, got {path.shape}")
-
-
-# ----------------------------------------------------------------------------------------------
 # fixed discretizations
 
 
@@ -198,22 +114,26 @@ def _nan_unless(ok, *xs):
     return tuple(jnp.where(ok, x, jnp.nan) for x in xs)
 
 
-@functools.partial(jax.jit, static_argnames=("n_samples",))
-def _mc_orthant(key, mean, cov, n_samples: int, mask=None):
+@functools.partial(jax.jit, static_argnames=("n_samples", "qmc", "replicas"))
+def _mc_orthant(key, mean, cov, n_samples: int, mask=None, qmc=False, replicas=8):
     m = mean.shape[0]
     valid = jnp.ones((m,), bool) if mask is None else mask
     pair = valid[:, None] & valid[None, :]
     cov = jnp.where(pair, cov, 0.0)
     L = sampling_factor(cov, valid)
-    e = jax.random.normal(key, (n_samples, m), jnp.float32).astype(mean.dtype)
+    if qmc:
+        e = _qmc.rqmc_normals(key, n_samples, m, replicas, mean.dtype)
+    else:
+        e = jax.random.normal(key, (n_samples, m), jnp.float32).astype(mean.dtype)
     z = mean + e @ L.T
-    safe = jnp.all((z > 0) | ~valid, axis=1)
-    p = jnp.mean(safe.astype(mean.dtype))
+    safe = jnp.all((z > 0) | ~valid, axis=1).astype(mean.dtype)
+    p = jnp.mean(safe)
+    se = _qmc.replica_stderr(safe, replicas) if qmc else jnp.sqrt(p * (1.0 - p) / n_samples)
     ok = jnp.all(jnp.isfinite(L)) & jnp.all(jnp.isfinite(jnp.where(valid, mean, 0.0)))
-    return _nan_unless(ok, p, jnp.sqrt(p * (1.0 - p) / n_samples))
+    return _nan_unless(ok, p, se)
 
 
-def mc_orthant(key, mean, cov, n_samples: int, mask=None):
+def mc_orthant(key, mean, cov, n_samples: int, mask=None, *, qmc=False, replicas=8):
     """Second source, Sec. 4: Monte Carlo estimate of the orthant probability
     ``P(z_1 > 0, ..., z_m > 0)``.
 
@@ -233,11 +153,14 @@ def mc_orthant(key, mean, cov, n_samples: int, mask=None):
       n_samples: N >= 1, a Python int (static).
       mask: optional (m,) bool, the coordinates that count (padding rows where False are left
         out exactly: fixed shapes for a batch of paths with different numbers of points).
+      qmc: randomized Sobol normals (``qmc.rqmc_normals``, beyond the paper) instead of
+        pseudo-random ones; ``replicas`` independent shifts (>= 2, dividing N).
 
     Returns:
-      ``(p, stderr)``: the estimate and its binomial standard error ``sqrt(p (1 - p) / N)``.
+      ``(p, stderr)``: the estimate and its standard error: binomial ``sqrt(p (1 - p) / N)``,
+      or the replicas' spread under ``qmc``.
     """
-    n_samples = _checks.count("n_samples", n_samples)
+    n_samples, qmc, replicas = _check_sampling(n_samples, qmc=qmc, replicas=replicas)
     mean, cov = _check_gaussian(mean, cov, definite=True)
     if mask is not None:
         mask = jnp.asarray(mask)
@@ -245,7 +168,7 @@ def mc_orthant(key, mean, cov, n_samples: int, mask=None):
             raise ValueError(
                 f"mask: expected a bool array of shape {mean.shape}, got {mask.dtype} {mask.shape}"
             )
-    return _mc_orthant(key, mean, cov, n_samples, mask)
+    return _mc_orthant(key, mean, cov, n_samples, mask, qmc, replicas)
 
 
 def _marginal_sd(var):
@@ -323,6 +246,8 @@ def adaptive(
     stop_rule: _adaptive.StopRule = "point",
     selection: _adaptive.Selection = "greedy",
     estimator: str = "indicator",
+    qmc: bool = False,
+    replicas: int = 8,
 ) -> _adaptive.AdaptiveResult:
     """Second source, Alg. 1: adaptive cost evaluation on K ordered candidates of a path.
 
@@ -336,20 +261,21 @@ def adaptive(
       max_points: capacity m_max of the discretization (static).
       stop_rule: "point" (``r_hat < eps``) or "ucb" (``r_hat + 2 se < eps``, Fig. A.15).
       selection: "greedy" (argmax over all candidates) or "intervals" (Fig. A.2 cache).
-      estimator: "indicator" (the paper) or "rao_blackwell" (lower variance).
+      estimator: "indicator" (the paper), "rao_blackwell" (lower-variance residual risks) or
+        "genz" (Genz's separation of variables in the selection order: every estimate lower
+        variance; ``sequential``).
+      qmc, replicas: randomized Sobol normals in ``replicas`` shifts (``adaptive_orthant``).
 
     Returns:
       ``adaptive.AdaptiveResult`` (probability, points, residual-risk trace, MC standard error,
       converged flag).
     """
-    n_samples = _checks.count("n_samples", n_samples)
+    n_samples, qmc, replicas = _check_sampling(n_samples, estimator, qmc, replicas)
     eps = _check_eps(eps)
     mean, cov = _check_gaussian(mean, cov, definite=False)
     if mean.shape[0] < 2:
         raise ValueError(f"mean: expected at least two candidates, got {mean.shape[0]}")
     max_points = _checks.count("max_points", max_points, 2)
-    if estimator not in ("indicator", "rao_blackwell"):
-        raise ValueError(f"estimator: expected 'indicator' or 'rao_blackwell', got {estimator!r}")
     return _adaptive.adaptive_orthant(
         key,
         mean,
@@ -360,6 +286,8 @@ def adaptive(
         stop_rule=stop_rule,
         selection=selection,
         estimator=estimator,
+        qmc=qmc,
+        replicas=replicas,
     )
 
 
@@ -398,7 +326,7 @@ def _positions(path, mask, spacing, *, method, num_candidates, max_points):
 
 
 _STATIC = ("method", "n_samples", "num_candidates", "max_points", "stop_rule", "selection")
-_STATIC = (*_STATIC, "estimator")
+_STATIC = (*_STATIC, "estimator", "qmc", "replicas")
 
 
 def _estimate(key, s, valid, fits, mean, cov, eps, gamma, *, method, n_samples, max_points, **kw):
@@ -406,7 +334,7 @@ def _estimate(key, s, valid, fits, mean, cov, eps, gamma, *, method, n_samples, 
     dtype = mean.dtype
     nan = jnp.asarray(jnp.nan, dtype)
     if method == "equidistant":
-        p, se = _mc_orthant(key, mean, cov, n_samples, valid)
+        p, se = _mc_orthant(key, mean, cov, n_samples, valid, kw["qmc"], kw["replicas"])
         return PathSafety(p, se, jnp.sum(valid).astype(jnp.int32), s, nan, fits)
     if method == "adaptive":
         res = _adaptive.adaptive_orthant(
@@ -461,6 +389,8 @@ def path_safety(
     stop_rule: _adaptive.StopRule = "point",
     selection: _adaptive.Selection = "greedy",
     estimator: str = "indicator",
+    qmc: bool = False,
+    replicas: int = 8,
 ) -> PathSafety:
     """Second source, Sec. 4: safety probability of a polyline path under a GP safety field
     (safe <=> g > 0).
@@ -480,13 +410,14 @@ def path_safety(
       max_points: capacity of the adaptive / equidistant discretization.
       spacing: maximum distance between neighbouring points for "equidistant".
       stop_rule, selection, estimator: options of Algorithm 1 (see ``adaptive``).
+      qmc, replicas: randomized Sobol normals for "adaptive" and "equidistant" (``adaptive``).
 
     Returns:
       ``PathSafety``.
     """
     path, mask = _check_path(path, mask)
     _check_posterior(post, path)
-    n_samples = _checks.count("n_samples", n_samples)
+    n_samples, qmc, replicas = _check_sampling(n_samples, estimator, qmc, replicas)
     eps = _check_eps(eps)
     num_candidates = _checks.count("num_candidates", num_candidates, 2)
     max_points = _checks.count("max_points", max_points, 2)
@@ -508,4 +439,6 @@ def path_safety(
         stop_rule=stop_rule,
         selection=selection,
         estimator=estimator,
+        qmc=qmc,
+        replicas=replicas,
     )

@@ -165,7 +165,7 @@ def knn_pairs(vertices, k: int) -> np.ndarray:
 def _safety_options(opts):
     """Defaults of Sec. 7.1/7.2 for the estimator; options are those of ``path_safety``."""
     out = dict(method="adaptive", eps=0.01, n_samples=3000, num_candidates=64, max_points=64)
-    out.update(stop_rule="point", selection="greedy", estimator="indicator")
+    out.update(stop_rule="point", selection="greedy", estimator="indicator", qmc=False, replicas=8)
     out.update(opts)
     return out
 
@@ -228,7 +228,7 @@ def evaluate_paths(key, post, polylines, masks=None, ids=None, *, batch_size=Non
         return _until_indefinite(key, post, polylines, masks, ids, opts)
     opts = _safety_options(opts)
     _ps._check_eps(opts["eps"])
-    _checks.count("n_samples", opts["n_samples"])
+    _ps._check_sampling(opts["n_samples"], opts["estimator"], opts["qmc"], opts["replicas"])
     screen_paths = opts.pop("screen", True) and opts["method"] == "adaptive"
     frozen = tuple(sorted((k, float(v) if k == "eps" else v) for k, v in opts.items()))
     run = functools.partial(_evaluate_padded, key, post, opts=frozen, batch_size=batch_size)
@@ -238,8 +238,17 @@ def evaluate_paths(key, post, polylines, masks=None, ids=None, *, batch_size=Non
     todo = np.flatnonzero(~certified)
     if todo.size == 0:
         return short
-    full = run(polylines[todo], masks[todo], ids[todo])
-    return jax.tree.map(lambda a, b: a.at[todo].set(b.astype(a.dtype)), short, full)
+    # host-side gathers and scatters: eager JAX indexing by a NumPy index array compiles anew
+    # for every distinct index set
+    host = [np.asarray(x)[todo] for x in (polylines, masks, ids)]
+    full = run(*host)
+
+    def merge(a, b):
+        out = np.array(a)
+        out[todo] = np.asarray(b).astype(out.dtype)
+        return jnp.asarray(out)
+
+    return jax.tree.map(merge, short, full)
 
 
 def _pad_batch(x, extra):
@@ -271,6 +280,9 @@ def _screened(key, post, polylines, masks, ids, opts):
         opts["eps"],
         n_samples=opts["n_samples"],
         stop_rule=opts["stop_rule"],
+        estimator=opts["estimator"],
+        qmc=opts["qmc"],
+        replicas=opts["replicas"],
     )
     certified, s = certified[:B], s[:B]
     res = jax.tree.map(lambda x: x[:B], res)

@@ -57,8 +57,24 @@ def local_variance_bound(post, P, num_neighbors: int):
     return post.kernel.diag(P) - jnp.sum(V * V, axis=0)
 
 
-@functools.partial(jax.jit, static_argnames=("n_samples", "num_neighbors", "stop_rule"))
-def screen(key, post, pts, ids, eps, *, n_samples, num_neighbors=64, stop_rule="point"):
+_STATIC = ("n_samples", "num_neighbors", "stop_rule", "estimator", "qmc", "replicas")
+
+
+@functools.partial(jax.jit, static_argnames=_STATIC)
+def screen(
+    key,
+    post,
+    pts,
+    ids,
+    eps,
+    *,
+    n_samples,
+    num_neighbors=64,
+    stop_rule="point",
+    estimator="indicator",
+    qmc=False,
+    replicas=8,
+):
     """Second source, Alg. 1 (certificate): certify paths (B, K, d candidates each) and estimate
     ``xi_hat_2`` for the certified ones.
 
@@ -84,9 +100,21 @@ def screen(key, post, pts, ids, eps, *, n_samples, num_neighbors=64, stop_rule="
     def one(args):
         i, m, c, r = args
         c = c + sequential.JITTER * jnp.max(jnp.diagonal(c)) * jnp.eye(2, dtype=c.dtype)
-        k_init, _ = jax.random.split(jax.random.fold_in(key, i))
-        E = jax.random.normal(k_init, (n_samples, 2), jnp.float32).astype(m.dtype)
+        ends = jnp.asarray([0, K - 1], jnp.int32)
+        draw = _adaptive.initial_normals
+        _, E, _ = draw(jax.random.fold_in(key, i), n_samples, K, ends, m.dtype, qmc, replicas)
         first_last = jnp.arange(2, dtype=jnp.int32)
-        return _adaptive._initial_only(m, c, first_last, E, r, n_samples, max_points, 2)
+        return _adaptive._initial_only(
+            m,
+            c,
+            first_last,
+            E,
+            r,
+            n_samples,
+            max_points,
+            2,
+            estimator=estimator,
+            replicas=replicas if qmc else 1,
+        )
 
     return certified, jax.lax.map(one, (ids, mean2, cov2, marginal))

@@ -21,6 +21,13 @@ is estimated from the same draws: ``r_hat = mean_s allpos_s 1[M[s, t] + sqrt(C_t
 ("indicator", the paper's estimator) or ``mean_s allpos_s Phi(-M[s, t] / sqrt(C_tt))``
 ("rao_blackwell", lower variance, beyond the paper). With the indicator, the identity of
 Theorem 1, ``xi_hat_m - xi_hat_{m+1} = r_hat_m(t_{m+1})``, holds exactly for every draw.
+
+``"genz"`` (beyond the paper) is Genz's separation of variables in the selection order: selecting
+j draws ``z_j`` from its conditional *truncated to z_j > 0* (by inversion of the same normal,
+``u = Phi(E[:, j])``) and multiplies the sample's weight by ``P(z_j > 0 | z_selected) =
+Phi(M[:, j] / sqrt(C_jj))``. No sample is ever lost, ``xi_hat_m = mean_s w_s`` is unbiased with
+a far smaller spread than the indicator's, and ``r_hat = mean_s w_s Phi(-M[s, t] / sqrt(C_tt))``
+keeps Theorem 1's identity exact for every draw.
 """
 
 from __future__ import annotations
@@ -29,11 +36,14 @@ from typing import Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
-from jax.scipy.special import ndtr
+from jax.scipy.special import ndtr, ndtri
 
-Estimator = Literal["indicator", "rao_blackwell"]
+from safejax.planning import qmc
 
-__all__ = ["State", "init", "select", "residual_risk", "xi", "Estimator"]
+Estimator = Literal["indicator", "rao_blackwell", "genz"]
+ESTIMATORS = ("indicator", "rao_blackwell", "genz")
+
+__all__ = ["State", "init", "select", "residual_risk", "xi", "stderr", "Estimator", "ESTIMATORS"]
 
 
 class State(NamedTuple):
@@ -45,6 +55,8 @@ class State(NamedTuple):
       E: (N, K) the standard normals that each candidate's value is drawn from.
       allpos: (N,) bool, every selected value of the sample is > 0.
       selected: (K,) bool.
+      weight: (N,) the samples' weights (1 but under ``"genz"``: the product of the selected
+        points' conditional probabilities of being > 0).
     """
 
     C: jax.Array
@@ -52,6 +64,7 @@ class State(NamedTuple):
     E: jax.Array
     allpos: jax.Array
     selected: jax.Array
+    weight: jax.Array
 
 
 # Relative diagonal jitter (a nugget of JITTER * max_k cov_kk): without it, conditioning on many
@@ -86,6 +99,7 @@ def init(key, mean, cov, n_samples: int, jitter: float = JITTER, E=None) -> Stat
         E=E,
         allpos=jnp.ones((n_samples,), bool),
         selected=jnp.zeros((K,), bool),
+        weight=jnp.ones((n_samples,), mean.dtype),
     )
 
 
@@ -93,18 +107,31 @@ def _std(state: State):
     return jnp.sqrt(jnp.maximum(jnp.diagonal(state.C), 0.0))
 
 
-def select(state: State, j) -> State:
+def select(state: State, j, estimator: Estimator = "indicator") -> State:
     """Draw candidate ``j`` from its exact conditional and condition every candidate on it.
 
     A candidate whose conditional variance is (numerically) zero is already determined by the
-    selected ones: its value is ``M[:, j]`` and nothing else changes.
+    selected ones: its value is ``M[:, j]`` and nothing else changes. Under ``"genz"`` the draw
+    is truncated to ``z_j > 0`` and the weight takes its probability (module doc).
     """
     C, M = state.C, state.M
     c = C[:, j]
     cjj = c[j]
-    z = M[:, j] + jnp.sqrt(jnp.maximum(cjj, 0.0)) * state.E[:, j]
     tiny = 1e3 * jnp.finfo(C.dtype).eps * jnp.max(jnp.abs(jnp.diagonal(C)))
     informative = cjj > tiny
+    sd = jnp.sqrt(jnp.maximum(cjj, 0.0))
+    weight = state.weight
+    if estimator == "genz":
+        safe_sd = jnp.where(informative, sd, 1.0)
+        t = jnp.where(informative, ndtr(M[:, j] / safe_sd), M[:, j] > 0)  # P(z_j > 0 | ...)
+        v = jnp.clip(t * ndtr(-state.E[:, j]), jnp.finfo(C.dtype).tiny, 1.0)
+        e = jnp.where(informative & (t > 0), -ndtri(v), 0.0)  # e > -M_j / sd, by inversion
+        z = jnp.where(t > 0, M[:, j] + sd * e, M[:, j])
+        weight = weight * t
+        keep = jnp.ones_like(state.allpos)  # every sample survives, with its weight
+    else:
+        z = M[:, j] + sd * state.E[:, j]
+        keep = z > 0
     inv = jnp.where(informative, 1.0 / jnp.where(informative, cjj, 1.0), 0.0)
     M = M + (z - M[:, j])[:, None] * (inv * c)[None, :]
     C = C - inv * jnp.outer(c, c)
@@ -113,27 +140,43 @@ def select(state: State, j) -> State:
         C=C,
         M=M,
         E=state.E,
-        allpos=state.allpos & (z > 0),
+        allpos=state.allpos & keep,
         selected=state.selected.at[j].set(True),
+        weight=weight,
     )
 
 
+def _weights(state: State):
+    return jnp.where(state.allpos, state.weight, 0.0)
+
+
 def xi(state: State):
-    """``xi_hat_m``: the fraction of samples with every selected value > 0."""
-    return jnp.mean(state.allpos.astype(state.M.dtype))
+    """``xi_hat_m``: the (weighted) fraction of samples with every selected value > 0."""
+    return jnp.mean(_weights(state))
+
+
+def stderr(state: State, replicas: int = 1):
+    """Standard error of ``xi(state)``: ``sqrt(var(w) / N)`` for independent samples (the
+    binomial ``sqrt(p (1 - p) / N)`` under the indicator), the replicas' spread for randomized
+    QMC normals laid out replica by replica (``qmc.rqmc_normals``)."""
+    w = _weights(state)
+    if replicas > 1:
+        return qmc.replica_stderr(w, replicas)
+    var = jnp.maximum(jnp.mean(w * w) - jnp.mean(w) ** 2, 0.0)
+    return jnp.sqrt(var / w.shape[0])
 
 
 def residual_risk(state: State, estimator: Estimator = "indicator"):
     """Estimated residual risk ``r_hat_m(t)`` of Eq. (4) of every candidate: (K,), 0 if selected."""
     s = _std(state)
-    w = state.allpos.astype(state.M.dtype)
+    w = _weights(state)
     if estimator == "indicator":
         below = (state.M + s[None, :] * state.E) <= 0
         r = w @ below.astype(w.dtype) / w.shape[0]
-    elif estimator == "rao_blackwell":
+    elif estimator in ("rao_blackwell", "genz"):
         safe_s = jnp.where(s > 0, s, 1.0)
         phi = jnp.where(s[None, :] > 0, ndtr(-state.M / safe_s[None, :]), state.M <= 0)
         r = w @ phi.astype(w.dtype) / w.shape[0]
     else:
-        raise ValueError(f"estimator: expected 'indicator' or 'rao_blackwell', got {estimator!r}")
+        raise ValueError(f"estimator: expected one of {ESTIMATORS}, got {estimator!r}")
     return jnp.where(state.selected, 0.0, r)

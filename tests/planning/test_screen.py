@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from safejax import gp
 from safejax.planning import prm, screen
@@ -26,13 +27,16 @@ def test_local_variance_bounds_the_posterior_variance(x64):
     np.testing.assert_allclose(full, exact, atol=1e-10)
 
 
-def test_screened_evaluation_equals_the_full_algorithm(x64):
+@pytest.mark.parametrize(
+    "extra", [{}, {"estimator": "genz", "qmc": True, "n_samples": 1024}], ids=["paper", "genz-rqmc"]
+)
+def test_screened_evaluation_equals_the_full_algorithm(x64, extra):
     post = _gp()
     rng = np.random.default_rng(2)
     a = rng.uniform(0.3, 0.7, (24, 2))
     b = np.clip(a + rng.normal(0, 0.25, (24, 2)), 0, 1)  # some edges leave the safe disc
     segs = np.stack([a, b], axis=1)
-    opts = dict(eps=0.01, n_samples=1000, num_candidates=32)
+    opts = {**dict(eps=0.01, n_samples=1000, num_candidates=32), **extra}
     key = jax.random.PRNGKey(0)
     on = prm.evaluate_paths(key, post, segs, **opts)
     off = prm.evaluate_paths(key, post, segs, screen=False, **opts)
