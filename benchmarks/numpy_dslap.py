@@ -185,11 +185,17 @@ def _centres(cfg, params, s, mu):
     return out
 
 
-def _boxes(h, centres, R):
-    """Outward-rounded index boxes ``lo, hi`` (..., 3) of ``[c - R, c + R]``."""
+def _boxes(h, centres, R, by_position=False):
+    """Outward-rounded index boxes ``lo, hi`` (..., 3) of ``[c - R, c + R]``; with
+    ``by_position`` (``exit_rule="position"``) a box that leaves the position domain [0, 1]^2
+    gets a bound outside the grid (an exit)."""
     o = np.array([0.0, 0.0, -1.0])
     lo = np.ceil((centres - R - o) / h - TOL).astype(np.int64)
     hi = np.floor((centres + R - o) / h + TOL).astype(np.int64)
+    n = round(1 / h)  # index of the border point x = 1
+    for d in (0, 1) if by_position else ():
+        lo[..., d] = np.where((centres[..., d] - R[d]) / h < -TOL, -1, lo[..., d])
+        hi[..., d] = np.where((centres[..., d] + R[d]) / h > n + TOL, n + 1, hi[..., d])
     return lo, hi
 
 
@@ -331,7 +337,7 @@ def plan_one(cfg, params, lev, state: GPState, data, goal, k, centres, b1, mask,
     t0 = time.perf_counter()
     R = _radius(cfg, params, h, sigma_bar, m_q)
     box_c = _centres(cfg, params, s, mu)
-    lo, hi = _boxes(h, box_c, R)
+    lo, hi = _boxes(h, box_c, R, cfg.exit_rule == "position")
     rect_lo, rect_hi = (np.asarray(c, float) / D for c in params.obstacle)
     gap = np.maximum(np.abs(s[..., :2] - (rect_lo + rect_hi) / 2) - (rect_hi - rect_lo) / 2, 0)
     seed = np.max(gap, axis=-1) <= (m_q / D) * cfg.eps + h  # m eps + h (Alg. 6)

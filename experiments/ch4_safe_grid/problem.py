@@ -40,6 +40,8 @@ class Config:
       batch: rollouts per device call.
       p: grid level of the frozen plan X_safe,1 (paper 5).
       x64: run in float64.
+      exit_rule: ``dslap.Config.exit_rule``: "grid" (default) or "position" (a box that leaves
+        the domain by position is an exit; choices C16).
     """
 
     method: str = "dslap"
@@ -50,6 +52,7 @@ class Config:
     batch: int = 2048
     p: int = 5
     x64: bool = True
+    exit_rule: str = "grid"
 
     def __post_init__(self):
         if self.method not in dslap.METHODS:
@@ -64,6 +67,8 @@ class Config:
         steps = self.t_roll / eps
         if not (self.t_roll > 0 and abs(steps - round(steps)) < 1e-9):
             raise ValueError(f"t_roll: expected a positive multiple of {eps} s, got {self.t_roll}")
+        if self.exit_rule not in ("grid", "position"):
+            raise ValueError(f"exit_rule: expected 'grid' or 'position', got {self.exit_rule!r}")
         if not 3 <= self.p <= 6:
             raise ValueError(f"p: expected a grid level in 3..6, got {self.p}")
 
@@ -74,7 +79,7 @@ def num_chunks(config: Config) -> int:
 
 def planner_config(config: Config) -> dslap.Config:
     """The dSLAP constants of the study (Sec. 4.5 defaults, the configured provider)."""
-    return dslap.Config(method=config.method)
+    return dslap.Config(method=config.method, exit_rule=config.exit_rule)
 
 
 def field_of(config: Config) -> wind.WindField:

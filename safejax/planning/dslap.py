@@ -105,6 +105,10 @@ class _ConfigFields(NamedTuple):
       offset: start offset r0 covered by the FR boxes, as a fraction of h (ball condition).
       policy_delay: 1 (thesis: pi_k runs in iteration k + 1) or 0 (plan, then execute it).
       exit_is_unsafe: leaving the domain counts as unsafe (spec §6 A7).
+      exit_rule: when an FR box leaves the domain: "grid" (default: its outward-rounded index
+        box reaches a grid point outside, so a box ending between the border point and the
+        next point does not) or "position" (its continuous extent leaves ``[0, 100]^2``:
+        ``grid.box_exits``; sound at the border, and smaller safe sets: choices C16).
       controls: the steering angles U (rad), each in (-pi/2, pi/2), distinct.
       goal_metric: the goal distance of (4.3): "euclidean" (default, choice C7) or "inf"
         (the thesis's rho; its level sets are squares, so moving along one axis often leaves
@@ -146,6 +150,7 @@ class _ConfigFields(NamedTuple):
     successor: str = "nominal"
     sl: str = "recursive"
     sl_capacity: int = 0
+    exit_rule: str = "grid"
 
 
 class Config(_ConfigFields):
@@ -184,6 +189,8 @@ def check_config(cfg: Config, params: zermelo.Params) -> Config:
         raise ValueError(f"successor: expected 'nominal' or 'optimistic', got {cfg.successor!r}")
     if cfg.baseline_m not in ("own_model", "true_wind"):
         raise ValueError(f"baseline_m: expected 'own_model' or 'true_wind', got {cfg.baseline_m!r}")
+    if cfg.exit_rule not in ("grid", "position"):
+        raise ValueError(f"exit_rule: expected 'grid' or 'position', got {cfg.exit_rule!r}")
     if cfg.fr_mode not in ("flow", "euler"):
         raise ValueError(f"fr_mode: expected 'flow' or 'euler', got {cfg.fr_mode!r}")
     for name in ("eps", "xi", "gamma", "delta", "m_q", "sigma_f2", "lengthscale", "sigma_e"):
@@ -457,7 +464,8 @@ class Discrete(NamedTuple):
       seed: (N1, N2, N3) bool obstacle-margin seeds of Alg. 6.
       W: ``reach.SafeSet`` of OCA (None before ``oca``).
       centres: (N1, N2, N3, U, 3) FR box centres (scaled).
-      index: ``grid.BoxIndex`` of the boxes (the box queries of OCA, ICA and AL).
+      index: ``grid.BoxIndex`` of the boxes (the box queries of OCA, ICA and AL); under
+        ``exit_rule="position"`` the boxes that leave the domain by position are flagged.
       corners: ``al.Corners`` of the centres (AL's nominal successors).
     """
 
@@ -482,6 +490,7 @@ def discrete(cfg: Config, params: zermelo.Params, lev: Level, mu, sigma_bar, m_q
     R = fr_half_widths(cfg, params, g.h, sigma_bar, m_q)
     parts = _centre_parts(cfg, params, g, mu)
     lo, hi = _grid.box_bounds(g, parts, R)
+    exits = _grid.box_exits(g, parts, R) if cfg.exit_rule == "position" else None
     rect_lo, rect_hi = _obstacle(params)
     margin = reach.oca_margin(g.h, cfg.eps, m_q / params.domain)
     seed = reach.obstacle_seed(g, rect_lo, rect_hi, margin)
@@ -493,7 +502,7 @@ def discrete(cfg: Config, params: zermelo.Params, lev: Level, mu, sigma_bar, m_q
         seed,
         None,
         stack(parts),
-        _grid.box_index(g, lo, hi, pad=lev.pad, widths=lev.widths),
+        _grid.box_index(g, lo, hi, pad=lev.pad, widths=lev.widths, exits=exits),
         _al.interpolation_weights(g, parts),
     )
 

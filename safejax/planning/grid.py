@@ -29,6 +29,7 @@ __all__ = [
     "axes",
     "points",
     "box_bounds",
+    "box_exits",
     "summed_area",
     "box_count",
     "width_range",
@@ -102,6 +103,27 @@ def box_bounds(grid: Grid, centre, radius, tol: float = 1e-9):
     return lo, hi
 
 
+def box_exits(grid: Grid, centre, radius, tol: float = 1e-9):
+    """(...) bool: the continuous box ``[centre - R, centre + R]`` leaves the domain on a
+    position axis (spec §6 A7, by position, not by grid point).
+
+    The index box of ``box_bounds`` rounds to grid points, so a box ending between the border
+    point and the first point outside keeps its last index inside the grid and would never meet
+    the exit padding; ``box_index(..., exits=)`` carries this flag to the lookups.
+    """
+    parts = components(centre)
+    r = jnp.asarray(radius)
+    out = jnp.zeros((), bool)
+    for d, c in enumerate(parts):
+        if grid.periodic[d]:
+            continue
+        rd = r[d] if r.ndim <= 1 else r[..., d]
+        low = (c - rd - grid.origin[d]) / grid.h < -tol
+        high = (c + rd - grid.origin[d]) / grid.h > grid.shape[d] - 1 + tol
+        out = out | low | high
+    return out
+
+
 def summed_area(mask, pad, exit_value: bool = True):
     """Summed-area table of a boolean grid, padded for box queries.
 
@@ -168,12 +190,15 @@ def width_range(lo, hi):
 
 class BoxIndex(NamedTuple):
     """Precomputed lookups of index boxes in the stacked sliding-reduction tables of
-    ``box_tables`` (``box_index``): ``flat`` (...) int32 positions in the flattened tables and
-    ``empty`` (...) bool for boxes with no cell. Computing it once lets a fixed point or a
-    dynamic program reduce many value grids over the same boxes with one 1-D gather each."""
+    ``box_tables`` (``box_index``): ``flat`` (...) int32 positions in the flattened tables,
+    ``empty`` (...) bool for boxes with no cell and ``exits`` (...) bool (or None) for boxes whose
+    continuous extent leaves the domain (``box_exits``; their lookups include the outside
+    ``fill``). Computing it once lets a fixed point or a dynamic program reduce many value grids
+    over the same boxes with one 1-D gather each."""
 
     flat: jax.Array
     empty: jax.Array
+    exits: jax.Array | None = None
 
 
 def _widths(g: Grid, widths):
@@ -195,7 +220,7 @@ def components(x):
     return tuple(x[..., d] for d in range(3))
 
 
-def box_index(g: Grid, lo, hi, *, pad, widths) -> BoxIndex:
+def box_index(g: Grid, lo, hi, *, pad, widths, exits=None) -> BoxIndex:
     """Ch. 4, Sec. 4.3.2: ``BoxIndex`` of boxes ``lo..hi`` for ``box_tables(g, ..., pad, widths)``.
 
     ``lo``, ``hi``: (..., 3) int arrays or three broadcastable per-axis arrays
@@ -216,7 +241,10 @@ def box_index(g: Grid, lo, hi, *, pad, widths) -> BoxIndex:
     flat = ((t * M1 + x1) * M2 + x2) * M3 + x3
     empty = (w[0] <= 0) | (w[1] <= 0) | (w[2] <= 0)
     shape = jnp.broadcast_shapes(*(jnp.shape(a) for a in lo + hi))
-    return BoxIndex(jnp.broadcast_to(flat, shape).astype(jnp.int32), jnp.broadcast_to(empty, shape))
+    if exits is not None:
+        exits = jnp.broadcast_to(jnp.asarray(exits, bool), shape)
+    flat = jnp.broadcast_to(flat, shape).astype(jnp.int32)
+    return BoxIndex(flat, jnp.broadcast_to(empty, shape), exits)
 
 
 def _identity(values, op):
@@ -252,11 +280,15 @@ def box_tables(g: Grid, values, *, pad, widths, fill, op):
     return jnp.stack(tables).reshape(-1)
 
 
-def box_lookup(tables, index: BoxIndex, op):
+def box_lookup(tables, index: BoxIndex, op, fill=None):
     """Reduced values of the boxes of ``index`` in ``tables`` (``box_tables`` with the same
-    ``op``; empty boxes give the identity of ``op``)."""
+    ``op``; empty boxes give the identity of ``op``). With ``fill`` (the tables' outside value),
+    boxes flagged in ``index.exits`` also reduce it in."""
     out = tables.at[index.flat].get(mode="promise_in_bounds")
-    return jnp.where(index.empty, _identity(tables, op), out)
+    out = jnp.where(index.empty, _identity(tables, op), out)
+    if fill is not None and index.exits is not None:
+        out = jnp.where(index.exits, op(out, jnp.asarray(fill, out.dtype)), out)
+    return out
 
 
 def box_reduce(g: Grid, values, lo, hi, *, pad, widths, fill, op):

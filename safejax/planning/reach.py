@@ -153,7 +153,8 @@ def oca_unsafe_update(
       widths: static per-axis (min, max) box widths (``grid.width_range``); required under
         ``jit``, computed from concrete boxes otherwise.
       index: optional ``grid.BoxIndex`` of the boxes for these ``pad`` and ``widths``
-        (``lo``, ``hi`` are then not read and may be None).
+        (``lo``, ``hi`` are then not read and may be None); its ``exits`` (``grid.box_exits``)
+        count as meeting the outside.
 
     Returns:
       ``SafeSet``.
@@ -177,7 +178,7 @@ def _fixed_point(g, index, seed, start, pad, exit_value, widths):
         m = unsafe.astype(jnp.int8)
         fill = int(exit_value)
         tables = _grid.box_tables(g, m, pad=pad, widths=widths, fill=fill, op=jax.lax.max)
-        return _grid.box_lookup(tables, index, jax.lax.max) > 0
+        return _grid.box_lookup(tables, index, jax.lax.max, fill=fill) > 0
 
     # W <- seed | {cells whose every control's box meets W}: the shared fixed point
     # (safejax.fixpoint, also Algorithm 12's); its last pass gives hits(W) for the control sets

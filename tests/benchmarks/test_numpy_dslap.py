@@ -36,13 +36,15 @@ def _situation(seed, n_batches):
 
 
 @pytest.mark.parametrize(
-    "seed, n_batches, goal, k, mask",
+    "seed, n_batches, goal, k, mask, exit_rule",
     [
-        (1, 1, (80.0, 20.0), 2, (False, False, False)),  # OCA only: no higher-priority robot
-        (2, 3, (20.0, 50.0), 5, (True, True, False)),  # ICA seeds of two robots
+        (1, 1, (80.0, 20.0), 2, (False, False, False), "grid"),  # OCA only: no higher priority
+        (2, 3, (20.0, 50.0), 5, (True, True, False), "grid"),  # ICA seeds of two robots
+        (1, 1, (80.0, 20.0), 2, (False, False, False), "position"),  # exits by position
     ],
 )
-def test_reference_equals_plan(x64, seed, n_batches, goal, k, mask):
+def test_reference_equals_plan(x64, seed, n_batches, goal, k, mask, exit_rule):
+    CFG = dslap.Config(eps=4.0, offset=0.25, exit_rule=exit_rule)
     lev = dslap.level(CFG, PARAMS, 3)
     field, g_jax, g_ref, batch = _situation(seed, n_batches)
     m_q = float(dslap_loop.rate_bound(PARAMS, field))

@@ -466,3 +466,26 @@ def test_team_planner_equals_the_single_robot_plan(x64, field, method):
             np.testing.assert_array_equal(getattr(team, name)[i], getattr(one, name))
         np.testing.assert_allclose(team.sigma_bar[i], one.sigma_bar, rtol=1e-12)
     assert 0 < int(team.safe[1].sum()) < int(team.safe[0].sum())  # robot 2 avoids robot 1
+
+
+def test_position_exit_rule_keeps_no_control_whose_box_leaves_the_domain(x64, field):
+    # exit_rule="position" (choices C16): a subset of the grid rule's safe set in which no kept
+    # control's continuous FR box leaves [0, 100]^2; the grid rule keeps some that do
+    out = {}
+    for rule in ("grid", "position"):
+        cfg = dslap.Config(method="known", exit_rule=rule)
+        lev = dslap.level(cfg, PARAMS, 5)
+        mu, _, sbar = dslap.disturbance(cfg, PARAMS, lev.grid, dslap.sl_init(cfg), field)
+        m_q = dslap_loop.rate_bound(PARAMS, field)
+        d = dslap.discrete_oca(cfg, PARAMS, lev, mu, sbar, m_q)
+        R = dslap.fr_half_widths(cfg, PARAMS, lev.grid.h, sbar, m_q)
+        exits = np.asarray(grid.box_exits(lev.grid, d.centres, R))
+        out[rule] = (~np.asarray(d.W.unsafe), np.asarray(d.W.ok), exits)
+    (safe_g, ok_g, exits), (safe_p, ok_p, _) = out["grid"], out["position"]
+    assert not np.any(ok_p & exits) and np.any(ok_g & exits)
+    assert np.all(safe_p <= safe_g) and 0.5 < safe_p.mean() < safe_g.mean()
+
+
+def test_bad_exit_rule():
+    with pytest.raises(ValueError, match="exit_rule"):
+        dslap.Config(exit_rule="soft").check(PARAMS)

@@ -103,3 +103,25 @@ def test_box_reduce_equals_brute_force_min_and_max(x64):
                 vals.append(V[i, j, k % g.shape[2]] if inside else fill)
             want = min(vals) if op is jax.lax.min else max(vals)
             assert got[idx] == want, idx
+
+
+def test_box_exits_by_position_where_the_index_box_stays_inside():
+    # p = 2: points 0, 0.25, ..., 1 per position axis. A box ending at x = 1.1 rounds to the
+    # border point (index 4, inside), but its continuous extent leaves the domain.
+    g = grid.make_grid(2)
+    centre = jnp.asarray([[1.0, 0.5, 0.0], [0.8, 0.5, 0.0], [0.05, 0.5, 0.0], [0.5, 0.5, 0.95]])
+    R = jnp.asarray([0.1, 0.1, 0.1])
+    lo, hi = grid.box_bounds(g, centre, R)
+    assert int(hi[0, 0]) == 4 and int(lo[2, 0]) == 0  # the index boxes stay inside
+    np.testing.assert_array_equal(np.asarray(grid.box_exits(g, centre, R)), [1, 0, 1, 0])
+    # the per-axis form agrees, and the lookup of a flagged box takes the outside value
+    parts = tuple(centre[:, d] for d in range(3))
+    np.testing.assert_array_equal(grid.box_exits(g, parts, R), grid.box_exits(g, centre, R))
+    widths = grid.width_range(lo, hi)
+    exits = grid.box_exits(g, centre, R)
+    for flag, want in ((None, [0, 0, 0, 0]), (exits, [1, 0, 1, 0])):
+        index = grid.box_index(g, lo, hi, pad=(1, 1, 0), widths=widths, exits=flag)
+        zeros = jnp.zeros(g.shape, jnp.int8)
+        tables = grid.box_tables(g, zeros, pad=(1, 1, 0), widths=widths, fill=1, op=jax.lax.max)
+        got = grid.box_lookup(tables, index, jax.lax.max, fill=1)
+        np.testing.assert_array_equal(np.asarray(got), want)
