@@ -20,7 +20,8 @@ the samples it needs for a standard error of at most ``TARGET_SE`` there. The li
 Algorithm 1 (indicator, binomial error) needs ``p (1 - p) / TARGET_SE^2`` samples (p of the
 paper estimator on that edge); ours (``BEST``: Genz's truncated draws with randomized Sobol
 normals) doubles each edge's N, from ``N_MIN`` in powers of 2, until its own reported standard
-error is below the target, and is then timed warm on the edges grouped by N.
+error is below the target, and is then timed warm on the edges grouped by N (one call per N; the
+screen only in the ``N_MIN`` call, whose certified edges never need more).
 
 Row (iii) times roadmap creation plus waypoint planning (Algorithm 3) from start to goal
 against the paper's Table A.1 (7.8 s + 51 s for Fig. 2b on an i7-6500U laptop): a ratio of
@@ -135,8 +136,11 @@ def _equal_se_row(key, post, segs, ids, model, p_paper, sub, quick):
     def evaluate():
         out = np.zeros(n_edges)
         for n, idx in groups().items():
-            r = prm.evaluate_paths(key, post, segs[idx], ids=ids[idx], **{**opts, "n_samples": n})
-            out[idx] = np.asarray(r.stderr)
+            # an edge that needs more than N_MIN samples is one the screen does not certify
+            kw = {**opts, "n_samples": n, "screen": n == N_MIN}
+            out[idx] = np.asarray(
+                prm.evaluate_paths(key, post, segs[idx], ids=ids[idx], **kw).stderr
+            )
         return out
 
     se = evaluate()
