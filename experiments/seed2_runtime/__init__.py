@@ -1,9 +1,10 @@
 """Reproduction of Table A.1 of seed 2: GP-PRM runtime, adaptive vs equidistant evaluation.
 
 Four Sec. 7.2-like scenarios (``scenarios.fig2_scenarios()``: fig2b..fig2e, our geometry; the
-paper's is not published), the A.4.1 hyper-parameters (sigma_g^2 0.5, l 0.08, noise std 0.1,
-targets 0 on surfaces / 1 free), n_V = 100, k_NN = 5, p_min = 0.7, N = 3000, eps = 0.01 and the
-waypoint planner (Algorithm 3) from the scenario's start to its goal. Per scenario (one chunk)
+paper's is not published) with discs raised to the length scale (``min_radius``), the A.4.1
+hyper-parameters (sigma_g^2 0.5, l 0.08, noise std 0.1, targets 0 on surfaces / 1 free),
+n_V = 100, k_NN = 5, p_min = 0.7, N = 3000, eps = 0.01 and the waypoint planner (Algorithm 3)
+from the scenario's start to its goal. Per scenario (one chunk)
 and run (a different key: first roadmap vertex and Monte Carlo draws), the wall-clock time of
 roadmap creation (Algorithm 2) and of planning, with
 
@@ -27,6 +28,7 @@ from experiments.seed2_runtime.problem import (
     TRACED,
     Config,
     num_chunks,
+    scenario,
     setup,
 )
 from experiments.seed2_runtime.report import summarize
@@ -40,6 +42,7 @@ __all__ = [
     "TRACED",
     "Config",
     "num_chunks",
+    "scenario",
     "setup",
     "simulate",
     "summarize",

@@ -31,6 +31,9 @@ class Config:
       pool_size: uniform configurations from which free ones (posterior mean > 0) are drawn.
       data_seed: seed of the implicit-surface data.
       x64: run in float64.
+      min_radius: discs of the scenarios are raised to at least this radius (ours: 0.08, the
+        length scale of A.4.1, so that the GP can resolve every obstacle; 0 keeps the analogues'
+        discs of radius 0.05-0.07, which planned paths clip).
     """
 
     scenarios: tuple[str, ...] = ("fig2b", "fig2c", "fig2d", "fig2e")
@@ -46,6 +49,7 @@ class Config:
     pool_size: int = 4000
     data_seed: int = 0
     x64: bool = True
+    min_radius: float = 0.08
 
     def __post_init__(self):
         known = {s.name for s in scenarios.fig2_scenarios()}
@@ -64,6 +68,8 @@ class Config:
             raise ValueError(f"p_min: expected a value in [0, 1), got {self.p_min}")
         if not 0.0 < self.eps < 1.0:
             raise ValueError(f"eps: expected a value in (0, 1), got {self.eps}")
+        if not self.min_radius >= 0:
+            raise ValueError(f"min_radius: expected a value >= 0, got {self.min_radius}")
         if self.num_candidates < 2:
             raise ValueError(f"num_candidates: expected >= 2, got {self.num_candidates}")
 
@@ -72,9 +78,15 @@ def num_chunks(config: Config) -> int:
     return len(config.scenarios)
 
 
+def scenario(config: Config, name: str) -> scenarios.Scenario:
+    """The named Fig. 2 analogue with its discs raised to ``config.min_radius``."""
+    sc = {s.name: s for s in scenarios.fig2_scenarios()}[name]
+    return scenarios.resolvable(sc, config.min_radius)
+
+
 def setup(config: Config, name: str):
     """Scenario, GP posterior and free pool (posterior mean > 0, choices B6)."""
-    sc = {s.name: s for s in scenarios.fig2_scenarios()}[name]
+    sc = scenario(config, name)
     X, z = scenarios.scenario_data(sc, config.data_seed)
     post = surface.fit_surface(sc.model, X, z)
     pool = np.random.default_rng(config.data_seed).uniform(0, 1, (config.pool_size, 2))

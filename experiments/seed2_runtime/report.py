@@ -6,8 +6,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from experiments.framework.report import Results, first_seed, paper_vs_ours_table
-from experiments.seed2_runtime.problem import METHODS
-from safejax.planning import scenarios
+from experiments.seed2_runtime.problem import METHODS, scenario
 
 # Table A.1 (seconds, mean +- std; Intel i7-6500U laptop, Python 3.5 + NumPy)
 PAPER = {
@@ -59,6 +58,10 @@ def metrics(config, outputs) -> dict:
         }
         for m, method in enumerate(METHODS)
     }
+    out["planned_in_collision"] = {
+        method: planned_in_collision(outputs["plan_collides"][:, :, m])
+        for m, method in enumerate(METHODS)
+    }
     out["edges_evaluated_mean"] = float(np.mean(outputs["edges_evaluated"]))
     out["total_s_adaptive"] = {
         n: _stats(outputs["creation_s"][c, :, 0] + outputs["planning_s"][c, :, 0])
@@ -66,6 +69,20 @@ def metrics(config, outputs) -> dict:
     }
     out["paper"] = {n: PAPER[n] for n in names}
     return out
+
+
+def planned_in_collision(collides, level: float = 0.05) -> dict:
+    """The appendix's "no planned path in collision" (Sec. A.4.1) over the planned paths of
+    one method (``collides`` bool, any shape).
+
+    One colliding path refutes the claim ("fails"); with none, the claim is not refuted and
+    the one-sided ``1 - level`` Clopper-Pearson upper bound ``1 - level^(1/n)`` on the
+    collision rate says how strongly ("consistent").
+    """
+    c = np.asarray(collides, bool)
+    n, k = int(c.size), int(c.sum())
+    upper = float(1.0 - level ** (1.0 / n)) if k == 0 and n else None
+    return {"count": k, "plans": n, "upper_95": upper, "verdict": "fails" if k else "consistent"}
 
 
 def _figure_times(config, met) -> Figure:
@@ -90,11 +107,10 @@ def _figure_times(config, met) -> Figure:
 
 
 def _figure_paths(config, outputs) -> Figure:
-    named = {s.name: s for s in scenarios.fig2_scenarios()}
     n = len(config.scenarios)
     fig = Figure(figsize=(3.2 * n, 3.4))
     for c, name in enumerate(config.scenarios):
-        sc = named[name]
+        sc = scenario(config, name)
         ax = fig.add_subplot(1, n, c + 1)
         obs = sc.obstacles
         for (cx, cy), r in zip(np.asarray(obs.centers), np.asarray(obs.radii)):
@@ -167,13 +183,18 @@ def summarize(config, outputs, extras) -> Results:
             None,
             "{adaptive:.2f} / {equidistant:.2f}".format(**met["points_per_edge"]),
         ),
-        (
-            "planned paths in collision (adaptive / equidistant)",
-            "0 / 0 (no violations, Sec. A.4.1)",
-            f"{met['plan']['adaptive']['collisions']} / {met['plan']['equidistant']['collisions']}"
-            f" of {met['plan']['adaptive']['plans']}",
-        ),
     ]
+    for method in METHODS:
+        pic = met["planned_in_collision"][method]
+        bound = "" if pic["upper_95"] is None else f"; 95 % upper bound {pic['upper_95']:.3f}"
+        rows.append(
+            (
+                f"planned paths in collision, {method}",
+                "0 (no violations, Sec. A.4.1)",
+                f"{pic['count']} of {pic['plans']}{bound}",
+                pic["verdict"] + (" (one collision refutes it)" if pic["count"] else ""),
+            )
+        )
     total = met["total_s_adaptive"]
     body = "\n".join(
         [
@@ -204,10 +225,11 @@ def summarize(config, outputs, extras) -> Results:
             "every "
             "edge's posterior comes from one batched triangular solve, the adaptive loop is "
             "compiled, and edges whose marginals already prove Eq. (5) skip the loop (choices B7).",
-            "* **Collisions.** A planned path that clips an obstacle has a high probability under "
-            "the GP as well (both evaluators agree): the implicit-surface model with l = 0.08 and "
-            "noise std 0.1 cannot resolve the small discs (r = 0.05) of our geometry, which is a "
-            "limit of the model, not of the evaluation.",
+            f"* **Collisions.** The discs are raised to radius >= {config.min_radius} (ours, "
+            "`min_radius`): with the analogues' discs of radius 0.05-0.07 the implicit-surface "
+            "model (l = 0.08, noise std 0.1) cannot resolve them and 6 / 4 of 40 planned paths "
+            "clipped one (both evaluators agreed on their high probabilities), a limit of the "
+            "model and our geometry, not of the evaluation.",
             "* **Ratios.** The equidistant baseline refines by doubling until the Cholesky factor "
             "fails (choices B3); how the paper's baseline stepped is not stated, so its cost "
             "ratio to the adaptive method need not match the paper's.",

@@ -35,6 +35,7 @@ __all__ = [
     "Scenario",
     "ExplorationWorld",
     "fig2_scenarios",
+    "resolvable",
     "thin_wall",
     "scenario_data",
     "negative_interval_width",
@@ -167,6 +168,30 @@ def fig2_scenarios() -> tuple[Scenario, ...]:
         m,
     )
     return (b, c, d, e)
+
+
+def resolvable(scenario: Scenario, min_radius: float) -> Scenario:
+    """``scenario`` with every disc's radius raised to at least ``min_radius`` (ours: discs the
+    kernel can resolve, e.g. ``min_radius`` = the length scale 0.08 of A.4.1; the Fig. 2
+    analogues have discs of radius 0.05-0.07). The data recipe follows the new geometry; the
+    hand-given routes that now collide are dropped.
+
+    Raises:
+      ValueError: ``min_radius`` < 0, or a raised disc covers the start or the goal.
+    """
+    if not isinstance(scenario, Scenario):
+        raise ValueError(f"scenario: expected a Scenario, got {type(scenario).__name__}")
+    min_radius = float(min_radius)
+    if not min_radius >= 0:
+        raise ValueError(f"min_radius: expected a value >= 0, got {min_radius}")
+    obs = scenario.obstacles
+    radii = np.maximum(np.asarray(obs.radii, float), min_radius)
+    new = geometry.make_obstacles(np.asarray(obs.centers), radii, np.asarray(obs.lo), obs.hi)
+    for name, q in (("start", scenario.start), ("goal", scenario.goal)):
+        if geometry.host_signed_distance(new, q[None])[0] <= 0:
+            raise ValueError(f"min_radius: {min_radius} puts the {name} {q} inside an obstacle")
+    routes = tuple(r for r in scenario.routes if not geometry.polyline_collides(new, r))
+    return scenario._replace(obstacles=new, routes=routes)
 
 
 def thin_wall() -> Scenario:

@@ -74,6 +74,29 @@ def test_planned_paths_start_and_end_near_the_scenario_ends(run, arrays):
 
 
 def test_bad_config_values():
-    for bad in ({"scenarios": ("nope",)}, {"k_nn": 200}, {"eps": 1.0}, {"n_runs": 0}):
+    bads = ({"scenarios": ("nope",)}, {"k_nn": 200}, {"eps": 1.0}, {"n_runs": 0})
+    for bad in bads + ({"min_radius": -0.1},):
         with pytest.raises(ValueError, match=f"^{next(iter(bad))}"):
             rt.Config(**bad)
+
+
+def test_planned_in_collision_counts_and_bounds(run):
+    from experiments.seed2_runtime.report import planned_in_collision
+
+    metrics = json.loads((run.out / "metrics.json").read_text())
+    for method in rt.METHODS:
+        got = metrics["planned_in_collision"][method]
+        assert got["plans"] == 2 and got["count"] == metrics["plan"][method]["collisions"]
+    # one collision refutes "no planned path in collision"; none in 40 bounds the rate by
+    # 1 - 0.05^(1/40) = 0.072 (one-sided Clopper-Pearson, the "rule of three" 3/40 = 0.075)
+    none = planned_in_collision(np.zeros((4, 10), bool))
+    assert none["verdict"] == "consistent" and none["upper_95"] == pytest.approx(0.0722, abs=1e-4)
+    one = planned_in_collision(np.eye(4, 10, dtype=bool)[:1])
+    assert one == {"count": 1, "plans": 10, "upper_95": None, "verdict": "fails"}
+
+
+def test_scenarios_raise_small_discs_to_min_radius():
+    sc = rt.scenario(rt.Config(), "fig2d")
+    assert np.asarray(sc.obstacles.radii).min() >= 0.08  # the analogue's discs: 0.05, 0.07
+    plain = rt.scenario(rt.Config(min_radius=0.0), "fig2d")
+    np.testing.assert_allclose(np.asarray(plain.obstacles.radii), [0.05, 0.07])

@@ -192,3 +192,18 @@ def test_traverse_validation():
         SC.traverse(obs, np.zeros((2, 3)), 0.1)
     with pytest.raises(ValueError, match="^scenario:"):
         SC.scenario_data("fig2b")
+
+
+def test_resolvable_raises_discs_and_keeps_the_ends_free():
+    sc = SC.fig2_scenarios()[3]  # fig2e: discs 0.12, 0.06, 0.05
+    r = SC.resolvable(sc, 0.08)
+    np.testing.assert_allclose(np.asarray(r.obstacles.radii), [0.12, 0.08, 0.08])
+    np.testing.assert_array_equal(np.asarray(r.obstacles.lo), np.asarray(sc.obstacles.lo))
+    # the data recipe follows the new geometry: no free point inside a raised disc
+    X, z = SC.scenario_data(r, 0)
+    d = G.host_signed_distance(r.obstacles, X)
+    assert np.all(d[z == 1.0] > 0)
+    with pytest.raises(ValueError, match="min_radius"):
+        SC.resolvable(sc, 0.5)  # would cover the start
+    with pytest.raises(ValueError, match="min_radius"):
+        SC.resolvable(sc, -1.0)
