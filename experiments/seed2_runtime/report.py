@@ -58,6 +58,13 @@ def metrics(config, outputs) -> dict:
         }
         for m, method in enumerate(METHODS)
     }
+    out["effort"] = {
+        method: {
+            key: float(np.mean(outputs[key][:, :, m]))
+            for key in ("points_per_edge", "samples_per_edge", "normals_per_edge")
+        }
+        for m, method in enumerate(METHODS)
+    }
     out["planned_in_collision"] = {
         method: planned_in_collision(outputs["plan_collides"][:, :, m])
         for m, method in enumerate(METHODS)
@@ -182,6 +189,14 @@ def summarize(config, outputs, extras) -> Results:
             "points per edge (adaptive / equidistant)",
             None,
             "{adaptive:.2f} / {equidistant:.2f}".format(**met["points_per_edge"]),
+        ),
+        (
+            "normals drawn per edge (adaptive / equidistant; `effort`)",
+            None,
+            "{:.3g} / {:.3g}".format(
+                *(met["effort"][m]["normals_per_edge"] for m in ("adaptive", "equidistant"))
+            ),
+            "N x points (adaptive) vs N x every doubling level (equidistant)",
         ),
     ]
     for method in METHODS:

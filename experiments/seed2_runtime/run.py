@@ -26,6 +26,22 @@ def _options(config: Config, method: str) -> dict:
     return dict(method="until_indefinite", n_samples=config.n_samples, max_level=config.max_level)
 
 
+def effort(method: str, n_points, n_samples: int) -> tuple[float, float]:
+    """Monte Carlo work per edge from the points each edge ended with: ``(samples, normals)``,
+    the joint sample vectors drawn and their coordinates (standard normals).
+
+    Algorithm 1 draws one set of N joint samples and conditions coordinate by coordinate: N
+    samples, N m normals for m points. The equidistant baseline estimates every doubling level
+    l = 0..L (2^l + 1 points) afresh: N (L + 1) samples and N (2^(L+1) + L) normals when it
+    ended with m = 2^L + 1 points.
+    """
+    m = np.asarray(n_points, float)
+    if method == "adaptive":
+        return float(n_samples), float(n_samples * np.mean(m))
+    L = np.log2(np.maximum(m - 1, 1))
+    return float(n_samples * np.mean(L + 1)), float(n_samples * np.mean(2 ** (L + 1) + L))
+
+
 def _once(config, sc, post, pool, method, key, first):
     opts = _options(config, method)
     t0 = time.perf_counter()
@@ -54,6 +70,8 @@ def simulate(config: Config, key, chunk, traced):
         "planning_s": np.zeros((R, M)),
         "compile_s": np.zeros(M),
         "points_per_edge": np.zeros((R, M)),
+        "samples_per_edge": np.zeros((R, M)),
+        "normals_per_edge": np.zeros((R, M)),
         "edges_evaluated": np.zeros((R, M), np.int64),
         "edges_kept": np.zeros((R, M), np.int64),
         "candidates": np.zeros((R, M), np.int64),
@@ -72,7 +90,10 @@ def simulate(config: Config, key, chunk, traced):
                 config, sc, post, pool, method, jax.random.fold_in(key, r), first
             )
             out["creation_s"][r, m], out["planning_s"][r, m] = tc, tp
-            out["points_per_edge"][r, m] = float(np.mean(rm.evaluated["n_points"]))
+            n_points = np.asarray(rm.evaluated["n_points"])
+            out["points_per_edge"][r, m] = float(np.mean(n_points))
+            samples, normals = effort(method, n_points, config.n_samples)
+            out["samples_per_edge"][r, m], out["normals_per_edge"][r, m] = samples, normals
             out["edges_evaluated"][r, m] = len(rm.evaluated["pairs"])
             out["edges_kept"][r, m] = len(rm.edges)
             out["candidates"][r, m] = plan.candidates

@@ -100,3 +100,17 @@ def test_scenarios_raise_small_discs_to_min_radius():
     assert np.asarray(sc.obstacles.radii).min() >= 0.08  # the analogue's discs: 0.05, 0.07
     plain = rt.scenario(rt.Config(min_radius=0.0), "fig2d")
     np.testing.assert_allclose(np.asarray(plain.obstacles.radii), [0.05, 0.07])
+
+
+def test_effort_counts_by_hand(run):
+    from experiments.seed2_runtime.run import effort
+
+    # Algorithm 1: one set of N samples, N m normals; the baseline ending at m = 2^L + 1 points
+    # estimated levels 0..L: N (L + 1) samples, N sum_l (2^l + 1) = N (2^(L+1) + L) normals
+    assert effort("adaptive", [2, 4], 100) == (100.0, 300.0)
+    assert effort("equidistant", [2], 100) == (100.0, 200.0)  # level 0 only: 2 points
+    assert effort("equidistant", [9], 100) == (400.0, 100.0 * (2 + 3 + 5 + 9))
+    metrics = json.loads((run.out / "metrics.json").read_text())
+    eff = metrics["effort"]
+    assert eff["adaptive"]["samples_per_edge"] == 300  # SMALL's n_samples
+    assert eff["equidistant"]["normals_per_edge"] > eff["adaptive"]["normals_per_edge"]
