@@ -238,17 +238,8 @@ def evaluate_paths(key, post, polylines, masks=None, ids=None, *, batch_size=Non
     todo = np.flatnonzero(~certified)
     if todo.size == 0:
         return short
-    # host-side gathers and scatters: eager JAX indexing by a NumPy index array compiles anew
-    # for every distinct index set
-    host = [np.asarray(x)[todo] for x in (polylines, masks, ids)]
-    full = run(*host)
-
-    def merge(a, b):
-        out = np.array(a)
-        out[todo] = np.asarray(b).astype(out.dtype)
-        return jnp.asarray(out)
-
-    return jax.tree.map(merge, short, full)
+    full = run(polylines[todo], masks[todo], ids[todo])
+    return jax.tree.map(lambda a, b: a.at[todo].set(b.astype(a.dtype)), short, full)
 
 
 def _pad_batch(x, extra):
