@@ -101,12 +101,26 @@ def _run(quick: bool) -> list[dict]:
             mean, cov = model.joint(ref.edge_points(segs[e, 0], segs[e, 1], K))
             ref.direct(mean, cov, rng, N, eps)
 
+    def numpy_equidistant():  # the Table A.1 baseline, edge by edge
+        rng = np.random.default_rng(0)
+        for e in range(sub):
+            ref.until_indefinite(model, segs[e, 0], segs[e, 1], rng, N)
+
     t_seq = median_time(numpy_seq, 1 if quick else 2) * n_edges / sub
     t_dir = median_time(numpy_direct, 1) * n_edges / sub
+    t_equi = median_time(numpy_equidistant, 1) * n_edges / sub
     case = f"{n_edges} edges, K={K}, N={N}"
     rows = [
         row("edge_safety", case, t_ours, "numpy same algorithm (edge by edge)", t_seq),
         row("edge_safety", case, t_ours, "numpy literal Alg. 1 (edge by edge)", t_dir),
+        # Table A.1's creation ratio in the paper's own setting: both evaluators in NumPy
+        row(
+            "creation_equidistant_vs_adaptive_numpy",
+            f"{n_edges} roadmap edges, N={N}, both NumPy edge by edge",
+            t_seq,
+            "numpy equidistant until indefinite (Table A.1 baseline)",
+            t_equi,
+        ),
     ]
 
     rows.append(_equal_se_row(key, post, segs, ids, model, p_ours, sub, quick))

@@ -114,6 +114,24 @@ def direct(mean, cov, rng, n_samples, eps, max_points=64):
         selected.append(j)
 
 
+def until_indefinite(gp, a, b, rng, n_samples, max_level=10):
+    """The Table A.1 equidistant baseline on the straight edge a -> b (``path_baselines.
+    until_indefinite`` edge by edge): level l has ``2^l + 1`` points (2 at l = 0); stop at the
+    first level whose covariance has no Cholesky factor (no jitter) and return the last valid
+    level's Monte Carlo estimate and its number of points."""
+    p, points = float("nan"), 0
+    for level in range(max_level + 1):
+        num = 2**level + 1 if level > 0 else 2
+        mean, cov = gp.joint(edge_points(a, b, num))
+        try:
+            L = np.linalg.cholesky(cov)
+        except np.linalg.LinAlgError:
+            break
+        Z = mean + rng.standard_normal((n_samples, num)) @ L.T
+        p, points = float(np.mean(np.all(Z > 0, axis=1))), num
+    return p, points
+
+
 def edge_points(a, b, K):
     """K candidates equally spaced on the straight edge a -> b."""
     t = np.linspace(0.0, 1.0, K)

@@ -9,6 +9,7 @@ import pytest
 from scipy import stats
 from scipy.linalg import cho_solve
 
+from benchmarks import numpy_path_safety as ref
 from safejax import gp
 from safejax.planning import path_safety as ps
 from safejax.planning import paths
@@ -161,6 +162,16 @@ def test_until_indefinite_stops_gracefully_at_the_last_valid_level(x64, edge_gp)
         cov = np.asarray(ps.path_posterior(post, edges[i], s)[2])
         assert not np.all(np.isfinite(np.asarray(jnp.linalg.cholesky(cov))))
     assert out["levels"][1] < out["levels"][0]  # the shorter edge degenerates first
+    # the NumPy port (benchmarks: Table A.1's creation ratio in NumPy) stops at the same level,
+    # up to one level where LAPACK's Cholesky decides a borderline covariance differently
+    X, z, _ = edge_gp
+    model = ref.NumpyGP(X, z, 0.5, 0.2, 0.01**2)
+    rng = np.random.default_rng(0)
+    for i in range(2):
+        p, m = ref.until_indefinite(model, *np.asarray(edges[i]), rng, 4000, max_level=9)
+        assert m in (out["n_points"][i], 2 * out["n_points"][i] - 1, (out["n_points"][i] + 1) // 2)
+        if m == out["n_points"][i]:
+            assert abs(p - out["prob"][i]) < 4 * np.hypot(out["stderr"][i], 0.5 / np.sqrt(4000))
 
 
 def test_bisection_fractions_are_nested_dyadic():
