@@ -11,19 +11,9 @@ from scipy import stats
 
 from safejax.planning import path_safety as ps
 from safejax.planning import sequential
+from tests.planning.gaussian_cases import case, scipy_orthant
 
 NUGGET = 1e-6  # sequential.JITTER, relative to max_i cov_ii
-
-
-def _case(seed, m):
-    rng = np.random.default_rng(seed)
-    A = rng.standard_normal((m, m))
-    return 1.0 + 0.5 * rng.standard_normal(m), A @ A.T / m + 0.5 * np.eye(m)
-
-
-def _scipy(mean, cov):
-    mvn = stats.multivariate_normal(mean=-mean, cov=cov, maxpts=10**7, abseps=1e-9, releps=1e-9)
-    return float(mvn.cdf(np.zeros(len(mean))))
 
 
 def _sequential(key, mean, cov, order, n, estimator):
@@ -48,10 +38,10 @@ def test_genz_is_exact_on_independent_coordinates(x64):
 
 @pytest.mark.parametrize("m,seed", [(2, 0), (5, 1), (12, 2)])
 def test_genz_in_the_selection_order_is_unbiased_against_scipy(x64, m, seed):
-    mean, cov = _case(seed, m)
+    mean, cov = case(seed, m)
     order = np.random.default_rng(seed).permutation(m)
     state, xi, _ = _sequential(jax.random.PRNGKey(seed), mean, cov, order, 4000, "genz")
-    want = _scipy(mean, cov + NUGGET * np.max(np.diag(cov)) * np.eye(m))
+    want = scipy_orthant(mean, cov + NUGGET * np.max(np.diag(cov)) * np.eye(m))
     se = float(sequential.stderr(state))
     assert abs(xi[-1] - want) <= 4 * se + 1e-9, (xi[-1], want, se)
     # the indicator on the same problem: a spread at least 3x larger
@@ -60,7 +50,7 @@ def test_genz_in_the_selection_order_is_unbiased_against_scipy(x64, m, seed):
 
 
 def test_genz_keeps_theorem_1_exact_for_every_draw(x64):
-    mean, cov = _case(3, 8)
+    mean, cov = case(3, 8)
     order = [0, 7, 3, 5, 1]
     _, xi, r = _sequential(jax.random.PRNGKey(4), mean, cov, order, 500, "genz")
     # xi_m - xi_{m+1} = r_m(t_{m+1}) with the residual risks scored before each addition
@@ -85,13 +75,13 @@ def test_algorithm_1_options_agree_with_the_paper_estimator(x64, estimator, qmc)
     assert float(res.stderr) < float(paper.stderr)
     sel = np.asarray(res.order[: int(res.n_points)])
     c = cov + NUGGET * np.max(np.diag(cov)) * np.eye(64)
-    want = _scipy(mean[sel], c[np.ix_(sel, sel)])
+    want = scipy_orthant(mean[sel], c[np.ix_(sel, sel)])
     assert float(res.prob) >= want - 4 * float(res.stderr) - 1e-9  # in-loop bias is upward
 
 
 def test_rqmc_mc_orthant_is_unbiased_and_shrinks_faster_than_monte_carlo(x64):
-    mean, cov = _case(1, 4)
-    want = _scipy(mean, cov + NUGGET * np.max(np.diag(cov)) * np.eye(4))
+    mean, cov = case(1, 4)
+    want = scipy_orthant(mean, cov + NUGGET * np.max(np.diag(cov)) * np.eye(4))
     p, se = ps.mc_orthant(jax.random.PRNGKey(0), mean, cov, 8192, qmc=True, replicas=16)
     assert abs(float(p) - want) <= 4 * float(se) + 1e-9
     spread = {}

@@ -9,19 +9,9 @@ import pytest
 from scipy import stats
 
 from safejax.planning import orthant
+from tests.planning.gaussian_cases import case, scipy_orthant
 
 NUGGET = 1e-6  # the sampling nugget of the factorization, relative to max_i cov_ii
-
-
-def _case(seed, m):
-    rng = np.random.default_rng(seed)
-    A = rng.standard_normal((m, m))
-    return 1.0 + 0.5 * rng.standard_normal(m), A @ A.T / m + 0.5 * np.eye(m)
-
-
-def _scipy(mean, cov):
-    mvn = stats.multivariate_normal(mean=-mean, cov=cov, maxpts=10**7, abseps=1e-9, releps=1e-9)
-    return float(mvn.cdf(np.zeros(len(mean))))
 
 
 @pytest.mark.parametrize("qmc", [True, False], ids=["rqmc", "pseudo-random"])
@@ -39,8 +29,8 @@ def test_one_dimension_and_independent_coordinates_are_exact(x64, qmc):
 
 @pytest.mark.parametrize("m,seed", [(3, 0), (5, 1), (8, 2), (20, 3)])
 def test_unbiased_against_scipy_on_correlated_cases(x64, m, seed):
-    mean, cov = _case(seed, m)
-    want = _scipy(mean, cov)
+    mean, cov = case(seed, m)
+    want = scipy_orthant(mean, cov)
     p, se = orthant.genz_orthant(jax.random.PRNGKey(seed), mean, cov, 1024, replicas=16)
     assert abs(float(p) - want) <= 4 * float(se) + 1e-6, (float(p), want, float(se))
     p2, se2 = orthant.genz_orthant(jax.random.PRNGKey(seed), mean, cov, 8192, qmc=False)
@@ -49,7 +39,7 @@ def test_unbiased_against_scipy_on_correlated_cases(x64, m, seed):
 
 def test_rqmc_error_shrinks_faster_than_the_monte_carlo_rate(x64):
     # 16x the points: plain Monte Carlo's spread falls 4x; randomized Sobol's falls further
-    mean, cov = _case(1, 5)
+    mean, cov = case(1, 5)
     spread = {}
     for n in (256, 4096):
         ps = [
