@@ -66,7 +66,9 @@ def metrics(config, outputs) -> dict:
         for m, method in enumerate(METHODS)
     }
     out["planned_in_collision"] = {
-        method: planned_in_collision(outputs["plan_collides"][:, :, m])
+        method: planned_in_collision(
+            outputs["plan_collides"][:, :, m], outputs["plan_p"][:, :, m] > 0
+        )
         for m, method in enumerate(METHODS)
     }
     out["edges_evaluated_mean"] = float(np.mean(outputs["edges_evaluated"]))
@@ -78,15 +80,17 @@ def metrics(config, outputs) -> dict:
     return out
 
 
-def planned_in_collision(collides, level: float = 0.05) -> dict:
+def planned_in_collision(collides, found=None, level: float = 0.05) -> dict:
     """The appendix's "no planned path in collision" (Sec. A.4.1) over the planned paths of
-    one method (``collides`` bool, any shape).
+    one method (``collides`` bool, any shape; ``found``: the runs that found a path, default
+    all; the others plan nothing and count neither way).
 
     One colliding path refutes the claim ("fails"); with none, the claim is not refuted and
     the one-sided ``1 - level`` Clopper-Pearson upper bound ``1 - level^(1/n)`` on the
     collision rate says how strongly ("consistent").
     """
     c = np.asarray(collides, bool)
+    c = c[np.ones_like(c) if found is None else np.asarray(found, bool)]
     n, k = int(c.size), int(c.sum())
     upper = float(1.0 - level ** (1.0 / n)) if k == 0 and n else None
     return {"count": k, "plans": n, "upper_95": upper, "verdict": "fails" if k else "consistent"}
@@ -240,11 +244,16 @@ def summarize(config, outputs, extras) -> Results:
             "every "
             "edge's posterior comes from one batched triangular solve, the adaptive loop is "
             "compiled, and edges whose marginals already prove Eq. (5) skip the loop (choices B7).",
+            "* **No path.** A scenario whose corridors the raised discs close (fig2d: its centre "
+            "disc at radius 0.08 leaves gaps of 0.04, half the length scale, to both boxes) has "
+            "no path above p_min; its runs plan nothing and count neither way.",
             f"* **Collisions.** The discs are raised to radius >= {config.min_radius} (ours, "
             "`min_radius`): with the analogues' discs of radius 0.05-0.07 the implicit-surface "
             "model (l = 0.08, noise std 0.1) cannot resolve them and 6 / 4 of 40 planned paths "
             "clipped one (both evaluators agreed on their high probabilities), a limit of the "
-            "model and our geometry, not of the evaluation.",
+            "model and our geometry, not of the evaluation. Box corners stay unresolvable at "
+            "any size: the GP's zero level set rounds them, and a path that cuts a corner by a "
+            "few thousandths keeps a high probability.",
             "* **Ratios.** The equidistant baseline refines by doubling until the Cholesky factor "
             "fails (choices B3); how the paper's baseline stepped is not stated, so its cost "
             "ratio to the adaptive method need not match the paper's.",

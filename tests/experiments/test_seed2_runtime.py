@@ -86,13 +86,17 @@ def test_planned_in_collision_counts_and_bounds(run):
     metrics = json.loads((run.out / "metrics.json").read_text())
     for method in rt.METHODS:
         got = metrics["planned_in_collision"][method]
-        assert got["plans"] == 2 and got["count"] == metrics["plan"][method]["collisions"]
+        assert got["plans"] <= 2 and got["count"] == metrics["plan"][method]["collisions"]
     # one collision refutes "no planned path in collision"; none in 40 bounds the rate by
     # 1 - 0.05^(1/40) = 0.072 (one-sided Clopper-Pearson, the "rule of three" 3/40 = 0.075)
     none = planned_in_collision(np.zeros((4, 10), bool))
     assert none["verdict"] == "consistent" and none["upper_95"] == pytest.approx(0.0722, abs=1e-4)
     one = planned_in_collision(np.eye(4, 10, dtype=bool)[:1])
     assert one == {"count": 1, "plans": 10, "upper_95": None, "verdict": "fails"}
+    # runs without a path count neither way
+    found = np.arange(10) >= 4
+    assert planned_in_collision(np.eye(1, 10, 5, dtype=bool)[0], found)["plans"] == 6
+    assert planned_in_collision(np.eye(1, 10, 2, dtype=bool)[0], found)["count"] == 0
 
 
 def test_scenarios_raise_small_discs_to_min_radius():
