@@ -44,6 +44,16 @@ def metrics(config, outputs) -> dict:
             n: float(np.mean(t[c, :, 1]) / np.mean(t[c, :, 0])) for c, n in enumerate(names)
         }
     out["equidistant_over_adaptive"] = ratio
+    if "compile_in_run_s" in outputs:  # the timed runs less what they spent compiling
+        warm, share = {}, {}
+        for i, key in enumerate(("creation_s", "planning_s")):
+            t = outputs[key] - outputs["compile_in_run_s"][..., i]
+            warm[key] = {
+                n: float(np.mean(t[c, :, 1]) / np.mean(t[c, :, 0])) for c, n in enumerate(names)
+            }
+            share[key] = float(np.sum(outputs["compile_in_run_s"][..., i]) / np.sum(outputs[key]))
+        out["equidistant_over_adaptive_warm"] = warm
+        out["compile_share_of_timed_runs"] = share
     out["points_per_edge_by_scenario"] = {
         method: {
             n: float(np.mean(outputs["points_per_edge"][c, :, m])) for c, n in enumerate(names)
@@ -78,6 +88,25 @@ def metrics(config, outputs) -> dict:
     }
     out["paper"] = {n: PAPER[n] for n in names}
     return out
+
+
+def _warm_rows(met, paper_cr, paper_pl):
+    """Report rows of the ratios without the compilation inside the timed runs."""
+    if "equidistant_over_adaptive_warm" not in met:
+        return []
+    warm, share = met["equidistant_over_adaptive_warm"], met["compile_share_of_timed_runs"]
+    rows = []
+    for key, paper in (("creation_s", paper_cr), ("planning_s", paper_pl)):
+        name = key.removesuffix("_s")
+        rows.append(
+            (
+                f"equidistant / adaptive, {name}, compilation in the runs removed",
+                f"{min(paper):.2f}-{max(paper):.2f}",
+                f"{min(warm[key].values()):.2f}-{max(warm[key].values()):.2f}",
+                f"compilation was {100 * share[key]:.0f} % of the timed {name} runs",
+            )
+        )
+    return rows
 
 
 def planned_in_collision(collides, found=None, level: float = 0.05) -> dict:
@@ -189,6 +218,7 @@ def summarize(config, outputs, extras) -> Results:
             f"{min(paper_pl):.2f}-{max(paper_pl):.2f}",
             f"{min(ratio['planning_s'].values()):.2f}-{max(ratio['planning_s'].values()):.2f}",
         ),
+        *_warm_rows(met, paper_cr, paper_pl),
         (
             "points per edge (adaptive / equidistant)",
             None,

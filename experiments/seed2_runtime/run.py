@@ -7,12 +7,28 @@ import time
 
 import jax
 import numpy as np
+from jax import monitoring
 
 from experiments.seed2_runtime.problem import MAX_PATH, METHODS, Config, setup
 from safejax import geometry
 from safejax.planning import prm
 
 JIT_SIMULATE = False  # host-side roadmap and graph search; the estimators jit their own pieces
+
+_COMPILE_S = [0.0]  # seconds spent compiling (tracing, lowering, XLA) since the listener was set
+
+
+def _on_event(name: str, seconds: float, **_):
+    if name.startswith("/jax/core/compile/"):
+        _COMPILE_S[0] += seconds
+
+
+def _compile_clock():
+    """Seconds of JAX compilation so far in this process (a duration listener, set once)."""
+    if not getattr(_compile_clock, "registered", False):
+        monitoring.register_event_duration_secs_listener(_on_event)
+        _compile_clock.registered = True
+    return _COMPILE_S[0]
 
 
 def _options(config: Config, method: str) -> dict:
@@ -44,6 +60,7 @@ def effort(method: str, n_points, n_samples: int) -> tuple[float, float]:
 
 def _once(config, sc, post, pool, method, key, first):
     opts = _options(config, method)
+    c0 = _compile_clock()
     t0 = time.perf_counter()
     rm = prm.build(
         key,
@@ -56,10 +73,12 @@ def _once(config, sc, post, pool, method, key, first):
         **opts,
     )
     t1 = time.perf_counter()
+    c1 = _compile_clock()
     plan_opts = {k: v for k, v in opts.items() if k != "num_candidates"}
     plan = prm.plan_waypoint(jax.random.fold_in(key, 1), post, rm, sc.start, sc.goal, **plan_opts)
     t2 = time.perf_counter()
-    return rm, plan, t1 - t0, t2 - t1
+    compiled = (c1 - c0, _compile_clock() - c1)
+    return rm, plan, (t1 - t0, t2 - t1), compiled
 
 
 def simulate(config: Config, key, chunk, traced):
@@ -69,6 +88,7 @@ def simulate(config: Config, key, chunk, traced):
         "creation_s": np.zeros((R, M)),
         "planning_s": np.zeros((R, M)),
         "compile_s": np.zeros(M),
+        "compile_in_run_s": np.zeros((R, M, 2)),
         "points_per_edge": np.zeros((R, M)),
         "samples_per_edge": np.zeros((R, M)),
         "normals_per_edge": np.zeros((R, M)),
@@ -86,10 +106,11 @@ def simulate(config: Config, key, chunk, traced):
         out["compile_s"][m] = time.perf_counter() - t0
         for r in range(R):
             first = int(np.random.default_rng(r).integers(len(pool)))
-            rm, plan, tc, tp = _once(
+            rm, plan, (tc, tp), compiled = _once(
                 config, sc, post, pool, method, jax.random.fold_in(key, r), first
             )
             out["creation_s"][r, m], out["planning_s"][r, m] = tc, tp
+            out["compile_in_run_s"][r, m] = compiled
             n_points = np.asarray(rm.evaluated["n_points"])
             out["points_per_edge"][r, m] = float(np.mean(n_points))
             samples, normals = effort(method, n_points, config.n_samples)

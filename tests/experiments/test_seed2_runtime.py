@@ -118,3 +118,16 @@ def test_effort_counts_by_hand(run):
     eff = metrics["effort"]
     assert eff["adaptive"]["samples_per_edge"] == 300  # SMALL's n_samples
     assert eff["equidistant"]["normals_per_edge"] > eff["adaptive"]["normals_per_edge"]
+
+
+def test_compilation_inside_the_runs_is_measured_and_removed(run, arrays):
+    c = arrays["compile_in_run_s"][0]  # (runs, methods, creation / planning)
+    assert c.shape == (2, 2, 2) and np.all(c >= 0)
+    assert np.all(c[..., 0] <= arrays["creation_s"][0]) and np.all(
+        c[..., 1] <= arrays["planning_s"][0]
+    )
+    metrics = json.loads((run.out / "metrics.json").read_text())
+    t = arrays["creation_s"][0] - c[..., 0]
+    want = float(np.mean(t[:, 1]) / np.mean(t[:, 0]))
+    got = metrics["equidistant_over_adaptive_warm"]["creation_s"]["fig2e"]
+    assert got == pytest.approx(want)
