@@ -6,6 +6,7 @@
 ``path_safety``     estimators of xi(tau) = P(z > 0 along tau): Monte Carlo, tails, union bound
 ``adaptive``        Algorithm 1 (adaptive discretization of a path)
 ``orthant``         Genz's separation-of-variables orthant estimator, randomized Sobol inputs
+``qmc``             randomized Sobol normals (digital shifts) for the Gaussian estimators
 ``sequential``      exact rank-one conditioning along a path
 ``screen``          exact screening of edges that Algorithm 1 ends at their end points
 ``path_baselines``  the bisection grid (A.4.3), refine-until-indefinite (Table A.1)
@@ -47,6 +48,7 @@ from safejax.planning import (
     path_safety,
     paths,
     prm,
+    qmc,
     scenarios,
     screen,
     sequential,
@@ -61,6 +63,7 @@ __all__ = [
     "path_safety",
     "paths",
     "prm",
+    "qmc",
     "scenarios",
     "screen",
     "sequential",
