@@ -55,8 +55,7 @@ class Config:
     exit_rule: str = "grid"
 
     def __post_init__(self):
-        if self.method not in dslap.METHODS:
-            raise ValueError(f"method: expected one of {dslap.METHODS}, got {self.method!r}")
+        planner_config(self).check(zermelo.Params())  # method, exit_rule: dslap's own checks
         if not 0.0 < self.r_w <= 1.0:
             raise ValueError(f"r_w: expected a value in (0, 1], got {self.r_w}")
         if self.wind_seed < 0:
@@ -67,8 +66,6 @@ class Config:
         steps = self.t_roll / eps
         if not (self.t_roll > 0 and abs(steps - round(steps)) < 1e-9):
             raise ValueError(f"t_roll: expected a positive multiple of {eps} s, got {self.t_roll}")
-        if self.exit_rule not in ("grid", "position"):
-            raise ValueError(f"exit_rule: expected 'grid' or 'position', got {self.exit_rule!r}")
         if not 3 <= self.p <= 6:
             raise ValueError(f"p: expected a grid level in 3..6, got {self.p}")
 

@@ -26,34 +26,33 @@ def _fmt(ms):
     return f"{ms['mean']:.3g} ± {ms['std']:.2g}"
 
 
+TIMES = ("creation_s", "planning_s")
+
+
+def _ratios(names, t) -> dict:
+    """Equidistant / adaptive mean time per scenario of times ``t`` (chunks, runs, methods)."""
+    return {n: float(np.mean(t[c, :, 1]) / np.mean(t[c, :, 0])) for c, n in enumerate(names)}
+
+
 def metrics(config, outputs) -> dict:
     """Per scenario mean +- std of creation / planning time, points per edge, ratios."""
     names = config.scenarios
     out = {"creation_s": {}, "planning_s": {}, "points_per_edge": {}, "compile_s": {}}
     for m, method in enumerate(METHODS):
-        for key in ("creation_s", "planning_s"):
+        for key in TIMES:
             out[key][method] = {n: _stats(outputs[key][c, :, m]) for c, n in enumerate(names)}
         out["points_per_edge"][method] = float(np.mean(outputs["points_per_edge"][:, :, m]))
         out["compile_s"][method] = {
             n: float(outputs["compile_s"][c, m]) for c, n in enumerate(names)
         }
-    ratio = {}
-    for key in ("creation_s", "planning_s"):
-        t = outputs[key]
-        ratio[key] = {
-            n: float(np.mean(t[c, :, 1]) / np.mean(t[c, :, 0])) for c, n in enumerate(names)
-        }
-    out["equidistant_over_adaptive"] = ratio
-    if "compile_in_run_s" in outputs:  # the timed runs less what they spent compiling
-        warm, share = {}, {}
-        for i, key in enumerate(("creation_s", "planning_s")):
-            t = outputs[key] - outputs["compile_in_run_s"][..., i]
-            warm[key] = {
-                n: float(np.mean(t[c, :, 1]) / np.mean(t[c, :, 0])) for c, n in enumerate(names)
-            }
-            share[key] = float(np.sum(outputs["compile_in_run_s"][..., i]) / np.sum(outputs[key]))
-        out["equidistant_over_adaptive_warm"] = warm
-        out["compile_share_of_timed_runs"] = share
+    compiled = outputs["compile_in_run_s"]  # (chunks, runs, methods, creation / planning)
+    out["equidistant_over_adaptive"] = {k: _ratios(names, outputs[k]) for k in TIMES}
+    out["equidistant_over_adaptive_warm"] = {  # the timed runs less what they spent compiling
+        k: _ratios(names, outputs[k] - compiled[..., i]) for i, k in enumerate(TIMES)
+    }
+    out["compile_share_of_timed_runs"] = {
+        k: float(np.sum(compiled[..., i]) / np.sum(outputs[k])) for i, k in enumerate(TIMES)
+    }
     out["points_per_edge_by_scenario"] = {
         method: {
             n: float(np.mean(outputs["points_per_edge"][c, :, m])) for c, n in enumerate(names)
@@ -90,22 +89,30 @@ def metrics(config, outputs) -> dict:
     return out
 
 
-def _warm_rows(met, paper_cr, paper_pl):
-    """Report rows of the ratios without the compilation inside the timed runs."""
-    if "equidistant_over_adaptive_warm" not in met:
-        return []
-    warm, share = met["equidistant_over_adaptive_warm"], met["compile_share_of_timed_runs"]
+def _ratio_rows(config, met):
+    """Report rows of the equidistant / adaptive ratios, with and without in-run compilation."""
+    names = config.scenarios
+    share = met["compile_share_of_timed_runs"]
     rows = []
-    for key, paper in (("creation_s", paper_cr), ("planning_s", paper_pl)):
+    for i, key in enumerate(TIMES):
         name = key.removesuffix("_s")
-        rows.append(
+        paper = [PAPER[n]["equidistant"][i][0] / PAPER[n]["adaptive"][i][0] for n in names]
+        for label, ratios, note in (
+            ("", met["equidistant_over_adaptive"][key], ""),
             (
-                f"equidistant / adaptive, {name}, compilation in the runs removed",
-                f"{min(paper):.2f}-{max(paper):.2f}",
-                f"{min(warm[key].values()):.2f}-{max(warm[key].values()):.2f}",
+                ", compilation in the runs removed",
+                met["equidistant_over_adaptive_warm"][key],
                 f"compilation was {100 * share[key]:.0f} % of the timed {name} runs",
+            ),
+        ):
+            rows.append(
+                (
+                    f"equidistant / adaptive, {name}{label}",
+                    f"{min(paper):.2f}-{max(paper):.2f}",
+                    f"{min(ratios.values()):.2f}-{max(ratios.values()):.2f}",
+                    note,
+                )
             )
-        )
     return rows
 
 
@@ -119,7 +126,8 @@ def planned_in_collision(collides, found=None, level: float = 0.05) -> dict:
     collision rate says how strongly ("consistent").
     """
     c = np.asarray(collides, bool)
-    c = c[np.ones_like(c) if found is None else np.asarray(found, bool)]
+    if found is not None:
+        c = c[np.asarray(found, bool)]
     n, k = int(c.size), int(c.sum())
     upper = float(1.0 - level ** (1.0 / n)) if k == 0 and n else None
     return {"count": k, "plans": n, "upper_95": upper, "verdict": "fails" if k else "consistent"}
@@ -200,25 +208,8 @@ def summarize(config, outputs, extras) -> Results:
                         "laptop i7-6500U vs 2-core CPU" if i == 0 and method == "adaptive" else "",
                     )
                 )
-    ratio = met["equidistant_over_adaptive"]
-    paper_cr = [
-        PAPER[n]["equidistant"][0][0] / PAPER[n]["adaptive"][0][0] for n in config.scenarios
-    ]
-    paper_pl = [
-        PAPER[n]["equidistant"][1][0] / PAPER[n]["adaptive"][1][0] for n in config.scenarios
-    ]
     rows += [
-        (
-            "equidistant / adaptive, creation",
-            f"{min(paper_cr):.2f}-{max(paper_cr):.2f}",
-            f"{min(ratio['creation_s'].values()):.2f}-{max(ratio['creation_s'].values()):.2f}",
-        ),
-        (
-            "equidistant / adaptive, planning",
-            f"{min(paper_pl):.2f}-{max(paper_pl):.2f}",
-            f"{min(ratio['planning_s'].values()):.2f}-{max(ratio['planning_s'].values()):.2f}",
-        ),
-        *_warm_rows(met, paper_cr, paper_pl),
+        *_ratio_rows(config, met),
         (
             "points per edge (adaptive / equidistant)",
             None,

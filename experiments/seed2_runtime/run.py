@@ -3,6 +3,7 @@ runs of one scenario per chunk."""
 
 from __future__ import annotations
 
+import functools
 import time
 
 import jax
@@ -23,11 +24,14 @@ def _on_event(name: str, seconds: float, **_):
         _COMPILE_S[0] += seconds
 
 
+@functools.cache
+def _listen():
+    monitoring.register_event_duration_secs_listener(_on_event)
+
+
 def _compile_clock():
     """Seconds of JAX compilation so far in this process (a duration listener, set once)."""
-    if not getattr(_compile_clock, "registered", False):
-        monitoring.register_event_duration_secs_listener(_on_event)
-        _compile_clock.registered = True
+    _listen()
     return _COMPILE_S[0]
 
 

@@ -126,7 +126,7 @@ def select(state: State, j, estimator: Estimator = "indicator") -> State:
         t = jnp.where(informative, ndtr(M[:, j] / safe_sd), M[:, j] > 0)  # P(z_j > 0 | ...)
         v = jnp.clip(t * ndtr(-state.E[:, j]), jnp.finfo(C.dtype).tiny, 1.0)
         e = jnp.where(informative & (t > 0), -ndtri(v), 0.0)  # e > -M_j / sd, by inversion
-        z = jnp.where(t > 0, M[:, j] + sd * e, M[:, j])
+        z = M[:, j] + sd * e
         weight = weight * t
         keep = jnp.ones_like(state.allpos)  # every sample survives, with its weight
     else:
