@@ -26,6 +26,10 @@ screen only in the ``N_MIN`` call, whose certified edges never need more).
 Row (iii) times roadmap creation plus waypoint planning (Algorithm 3) from start to goal
 against the paper's Table A.1 (7.8 s + 51 s for Fig. 2b on an i7-6500U laptop): a ratio of
 absolute times on different machines, shown for scale only.
+
+Table A.1's own ratios (equidistant over adaptive), both evaluators in NumPy as in the paper:
+creation over the roadmap's edges, edge by edge, and planning over Algorithm 3's candidate
+paths (``prm.waypoint_candidates``), path by path.
 """
 
 from __future__ import annotations
@@ -135,7 +139,40 @@ def _run(quick: bool) -> list[dict]:
     rows.append(
         row("gp_prm_fig2b", "create + plan, n_V=100", t_total, "paper Table A.1", PAPER_FIG2B_S)
     )
+    rows.append(_planning_numpy_row(key, post, pool, sc, model, quick))
     return rows
+
+
+def _planning_numpy_row(key, post, pool, sc, model, quick):
+    """Table A.1's planning ratio in the paper's own setting: Algorithm 3's candidate paths on
+    the roadmap, each scored in NumPy by Algorithm 1 (``prm.PATH_CANDIDATES`` candidates) and by
+    the equidistant baseline until indefinite, path by path."""
+    rm = prm.build(key, post, pool, n_vertices=100, k_nn=5, p_min=0.7, **OPTS)
+    cands = prm.waypoint_candidates(rm, sc.start, sc.goal)
+    polys = [np.asarray(rm.vertices)[c] for c in cands]
+    sub = polys if not quick else polys[:8]
+    K, N, eps = prm.PATH_CANDIDATES, OPTS["n_samples"], OPTS["eps"]
+
+    def adaptive():
+        rng = np.random.default_rng(0)
+        for P in sub:
+            ref.path_safety_rng(model, P, rng, K, N, eps)
+
+    def equidistant():
+        rng = np.random.default_rng(0)
+        for P in sub:
+            ref.path_until_indefinite(model, P, rng, N)
+
+    scale = len(polys) / len(sub)
+    t_ad = median_time(adaptive, 1) * scale
+    t_eq = median_time(equidistant, 1) * scale
+    return row(
+        "planning_equidistant_vs_adaptive_numpy",
+        f"{len(polys)} Algorithm 3 candidate paths, K={K}, N={N}, both NumPy path by path",
+        t_ad,
+        "numpy equidistant until indefinite (Table A.1 baseline)",
+        t_eq,
+    )
 
 
 def _equal_se_row(key, post, segs, ids, model, p_paper, sub, quick):

@@ -119,10 +119,19 @@ def until_indefinite(gp, a, b, rng, n_samples, max_level=10):
     until_indefinite`` edge by edge): level l has ``2^l + 1`` points (2 at l = 0); stop at the
     first level whose covariance has no Cholesky factor (no jitter) and return the last valid
     level's Monte Carlo estimate and its number of points."""
+    return _until_indefinite(gp, lambda num: edge_points(a, b, num), rng, n_samples, max_level)
+
+
+def path_until_indefinite(gp, P, rng, n_samples, max_level=10):
+    """``until_indefinite`` on the polyline P (V, 2), levels equally spaced in arc length."""
+    return _until_indefinite(gp, lambda num: polyline_points(P, num), rng, n_samples, max_level)
+
+
+def _until_indefinite(gp, points_of, rng, n_samples, max_level):
     p, points = float("nan"), 0
     for level in range(max_level + 1):
         num = 2**level + 1 if level > 0 else 2
-        mean, cov = gp.joint(edge_points(a, b, num))
+        mean, cov = gp.joint(points_of(num))
         try:
             L = np.linalg.cholesky(cov)
         except np.linalg.LinAlgError:
@@ -138,10 +147,31 @@ def edge_points(a, b, K):
     return a[None, :] + t[:, None] * (b - a)[None, :]
 
 
+def polyline_points(P, num):
+    """``num`` points equally spaced in arc length along the polyline P (V, 2), ends included
+    (``paths.uniform``)."""
+    seg = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    s = np.linspace(0.0, 1.0, num) * cum[-1]
+    i = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(P) - 2)
+    frac = np.where(seg[i] > 0, (s - cum[i]) / np.where(seg[i] > 0, seg[i], 1.0), 0.0)
+    return P[i] + frac[:, None] * (P[i + 1] - P[i])
+
+
 def edge_safety_rng(gp, a, b, rng, num_candidates, n_samples, eps, max_points=64):
     """``edge_safety`` with NumPy's generator; the N x K normals are drawn only when the marginal
     certificate does not already stop the algorithm (as a careful NumPy port would)."""
-    mean, cov = gp.joint(edge_points(a, b, num_candidates))
+    return _safety_rng(gp, edge_points(a, b, num_candidates), rng, n_samples, eps, max_points)
+
+
+def path_safety_rng(gp, P, rng, num_candidates, n_samples, eps, max_points=64):
+    """``edge_safety_rng`` on the polyline P (V, 2): candidates equally spaced in arc length."""
+    return _safety_rng(gp, polyline_points(P, num_candidates), rng, n_samples, eps, max_points)
+
+
+def _safety_rng(gp, candidates, rng, n_samples, eps, max_points):
+    num_candidates = len(candidates)
+    mean, cov = gp.joint(candidates)
     ends = rng.standard_normal((n_samples, 2))
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
     if np.max(ndtr(-mean / sd)) < eps / 10:

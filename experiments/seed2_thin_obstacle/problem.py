@@ -43,7 +43,8 @@ class Config:
         at the fine spacing (the coarse one gets half); a longer path is evaluated more coarsely,
         which the report flags.
       n_offsets: parallel crossings of the offset family.
-      offset_heights: (low, high) heights of the family along the wall (where the GP dip exists).
+      offset_heights: (low, high) heights of the family along the wall (where the dip has its
+        designed width 0.0075-0.0095; near the base and the free end it is wider).
       shuffle_seed: seed of Shuffle(V) in Algorithm 3.
       x64: run in float64.
     """

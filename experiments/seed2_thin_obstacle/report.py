@@ -10,7 +10,7 @@ from matplotlib.patches import Rectangle
 from experiments.framework.report import Results, paper_vs_ours_table
 from experiments.seed2_thin_obstacle.problem import METHODS, problem, synthetic
 from safejax.planning import path_safety as ps
-from safejax.planning import surface
+from safejax.planning import scenarios, surface
 
 COLORS = {"coarse": "tab:orange", "adaptive": "tab:red", "fine": "tab:green"}
 NOT_AVAILABLE = "n/a (Table 1 not retrievable)"
@@ -110,7 +110,7 @@ def _fig_field(model, s):
     for ax, (lo, hi) in zip(axes, (((0, 0), (1, 1)), ((0.42, 0.1), (0.58, 0.8))), strict=True):
         cs = ax.contourf(g, g, mu, levels=np.linspace(-1, 1.2, 23), cmap="RdBu", extend="both")
         ax.contour(g, g, mu, levels=[0.0], colors="m", linewidths=1.2)
-        colors = np.where(z > 0.5, "tab:green", np.where(z < -0.5, "violet", "tab:red"))
+        colors = np.where(z > 0.5, "tab:green", np.where(z < 0.0, "violet", "tab:red"))
         ax.scatter(X[:, 0], X[:, 1], c=colors, s=3, zorder=3)
         _wall(ax, sc.obstacles)
         ax.plot(*np.asarray(sc.crossing).T, color="tab:blue", lw=1.5, zorder=5)
@@ -288,6 +288,12 @@ def _report(config, M, quick):
             _holds(claim_edges),
         ),
         (
+            "largest GP mean on the wall's medial axis (base to free end)",
+            "< 0 (the GP represents the whole wall)",
+            f"{M['wall_mean_max']:+.4f}",
+            "negative everywhere" if M["wall_mean_max"] < 0 else "positive somewhere: a gap",
+        ),
+        (
             "kept wall-crossing edges where the GP mean never < 0",
             None,
             three("wall_crossing_edges_gp_invisible"),
@@ -337,7 +343,7 @@ def _report(config, M, quick):
         paper_vs_ours_table(rows),
         "### What holds and what does not",
         "",
-        f"* **Mechanism along one path**: the coarse grid steps over the ~0.007-wide negative "
+        f"* **Mechanism along one path**: the coarse grid steps over the ~0.008-wide negative "
         f"interval of the GP mean on the crossing (xi = {M['coarse_xi']:.3f}); Algorithm 1 finds "
         f"it with {M['adaptive_points']} points and the fine grid with {M['fine_points']}. "
         f"Whether a coarse grid misses it depends on where its points fall: over the offset "
@@ -347,11 +353,11 @@ def _report(config, M, quick):
         f"* **Roadmap**: of the {M['evaluated_pairs']} evaluated k-NN pairs, "
         f"{M['obstacle_crossing_pairs']} cross the true obstacles; along "
         f"{M['obstacle_crossing_pairs_gp_invisible']} of them the posterior mean never goes "
-        f"negative (entry heights {heights}). Those are a model limit, not an evaluator "
-        "failure: the GP has no negative mean there (the scenario's dip is tuned for "
-        "0.3 <= y <= 0.65; near the base block and the free end it has gaps), so every "
-        "evaluator of this posterior keeps them. Counting only "
-        "crossings where the GP mean dips below 0: coarse keeps "
+        f"negative (entry heights {heights}). Such crossings would be a model limit, not an "
+        "evaluator failure (every evaluator of this posterior keeps them); the medial-axis "
+        "observations of `scenarios.thin_wall()` hold the mean negative across the wall at "
+        f"every height (largest mean on the medial axis {M['wall_mean_max']:+.4f}). Counting "
+        "only crossings where the GP mean dips below 0: coarse keeps "
         f"{vis['coarse']}, adaptive {vis['adaptive']}, fine {vis['fine']}.",
         "* **Planned path**: collides coarse / adaptive / fine = "
         f"{three('planned_path_collides')}; through a GP-visible crossing = "
@@ -379,6 +385,10 @@ def summarize(config, outputs, extras) -> Results:
     s = _per_method(outputs, extras)
     metrics = _metrics(config, s)
     sc, X, z, post, _ = problem(config)
+    # the largest posterior mean on the wall's medial axis (negative: the GP wall has no gap)
+    metrics["wall_mean_max"] = float(
+        np.max(np.asarray(surface.posterior_mean(post, scenarios.wall_axis(sc))))
+    )
     model = {"scenario": sc, "X": X, "z": z, "post": post}
     arrays = {}
     for m in METHODS:

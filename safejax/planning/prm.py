@@ -39,6 +39,7 @@ __all__ = [
     "evaluate_paths",
     "build",
     "plan_waypoint",
+    "waypoint_candidates",
     "plan_weighted",
     "edge_weights",
     "graph",
@@ -413,6 +414,23 @@ def pad_paths(paths_v, vertices, width: int | None = None):
     return polys, masks
 
 
+def waypoint_candidates(roadmap: Roadmap, start, goal, *, shuffle_seed=0) -> list[list[int]]:
+    """Second source, Alg. 3: the distinct simple candidate paths of ``plan_waypoint`` (vertex
+    lists from x'_s to x'_g, in the shuffled waypoint order)."""
+    s, g = _nearest(roadmap, start), _nearest(roadmap, goal)
+    _, pred = dijkstra(graph(roadmap), directed=False, indices=[s, g], return_predecessors=True)
+    order = np.random.default_rng(shuffle_seed).permutation(roadmap.vertices.shape[0])
+    seen, cands = set(), []
+    for w in order:
+        a, b = tree_path(pred[0], s, int(w)), tree_path(pred[1], g, int(w))
+        path = a + b[::-1][1:]
+        if not a or not b or len(set(path)) != len(path) or tuple(path) in seen:
+            continue  # SimplePath, and each once
+        seen.add(tuple(path))
+        cands.append(path)
+    return cands
+
+
 def plan_waypoint(
     key,
     post,
@@ -445,20 +463,7 @@ def plan_waypoint(
     Returns:
       ``Plan``.
     """
-    s, g = _nearest(roadmap, start), _nearest(roadmap, goal)
-    G = graph(roadmap)
-    _, pred = dijkstra(G, directed=False, indices=[s, g], return_predecessors=True)
-    order = np.random.default_rng(shuffle_seed).permutation(roadmap.vertices.shape[0])
-    seen, cands = set(), []
-    for w in order:
-        a, b = tree_path(pred[0], s, int(w)), tree_path(pred[1], g, int(w))
-        if not a or not b:
-            continue
-        path = a + b[::-1][1:]
-        if len(set(path)) != len(path) or tuple(path) in seen:  # SimplePath, and each once
-            continue
-        seen.add(tuple(path))
-        cands.append(path)
+    cands = waypoint_candidates(roadmap, start, goal, shuffle_seed=shuffle_seed)
     if not cands:
         return Plan(np.zeros(0, np.int64), np.zeros((0, roadmap.vertices.shape[1])), 0.0, 0)
     if len(cands[0]) == 1:  # start and goal share their nearest vertex

@@ -12,10 +12,15 @@ The paper does not publish its geometries, so these are analogues (all in the un
   distance > 0.06 and a free shell at distance 0.03 (``z = 1``), interior points every 0.02 at
   least 0.01 deep (``z = -1``; these fall in the base block, the wall is too thin for them).
   Tuned so that with ``surface.THIN_OBSTACLE`` the posterior mean along a perpendicular
-  crossing of the wall is negative on an interval 0.007-0.009 wide: an equidistant check at
-  spacing 0.012 can step over it, one at 0.006 cannot (the Table 1 coarse / fine spacings).
-  The dip holds for crossings at ``0.3 <= y <= 0.65``; within about 0.05 of the free end
-  (``y >~ 0.7``) the mean no longer goes negative, so the GP wall is a little shorter there.
+  crossing of the wall is negative on an interval 0.0075-0.0095 wide at 0.3 <= y <= 0.65: an
+  equidistant check at spacing 0.012 can step over it, one at 0.006 cannot (the Table 1 coarse
+  / fine spacings). Those data alone leave the mean positive on the wall near the base block
+  and at the free end (the surface zeros and the free shells balance differently there), so
+  observations on the wall's medial axis every 0.005 from the base to the cap
+  (:class:`MedialSpec`) get the smallest non-positive values that hold the mean on the axis
+  at or below -0.02 (``surface.medial_values``; zero in the middle, down to about -0.3 at
+  the ends). The mean is then negative across the wall at every height (``wall_axis``),
+  with crossings 0.014-0.019 wide within about 0.05 of the base and of the free end.
 * ``exploration_world(seed)``: the Sec. 7.3 room of a vacuum-cleaning robot with furniture,
   9 fixed targets (36 pairs) and a contact sensor :func:`traverse`.
 """
@@ -31,6 +36,7 @@ from safejax import _checks, geometry
 from safejax.planning import surface
 
 __all__ = [
+    "MedialSpec",
     "DataSpec",
     "Scenario",
     "ExplorationWorld",
@@ -39,13 +45,38 @@ __all__ = [
     "thin_wall",
     "scenario_data",
     "negative_interval_width",
+    "wall_axis",
     "exploration_world",
     "traverse",
 ]
 
 
+class MedialSpec(NamedTuple):
+    """Interior observations along a thin obstacle's medial axis (``surface.medial_values``).
+
+    Attributes:
+      start, end: (2,) ends of the axis segment.
+      spacing: largest spacing of the observations along it.
+      level: the bound on the posterior mean along the axis (< 0).
+      ridge: weight of the values' squared norm.
+    """
+
+    start: tuple
+    end: tuple
+    spacing: float
+    level: float
+    ridge: float = 1e-4
+
+    def points(self) -> np.ndarray:
+        """(M, 2) equally spaced observation points from ``start`` to ``end``."""
+        a, b = np.asarray(self.start, float), np.asarray(self.end, float)
+        m = math.ceil(np.linalg.norm(b - a) / self.spacing - 1e-9) + 1
+        return a + np.linspace(0.0, 1.0, m)[:, None] * (b - a)
+
+
 class DataSpec(NamedTuple):
-    """Keyword arguments of ``surface.implicit_surface_data`` (besides obstacles, seed, bounds)."""
+    """Keyword arguments of ``surface.implicit_surface_data`` (besides obstacles, seed, bounds),
+    and optional medial-axis observations (:class:`MedialSpec`, appended last)."""
 
     n_free: int
     surface_spacing: float
@@ -53,6 +84,7 @@ class DataSpec(NamedTuple):
     inside_spacing: float | None = None
     shell_offset: float | None = None
     targets: tuple = (0.0, 1.0, -1.0)
+    medial: MedialSpec | None = None
 
 
 class Scenario(NamedTuple):
@@ -211,6 +243,7 @@ def thin_wall() -> Scenario:
             inside_spacing=0.02,
             shell_offset=0.03,
             targets=(0.0, 1.0, -1.0),
+            medial=MedialSpec((0.5, 0.124), (0.5, 0.748), spacing=0.005, level=-0.02),
         ),
         surface.THIN_OBSTACLE,
         crossing=np.array([[0.4, 0.45], [0.6, 0.45]]),
@@ -218,12 +251,20 @@ def thin_wall() -> Scenario:
 
 
 def scenario_data(scenario: Scenario, seed=0):
-    """``surface.implicit_surface_data`` for a scenario: ``(X (n, 2), z (n,))``."""
+    """``surface.implicit_surface_data`` for a scenario: ``(X (n, 2), z (n,))``, followed by
+    the medial-axis observations of ``scenario.data.medial`` when it has them."""
     if not isinstance(scenario, Scenario):
         raise ValueError(f"scenario: expected a Scenario, got {type(scenario).__name__}")
-    return surface.implicit_surface_data(
-        scenario.obstacles, seed, bounds=scenario.bounds, **scenario.data._asdict()
+    spec = scenario.data
+    kwargs = {k: v for k, v in spec._asdict().items() if k != "medial"}
+    X, z = surface.implicit_surface_data(scenario.obstacles, seed, bounds=scenario.bounds, **kwargs)
+    if spec.medial is None:
+        return X, z
+    axis = spec.medial.points()
+    v = surface.medial_values(
+        scenario.model, X, z, axis, level=spec.medial.level, ridge=spec.medial.ridge
     )
+    return np.concatenate([X, axis]), np.concatenate([z, v])
 
 
 def negative_interval_width(post, a, b, num: int = 20001) -> float:
@@ -249,6 +290,20 @@ def negative_interval_width(post, a, b, num: int = 20001) -> float:
     t = np.linspace(0.0, 1.0, num)[:, None]
     mu = np.asarray(surface.posterior_mean(post, a + t * (b - a)))
     return float(np.count_nonzero(mu < 0.0) * np.linalg.norm(b - a) / (num - 1))
+
+
+def wall_axis(scenario: Scenario, step: float = 5e-4) -> np.ndarray:
+    """(P, 2) points every ``step`` on the medial axis of ``thin_wall()``'s wall (its first box),
+    from the top of the base block (its second box) to half a thickness below the free end:
+    every height at which the wall stands free."""
+    if not isinstance(scenario, Scenario) or scenario.name != "thin_wall":
+        raise ValueError("scenario: expected scenarios.thin_wall()")
+    step = _checks.host_positive("step", step)
+    lo, hi = np.asarray(scenario.obstacles.lo[0]), np.asarray(scenario.obstacles.hi[0])
+    base_top = float(scenario.obstacles.hi[1][1])
+    half = (hi[0] - lo[0]) / 2
+    y = np.arange(base_top, hi[1] - half + 1e-12, step)
+    return np.stack([np.full_like(y, lo[0] + half), y], axis=1)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -47,6 +47,7 @@ __all__ = [
     "interior_points",
     "implicit_surface_data",
     "stack_observations",
+    "medial_values",
     "fit_surface",
     "posterior_mean",
 ]
@@ -278,6 +279,70 @@ def stack_observations(model: SurfaceModel, *, free=None, surface=None, inside=N
     X = np.concatenate([p for p, _ in parts])
     z = np.concatenate([np.full(len(p), float(t)) for p, t in parts])
     return X, z
+
+
+def medial_values(model: SurfaceModel, X, z, axis, *, level: float, ridge: float = 1e-4):
+    """Values of interior observations at ``axis`` that hold the posterior mean there below
+    ``level`` (a thin obstacle's medial axis; the Sec. 7.1 wall).
+
+    A wall much thinner than the length scale is only negative where the data around it balance
+    (its surface zeros against the free shells); near a junction or a free end the mean stays
+    positive whatever constant inside value is used. With the data ``(X, z)`` fixed, the
+    posterior mean on ``C``, ``axis`` densified four times, is linear in the values ``v`` of
+    observations at ``axis``: ``mu(C) = A v + b`` (R&W eq. 2.25 on the stacked data). The
+    values are the smallest non-positive ones that keep the mean at or below ``level``::
+
+        v = argmin_{v <= 0}  sum_c (A v + b - level)_+^2 + ridge |v|^2     (L-BFGS-B)
+
+    so where the data already give ``mu <= level`` the values stay 0 (no change) and nowhere is
+    the inside labelled free.
+
+    Args:
+      model: a :class:`SurfaceModel` (its kernel and noise).
+      X: (n, 2), z: (n,) the other observations.
+      axis: (M, 2) points of the medial axis, ordered along it (M >= 2).
+      level: the bound on the mean (< 0).
+      ridge: weight of ``|v|^2`` (> 0): keeps the values small and smooth along the axis.
+
+    Returns:
+      (M,) float64 values, all <= 0.
+    """
+    from scipy import optimize
+
+    if not isinstance(model, SurfaceModel):
+        raise ValueError(f"model: expected a SurfaceModel, got {type(model).__name__}")
+    X, z = _checks.host_array("X", X, ndim=2), _checks.host_array("z", z, ndim=1)
+    axis = _checks.host_array("axis", axis, ndim=2)
+    if X.shape[1:] != (2,) or z.shape != X.shape[:1]:
+        raise ValueError(f"z: expected X (n, 2) and z (n,), got {X.shape} and {z.shape}")
+    if axis.shape[1:] != (2,) or len(axis) < 2:
+        raise ValueError(f"axis: expected shape (M, 2) with M >= 2, got {axis.shape}")
+    if not level < 0:
+        raise ValueError(f"level: expected a value < 0, got {level}")
+    ridge = _checks.host_positive("ridge", ridge)
+    t = np.linspace(0.0, len(axis) - 1.0, 4 * (len(axis) - 1) + 1)
+    i = np.minimum(t.astype(int), len(axis) - 2)
+    C = axis[i] + (t - i)[:, None] * (axis[i + 1] - axis[i])
+    with jax.enable_x64(True):
+        kern = model.kernel()
+        data = np.concatenate([X, axis])
+        K = np.asarray(kern.matrix(data, data)) + model.noise_variance * np.eye(len(data))
+        W = np.linalg.solve(K, np.asarray(kern.matrix(data, C))).T  # (|C|, n + M)
+    A, b = W[:, len(X) :], W[:, : len(X)] @ z - level
+
+    def objective(v):
+        e = np.maximum(A @ v + b, 0.0)
+        return e @ e + ridge * v @ v, 2.0 * (A.T @ e + ridge * v)
+
+    res = optimize.minimize(
+        objective,
+        np.zeros(len(axis)),
+        jac=True,
+        method="L-BFGS-B",
+        bounds=[(None, 0.0)] * len(axis),
+        options={"maxiter": 10000, "ftol": 1e-15, "gtol": 1e-12},
+    )
+    return np.minimum(res.x, 0.0)
 
 
 def fit_surface(model: SurfaceModel, X, z) -> gp.Posterior:

@@ -117,9 +117,10 @@ def test_small_roadmap_coarse_keeps_visible_wall_edges_adaptive_none(model, x64)
         )
         if meth == "adaptive":
             n_pts = rm.evaluated["n_points"]
+    # the GP wall has no gap: every pair through the true wall sees a negative mean on it
+    assert collides.sum() >= 3 and np.all(mean_min[collides] < 0)
     assert counts["coarse"][1] >= 1  # coarse keeps an edge through the GP-visible wall
-    assert counts["adaptive"][1] == 0  # adaptive keeps none
-    assert counts["adaptive"][0] <= counts["coarse"][0]
+    assert counts["adaptive"][0] == 0  # adaptive keeps no wall-crossing edge at all
     # Algorithm 1 needs more than its two end points only near the wall
     assert np.all(n_pts[~collides & (mean_min > 0.3)] == 2)
 

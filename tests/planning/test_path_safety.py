@@ -174,6 +174,26 @@ def test_until_indefinite_stops_gracefully_at_the_last_valid_level(x64, edge_gp)
             assert abs(p - out["prob"][i]) < 4 * np.hypot(out["stderr"][i], 0.5 / np.sqrt(4000))
 
 
+def test_numpy_polyline_ports_match_ours(x64, edge_gp):
+    """The NumPy ports of the planning benchmark (Table A.1's planning ratio in NumPy) place
+    their points as ``paths.uniform`` does and stop the equidistant baseline at our level."""
+    X, z, post = edge_gp
+    path = np.array([[0.2, 0.3], [0.5, 0.55], [0.52, 0.56], [0.8, 0.35]])
+    for num in (2, 17, 128):
+        np.testing.assert_allclose(
+            ref.polyline_points(path, num),
+            np.asarray(paths.uniform(jnp.asarray(path), num)[1]),
+            atol=1e-12,
+        )
+    out = ps.until_indefinite(jax.random.PRNGKey(0), post, jnp.asarray(path)[None], n_samples=1000)
+    model = ref.NumpyGP(X, z, 0.5, 0.2, 0.01**2)
+    p, m = ref.path_until_indefinite(model, path, np.random.default_rng(0), 4000)
+    n = int(out["n_points"][0])
+    assert m in (n, 2 * n - 1, (n + 1) // 2)
+    if m == n:
+        assert abs(p - out["prob"][0]) < 4 * np.hypot(out["stderr"][0], 0.5 / np.sqrt(4000))
+
+
 def test_bisection_fractions_are_nested_dyadic():
     f = ps.bisection_fractions(17)
     np.testing.assert_allclose(f[:7], [0, 1, 0.5, 0.25, 0.75, 0.125, 0.375])

@@ -87,7 +87,32 @@ def test_thin_wall_geometry(x64):
     assert a[1] == b[1] and wall_lo[1] < a[1] < wall_hi[1]
     assert a[0] < wall_lo[0] and b[0] > wall_hi[0]
     X, z = SC.scenario_data(sc, 0)
-    assert {-1.0, 0.0, 1.0} == set(np.unique(z))
+    n_axis = len(sc.data.medial.points())
+    assert {-1.0, 0.0, 1.0} == set(np.unique(z[:-n_axis]))
+    # the medial-axis observations come last, on the wall's centre line, never labelled free
+    assert np.allclose(X[-n_axis:, 0], 0.5) and np.all(z[-n_axis:] <= 0.0)
+    assert z[-n_axis:].min() < -0.1
+
+
+def test_thin_wall_mean_negative_along_medial_axis(thin_posts, x64):
+    sc, posts = thin_posts
+    axis = SC.wall_axis(sc)
+    assert axis[0, 1] == pytest.approx(0.12) and axis[-1, 1] == pytest.approx(0.746, abs=5e-4)
+    for post in posts:
+        mu = np.asarray(S.posterior_mean(post, axis))
+        # negative at every height where the wall stands free, and held at the design level
+        assert mu.max() < sc.data.medial.level + 2e-3
+        # the designed width across the wall holds over the offset family's heights
+        for y in np.linspace(0.3, 0.65, 8):
+            width = SC.negative_interval_width(post, (0.4, y), (0.6, y), num=4001)
+            assert 0.005 < width < 0.011
+
+
+def test_wall_axis_rejects_other_scenarios():
+    with pytest.raises(ValueError, match="scenario"):
+        SC.wall_axis(SC.fig2_scenarios()[0])
+    with pytest.raises(ValueError, match="step"):
+        SC.wall_axis(SC.thin_wall(), step=0.0)
 
 
 def test_thin_wall_negative_interval(thin_posts, x64):

@@ -158,3 +158,58 @@ def test_validation():
         S.fit_surface(S.SCENARIOS, np.zeros((3, 3)), np.zeros(3))
     with pytest.raises(ValueError, match="^margin:"):
         S.sample_free(G.make_obstacles(lo=[[-1, -1]], hi=[[2, 2]]), 0, 3, margin=0.0)
+
+
+def _medial_case():
+    X = np.array([[0.0, 0.0], [0.12, 0.0], [0.06, 0.05]])
+    z = np.array([1.0, 0.0, 1.0])
+    axis = np.array([[0.03, 0.0], [0.06, 0.0], [0.09, 0.0]])
+    return S.THIN_OBSTACLE, X, z, axis
+
+
+def test_medial_values_kkt_against_direct_fits(x64):
+    """The values solve min_{v <= 0} |(A v + b - level)_+|^2 + ridge |v|^2: check the KKT
+    conditions with A, b built from separate fits (one per unit value at each axis point)."""
+    model, X, z, axis = _medial_case()
+    level, ridge = -0.05, 1e-4
+    v = S.medial_values(model, X, z, axis, level=level, ridge=ridge)
+    assert v.shape == (3,) and np.all(v <= 0.0) and v.min() < -0.05
+    t = np.linspace(0.0, 2.0, 9)
+    C = np.stack([0.03 + 0.03 * t, np.zeros_like(t)], axis=1)  # the axis densified four times
+    XX = np.concatenate([X, axis])
+
+    def mean(values):
+        post = S.fit_surface(model, XX, np.concatenate([z, values]))
+        return np.asarray(S.posterior_mean(post, C))
+
+    b = mean(np.zeros(3)) - level
+    A = np.stack([mean(e) - (b + level) for e in np.eye(3)], axis=1)
+    e = np.maximum(A @ v + b, 0.0)
+    grad = 2 * (A.T @ e + ridge * v)
+    free = v < -1e-9
+    assert np.all(np.abs(grad[free]) < 1e-6)
+    assert np.all(grad[~free] <= 1e-6)
+    # the mean on the densified axis is held at the level up to the ridge's small give
+    assert (A @ v + b).max() < 0.01
+
+
+def test_medial_values_zero_where_the_data_already_hold(x64):
+    model, X, z, axis = _medial_case()
+    inside = np.concatenate([X, axis]), np.concatenate([z, -np.ones(3)])
+    axis2 = axis + np.array([0.0, 0.001])
+    v = S.medial_values(model, *inside, axis2, level=-0.05)
+    np.testing.assert_array_equal(v, np.zeros(3))
+
+
+def test_medial_values_validation():
+    model, X, z, axis = _medial_case()
+    with pytest.raises(ValueError, match="level"):
+        S.medial_values(model, X, z, axis, level=0.0)
+    with pytest.raises(ValueError, match="axis"):
+        S.medial_values(model, X, z, axis[:1], level=-0.1)
+    with pytest.raises(ValueError, match="z"):
+        S.medial_values(model, X, z[:2], axis, level=-0.1)
+    with pytest.raises(ValueError, match="ridge"):
+        S.medial_values(model, X, z, axis, level=-0.1, ridge=0.0)
+    with pytest.raises(ValueError, match="model"):
+        S.medial_values("thin", X, z, axis, level=-0.1)
