@@ -76,6 +76,8 @@ def _metrics(config, s):
         out[f"planned_path_gp_visible_collision_{m}"] = _plan_uses_visible_crossing(rm, pl)
         out[f"planned_path_fits_capacity_{m}"] = bool(pl["fits_capacity"])
         out[f"planned_path_candidates_{m}"] = int(pl["candidates"])
+        out[f"candidate_paths_safe_{m}"] = int(pl["safe_candidates"])
+        out[f"candidate_paths_safe_colliding_{m}"] = int(pl["safe_candidates_colliding"])
         out[f"runtime_crossing_s_{m}"] = float(c["seconds"])
         out[f"runtime_build_s_{m}"] = float(rm["seconds"])
         out[f"runtime_plan_s_{m}"] = float(pl["seconds"])
@@ -314,6 +316,15 @@ def _report(config, M, quick):
         ),
         ("planned path joint safety p", None, three("planned_path_p", "{:.3f}"), ""),
         (
+            "Alg. 3 candidate paths called safe (p > p_min) (of them through the wall)",
+            "adaptive: none through the wall",
+            " / ".join(
+                f"{f(m, 'candidate_paths_safe')} ({f(m, 'candidate_paths_safe_colliding')})"
+                for m in METHODS
+            ),
+            "coarse, adaptive, fine; every candidate the waypoint planner scored",
+        ),
+        (
             "roadmap build time (s)",
             NOT_AVAILABLE,
             three("runtime_build_s", "{:.1f}"),
@@ -361,9 +372,15 @@ def _report(config, M, quick):
         f"{vis['coarse']}, adaptive {vis['adaptive']}, fine {vis['fine']}.",
         "* **Planned path**: collides coarse / adaptive / fine = "
         f"{three('planned_path_collides')}; through a GP-visible crossing = "
-        f"{three('planned_path_gp_visible_collision')}. A collision through a GP-invisible "
-        "crossing is the model limit again; the spec's claim 'the adaptive path does not "
-        "intersect the wall' holds only if the adaptive plan collides nowhere.",
+        f"{three('planned_path_gp_visible_collision')}. The plan is one outcome (the first "
+        "best in shuffled order; several candidates often tie at p = 1), so the candidates "
+        "say more: of the candidate paths each method calls safe, "
+        + ", ".join(
+            f"{m} {f(m, 'candidate_paths_safe_colliding')} of {f(m, 'candidate_paths_safe')}"
+            for m in METHODS
+        )
+        + " go through the wall. The spec's claim 'the adaptive path does not intersect the "
+        "wall' holds only if the adaptive plan collides nowhere.",
         "* **Effort**: mean points per evaluated edge coarse / adaptive / fine = "
         f"{three('points_per_edge', '{:.2f}')}. Most edges are far from the wall, where "
         "Algorithm 1 stops at its two end points.",

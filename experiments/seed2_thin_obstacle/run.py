@@ -127,6 +127,13 @@ def simulate(config: Config, key, chunk, traced):
     used = np.unique(rm.evaluated["pairs"][np.asarray(rm.evaluated["p"]) > config.p_min])
     vid = used[plan.vertices] if len(plan.vertices) else np.zeros(0, int)
     plan_pairs = [lookup[tuple(sorted((int(u), int(w))))] for u, w in zip(vid[:-1], vid[1:])]
+    # every scored candidate of Algorithm 3: called safe, and through the true obstacles
+    cands = prm.waypoint_candidates(rm, sc.start, sc.goal, shuffle_seed=config.shuffle_seed)
+    scores = np.zeros(0) if plan.scores is None else np.asarray(plan.scores)
+    cand_hits = np.array(
+        [bool(geometry.polyline_collides(sc.obstacles, rm.vertices[c])) for c in cands], bool
+    )[: len(scores)]
+    safe = scores > config.p_min
     n_v = config.n_vertices
     return {
         "crossing": {
@@ -170,5 +177,7 @@ def simulate(config: Config, key, chunk, traced):
                 method == "adaptive" or plan_len <= (opts_p["max_points"] - 1) * opts_p["spacing"]
             ),
             "seconds": np.asarray(t_plan),
+            "safe_candidates": np.asarray(int(safe.sum())),
+            "safe_candidates_colliding": np.asarray(int((safe & cand_hits).sum())),
         },
     }

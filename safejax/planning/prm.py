@@ -96,12 +96,15 @@ class Plan(NamedTuple):
       p: joint safety probability of the whole path (0.0 when none).
       candidates: number of distinct simple candidate paths that were scored (fewer than all
         with an early exit).
+      scores: (candidates,) joint safety of each scored candidate, in the order of
+        ``waypoint_candidates`` (``plan_waypoint``; None from ``plan_weighted``).
     """
 
     vertices: np.ndarray
     path: np.ndarray
     p: float
     candidates: int
+    scores: np.ndarray | None = None
 
 
 # ----------------------------------------------------------------------------------------------
@@ -469,7 +472,6 @@ def plan_waypoint(
     if len(cands[0]) == 1:  # start and goal share their nearest vertex
         v = np.asarray(cands[0])
         return Plan(v, roadmap.vertices[v], 1.0, 1)
-    cands = [c for c in cands if len(c) > 1]
     polys, masks = pad_paths(cands, roadmap.vertices)
     opts = {"num_candidates": PATH_CANDIDATES, **opts}
     step = len(cands) if p_target is None else PAD
@@ -481,10 +483,10 @@ def plan_waypoint(
         if p_target is not None and np.any(p >= p_target):
             first = int(np.flatnonzero(p >= p_target)[0])
             v = np.asarray(cands[first])
-            return Plan(v, roadmap.vertices[v], float(p[first]), len(p))
+            return Plan(v, roadmap.vertices[v], float(p[first]), len(p), p)
     best = int(np.argmax(p))
     v = np.asarray(cands[best])
-    return Plan(v, roadmap.vertices[v], float(p[best]), len(p))
+    return Plan(v, roadmap.vertices[v], float(p[best]), len(p), p)
 
 
 def plan_weighted(key, post, roadmap: Roadmap, start, goal, *, rho=10.0, **opts) -> Plan:

@@ -117,6 +117,9 @@ def test_waypoint_planner_is_the_best_simple_candidate(x64, world):
     p = np.asarray(prm.evaluate_paths(jax.random.PRNGKey(4), post, polys, masks, **OPTS).prob)
     assert plan.p == p.max() and list(plan.vertices) == cands[int(np.argmax(p))]
     assert not bool(geometry.polyline_collides(obs, plan.path)) and plan.p > 0.7
+    # the scores of every candidate, in the order of waypoint_candidates (the brute force's)
+    assert prm.waypoint_candidates(rm, start, goal) == cands
+    np.testing.assert_array_equal(plan.scores, p)
 
 
 def test_weighted_planner_equals_networkx_dijkstra(x64, world):
