@@ -102,6 +102,8 @@ def metrics(config, outputs) -> dict:
     order = ["known", "dslap", "robust", "vanilla"]
     have = [m for m in order if m in pooled]
     arrivals, robots = per_scenario(config, outputs)
+    # the scenarios come in r_w blocks: the design's strata (r_w is set, not drawn)
+    strata = np.repeat(np.arange(len(config.r_w)), len(robots) // len(config.r_w))
     ordering = stats.ordering_tests(arrivals, robots, have)
     slope = {}
     if "dslap" in sar and len(config.team_sizes) > 1:
@@ -141,7 +143,9 @@ def metrics(config, outputs) -> dict:
         "ordering_tests": {
             k: {"diff": v["diff"], "p_value": v["p_value"]} for k, v in ordering["pairs"].items()
         },
-        "safe_arrival_ci": {m: stats.cluster_ci(arrivals[m], robots) for m in arrivals},
+        "safe_arrival_ci": {
+            m: stats.cluster_ci(arrivals[m], robots, strata=strata) for m in arrivals
+        },
         "dslap_rate_vs_n": slope,
         "ball_condition": diag,
         "contacts": contacts(config, outputs),
@@ -327,7 +331,7 @@ def summarize(config, outputs, extras) -> Results:
             + ")",
         ),
         (
-            "safe arrival rate, 95 % CI (scenario-clustered)",
+            "safe arrival rate, 95 % CI (scenario-clustered, stratified by r_w)",
             "Fig. 4.5a (curves, no numbers)",
             "; ".join(
                 f"{LABELS[m]} {c['rate']:.3f}"

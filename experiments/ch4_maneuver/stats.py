@@ -14,31 +14,54 @@ from scipy import stats
 LEVEL = 0.05
 
 
-def cluster_ci(arrivals, robots, level: float = LEVEL) -> dict:
+def cluster_ci(arrivals, robots, level: float = LEVEL, strata=None) -> dict:
     """The pooled rate ``sum(arrivals) / sum(robots)`` with a cluster-robust normal CI.
 
     Args:
       arrivals: (S,) safe arrivals per scenario.
       robots: (S,) robots per scenario.
       level: 1 - confidence.
+      strata: optional (S,) labels of the design's fixed strata (the study's r_w grid: the
+        scenarios are drawn within each r_w, not across them). The variance is then the sum of
+        the within-stratum ones, each about that stratum's own rate (a stratified design's
+        variance: the differences between the strata are fixed by the design, not sampled).
 
     Returns:
-      ``{rate, ci: [lo, hi], half_width, scenarios, robots}``; the variance is the ratio
-      estimator's over scenarios, ``S / (S - 1) sum_s (a_s - rate m_s)^2 / (sum_s m_s)^2``.
+      ``{rate, ci: [lo, hi], half_width, scenarios, robots}`` (with ``strata``, also
+      ``strata`` (their number) and ``unstratified_half_width``); the variance is the ratio
+      estimator's over scenarios, ``sum_h n_h / (n_h - 1) sum_{s in h} (a_s - r_h m_s)^2 /
+      (sum_s m_s)^2`` (one stratum: ``r_h`` the pooled rate).
     """
     a, m = np.asarray(arrivals, float), np.asarray(robots, float)
     n_s, total = a.size, float(m.sum())
     rate = float(a.sum() / total) if total else float("nan")
     if n_s < 2 or not total:
         return {"rate": rate, "ci": None, "half_width": None, "scenarios": n_s, "robots": total}
-    var = n_s / (n_s - 1) * np.sum((a - rate * m) ** 2) / total**2
-    half = float(stats.norm.ppf(1 - level / 2) * np.sqrt(var))
+    z = stats.norm.ppf(1 - level / 2)
+
+    def half_width(labels):
+        var = 0.0
+        for h in np.unique(labels):
+            a_h, m_h = a[labels == h], m[labels == h]
+            if a_h.size < 2:
+                raise ValueError(f"strata: stratum {h!r} has fewer than 2 scenarios")
+            r_h = a_h.sum() / m_h.sum()
+            var += a_h.size / (a_h.size - 1) * np.sum((a_h - r_h * m_h) ** 2)
+        return float(z * np.sqrt(var) / total)
+
+    half = half_width(np.zeros(n_s, int))
+    out = {"scenarios": n_s, "robots": int(total)}
+    if strata is not None:
+        strata = np.asarray(strata)
+        if strata.shape != a.shape:
+            raise ValueError(f"strata: expected shape {a.shape}, got {strata.shape}")
+        out.update(strata=int(np.unique(strata).size), unstratified_half_width=half)
+        half = half_width(strata)
     return {
         "rate": rate,
         "ci": [max(0.0, rate - half), min(1.0, rate + half)],
         "half_width": half,
-        "scenarios": n_s,
-        "robots": int(total),
+        **out,
     }
 
 

@@ -127,6 +127,25 @@ def test_ordering_from_paired_sign_tests_over_shared_scenarios():
     se = np.sqrt(10 / 9 * np.sum((dslap - rate * 2) ** 2) / 20**2)
     assert ci["rate"] == pytest.approx(rate)
     assert ci["half_width"] == pytest.approx(1.959964 * se, rel=1e-5)
+    # stratified (two fixed strata: the first 6 scenarios all arrive, the last 4 half): the
+    # variance is within the strata only: 0 when every scenario of a stratum has its rate
+    strata = np.array([0] * 6 + [1] * 4)
+    ci_s = st.cluster_ci(dslap, robots, strata=strata)
+    assert ci_s["rate"] == pytest.approx(rate) and ci_s["half_width"] == pytest.approx(0.0)
+    assert ci_s["unstratified_half_width"] == pytest.approx(ci["half_width"])
+    mixed = np.array([2, 1, 2, 0, 2, 2, 1, 1, 2, 0])
+    ci_m = st.cluster_ci(mixed, robots, strata=strata)
+    var = 0.0
+    for h in (0, 1):
+        a_h = mixed[strata == h]
+        r_h = a_h.sum() / (2 * a_h.size)
+        var += a_h.size / (a_h.size - 1) * np.sum((a_h - 2 * r_h) ** 2)
+    assert ci_m["half_width"] == pytest.approx(1.959964 * np.sqrt(var) / 20, rel=1e-5)
+    assert ci_m["strata"] == 2
+    with pytest.raises(ValueError, match="strata"):
+        st.cluster_ci(mixed, robots, strata=np.array([0] * 9 + [1]))
+    with pytest.raises(ValueError, match="strata"):
+        st.cluster_ci(mixed, robots, strata=strata[:5])
 
 
 def _k0_plans(method, p, r_w=0.2, c=0, n=4):
