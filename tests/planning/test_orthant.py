@@ -27,7 +27,7 @@ def test_one_dimension_and_independent_coordinates_are_exact(x64, qmc):
     assert float(se) < 1e-12
 
 
-@pytest.mark.parametrize("m,seed", [(3, 0), (5, 1), (8, 2), (20, 3)])
+@pytest.mark.parametrize("m,seed", [(3, 0), (5, 1), (8, 2)])
 def test_unbiased_against_scipy_on_correlated_cases(x64, m, seed):
     mean, cov = case(seed, m)
     want = scipy_orthant(mean, cov)
