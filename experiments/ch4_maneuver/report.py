@@ -53,16 +53,18 @@ def _rate(status, code=zermelo.ARRIVED):
     return float(np.mean(status == code)) if status.size else float("nan")
 
 
-def per_scenario(config, outputs) -> tuple[dict, np.ndarray]:
-    """({method: (S,) safe arrivals per scenario}, (S,) robots per scenario), the scenarios in
-    the same order (r_w, team size, configuration, field) for every method."""
+def per_scenario(config, outputs) -> tuple[dict, np.ndarray, np.ndarray]:
+    """({method: (S,) safe arrivals per scenario}, (S,) robots per scenario, (S,) r_w index of
+    each scenario), the scenarios in the same order (r_w, team size, configuration, field) for
+    every method. The r_w index labels the design's strata (r_w is set, not drawn)."""
     data = _split(config, outputs)
-    arrivals, robots = {}, None
+    arrivals, robots, strata = {}, None, None
     for method, by_rw in data.items():
-        st = [by_rw[rw][n][0] for rw in by_rw for n in by_rw[rw]]  # (C, F, n) each
-        arrivals[method] = np.concatenate([np.sum(a == zermelo.ARRIVED, -1).ravel() for a in st])
-        robots = np.concatenate([np.full(a.shape[0] * a.shape[1], a.shape[-1]) for a in st])
-    return arrivals, robots
+        st = [(i, by_rw[rw][n][0]) for i, rw in enumerate(by_rw) for n in by_rw[rw]]  # (C, F, n)
+        arrivals[method] = np.concatenate([np.sum(a == zermelo.ARRIVED, -1).ravel() for _, a in st])
+        robots = np.concatenate([np.full(a.shape[0] * a.shape[1], a.shape[-1]) for _, a in st])
+        strata = np.concatenate([np.full(a.shape[0] * a.shape[1], i) for i, a in st])
+    return arrivals, robots, strata
 
 
 def metrics(config, outputs) -> dict:
@@ -101,9 +103,7 @@ def metrics(config, outputs) -> dict:
     n_scen = len(config.r_w) * config.n_fields * len(config.team_sizes) * config.n_configs
     order = ["known", "dslap", "robust", "vanilla"]
     have = [m for m in order if m in pooled]
-    arrivals, robots = per_scenario(config, outputs)
-    # the scenarios come in r_w blocks: the design's strata (r_w is set, not drawn)
-    strata = np.repeat(np.arange(len(config.r_w)), len(robots) // len(config.r_w))
+    arrivals, robots, strata = per_scenario(config, outputs)
     ordering = stats.ordering_tests(arrivals, robots, have)
     slope = {}
     if "dslap" in sar and len(config.team_sizes) > 1:

@@ -18,9 +18,10 @@ The paper does not publish its geometries, so these are analogues (all in the un
   and at the free end (the surface zeros and the free shells balance differently there), so
   observations on the wall's medial axis every 0.005 from the base to the cap
   (:class:`MedialSpec`) get the smallest non-positive values that hold the mean on the axis
-  at or below -0.02 (``surface.medial_values``; zero in the middle, down to about -0.3 at
-  the ends). The mean is then negative across the wall at every height (``wall_axis``),
-  with crossings 0.014-0.019 wide within about 0.05 of the base and of the free end.
+  at or below -0.02 (``surface.medial_values``; -0.01 to -0.05 along the middle, down to
+  about -0.3 at the ends). The mean is then negative across the wall at every height
+  (``wall_axis``), with crossings 0.014-0.019 wide within about 0.05 of the base and of the
+  free end.
 * ``exploration_world(seed)``: the Sec. 7.3 room of a vacuum-cleaning robot with furniture,
   9 fixed targets (36 pairs) and a contact sensor :func:`traverse`.
 """
@@ -228,11 +229,11 @@ def resolvable(scenario: Scenario, min_radius: float) -> Scenario:
 
 def thin_wall() -> Scenario:
     """The Sec. 7.1 thin-obstacle analogue (see the module docstring for the tuning)."""
-    half = 0.004
+    half, top, base_top = 0.004, 0.75, 0.12
     return _scenario(
         "thin_wall",
         [],
-        [(0.5 - half, 0.1, 0.5 + half, 0.75), (0.44, 0.0, 0.56, 0.12)],
+        [(0.5 - half, 0.1, 0.5 + half, top), (0.44, 0.0, 0.56, base_top)],
         (0.25, 0.45),
         (0.75, 0.45),
         [[(0.25, 0.45), (0.45, 0.82), (0.55, 0.82), (0.75, 0.45)]],
@@ -243,7 +244,10 @@ def thin_wall() -> Scenario:
             inside_spacing=0.02,
             shell_offset=0.03,
             targets=(0.0, 1.0, -1.0),
-            medial=MedialSpec((0.5, 0.124), (0.5, 0.748), spacing=0.005, level=-0.02),
+            # from a half thickness above the base to a quarter thickness below the cap
+            medial=MedialSpec(
+                (0.5, base_top + half), (0.5, top - half / 2), spacing=0.005, level=-0.02
+            ),
         ),
         surface.THIN_OBSTACLE,
         crossing=np.array([[0.4, 0.45], [0.6, 0.45]]),

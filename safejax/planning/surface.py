@@ -34,6 +34,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+from scipy import optimize
 
 from safejax import _checks, geometry, gp
 
@@ -307,8 +308,6 @@ def medial_values(model: SurfaceModel, X, z, axis, *, level: float, ridge: float
     Returns:
       (M,) float64 values, all <= 0.
     """
-    from scipy import optimize
-
     if not isinstance(model, SurfaceModel):
         raise ValueError(f"model: expected a SurfaceModel, got {type(model).__name__}")
     X, z = _checks.host_array("X", X, ndim=2), _checks.host_array("z", z, ndim=1)
@@ -320,9 +319,8 @@ def medial_values(model: SurfaceModel, X, z, axis, *, level: float, ridge: float
     if not level < 0:
         raise ValueError(f"level: expected a value < 0, got {level}")
     ridge = _checks.host_positive("ridge", ridge)
-    t = np.linspace(0.0, len(axis) - 1.0, 4 * (len(axis) - 1) + 1)
-    i = np.minimum(t.astype(int), len(axis) - 2)
-    C = axis[i] + (t - i)[:, None] * (axis[i + 1] - axis[i])
+    t = np.linspace(0.0, len(axis) - 1.0, 4 * (len(axis) - 1) + 1)  # three points between two
+    C = np.stack([np.interp(t, np.arange(len(axis)), axis[:, d]) for d in range(2)], axis=1)
     with jax.enable_x64(True):
         kern = model.kernel()
         data = np.concatenate([X, axis])
@@ -342,7 +340,9 @@ def medial_values(model: SurfaceModel, X, z, axis, *, level: float, ridge: float
         bounds=[(None, 0.0)] * len(axis),
         options={"maxiter": 10000, "ftol": 1e-15, "gtol": 1e-12},
     )
-    return np.minimum(res.x, 0.0)
+    if not res.success:
+        raise RuntimeError(f"medial_values: the bound-constrained solve failed: {res.message}")
+    return res.x  # L-BFGS-B keeps every iterate within the bounds: all <= 0
 
 
 def fit_surface(model: SurfaceModel, X, z) -> gp.Posterior:
