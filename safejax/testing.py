@@ -18,9 +18,14 @@ from __future__ import annotations
 import re
 from collections.abc import Callable
 
+import chex
+
 from safejax._checks import checked
 
 __all__ = ["assert_rejects"]
+
+# chex variants whose call is a plain Python call (no jit): the eager check must fire there.
+_EAGER = (None, chex.ChexVariantType.WITHOUT_JIT, chex.ChexVariantType.WITHOUT_DEVICE)
 
 
 def _raises(call: Callable[[], object], match: str, mode: str) -> None:
@@ -45,7 +50,8 @@ def assert_rejects(variant, fn: Callable, *args, match: str, **kwargs) -> None:
       args, kwargs: the bad input.
       match: regular expression the message must contain (``re.search``).
     """
-    kind = getattr(variant, "type", "_without_jit")
-    if kind == "_without_jit":
+    kind = getattr(variant, "type", None)
+    if kind in _EAGER:
         _raises(lambda: fn(*args, **kwargs), match, "eager")
-    _raises(lambda: checked(fn, jit=False)(*args, **kwargs), match, f"checked {kind}")
+    label = "eager" if kind is None else str(kind).lstrip("_")
+    _raises(lambda: checked(fn, jit=False)(*args, **kwargs), match, f"checked {label}")

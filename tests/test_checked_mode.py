@@ -46,6 +46,51 @@ def test_check_is_eager_checkified_or_free():
     assert float(safejax.checked(f)(3.0)) == 6.0
 
 
+def test_checked_with_jit_on_a_library_function():
+    """``checked(f)`` (jit=True, the default) on a vector function: the valid call equals the
+    eager one point for point, a bad entry raises the eager message, and a jit_kwargs
+    argument (static_argnames) reaches the compiled call."""
+
+    def poe(means, variances, keep):
+        mean, var = aggregation.poe(means, variances)
+        return mean[:keep], var[:keep]
+
+    means = jnp.array([[0.0, 1.0, 2.0], [1.0, 1.0, 4.0]])
+    good = jnp.array([[1.0, 0.5, 2.0], [1.0, 2.0, 2.0]])
+    f = safejax.checked(poe, static_argnames="keep")
+    mean, var = f(means, good, keep=3)
+    # product of experts by hand: precision 1/v1 + 1/v2, mean var * (m1/v1 + m2/v2)
+    var_hand = 1.0 / (1.0 / np.asarray(good[0]) + 1.0 / np.asarray(good[1]))
+    mean_hand = var_hand * (np.asarray(means[0] / good[0]) + np.asarray(means[1] / good[1]))
+    np.testing.assert_allclose(var, var_hand, rtol=1e-6)
+    np.testing.assert_allclose(mean, mean_hand, rtol=1e-6)
+    assert f(means, good, keep=2)[0].shape == (2,)
+    bad = good.at[1, 2].set(-1.0)
+    with pytest.raises(ValueError, match="^variances: expected values > 0"):
+        f(means, bad, keep=3)
+    with pytest.raises(ValueError, match="^variances: expected values > 0"):
+        poe(means, bad, 3)  # the eager message is the same
+
+
+def test_checking_composes_with_a_users_own_checkify():
+    """``safejax.checking()`` around the user's ``checkify(jit(f))``: the library's check is a
+    checkify error there (the eager message), and outside the context the same compiled
+    function is traced without it (checked mode is part of the jit cache key)."""
+    from jax.experimental import checkify
+
+    f = jax.jit(lambda v: aggregation.poe(jnp.zeros((2, 2)), v)[1])
+    bad = jnp.array([[1.0, -1.0], [1.0, 1.0]])
+    with safejax.checking():
+        err, _ = checkify.checkify(f, errors=checkify.user_checks)(bad)
+        err_good, out = checkify.checkify(f, errors=checkify.user_checks)(jnp.ones((2, 2)))
+    assert err.get() is not None and "variances: expected values > 0" in err.get()
+    assert err_good.get() is None
+    np.testing.assert_allclose(out, [0.5, 0.5], rtol=1e-6)
+    err_off, out_off = checkify.checkify(f, errors=checkify.user_checks)(bad)
+    assert err_off.get() is None  # checks off outside the context
+    assert np.isnan(np.asarray(out_off)[1])
+
+
 class CheckedModeTest(parameterized.TestCase):
     @chex.variants(with_jit=True, without_jit=True)
     def test_fodac_update_rejects_weights_that_are_not_doubly_stochastic(self):
@@ -81,7 +126,9 @@ class CheckedModeTest(parameterized.TestCase):
         state = nn.batch(X, X, jnp.array([1.0, -1.0]))
         f = self.variant(lambda noise: nn.predict(state, X, RBF, noise)[1])
         assert_rejects(self.variant, f, -0.1, match="^noise: expected values > 0")
-        if self.variant.type == "_with_jit":  # unchecked: NaN, not a negative variance
+        if (
+            self.variant.type == chex.ChexVariantType.WITH_JIT
+        ):  # unchecked: NaN, not a negative variance
             assert np.all(np.isnan(f(-0.1)))
 
     @chex.variants(with_jit=True, without_jit=True)
@@ -90,7 +137,7 @@ class CheckedModeTest(parameterized.TestCase):
         f = self.variant(lambda v: aggregation.poe(means, v)[1])
         bad = jnp.array([[1.0, -0.5], [1.0, 1.0]])
         assert_rejects(self.variant, f, bad, match="^variances: expected values > 0")
-        if self.variant.type == "_with_jit":
+        if self.variant.type == chex.ChexVariantType.WITH_JIT:
             out = np.asarray(f(bad))
             assert out[0] == pytest.approx(0.5) and np.isnan(out[1])  # only the bad point
 
