@@ -161,49 +161,6 @@ computed chunk that tests use to interrupt a run) returns ``Run(out, run_id, res
 files; :func:`experiments.framework.runner.reproduce` is ``python -m experiments reproduce``.
 """
 
-import importlib
-import importlib.abc
-import importlib.util
-import sys
-
 from experiments.framework.report import Results, paper_vs_ours_table
 
 __all__ = ["Results", "paper_vs_ours_table"]
-
-# Deprecated module paths: ``experiments.runner`` etc. moved to ``experiments.framework``.
-_MOVED = {
-    name: f"experiments.framework.{name}"
-    for name in (
-        "runner",
-        "registry",
-        "config",
-        "io",
-        "checkpoint",
-        "report",
-        "rundir",
-        "compare",
-        "progress",
-    )
-}
-
-
-class _MovedFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
-    """Imports ``experiments.<old>`` as the module that now lives in ``experiments.framework``."""
-
-    def find_spec(self, fullname, path=None, target=None):
-        prefix, _, name = fullname.rpartition(".")
-        if prefix != "experiments" or name not in _MOVED:
-            return None
-        return importlib.util.spec_from_loader(fullname, self)
-
-    def create_module(self, spec):
-        module = importlib.import_module(_MOVED[spec.name.rpartition(".")[2]])
-        sys.modules[spec.name] = module
-        return module
-
-    def exec_module(self, module):
-        pass
-
-
-if not any(isinstance(f, _MovedFinder) for f in sys.meta_path):
-    sys.meta_path.append(_MovedFinder())

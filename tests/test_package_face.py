@@ -29,24 +29,35 @@ def test_import_is_lazy():
     assert out.stdout.strip() == "[]", out.stdout
 
 
-def test_deprecated_module_paths_are_the_moved_modules():
-    """The renamed modules keep their old import paths (CHANGELOG 0.1.0)."""
+@pytest.mark.parametrize(
+    "old",
+    [
+        "safejax.lidgpr.baselines",
+        "safejax.lidgpr.scenario",
+        "safejax.planning.baselines",
+        "safejax.planning.geometry",
+        "safejax.rl.baselines",
+        "safejax.envs.brax_masked_boat",
+        "experiments.runner",
+        "experiments.config",
+    ],
+)
+def test_renamed_module_paths_are_gone(old):
+    """Before the first tag a rename fixes its callers: no alias module, no ``sys.modules``
+    injection, no import hook keeps an old path alive (README, Contributing)."""
     import importlib
 
-    import experiments
+    with pytest.raises(ModuleNotFoundError):
+        importlib.import_module(old)
 
-    pairs = {
-        "safejax.lidgpr.baselines": "safejax.lidgpr.gpr_baselines",
-        "safejax.lidgpr.scenario": "safejax.lidgpr.scenarios",
-        "safejax.planning.baselines": "safejax.planning.path_baselines",
-        "safejax.rl.baselines": "safejax.rl.meta_baselines",
-        "safejax.rl.baselines.ftml": "safejax.rl.meta_baselines.ftml",
-        "experiments.runner": "experiments.framework.runner",
-        "experiments.config": "experiments.framework.config",
-    }
-    for old, new in pairs.items():
-        assert importlib.import_module(old) is importlib.import_module(new), old
-    from experiments import registry  # the attribute form of the old path
 
-    assert registry is importlib.import_module("experiments.framework.registry")
-    assert experiments.Results is importlib.import_module("experiments.framework.report").Results
+def test_no_import_hook_is_installed():
+    import sys
+
+    import experiments  # noqa: F401
+    import safejax.lidgpr  # noqa: F401
+    import safejax.planning  # noqa: F401
+    import safejax.rl  # noqa: F401
+
+    owners = {type(f).__module__.split(".")[0] for f in sys.meta_path}
+    assert not owners & {"safejax", "experiments"}, owners

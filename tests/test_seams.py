@@ -88,9 +88,6 @@ LAYER = {name: i for i, names in enumerate(LAYERS) for name in names}
 def _imports(path: pathlib.Path):
     """Top-level safejax packages / modules imported anywhere in a file (function bodies too)."""
     tree = ast.parse(path.read_text())
-    doc = ast.get_docstring(tree) or ""
-    if doc.startswith("Deprecated alias"):
-        return set()  # an alias module re-exports from where the code moved
     found = set()
     for node in ast.walk(tree):
         names = []

@@ -11,8 +11,6 @@
 * :mod:`~safejax.lidgpr.scenarios` -- the Sec. 3.5 signals, trajectories and grids (eq. 3.1).
 """
 
-import sys as _sys
-
 from safejax.lidgpr import agpr, bounds, dgpr, fgpr, gpr_baselines, scenarios
 from safejax.lidgpr.constants import (
     Constants,
@@ -44,9 +42,3 @@ __all__ = [
     "scenarios",
     "step",
 ]
-
-# Deprecated alias (0.1.0): the module was ``safejax.lidgpr.baselines``.
-baselines = gpr_baselines
-_sys.modules[f"{__name__}.baselines"] = gpr_baselines
-scenario = scenarios  # deprecated alias (0.1.0): the module was ``safejax.lidgpr.scenario``
-_sys.modules[f"{__name__}.scenario"] = scenarios

@@ -35,11 +35,8 @@ Typical use::
     roadmap = prm.build(key, post, free_pool, n_vertices=100, k_nn=5, p_min=0.7)
     plan = prm.plan_waypoint(key, post, roadmap, start, goal)
 
-Obstacles and their segment tests are ``safejax.geometry`` (``safejax.planning.geometry`` is a
-deprecated alias of it, ``safejax.planning.baselines`` one of ``path_baselines``).
+Obstacles and their segment tests are ``safejax.geometry``.
 """
-
-import sys as _sys
 
 from safejax.planning import (
     adaptive,
@@ -70,7 +67,3 @@ __all__ = [
     "surface",
     "toy",
 ]
-
-# Deprecated alias (0.1.0): the module was ``safejax.planning.baselines``.
-baselines = path_baselines
-_sys.modules[f"{__name__}.baselines"] = path_baselines

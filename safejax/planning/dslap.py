@@ -81,7 +81,7 @@ __all__ = [
 METHODS = ("dslap", "robust", "known", "vanilla")
 
 
-class _ConfigFields(NamedTuple):
+class Config(NamedTuple):
     """dSLAP constants (Sec. 4.5 and spec ch4 §4.4, §6 A4-A5; hashable, static under jit).
 
     Attributes:
@@ -152,27 +152,10 @@ class _ConfigFields(NamedTuple):
     sl_capacity: int = 0
     exit_rule: str = "grid"
 
-
-class Config(_ConfigFields):
-    __doc__ = _ConfigFields.__doc__
-    __slots__ = ()
-
-    def __new__(cls, *args, length_scale=None, **kwargs):
-        if length_scale is not None:  # deprecated spelling (0.1.0)
-            if "lengthscale" in kwargs:
-                raise ValueError("length_scale: deprecated alias of lengthscale; pass only one")
-            kwargs["lengthscale"] = length_scale
-        return super().__new__(cls, *args, **kwargs)
-
     def check(self, params: zermelo.Params) -> Config:
         """This config, validated against the boats' ``params`` (``ValueError`` naming the
         field): ``check_config(self, params)``."""
         return check_config(self, params)
-
-    @property
-    def length_scale(self) -> float:
-        """Deprecated alias of ``lengthscale``."""
-        return self.lengthscale
 
 
 def check_config(cfg: Config, params: zermelo.Params) -> Config:

@@ -22,8 +22,6 @@ Typical use::
     est = es.nes_gradient(loss_fn, theta, sigma, key, n_pairs=30)
 """
 
-import sys as _sys
-
 from safejax.rl import (
     adapt,
     es,
@@ -59,9 +57,3 @@ __all__ = [
     "soft_pi",
     "synthetic",
 ]
-
-# Deprecated alias (0.1.0): the package was ``safejax.rl.baselines``.
-baselines = meta_baselines
-_sys.modules[f"{__name__}.baselines"] = meta_baselines
-for _name in meta_baselines.__all__:
-    _sys.modules[f"{__name__}.baselines.{_name}"] = getattr(meta_baselines, _name)

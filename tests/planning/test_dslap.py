@@ -221,14 +221,6 @@ def test_bad_input_names_the_argument(x64, field):
         dslap.check_config(dslap.Config(lengthscale=0.0), PARAMS)
 
 
-def test_deprecated_length_scale_spelling_still_works():
-    old = dslap.Config(length_scale=0.7)
-    assert old == dslap.Config(lengthscale=0.7) and old.length_scale == old.lengthscale == 0.7
-    assert old._replace(eps=1.0).lengthscale == 0.7
-    with pytest.raises(ValueError, match="^length_scale"):
-        dslap.Config(length_scale=0.7, lengthscale=0.7)
-
-
 _SHARD_SCRIPT = """
 import json, jax, numpy as np
 from safejax import distributed

@@ -186,20 +186,3 @@ def test_function_validation():
         G.surface_points(obs, 0.0)
     with pytest.raises(ValueError, match="^bounds:"):
         G.check_bounds([[0.0, 0.0], [1.0, -1.0]])
-
-
-@pytest.mark.parametrize(
-    "old, new",
-    [
-        ("safejax.planning.geometry", "safejax.geometry"),
-        ("safejax.envs.brax_masked_boat", "safejax.rl.brax_masked_boat"),
-    ],
-)
-def test_moved_modules_keep_their_old_names(old, new):
-    import importlib
-    import sys
-
-    sys.modules.pop(old, None)
-    with pytest.warns(DeprecationWarning, match=new.replace(".", r"\.")):
-        mod = importlib.import_module(old)
-    assert mod is importlib.import_module(new)
