@@ -15,7 +15,7 @@ and policy table out) and timed against in ``bench_dslap``. It covers the defaul
   unsafe when U(x) empties). A box that leaves the domain makes its control unsafe from the
   start (spec §6 A7).
 * ICA (Alg. 8): the seeds of the higher-priority robots' broadcasts, UnsafeUpdate continued on
-  the same U sets.
+  the same U sets; ``ica_radius`` is the broadcast radius beta_1 of Alg. 8, written out here.
 * AL (Alg. 9): the nominal-successor dynamic program of the MPC (4.3) (trilinear interpolation
   of V at the box centres), policy = first argmin, -1 off the safe set.
 
@@ -33,7 +33,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.linalg import cho_solve, solve_triangular
 
-__all__ = ["GPState", "Plan", "sl_init", "sl_update", "sl_predict", "plan_one"]
+__all__ = ["GPState", "Plan", "sl_init", "sl_update", "sl_predict", "ica_radius", "plan_one"]
 
 TOL = 1e-9  # outward rounding of the box bounds (grid.box_bounds)
 
@@ -200,6 +200,22 @@ def _boxes(h, centres, R, by_position=False):
 
 
 # --- OCA, UnsafeUpdate, ICA -------------------------------------------------------------------
+
+
+def ica_radius(cfg, params, h, m_q) -> float:
+    """Alg. 8's broadcast radius ``beta_1 = 2 xi m + 2 zeta + m eps + 2 h`` in scaled units.
+
+    A robot broadcasts its position at ``k xi``; ``pi_k`` runs on ``[(k + 1) xi, (k + 2) xi)``,
+    so the box must hold the robot over two iterations (``2 xi m``), its size (``2 zeta``),
+    one inner step (``m eps``) and the grid margin (``2 h``). With ``cfg.policy_delay == 0`` the
+    plan runs in the iteration it is made, so one iteration of travel (``xi m``) is enough.
+    ``m_q`` and ``zeta`` are in m/s and m, divided by the domain side; ``h`` is scaled already.
+    """
+    if cfg.policy_delay not in (0, 1):
+        raise ValueError(f"cfg.policy_delay: expected 0 or 1, got {cfg.policy_delay!r}")
+    D = params.domain
+    travel = (2.0 if cfg.policy_delay == 1 else 1.0) * cfg.xi * m_q
+    return (travel + 2.0 * params.zeta + m_q * cfg.eps) / D + 2.0 * h
 
 
 def _oca(shape, n_u, lo, hi, seed):

@@ -14,6 +14,9 @@ the control module in NumPy (``safejax.planning.dslap_loop.execute``, transcribe
   with the wind plus N(0, sigma_e^2) noise (NumPy's generator, so the noise differs from
   the JAX loop's and runs are not compared number for number; one plan is, in
   ``bench_dslap``).
+* The constants of Assumption 4.2.1 and Alg. 8, computed here: the position rate bound m
+  (``rate_bound``: ``v + r_w v + 5 (0.02 v)``, the field's mean and standard deviation measured
+  on its standardisation lattice) and the broadcast radius beta_1 (``numpy_dslap.ica_radius``).
 
 It covers what ``numpy_dslap`` covers: method "dslap" with the default modes.
 """
@@ -28,9 +31,8 @@ import numpy as np
 from benchmarks import numpy_dslap as ref
 from safejax.envs import wind as _wind
 from safejax.envs.zermelo import ACTIVE, ARRIVED, EXIT, OBSTACLE, ROBOT
-from safejax.planning import dslap, dslap_loop
 
-__all__ = ["NumpyWind", "wind_speed", "step", "run"]
+__all__ = ["NumpyWind", "wind_speed", "rate_bound", "step", "run"]
 
 
 class NumpyWind:
@@ -58,6 +60,21 @@ def wind_speed(w: NumpyWind, x):
     a = w.omega0 * proj
     raw = np.sum(pr * np.cos(a) - pi * np.sin(a), axis=-1)
     return w.offset + w.scale * (raw - w.raw_mean) / w.raw_std
+
+
+def rate_bound(params, field, spec=None) -> float:
+    """Assumption 4.2.1's a-priori bound m on ``|dx_q / dt|_inf`` (m/s) for dSLAP and Known.
+
+    ``|(v cos x_r + nu, v sin x_r)|_inf <= v + |nu|``, and a field has mean ``r_w v`` and
+    standard deviation ``0.02 v`` on its standardisation lattice (Sec. 4.5.1), so
+    ``m = v + r_w v + 5 (0.02 v)`` (spec §6 A5 with the field's own r_w, choices C6). Both
+    moments are measured here, on the ``spec.lattice x spec.lattice`` lattice of the domain,
+    with the NumPy wind (population standard deviation, as the field's standardisation).
+    """
+    spec = params.wind_spec if spec is None else spec
+    g = np.linspace(0.0, spec.domain, spec.lattice)
+    nu = wind_speed(NumpyWind(field, spec), np.stack(np.meshgrid(g, g, indexing="ij"), -1))
+    return float(params.speed + np.mean(nu) + 5.0 * np.std(nu))
 
 
 def _dynamics(params, x, u, w):
@@ -117,20 +134,26 @@ def run(cfg, params, starts, goals, field, k_iters: int, seed: int = 0, noise=No
 
     Returns:
       ``{"status", "time", "iterations", "seconds", "plan_seconds", "robot_iterations",
-      "path"}`` (``path`` (K, n_seg, n, 2): the positions at every Execute segment start).
+      "path", "m_q", "beta_1"}`` (``path`` (K, n_seg, n, 2): the positions at every Execute
+      segment start; ``m_q`` (m/s) and ``beta_1`` (n,) (scaled): the rate bound and the
+      broadcast radii used).
     """
+    if cfg.policy_delay != 1:
+        raise ValueError(
+            f"cfg.policy_delay: expected 1 (the peer's Execute), got {cfg.policy_delay}"
+        )
     rng = np.random.default_rng(seed)
     w = NumpyWind(field, params.wind_spec)
-    lev = dslap.level(cfg, params, cfg.p_max)
-    p, D = lev.grid.p, params.domain
+    p, D = cfg.p_max, params.domain
+    h = 2.0**-p
     pts = ref._points(p)
-    period = lev.grid.shape[2] * lev.grid.h
+    period = 2.0  # the scaled heading x_r / pi lives in [-1, 1)
     n = len(starts)
     x = np.asarray(starts, float).copy()
     goals = np.asarray(goals, float)
     status, stop_time, t = np.zeros(n, int), np.zeros(n), 0.0
-    m_q = float(dslap_loop.rate_bound(params, field))
-    b1 = np.full(n, float(dslap.beta_1(cfg, params, lev.grid.h, m_q)))
+    m_q = rate_bound(params, field)
+    b1 = np.full(n, ref.ica_radius(cfg, params, h, m_q))
     gps = [ref.sl_init(cfg) for _ in range(n)]
     data = [None] * n
     n_seg, sub = round(cfg.xi / cfg.eps), round(cfg.eps / params.dt)
@@ -189,4 +212,6 @@ def run(cfg, params, starts, goals, field, k_iters: int, seed: int = 0, noise=No
         "plan_seconds": plan_s,
         "robot_iterations": robot_its,
         "path": np.stack(path),
+        "m_q": m_q,
+        "beta_1": b1,
     }

@@ -1,6 +1,7 @@
 """The NumPy / Python reference of one dSLAP robot-iteration (``benchmarks.numpy_dslap``: SL in
 NumPy, Algorithms 6-8 literally on Python sets, the AL dynamic program) against ``dslap.plan``
-on a small grid (p = 3, 9 x 9 x 16 cells)."""
+on a small grid (p = 3, 9 x 9 x 16 cells). The peer computes its own rate bound m and broadcast
+radius beta_1 (``numpy_dslap_loop.rate_bound``, ``numpy_dslap.ica_radius``)."""
 
 import jax
 import jax.numpy as jnp
@@ -8,6 +9,7 @@ import numpy as np
 import pytest
 
 from benchmarks import numpy_dslap as ref
+from benchmarks import numpy_dslap_loop as ref_loop
 from safejax.envs import wind, zermelo
 from safejax.planning import dslap, dslap_loop, grid
 
@@ -47,8 +49,12 @@ def test_reference_equals_plan(x64, seed, n_batches, goal, k, mask, exit_rule):
     CFG = dslap.Config(eps=4.0, offset=0.25, exit_rule=exit_rule)
     lev = dslap.level(CFG, PARAMS, 3)
     field, g_jax, g_ref, batch = _situation(seed, n_batches)
+    # the library's m and beta_1 feed the library, the peer's own feed the peer
     m_q = float(dslap_loop.rate_bound(PARAMS, field))
     b1 = np.full(3, float(dslap.beta_1(CFG, PARAMS, lev.grid.h, m_q)))
+    m_ref = ref_loop.rate_bound(PARAMS, field)
+    b1_ref = np.full(3, ref.ica_radius(CFG, PARAMS, 2.0**-3, m_ref))
+    assert m_ref == pytest.approx(m_q, rel=1e-12) and b1_ref == pytest.approx(b1, rel=1e-12)
     mask = np.asarray(mask)
     ours = dslap.plan(
         CFG,
@@ -63,7 +69,7 @@ def test_reference_equals_plan(x64, seed, n_batches, goal, k, mask, exit_rule):
         jnp.asarray(mask),
         m_q,
     )
-    out = ref.plan_one(CFG, PARAMS, lev, g_ref, batch, goal, k, CENTRES, b1, mask, m_q)
+    out = ref.plan_one(CFG, PARAMS, lev, g_ref, batch, goal, k, CENTRES, b1_ref, mask, m_ref)
     # the GP part agrees to rounding
     mu, sigma, sbar = dslap.disturbance(CFG, PARAMS, lev.grid, g_jax, field)
     q = np.asarray(grid.points(lev.grid))[:, :, 0, :2].reshape(-1, 2)
@@ -80,9 +86,9 @@ def test_reference_equals_plan(x64, seed, n_batches, goal, k, mask, exit_rule):
     assert len(np.unique(out.policy[out.safe])) >= 3
     assert np.all((out.policy >= 0) == out.safe)
     if mask.any():  # ICA removed cells beyond OCA's (Alg. 8 only shrinks the safe set)
-        args = (CFG, PARAMS, lev, g_ref, batch, goal, k, CENTRES, b1)
-        alone = ref.plan_one(*args, ~mask, m_q)
-        none = ref.plan_one(*args, np.zeros_like(mask), m_q)
+        args = (CFG, PARAMS, lev, g_ref, batch, goal, k, CENTRES, b1_ref)
+        alone = ref.plan_one(*args, ~mask, m_ref)
+        none = ref.plan_one(*args, np.zeros_like(mask), m_ref)
         assert out.safe.sum() < none.safe.sum()
         assert np.all(out.safe <= none.safe) and np.all(alone.safe <= none.safe)
 
@@ -102,3 +108,35 @@ def test_reference_rejects_other_modes():
             np.zeros(1, bool),
             1.0,
         )
+
+
+@pytest.mark.parametrize("seed, r_w", [(1, 0.1), (2, 0.3), (4, 1.0)])
+def test_peer_rate_bound_and_broadcast_radius_equal_the_library(x64, seed, r_w):
+    """Assumption 4.2.1's m and Alg. 8's beta_1 computed by the peer in NumPy against
+    ``dslap_loop.rate_bound`` and ``dslap.beta_1`` (both policy delays, two steps, two levels),
+    and against hand-worked values."""
+    field = wind.sample(jax.random.PRNGKey(seed), r_w)
+    v = PARAMS.speed
+    m_ref = ref_loop.rate_bound(PARAMS, field)
+    m_lib = float(dslap_loop.rate_bound(PARAMS, field))
+    assert m_ref == pytest.approx(v * (1 + r_w + 5 * 0.02), rel=1e-12)  # 0.6, 0.7, 1.05
+    assert m_ref == pytest.approx(m_lib, rel=1e-12)
+    # m bounds |dx_q / dt|_inf <= v + |nu| on the standardisation lattice (1 m spacing) and
+    # at the centres of its squares (measured: the fields' maxima lie 2.6-3.7 std above their
+    # means, below the 5 std of m)
+    w = ref_loop.NumpyWind(field)
+    for g in (np.linspace(0.0, 100.0, 101), np.arange(0.5, 100.0, 1.0)):
+        nu = ref_loop.wind_speed(w, np.stack(np.meshgrid(g, g), -1))
+        assert m_ref > v + np.max(np.abs(nu)) + 0.01
+    for delay in (0, 1):
+        for eps in (2.0, 4.0):
+            cfg = dslap.Config(eps=eps, policy_delay=delay)
+            for p in (3, 5):
+                b1 = ref.ica_radius(cfg, PARAMS, 2.0**-p, m_ref)
+                lib = float(dslap.beta_1(cfg, PARAMS, 2.0**-p, m_lib))
+                assert b1 == pytest.approx(lib, rel=1e-12)
+    if r_w == 0.3:  # defaults at p = 5 (h = 1/32), m = 0.7 m/s, zeta = 1.5 m, eps = 2 s, xi = 8 s
+        b1 = ref.ica_radius(dslap.Config(), PARAMS, 1 / 32, m_ref)
+        assert b1 == pytest.approx((2 * 8 * 0.7 + 3 + 0.7 * 2) / 100 + 2 / 32)  # 0.2185
+        b0 = ref.ica_radius(dslap.Config(policy_delay=0), PARAMS, 1 / 32, m_ref)
+        assert b0 == pytest.approx((8 * 0.7 + 3 + 0.7 * 2) / 100 + 2 / 32)  # 0.1625

@@ -4,6 +4,7 @@ import math
 
 import jax
 import numpy as np
+import pytest
 
 from benchmarks import numpy_dslap_loop as ref
 from safejax.envs import wind, zermelo
@@ -37,9 +38,19 @@ def test_numpy_closed_loop_equals_the_jax_loop(x64):
         return jax.random.normal(keys[0], shape)
 
     peer = ref.run(cfg, PARAMS, starts, goals, field, cfg.k_max + 1, noise=noise)
+    # the peer's own m and beta_1 (NumPy) are the library's (0.7 m/s at r_w = 0.3)
+    m_q = float(dslap_loop.rate_bound(PARAMS, field, cfg))
+    assert peer["m_q"] == pytest.approx(m_q, rel=1e-12) and m_q == pytest.approx(0.7)
+    b1 = float(dslap.beta_1(cfg, PARAMS, 2.0**-4, m_q))
+    np.testing.assert_allclose(peer["beta_1"], [b1, b1], rtol=1e-12)
     assert peer["iterations"] == ours.iterations == 3
     np.testing.assert_array_equal(peer["status"], ours.status[0])
     np.testing.assert_allclose(peer["time"], ours.time[0], atol=1e-9)
     np.testing.assert_allclose(peer["path"], ours.path[0], atol=1e-9)
     moved = np.linalg.norm(peer["path"][-1, -1] - starts[:, :2], axis=1)
     assert np.all(moved > 5.0)  # both robots travelled
+
+
+def test_peer_runs_the_thesis_policy_delay_only():
+    with pytest.raises(ValueError, match="policy_delay"):
+        ref.run(dslap.Config(policy_delay=0), PARAMS, np.zeros((1, 3)), np.ones((1, 2)), None, 1)

@@ -73,8 +73,59 @@ def test_metrics_match_the_saved_outcomes(run):
         assert met["safe_arrival_ci"][method]["rate"] == pytest.approx(
             met["safe_arrival_rate_pooled"][method]
         )
-    assert set(met["ordering_tests"]) == {"known>vanilla"}
+    # the ordering Known > Vanilla recomputed from the saved outcomes: per scenario (size,
+    # configuration, field) the safe arrivals of each method, the exact sign test by scipy
+    arr = [
+        np.concatenate(
+            [np.sum(status[m, t, ..., :n] == 1, -1).ravel() for t, n in enumerate((1, 2))]
+        )
+        for m in range(2)
+    ]
+    p_known, p_vanilla, d = _sign_p(arr[0], arr[1])
+    order = met["ordering_known_dslap_robust_vanilla"]
+    assert order["order_checked"] == ["known", "vanilla"] and set(order["pairs"]) == {
+        "known>vanilla"
+    }
+    pair = order["pairs"]["known>vanilla"]
+    assert pair["discordant"] == d and d <= met["scenarios"]
+    assert pair["p_value"] == pytest.approx(p_known) and pair["p_reversed"] == pytest.approx(
+        p_vanilla
+    )
+    # 2 configurations x 1 field of 1 and of 2 robots: 6 robots
+    assert pair["diff"] == pytest.approx((arr[0].sum() - arr[1].sum()) / 6)
+    assert met["ordering_tests"]["known>vanilla"]["p_value"] == pytest.approx(p_known)
+    want = "fails" if p_vanilla < 0.05 else "holds" if p_known < 0.05 else "not shown"
+    assert order["verdict"] == want
+    # 4 scenarios: the smallest one-sided p is 2^-4 = 0.0625, so no direction can be shown
+    assert d <= 4 and want == "not shown"
     assert (run.out / "fig_4_5.png").exists() and (run.out / "fig_4_4.png").exists()
+
+
+def _sign_p(a, b):
+    """One-sided exact sign tests of paired counts (scipy): P(a beats b), P(b beats a) and the
+    number of discordant pairs (ties dropped; no discordant pair: both p-values 1)."""
+    from scipy.stats import binomtest
+
+    wins, losses = int(np.sum(a > b)), int(np.sum(a < b))
+    d = wins + losses
+    if d == 0:
+        return 1.0, 1.0, 0
+    return (
+        binomtest(wins, d, 0.5, alternative="greater").pvalue,
+        binomtest(losses, d, 0.5, alternative="greater").pvalue,
+        d,
+    )
+
+
+def _verdict(arrivals, order, ties=(("known", "dslap"),)):
+    """The ordering's verdict from scipy's sign tests: "fails" when a pair is reversed at
+    0.05 / pairs, "holds" when every strict pair is shown at 0.05, else "not shown"."""
+    tests = {(a, b): _sign_p(arrivals[a], arrivals[b]) for a, b in zip(order, order[1:])}
+    if any(t[1] < 0.05 / len(tests) for t in tests.values()):
+        return "fails", tests
+    if all(t[0] < 0.05 for pair, t in tests.items() if pair not in ties):
+        return "holds", tests
+    return "not shown", tests
 
 
 def test_configurations_and_fields_are_reproducible():
@@ -122,6 +173,32 @@ def test_ordering_from_paired_sign_tests_over_shared_scenarios():
     assert st.ordering_tests(flipped, robots, list(arr))["verdict"] == "fails"
     few = {m: a[:3] for m, a in arr.items()}
     assert st.ordering_tests(few, robots[:3], list(arr))["verdict"] == "not shown"
+    # every pair's p-values against scipy's exact binomial test, and the verdict's rule
+    for data, n, want in ((arr, 10, "holds"), (flipped, 10, "fails"), (few, 3, "not shown")):
+        out = st.ordering_tests(data, robots[:n], list(arr))
+        verdict, tests = _verdict(data, list(arr))
+        assert out["verdict"] == verdict == want
+        for (a, b), (p, p_rev, d) in tests.items():
+            got = out["pairs"][f"{a}>{b}"]
+            assert got["p_value"] == pytest.approx(p, rel=1e-12)
+            assert got["p_reversed"] == pytest.approx(p_rev, rel=1e-12)
+            assert got["discordant"] == d
+            assert got["diff"] == pytest.approx((data[a].sum() - data[b].sum()) / (2 * n))
+    # the flip is a reversal at 2^-6 = 0.0156 < 0.05 / 3; at 5 reversals (2^-5 = 0.031 >
+    # 0.0167) it is not significant, and Robust > Vanilla is not shown either
+    assert st.ordering_tests(flipped, robots, list(arr))["pairs"]["robust>vanilla"][
+        "p_reversed"
+    ] == pytest.approx(2.0**-6)
+    five = {**arr, "vanilla": np.array([2] * 5 + [1] * 5)}
+    out5 = st.ordering_tests(five, robots, list(arr))
+    assert out5["pairs"]["robust>vanilla"]["p_reversed"] == pytest.approx(2.0**-5)
+    assert out5["verdict"] == _verdict(five, list(arr))[0] == "not shown"
+    # discordance both ways: 6 wins and 1 loss, P(Binom(7, 1/2) >= 6) = 8 / 128 > 0.05
+    mixed_v = np.array([0] * 6 + [1] * 3 + [2])
+    out7 = st.ordering_tests({**arr, "vanilla": mixed_v}, robots, list(arr))
+    assert out7["pairs"]["robust>vanilla"]["p_value"] == pytest.approx(8 / 128)
+    assert out7["pairs"]["robust>vanilla"]["discordant"] == 7
+    assert out7["verdict"] == "not shown"
     ci = st.cluster_ci(dslap, robots)
     rate = 16 / 20
     se = np.sqrt(10 / 9 * np.sum((dslap - rate * 2) ** 2) / 20**2)
@@ -146,6 +223,107 @@ def test_ordering_from_paired_sign_tests_over_shared_scenarios():
         st.cluster_ci(mixed, robots, strata=np.array([0] * 9 + [1]))
     with pytest.raises(ValueError, match="strata"):
         st.cluster_ci(mixed, robots, strata=strata[:5])
+
+
+def _outputs(config, arrivals):
+    """Hand-made simulate outputs of a study whose robots do nothing but arrive: ``arrivals``
+    {method: (R, T, C, F) safe arrivals per scenario}; the first a robots of a scenario
+    arrive, the other robots of the team hit the obstacle, the padding slots are absent."""
+    R, T = len(config.r_w), len(config.team_sizes)
+    C, F, n_max, K = config.n_configs, config.n_fields, max(config.team_sizes), config.k_max + 1
+    status = np.full((len(config.methods) * R, T, C, F, n_max), zermelo.ABSENT)
+    for m, method in enumerate(config.methods):
+        for r, t, c, f in np.ndindex(R, T, C, F):
+            a, n = arrivals[method][r, t, c, f], config.team_sizes[t]
+            assert 0 <= a <= n
+            status[m * R + r, t, c, f, :n] = [zermelo.ARRIVED] * a + [zermelo.OBSTACLE] * (n - a)
+    shape = status.shape
+    return {
+        "status": status,
+        "time": np.where(status == zermelo.ARRIVED, 100.0, 50.0),
+        "violations": np.zeros(shape[:4], int),
+        "premise": np.zeros(shape[:4], int),
+        "left_safe": np.zeros(shape, bool),
+        "contact_iter": np.full(shape, -1),
+        "contact_partner": np.full(shape, -1),
+        "contact_ball_fail": np.zeros(shape, bool),
+        "contact_empty": np.zeros(shape, bool),
+        "empty_count": np.zeros(shape[:4] + (K,), int),
+        "ball_fail_count": np.zeros(shape[:4] + (K,), int),
+    }
+
+
+def test_report_claims_the_ordering_the_outcomes_show():
+    """report.metrics on hand-made outcomes of 24 scenarios (2 r_w x sizes 1, 2 x 3
+    configurations x 2 fields, 36 robots), the methods listed out of the claimed order: the
+    ordering Known >= dSLAP > Robust > Vanilla holds (dSLAP beats Robust in 8 scenarios,
+    Robust beats Vanilla in 6: p = 2^-8, 2^-6), fails when Robust and Vanilla swap (a reversal
+    at 2^-6 < 0.05 / 3), and is not shown with 3 Robust wins (p = 1/8); the p-values are
+    scipy's exact binomial tests of the per-scenario counts read back from the statuses."""
+    from experiments.ch4_maneuver import report
+
+    config = exp.Config(
+        methods=("vanilla", "dslap", "known", "robust"),
+        r_w=(0.1, 0.2),
+        n_fields=2,
+        n_configs=3,
+        team_sizes=(1, 2),
+        k_max=3,
+    )
+    size = np.array([1, 2])[None, :, None, None]
+    known = np.broadcast_to(size, (2, 2, 3, 2)).copy()  # every robot arrives
+    flat = np.arange(known.size).reshape(known.shape)  # the scenarios' positions
+    dslap = known - np.isin(flat, [0, 13])  # Known >= dSLAP: 2 ties broken for Known
+    robust = dslap - (np.isin(flat, [2, 3, 6, 8, 14, 16, 20, 22]) & (dslap > 0))
+    vanilla = robust - (np.isin(flat, [4, 9, 10, 15, 21, 23]) & (robust > 0))
+    few = robust - (np.isin(flat, [4, 9, 10]) & (robust > 0))
+    cases = {
+        "holds": {"known": known, "dslap": dslap, "robust": robust, "vanilla": vanilla},
+        "fails": {"known": known, "dslap": dslap, "robust": vanilla, "vanilla": robust},
+        "not shown": {"known": known, "dslap": dslap, "robust": robust, "vanilla": few},
+    }
+    order = ["known", "dslap", "robust", "vanilla"]
+    robots_total = 2 * 3 * 2 * (1 + 2)
+    for want, arrivals in cases.items():
+        out = _outputs(config, arrivals)
+        met = report.metrics(config, out)
+        # per scenario, the order of report.per_scenario (r_w, team size, configuration, field)
+        st = out["status"]
+        per = {
+            m: np.concatenate(
+                [
+                    np.sum(st[i * 2 + r, t, ..., :n] == zermelo.ARRIVED, -1).ravel()
+                    for r in range(2)
+                    for t, n in enumerate(config.team_sizes)
+                ]
+            )
+            for i, m in enumerate(config.methods)
+        }
+        for m in order:
+            assert per[m].sum() == arrivals[m].sum()
+        verdict, tests = _verdict(per, order)
+        got = met["ordering_known_dslap_robust_vanilla"]
+        assert got["order_checked"] == order
+        assert got["verdict"] == verdict == want
+        assert list(met["ordering_tests"]) == ["known>dslap", "dslap>robust", "robust>vanilla"]
+        for (a, b), (p, p_rev, d) in tests.items():
+            pair = got["pairs"][f"{a}>{b}"]
+            assert pair["p_value"] == pytest.approx(p, rel=1e-12)
+            assert pair["p_reversed"] == pytest.approx(p_rev, rel=1e-12)
+            assert pair["discordant"] == d
+            diff = (arrivals[a].sum() - arrivals[b].sum()) / robots_total
+            assert pair["diff"] == pytest.approx(diff)
+            assert met["ordering_tests"][f"{a}>{b}"]["p_value"] == pytest.approx(p, rel=1e-12)
+            rates = met["safe_arrival_rate_pooled"]
+            assert rates[a] - rates[b] == pytest.approx(diff)
+        if want == "holds":
+            assert tests[("dslap", "robust")][0] == pytest.approx(2.0**-8)
+            assert tests[("robust", "vanilla")][0] == pytest.approx(2.0**-6)
+            assert tests[("known", "dslap")][2] == 2  # a ">=" pair: p = 1/4 needs no significance
+        if want == "fails":
+            assert tests[("robust", "vanilla")][1] == pytest.approx(2.0**-6)
+        if want == "not shown":
+            assert tests[("robust", "vanilla")][0] == pytest.approx(2.0**-3)
 
 
 def _k0_plans(method, p, r_w=0.2, c=0, n=4):

@@ -340,30 +340,40 @@ def test_true_flow_lands_in_the_fr_box_c7_c8(x64, field):
     pts = np.asarray(grid.points(g))
     m_q = float(dslap_loop.rate_bound(PARAMS, field))
     nu = np.asarray(wind.speed(field, pts[:, :, 0, :2] * 100))
-    for offset_mu, sigma in ((0.0, 0.0), (0.004, 0.004)):
-        cfg = dslap.Config(method="known")
-        mu = jnp.asarray(nu + offset_mu)
-        centres = np.asarray(dslap.fr_centres(cfg, PARAMS, g, mu))
-        R = np.asarray(dslap.fr_half_widths(cfg, PARAMS, g.h, jnp.asarray(sigma), m_q))
-        lo, hi = (np.asarray(a) for a in grid.box_bounds(g, jnp.asarray(centres), jnp.asarray(R)))
-        worst = 0.0
+    cfg = dslap.Config(method="known")
+    cases = []  # per model: 12 cells, controls and starts within h / 2 of the cells
+    for _ in range(2):
         idx = np.column_stack(
             [rng.integers(2, 15, 12), rng.integers(2, 15, 12), rng.integers(0, 32, 12)]
         )
         uis = rng.integers(0, 5, 12)
         starts = pts[idx[:, 0], idx[:, 1], idx[:, 2]] + rng.uniform(-0.5, 0.5, (12, 3)) * g.h
-        x0 = starts * np.array([100, 100, math.pi])
-        ends = _flow_end(x0, np.asarray(cfg.controls)[uis], field, cfg.eps)
+        cases.append((idx, uis, starts))
+    x0 = np.concatenate([c[2] for c in cases]) * np.array([100, 100, math.pi])
+    u = np.asarray(cfg.controls)[np.concatenate([c[1] for c in cases])]
+    all_ends = _flow_end(x0, u, field, cfg.eps).reshape(2, 12, 3)  # one compiled flow
+    for (offset_mu, sigma), (idx, uis, _), ends in zip(
+        ((0.0, 0.0), (0.004, 0.004)), cases, all_ends
+    ):
+        mu = jnp.asarray(nu + offset_mu)
+        centres = np.asarray(dslap.fr_centres(cfg, PARAMS, g, mu))
+        R = np.asarray(dslap.fr_half_widths(cfg, PARAMS, g.h, jnp.asarray(sigma), m_q))
+        lo, hi = (np.asarray(a) for a in grid.box_bounds(g, jnp.asarray(centres), jnp.asarray(R)))
+        worst, worst_q = 0.0, 0.0
         for (i, j, k), ui, end in zip(idx, uis, ends):
             s_end = np.array([end[0] / 100, end[1] / 100, end[2] / math.pi])
             d = s_end - centres[i, j, k, ui]
             d[2] = (d[2] + 1) % 2 - 1  # heading wrap
-            worst = max(worst, float(np.max(np.abs(d) / (R - g.h / 2))))
+            ratio = np.abs(d) / (R - g.h / 2)
+            worst, worst_q = max(worst, float(np.max(ratio))), max(worst_q, float(max(ratio[:2])))
             near = np.rint((s_end - np.asarray(g.origin)) / g.h).astype(int)
             shift = np.rint((centres[i, j, k, ui, 2] - s_end[2]) / 2) * 2 / g.h
             near[2] += int(shift)  # the same turn as the (unwrapped) box
             assert np.all(lo[i, j, k, ui] <= near) and np.all(near <= hi[i, j, k, ui])
-        assert 0.2 < worst <= 1.0  # inside, and the bound is not vacuous
+        # inside, and tight: measured 0.976 / 0.939 for the two models (the heading's share is
+        # the start offset), 0.942 / 0.903 along the positions, whose half-widths carry the
+        # wind's drift and sigma (the same to 1e-3 when run in float32)
+        assert 0.9 < worst <= 1.0 and 0.85 < worst_q <= 1.0
 
 
 def test_local_sigma_boxes_lie_in_the_sup_sigma_box_c6(x64, field):
@@ -408,6 +418,63 @@ def test_confidence_event_per_point_coverage_c11(x64):
         hits.append(np.abs(np.asarray(mu) - f[20:]) <= np.sqrt(np.asarray(var)))
     cover = np.mean(hits)
     assert abs(cover - (2 * norm.cdf(1) - 1)) < 0.03 and cover >= 1 - math.exp(-0.5)
+
+
+def test_confidence_event_on_hand_made_tubes(dtype):
+    """Eq. (4.8) on the 9 x 9 positions of p = 3: ``|mu - nu| <= gamma sigma`` at every one.
+    Dyadic values, exact in float32: a tube of half-width 0.5 gamma sigma holds; one point at
+    1.5 sigma breaks it at gamma = 1, not at gamma = 2; equality is inside (<=)."""
+    g = dslap.level(dslap.Config(), PARAMS, 3).grid
+    i, j = np.meshgrid(np.arange(9), np.arange(9), indexing="ij")
+    nu = 0.125 + 2.0**-7 * i - 2.0**-8 * j  # m/s, any field; exact
+    sigma = np.full((9, 9), 2.0**-6)
+    sign = np.where((i + j) % 2 == 0, 1.0, -1.0)
+    truth = dslap.GridWind(jnp.asarray(nu, dtype))
+
+    def event(mu, sig, gamma=1.0):
+        cfg = dslap.Config(gamma=gamma)
+        out = dslap.confidence_event(
+            cfg, PARAMS, g, jnp.asarray(mu, dtype), jnp.asarray(sig, dtype), truth
+        )
+        assert out.shape == () and out.dtype == jnp.bool_
+        return bool(out)
+
+    assert event(nu + 0.5 * sign * sigma, sigma)  # inside the tube everywhere
+    off = nu + 0.5 * sign * sigma
+    off[3, 5] = nu[3, 5] - 1.5 * sigma[3, 5]  # one point outside at gamma = 1
+    assert not event(off, sigma)
+    assert event(off, sigma, gamma=2.0)  # ... inside the wider tube
+    assert not event(off, sigma, gamma=1.25)
+    edge = nu + sign * sigma  # |mu - nu| = gamma sigma exactly, at every point
+    assert event(edge, sigma)
+    edge[8, 0] = nu[8, 0] + sigma[8, 0] + 2.0**-12  # the corner just outside
+    assert not event(edge, sigma)
+    # Known (sigma = 0, mu = nu) holds; Vanilla (mu = 0, sigma = 0) fails under any wind
+    zero = np.zeros((9, 9))
+    assert event(nu, zero) and not event(zero, zero)
+    small = zero.copy()
+    small[0, 0] = nu[0, 0]  # only one position exact: still fails
+    assert not event(small, zero)
+
+
+def test_confidence_event_reads_the_field_at_the_grid_positions(x64, field):
+    """The WindField path: the true wind on the 9 x 9 positions (x_q = 12.5 m (i, j)) by the
+    NumPy wind, a tube of 1e-4 m/s around it: held with deviations 0.5 sigma, failed with one
+    point at (100 m, 0 m) 1.5 sigma off (the field varies by ~0.01 m/s between positions, so a
+    misplaced evaluation would fail the first)."""
+    from benchmarks import numpy_dslap_loop as ref
+
+    g = dslap.level(dslap.Config(), PARAMS, 3).grid
+    q = np.stack(np.meshgrid(12.5 * np.arange(9), 12.5 * np.arange(9), indexing="ij"), -1)
+    nu = ref.wind_speed(ref.NumpyWind(field), q)
+    assert np.ptp(nu) > 0.01
+    sigma = jnp.full((9, 9), 1e-4)
+    event = jax.jit(lambda mu: dslap.confidence_event(dslap.Config(), PARAMS, g, mu, sigma, field))
+    mu = nu + np.random.default_rng(3).uniform(-0.5, 0.5, (9, 9)) * 1e-4
+    assert bool(event(jnp.asarray(mu)))
+    mu[8, 0] = nu[8, 0] + 1.5e-4
+    assert not bool(event(jnp.asarray(mu)))
+    assert not bool(event(jnp.asarray(nu.T)))  # the positions' axes exchanged: outside somewhere
 
 
 def test_plan_vmaps_over_robots(x64, field):
