@@ -1,7 +1,8 @@
 """Algorithm 11 (rl.ftlpp), the adaptation step (rl.adapt), the baselines and the online protocol
 (rl.online): spec ch6 §5 C-2 (losses decrease, theta-hat_{k+1} depends only on (xi, tau_k, key),
-sample counters), C-3 (restart determinism), transcriptions of SARSA / returns-to-go / the Meta
-SRL average, and FTML's first- vs second-order inner step."""
+sample counters), C-3 (restart determinism), transcriptions of SARSA / returns-to-go, of the
+losses J^zeta, J^Q, J^V with one optimizer step and the Polyak target (spec §2.3), of the Meta SRL
+visitation-weighted average over three maps, and FTML's first- vs second-order inner step."""
 
 import functools
 
@@ -128,6 +129,190 @@ def test_critic_losses_decrease_on_stored_set():
     assert float(losses(state, state.v)[2]) < 0.5 * float(losses(state, v0)[2])
 
 
+# ----------------------------------------------------------------------------------------------
+# J^zeta, J^Q, J^V and the target update on a hand-made two-tuple buffer (spec §2.3)
+
+SMALL = meta_tasks.frozen_lake_env(size=2)  # n_theta = 16, descriptor width 4
+SCFG = ftlpp.FTLPPConfig(
+    hidden=(6,), q_hidden=(5, 4), n_samples=3, capacity=3, nu=0.3, lr_v=1e-2, lr_q=2e-2
+)
+
+
+def _mlp(xp, variables, x):
+    """Dense layers ``x @ kernel + bias`` in order, ReLU between them (flax's ``Dense``)."""
+    layers = variables["params"]
+    names = sorted(layers, key=lambda n: int(n.split("_")[1]))
+    for i, name in enumerate(names):
+        x = x @ xp.asarray(layers[name]["kernel"]) + xp.asarray(layers[name]["bias"])
+        if i < len(names) - 1:
+            x = xp.maximum(x, 0.0)
+    return x
+
+
+def _ref_losses(xp, params, v_target, data, alpha, noise):
+    """Spec §2.3 on the valid tuples ``data = (c, theta-hat, R-hat, c')`` (K, .), with the
+    reparameterised draws ``u = mu + sigma * noise`` (K, M, n), ``theta = theta_max tanh(u)``:
+    J^zeta = mean_k mean_m [alpha log zeta(theta|c) - Q(c, theta)],
+    J^V = 1/2 mean_k (V(c) - mean_m [Q(c, theta) - alpha log zeta(theta|c)])^2,
+    J^Q = 1/2 mean_k (Q(c, theta-hat) - R-hat - gamma_meta V_target(c'))^2;
+    Q reads (c, theta / theta_max)."""
+    zeta, q, v = params
+    c, theta_hat, ret, c_next = data
+    tmax = SMALL.theta_max
+    out = _mlp(xp, zeta, c)
+    n = out.shape[-1] // 2
+    mu, log_std = out[:, :n], xp.clip(out[:, n:], -20.0, 2.0)
+    u = mu[:, None] + xp.exp(log_std)[:, None] * noise
+    th = tmax * xp.tanh(u)
+    gauss = -0.5 * noise**2 - log_std[:, None] - 0.5 * np.log(2 * np.pi)
+    logp = xp.sum(gauss - xp.log(tmax * (1.0 - xp.tanh(u) ** 2)), axis=-1)
+    cm = xp.broadcast_to(c[:, None], th.shape[:2] + c.shape[1:])
+    q_new = _mlp(xp, q, xp.concatenate([cm, th / tmax], axis=-1))[..., 0]
+    j_zeta = xp.mean(xp.mean(alpha * logp - q_new, axis=1))
+    v_tgt = xp.mean(q_new - alpha * logp, axis=1)
+    j_v = 0.5 * xp.mean((_mlp(xp, v, c)[:, 0] - v_tgt) ** 2)
+    q_old = _mlp(xp, q, xp.concatenate([c, theta_hat / tmax], axis=-1))[:, 0]
+    j_q = 0.5 * xp.mean((q_old - ret - SCFG.gamma_meta * _mlp(xp, v_target, c_next)[:, 0]) ** 2)
+    return j_zeta, j_q, j_v
+
+
+def _two_tuple_state():
+    """Random networks (every weight nonzero), a target different from V, fresh optimizer
+    states, and D with two valid tuples and one invalid slot holding large garbage; built from
+    ``init``'s shapes (``eval_shape``, nothing compiled)."""
+    shapes = jax.eval_shape(lambda: ftlpp.init(SMALL, SCFG, jax.random.PRNGKey(30), 4))
+    rng = np.random.default_rng(31)
+
+    def rand(tree, scale):
+        return jax.tree.map(
+            lambda x: jnp.asarray(scale * rng.standard_normal(x.shape), x.dtype), tree
+        )
+
+    zeros = jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
+    buf = zeros.buffer._replace(
+        ctx=jnp.asarray([[1, 0, 1, 0], [0, 1, 1, 1], [7, 7, 7, 7]], jnp.float32),
+        theta_hat=jnp.asarray(rng.uniform(-4, 4, (3, 16)), jnp.float32),
+        ret=jnp.asarray([0.4, 1.7, 100.0], jnp.float32),
+        next_ctx=jnp.asarray([[0, 1, 1, 1], [1, 1, 0, 0], [7, 7, 7, 7]], jnp.float32),
+        valid=jnp.asarray([True, True, False]),
+        size=jnp.asarray(2, jnp.int32),
+    )
+    return zeros._replace(
+        zeta=rand(shapes.zeta, 0.3),
+        q=rand(shapes.q, 0.5),
+        v=rand(shapes.v, 0.5),
+        v_target=rand(shapes.v, 0.5),
+        buffer=buf,
+    )
+
+
+def _valid_data(buf):
+    fields = (buf.ctx, buf.theta_hat, buf.ret, buf.next_ctx)
+    return tuple(np.asarray(x, np.float64)[:2] for x in fields)
+
+
+@jax.jit
+def _noise(key):
+    """The reparameterisation noise ``losses`` draws: tuple i uses the i-th split of ``key``."""
+    keys = jax.random.split(key, SCFG.capacity)[:2]
+    return jax.vmap(lambda k: jax.random.normal(k, (SCFG.n_samples, SMALL.n_theta)))(keys)
+
+
+def _np_tree(tree):
+    return jax.tree.map(lambda x: np.asarray(x, np.float64), tree)
+
+
+def test_losses_equal_the_spec_equations_on_two_tuples():
+    state = _two_tuple_state()
+    assert np.asarray(state.buffer.valid).tolist() == [True, True, False]
+    alpha, key = 0.05, jax.random.PRNGKey(33)
+    params = (state.zeta, state.q, state.v)
+
+    @jax.jit
+    def library(params, buf):
+        def loss(p, i, b=buf):
+            return ftlpp.losses(SMALL, SCFG, p, state.v_target, b, alpha, key)[i]
+
+        everything = buf._replace(valid=jnp.ones(3, bool))
+        grads = [jax.grad(functools.partial(loss, i=i))(params) for i in range(3)]
+        return (
+            ftlpp.losses(SMALL, SCFG, params, state.v_target, buf, alpha, key),
+            loss(params, 1, everything),
+            grads,
+        )
+
+    got, j_q_all, grads = library(params, state.buffer)
+    ref = _ref_losses(
+        np,
+        _np_tree(params),
+        _np_tree(state.v_target),
+        _valid_data(state.buffer),
+        alpha,
+        np.asarray(_noise(key), np.float64),
+    )
+    for name, a, b in zip(("J^zeta", "J^Q", "J^V"), got, ref, strict=True):
+        assert float(a) == pytest.approx(b, rel=2e-5, abs=1e-6), name
+        assert abs(b) > 1e-3, name  # non-vacuous
+    # the garbage slot is excluded (counted, it dominates J^Q)
+    assert float(j_q_all) > 10 * float(got[1])
+    # each loss moves only its own network (targets are stopped)
+    for i, g_i in enumerate(grads):
+        for j, g in enumerate(g_i):
+            norm = sum(float(jnp.sum(jnp.abs(x))) for x in jax.tree.leaves(g))
+            assert (norm > 0) == (i == j), (i, j)
+
+
+def test_sac_step_is_one_optimizer_step_then_polyak_target():
+    """zeta: a plain gradient step; Q, V: Adam's first step ``-lr g / (|g| + 1e-8)``; gradients
+    of the transcription above (jax.grad of the jnp form, float64); then
+    ``psi-bar <- nu psi + (1 - nu) psi-bar`` with the configured nu = 0.3."""
+    state = _two_tuple_state()
+    alpha, key = 0.05, jax.random.PRNGKey(34)
+    new = jax.jit(lambda s, k: ftlpp.sac_step(SMALL, SCFG, s, alpha, k))(state, key)
+    noise = np.asarray(_noise(key), np.float64)
+    with jax.enable_x64(True):
+        p64 = jax.tree.map(lambda x: jnp.asarray(x, jnp.float64), (state.zeta, state.q, state.v))
+        tgt64 = jax.tree.map(lambda x: jnp.asarray(x, jnp.float64), state.v_target)
+        data = tuple(jnp.asarray(x) for x in _valid_data(state.buffer))
+
+        @jax.jit
+        def ref_grads(p, tgt, data, noise):
+            def loss(i, which, x):
+                full = tuple(x if k == which else p[k] for k in range(3))
+                return _ref_losses(jnp, full, tgt, data, alpha, noise)[i]
+
+            return [jax.grad(functools.partial(loss, i, i))(p[i]) for i in range(3)]
+
+        grads = ref_grads(p64, tgt64, data, jnp.asarray(noise))
+        g_zeta, g_q, g_v = (_np_tree(g) for g in grads)
+    adam1 = lambda p, g, lr: p - lr * g / (np.abs(g) + 1e-8)  # noqa: E731
+    expect = {
+        "zeta": jax.tree.map(lambda p, g: p - SCFG.lr_zeta * g, _np_tree(state.zeta), g_zeta),
+        "q": jax.tree.map(lambda p, g: adam1(p, g, SCFG.lr_q), _np_tree(state.q), g_q),
+        "v": jax.tree.map(lambda p, g: adam1(p, g, SCFG.lr_v), _np_tree(state.v), g_v),
+    }
+    for name, tree in expect.items():
+        for a, b in zip(jax.tree.leaves(getattr(new, name)), jax.tree.leaves(tree), strict=True):
+            np.testing.assert_allclose(np.asarray(a), b, rtol=1e-4, atol=2e-6, err_msg=name)
+    moved = [
+        np.abs(np.asarray(a) - b)
+        for a, b in zip(jax.tree.leaves(new.v), jax.tree.leaves(_np_tree(state.v)), strict=True)
+    ]
+    assert max(float(m.max()) for m in moved) == pytest.approx(SCFG.lr_v, rel=1e-3)
+    # Polyak target with nu = 0.3, from the expected new psi and the old psi-bar
+    polyak = jax.tree.map(
+        lambda v, t: SCFG.nu * v + (1 - SCFG.nu) * t, expect["v"], _np_tree(state.v_target)
+    )
+    for a, b in zip(jax.tree.leaves(new.v_target), jax.tree.leaves(polyak), strict=True):
+        np.testing.assert_allclose(np.asarray(a), b, rtol=1e-4, atol=2e-6)
+    old_gap = sum(
+        float(np.abs(np.asarray(a) - np.asarray(b)).sum())
+        for a, b in zip(jax.tree.leaves(state.v), jax.tree.leaves(state.v_target), strict=True)
+    )
+    assert old_gap > 1.0  # psi-bar started away from psi: the average is not trivially psi
+    assert [int(o[0].count) for o in new.opt[1:]] == [1, 1]
+
+
 def _methods():
     template = jax.tree.map(
         lambda x: x[0], meta_tasks.frozen_lake_chain(jax.random.PRNGKey(0), 2, 1)[0]
@@ -204,23 +389,65 @@ def test_revisit_schedule_counts_its_samples_exactly():
         CFG._replace(revisit=ftlpp.Revisit(tasks=0)).check()
 
 
-def test_meta_srl_visitation_average_by_hand():
-    cfg = meta_srl.MetaSRLConfig()
-    state = meta_srl.init(FL, cfg, None)
-    state, _ = meta_srl.round_step(FL, cfg, state, jax.random.PRNGKey(12), None, None, TASK)
-    # redo the round by hand with the same keys
-    k_ad, k_ev = jax.random.split(jax.random.PRNGKey(12))
-    ad = adapt.adapt(FL, cfg.adapt, k_ad, jnp.zeros(64), TASK, FL.mask(TASK), 1, "unmasked")
-    ev = metaenv.rollout(FL, k_ev, ad.theta, TASK, FL.mask(TASK), 5, "unmasked")
-    counts = np.zeros(16)
-    for i in range(5):
-        for t in range(FL.horizon):
-            if ev.learn[i, t]:
-                counts[int(ev.obs[i, t])] += 1
-    d = counts / counts.sum()
-    pi = np.asarray(jax.nn.softmax(ad.theta.reshape(16, 4)))
-    expect = np.where(d[:, None] > 0, np.log(pi), 0.0)  # one task: the average is pi itself
-    np.testing.assert_allclose(np.asarray(state.theta_hat).reshape(16, 4), expect, atol=1e-5)
+def test_meta_srl_visitation_average_over_three_maps():
+    """``meta_update="visitation"`` after three rounds on three different maps, against a NumPy
+    transcription: ``pi-hat(.|s) = sum_i d_i(s) pi_i(.|s) / sum_i d_i(s)`` with ``d_i`` the
+    learner-step visitation frequencies of adapted policy i's evaluation episodes (counted here
+    in loops), ``log`` back to logits, unvisited states keeping the previous logits. The rounds'
+    data are re-drawn with the round's keys. A large adaptation step makes the three adapted
+    policies differ, so that the weights matter."""
+    cfg = meta_srl.MetaSRLConfig(adapt=adapt.AdaptConfig(lr=0.5))
+    maps = [
+        ["SFFF", "FFFF", "FHFH", "FFFG"],
+        ["SFFF", "FHFH", "FFFH", "HFFG"],
+        ["SFFH", "FFFF", "HFFF", "FFHG"],
+    ]
+    tasks = [frozen_lake.make_params(m, False) for m in maps]
+    step = jax.jit(lambda s, k, t: meta_srl.round_step(FL, cfg, s, k, None, None, t))
+
+    @jax.jit
+    def redo(theta_hat, key, task):
+        k_ad, k_ev = jax.random.split(key)
+        mdata = FL.mask(task)
+        ad = adapt.adapt(FL, cfg.adapt, k_ad, theta_hat, task, mdata, 1, "unmasked")
+        ev = metaenv.rollout(FL, k_ev, ad.theta, task, mdata, cfg.n_eval, "unmasked")
+        return ad.theta, ev.obs, ev.learn
+
+    init = 0.5 * jax.random.normal(jax.random.PRNGKey(40), (64,))
+    state = meta_srl.init(FL, cfg, None)._replace(theta_hat=init)
+    num, den, ds, pis = np.zeros((16, 4)), np.zeros(16), [], []
+    expect = np.asarray(init, np.float64).reshape(16, 4)
+    for r, task in enumerate(tasks):
+        key = jax.random.PRNGKey(41 + r)
+        theta_i, obs, learn = (np.asarray(x) for x in redo(state.theta_hat, key, task))
+        state, _ = step(state, key, task)
+        counts = np.zeros(16)
+        for i in range(obs.shape[0]):
+            for t in range(obs.shape[1]):
+                if learn[i, t]:
+                    counts[obs[i, t]] += 1
+        d = counts / counts.sum()
+        z = theta_i.reshape(16, 4).astype(np.float64)
+        pi = np.exp(z - z.max(1, keepdims=True))
+        pi /= pi.sum(1, keepdims=True)
+        num += d[:, None] * pi
+        den += d
+        visited = den > 0
+        expect = np.where(
+            visited[:, None], np.log(num / np.where(visited, den, 1.0)[:, None]), expect
+        )
+        np.testing.assert_allclose(np.asarray(state.theta_hat).reshape(16, 4), expect, atol=2e-5)
+        ds.append(d)
+        pis.append(pi)
+    ds, pis = np.asarray(ds), np.asarray(pis)
+    # the goal is never a learner state: it keeps the initial logits
+    np.testing.assert_allclose(expect[15], np.asarray(init).reshape(16, 4)[15], atol=0)
+    # non-vacuous: where several tasks visit a state, the weighted mixture differs from the
+    # plain average of their policies (the weights do not cancel)
+    shared = np.sum(ds > 0, axis=0) >= 2
+    assert shared.sum() >= 3
+    plain = np.sum((ds > 0)[:, :, None] * pis, 0) / np.maximum(np.sum(ds > 0, 0), 1)[:, None]
+    assert np.max(np.abs(np.exp(expect) - plain)[shared]) > 0.02
 
 
 def test_meta_srl_parameter_average_is_the_mean_of_the_adapted_policies():

@@ -329,13 +329,25 @@ def test_descriptor_and_task_bounds(tasks, env):
 
 
 def test_bad_input_raises():
-    for kw in ({"eps": 1.0}, {"eps": -0.1}, {"horizon": 0}, {"gamma": 1.0}):
-        with pytest.raises(ValueError):
+    env_cases = (
+        ({"eps": 1.0}, r"^eps: expected a value in \[0, 1\)"),
+        ({"eps": -0.1}, r"^eps: expected a value in \[0, 1\)"),
+        ({"horizon": 0}, r"^horizon: expected an int >= 1"),
+        ({"gamma": 1.0}, r"^gamma: expected a value in \(0, 1\)"),
+    )
+    for kw, match in env_cases:
+        with pytest.raises(ValueError, match=match):
             mz.zermelo_env(**kw)
-    for kw in ({"p": 1}, {"n_headings": 2}, {"substeps": 0}, {"start": (50.0, 50.0, 0.0)}):
-        with pytest.raises(ValueError):
+    boat_cases = (
+        ({"p": 1}, r"^p: expected an int >= 2"),
+        ({"n_headings": 2}, r"^n_headings: expected an int >= 4"),
+        ({"substeps": 0}, r"^substeps: expected an int >= 1"),
+        ({"start": (50.0, 50.0, 0.0)}, r"^start: expected a free position"),
+    )
+    for kw, match in boat_cases:
+        with pytest.raises(ValueError, match=match):
             mz.boat_config(**kw)
-    with pytest.raises(ValueError, match="n"):
+    with pytest.raises(ValueError, match="^n: expected an int >= 1"):
         mz.zermelo_tasks(jax.random.PRNGKey(0), 0)
     with pytest.raises(ValueError, match="r_w_range"):
         mz.zermelo_tasks(jax.random.PRNGKey(0), 2, r_w_range=(0.6, 0.2))

@@ -193,7 +193,20 @@ def test_gap_below_alpha_log_n(x64, gamma):
         entropy = -np.sum(zeta * np.log(zeta), axis=1)
         assert np.all(gap <= alpha * entropy + 1e-12)  # E R + alpha H >= max R at the optimum
         assert np.all(alpha * entropy <= alpha * math.log(N_THETA) + 1e-12)
-        assert alpha * math.log(N_THETA) <= alpha * math.log(N_THETA) / (1 - gamma)
+        # Theorem 6.4.1 in value form on the library's zeta_alpha (inequality (12) of [197]):
+        # with V_hard(zeta) = (I - gamma P)^{-1} E_zeta R and V* the greedy policy's value,
+        # 0 <= V* - V_hard(zeta_alpha) <= alpha log n / (1 - gamma), and the library's soft
+        # value of zeta_alpha lies in [V*, V* + alpha log n / (1 - gamma)]
+        solve = lambda r: np.linalg.solve(np.eye(N_TASKS) - gamma * P, r)  # noqa: E731
+        v_star, v_hard = solve(R.max(1)), solve(np.sum(zeta * R, axis=1))
+        Q = np.asarray(S.soft_q(R, P, zeta, alpha, gamma))
+        v_soft = np.sum(zeta * (Q - alpha * np.log(zeta)), axis=1)
+        bound = alpha * math.log(N_THETA) / (1 - gamma)
+        np.testing.assert_allclose(v_star - v_hard, solve(gap), rtol=0, atol=1e-12)
+        assert np.all(v_star - v_hard > 0) and np.all(v_star - v_hard <= bound)
+        assert np.all(v_soft >= v_star - 1e-12) and np.all(v_soft <= v_star + bound + 1e-12)
+        if alpha == 1.0:  # the soft side is nearly attained: E R + alpha H ~ max R + alpha log n
+            assert np.max((v_soft - v_star) / bound) > 0.8
         gaps.append(gap)
     # the gap shrinks with the temperature (d E_beta[R] / d beta = Var >= 0, beta = 1 / alpha)
     assert np.all(gaps[0] > gaps[1]) and np.all(gaps[1] > gaps[2])
