@@ -34,6 +34,7 @@ import numpy as np
 
 from benchmarks import median_time, row
 from benchmarks import numpy_dslap as ref
+from benchmarks import numpy_dslap_loop as ref_loop
 from safejax.envs import wind, zermelo
 from safejax.planning import dslap, dslap_loop
 
@@ -84,8 +85,9 @@ def _run(quick: bool) -> list[dict]:
     plans = team(*args)
 
     # parity of the reference with ours (before anything is timed)
-    m_q = float(dslap_loop.rate_bound(params, field))
-    b1 = np.full(n, float(dslap.beta_1(cfg, params, lev.grid.h, m_q)))
+    # the peer computes its own m and beta_1 (tests/benchmarks: equal to the library's)
+    m_q = ref_loop.rate_bound(params, field)
+    b1 = np.full(n, ref.ica_radius(cfg, params, float(lev.grid.h), m_q))
     centres = STARTS[:, :2] / params.domain
     robots = [0] if quick else [0, n - 1]
 

@@ -95,12 +95,20 @@ def checked(fn: Callable, *, jit: bool = True, **jit_kwargs) -> Callable:
     Args:
       fn: any function of arrays that calls safejax (public functions, your own compositions).
       jit: compile ``fn`` with ``jax.jit`` (``jit_kwargs`` such as ``static_argnames`` are passed
-        on); False checks a traced but uncompiled call (e.g. under ``vmap`` inside ``fn``).
+        on); False checks a traced but uncompiled call.
 
     Returns:
       A function with ``fn``'s signature and outputs. It traces ``fn`` afresh (its own jit cache,
       never one traced without checks), runs it under ``checkify`` and raises
       ``ValueError(message)`` with the eager message of the first failed check.
+
+    Batching composes both ways: ``checked(jax.vmap(f))`` and ``jax.vmap(checked(f))`` give the
+    same outputs and raise the same ``ValueError`` (the second runs as the first: the batch
+    moves inside ``checkify``). The library's loops run as bounded scans in checked mode
+    (:func:`while_loop`), since ``checkify`` cannot check a batched ``lax.while_loop``; a
+    ``while_loop`` of your own inside ``f`` still needs to be unbatched there. A checked
+    function is called on concrete arrays or under ``vmap``, not inside ``jit`` / ``grad``
+    (put those inside ``fn``).
     """
 
     def body(*args, **kwargs):
@@ -108,17 +116,102 @@ def checked(fn: Callable, *, jit: bool = True, **jit_kwargs) -> Callable:
 
     inner = jax.jit(body, **jit_kwargs) if jit else body
     functional = checkify.checkify(inner, errors=checkify.user_checks)
+    batched = {}  # (tree, dynamic mask, static leaves) -> custom_vmap function, reused
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
-        with checking():
-            err, out = functional(*args, **kwargs)
-        message = err.get()
-        if message is not None:
-            raise ValueError(_strip_checkify(message))
-        return out
+        leaves, tree = jax.tree_util.tree_flatten((args, kwargs))
+        if not any(isinstance(x, jax.core.Tracer) for x in leaves):
+            with checking():
+                err, out = functional(*args, **kwargs)
+            _raise(err)
+            return out
+        # Under a transformation (vmap): the array leaves go through a custom_vmap whose rule
+        # runs checked(vmap(fn)) on the batch; the other leaves (static options) are closed over.
+        dynamic = tuple(isinstance(x, jax.Array | np.ndarray | np.generic) for x in leaves)
+        static = tuple(x for x, d in zip(leaves, dynamic) if not d)
+
+        def call(*dyn):
+            it_d, it_s = iter(dyn), iter(static)
+            a, k = jax.tree_util.tree_unflatten(
+                tree, [next(it_d) if d else next(it_s) for d in dynamic]
+            )
+            return fn(*a, **k)
+
+        key = (tree, dynamic, static)
+        try:
+            run = batched[key]
+        except KeyError:
+            run = batched[key] = _batched(call, jit)
+        except TypeError:  # an unhashable static leaf: no reuse
+            run = _batched(call, jit)
+        return run(*(x for x, d in zip(leaves, dynamic) if d))
 
     return wrapper
+
+
+def _raise(err) -> None:
+    message = err.get()
+    if message is not None:
+        raise ValueError(_strip_checkify(message))
+
+
+def _batched(call: Callable, jit: bool) -> Callable:
+    """``call`` as a ``custom_vmap`` function whose batching rule checks ``vmap(call)`` (the
+    checked, compiled batch function is kept per batching pattern, so repeated calls reuse it)."""
+    compiled = {}
+
+    @jax.custom_batching.custom_vmap
+    def run(*dyn):
+        # Traced for the output shapes; staged without vmap (jit / grad of a checked function)
+        # the unfunctionalized check stops the trace with JAX's own error.
+        with checking():
+            err, out = checkify.checkify(call, errors=checkify.user_checks)(*dyn)
+        err.throw()
+        return out
+
+    @run.def_vmap
+    def rule(axis_size, in_batched, *dyn):
+        axes = [0 if b else None for b in in_batched]
+        vcall = jax.vmap(call, in_axes=axes, axis_size=axis_size)
+        if any(isinstance(x, jax.core.Tracer) for x in dyn):  # a vmap around this one
+            out = _batched(vcall, jit)(*dyn)
+        else:
+            pattern = (tuple(axes), axis_size)
+            if pattern not in compiled:
+                inner = jax.jit(vcall) if jit else vcall
+                compiled[pattern] = checkify.checkify(inner, errors=checkify.user_checks)
+            with checking():
+                err, out = compiled[pattern](*dyn)
+            _raise(err)
+        return out, jax.tree_util.tree_map(lambda _: True, out)
+
+    return run
+
+
+def while_loop(cond_fun: Callable, body_fun: Callable, init_val, *, max_iter: int):
+    """``jax.lax.while_loop(cond_fun, body_fun, init_val)`` for a loop that ends within
+    ``max_iter`` passes of ``body_fun``, also in checked mode under ``vmap``.
+
+    Outside checked mode it is exactly ``lax.while_loop``. In checked mode (:func:`checking`)
+    it is a ``lax.scan`` of ``max_iter`` passes that each apply ``body_fun`` where ``cond_fun``
+    still holds: the same result for a loop that ends within the bound, and a loop that
+    ``checkify`` can check when it is batched (it cannot check a batched ``while_loop``). Every
+    loop of the library goes through here.
+
+    Args:
+      cond_fun, body_fun, init_val: as for ``lax.while_loop``.
+      max_iter: (static int) a bound on the passes the loop makes.
+    """
+    if not checking_enabled():
+        return jax.lax.while_loop(cond_fun, body_fun, init_val)
+
+    def step(carry, _):
+        go = cond_fun(carry)
+        new = body_fun(carry)
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(go, a, b), new, carry), None
+
+    return jax.lax.scan(step, init_val, None, length=int(max_iter))[0]
 
 
 def _strip_checkify(message: str) -> str:

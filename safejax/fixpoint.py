@@ -16,6 +16,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from safejax import _checks
+
 __all__ = ["FixedPoint", "unsafe_fixed_point"]
 
 
@@ -70,5 +72,5 @@ def unsafe_fixed_point(
         return new, h, jnp.any(new != w), it + 1
 
     init = (cur, hit0, jnp.asarray(True), jnp.asarray(0, jnp.int32))
-    w, h, changed, it = jax.lax.while_loop(lambda c: c[2] & (c[3] < cap), body, init)
+    w, h, changed, it = _checks.while_loop(lambda c: c[2] & (c[3] < cap), body, init, max_iter=cap)
     return FixedPoint(w, h, it, ~changed)

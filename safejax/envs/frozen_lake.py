@@ -356,7 +356,7 @@ def flood_fill(params: FrozenLakeParams, max_passes: int):
         return carry[2] & (carry[1] < max_passes)
 
     init = (seed, jnp.asarray(0, jnp.int32), jnp.asarray(True))
-    reach, passes, grew = jax.lax.while_loop(cond, body, init)
+    reach, passes, grew = _checks.while_loop(cond, body, init, max_iter=max_passes)
     return reach, passes, ~grew
 
 
@@ -393,7 +393,8 @@ def _rejection(key, draw, fallback, max_tries):
         cand = draw(jax.random.fold_in(key, i))
         return i + 1, cand, _is_valid(cand)
 
-    _, cand, ok = jax.lax.while_loop(cond, body, (jnp.asarray(0), fallback, jnp.asarray(False)))
+    init = (jnp.asarray(0), fallback, jnp.asarray(False))
+    _, cand, ok = _checks.while_loop(cond, body, init, max_iter=max_tries)
     return jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), cand, fallback), ok
 
 

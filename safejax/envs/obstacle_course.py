@@ -574,7 +574,8 @@ def _run_until_done(body, state: RobotState, ds) -> RobotState:
         i, st = carry
         return (i < n_full) & ~st.done
 
-    _, state = jax.lax.while_loop(live, chunk_body, (jnp.zeros((), jnp.int32), state))
+    init = (jnp.zeros((), jnp.int32), state)
+    _, state = _checks.while_loop(live, chunk_body, init, max_iter=n_full)
     rest = ds[n_full * STEP_CHUNK :]
     if rest.shape[0]:
         state = jax.lax.cond(

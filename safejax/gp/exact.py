@@ -28,11 +28,13 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
+import numpy as np
 
 from safejax import _checks
 from safejax.gp import means as _means
@@ -60,6 +62,7 @@ class Posterior(NamedTuple):
     alpha: jax.Array  # (n,) K_y^{-1} (y - m(X)), zero on masked-out rows
     noise: jax.Array  # (n,) observation-noise variance per point
     mask: jax.Array | None  # (n,) bool valid rows, or None when every row is valid
+    jitter: jax.Array  # () diagonal added to K_y beyond the noise by the Cholesky retry (0: none)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -107,10 +110,9 @@ def _validate(kernel, X, y, noise, mean, mask):
         _checks.same_leading("X", X, "noise", noise)
     if mask is not None:
         mask = _check_mask(mask, X)
-    # noise > 0 where it is used (valid rows).
-    if _checks.is_concrete(noise) and (mask is None or _checks.is_concrete(mask)):
-        used = noise if (mask is None or noise.ndim == 0) else noise[mask]
-        _checks.positive("noise", used)
+    # noise > 0 where it is used (valid rows); traced values too, in checked mode.
+    used = noise if (mask is None or noise.ndim == 0) else jnp.where(mask, noise, 1.0)
+    _checks.positive("noise", used)
     dtype = jnp.result_type(X, y)
     X, y = X.astype(dtype), y.astype(dtype)
     noise = jnp.broadcast_to(noise, (n,)).astype(dtype)
@@ -153,7 +155,7 @@ RETRY_JITTERS = (10.0, 100.0, 1e3, 1e4)
 
 def first_cholesky(A, jitters, unit=None, init=None):
     """Lower Cholesky factor of ``A + jitters[i] diag(unit)`` for the first ``i`` that factors
-    (finite), NaN if none does: a ``lax.while_loop`` of at most ``len(jitters)`` passes on
+    (finite), NaN if none does: a loop of at most ``len(jitters)`` passes on
     ``stop_gradient(A)`` (the retry is not differentiated).
 
     Args:
@@ -161,6 +163,10 @@ def first_cholesky(A, jitters, unit=None, init=None):
       jitters: (J,) absolute jitters, tried in order.
       unit: (n,) diagonal the jitter is added along (default ones).
       init: a factor already computed (e.g. the plain one): when finite, no pass runs.
+
+    Returns:
+      ``(L (n, n), jitter ())``: the factor and the jitter it carries (0 when ``init`` was kept;
+      the last one tried when none factors).
     """
     As = jax.lax.stop_gradient(A)
     unit = jnp.ones(A.shape[:1], A.dtype) if unit is None else unit
@@ -177,12 +183,14 @@ def first_cholesky(A, jitters, unit=None, init=None):
         return ~finite(L) & (i < jitters.shape[0])
 
     L = jnp.full_like(A, jnp.nan) if init is None else jax.lax.stop_gradient(init)
-    return jax.lax.while_loop(cond, body, (jnp.asarray(0), L))[1]
+    i, L = _checks.while_loop(cond, body, (jnp.asarray(0), L), max_iter=jitters.shape[0])
+    return L, jnp.where(i > 0, jitters[jnp.maximum(i - 1, 0)], 0.0).astype(A.dtype)
 
 
 def _gram_cholesky(A):
     """Cholesky factor of ``A``, or of ``A + c eps s I`` for the first retry jitter ``c`` of
     ``RETRY_JITTERS`` that factors when the plain one fails (module docstring); NaN if none does.
+    Returns ``(L, jitter)``, the jitter added (0 for the plain factor).
 
     The common case costs one factorization (also under ``vmap``); gradients are exact through
     the plain factor and not defined through a retried one.
@@ -190,7 +198,9 @@ def _gram_cholesky(A):
     L0 = _cholesky(A)
     base = jnp.finfo(A.dtype).eps * jnp.max(jnp.abs(jnp.diagonal(jax.lax.stop_gradient(A))))
     c = jnp.stack([r * base for r in RETRY_JITTERS])
-    return jnp.where(jnp.all(jnp.isfinite(L0)), L0, first_cholesky(A, c, init=L0))
+    L, jitter = first_cholesky(A, c, init=L0)
+    plain = jnp.all(jnp.isfinite(L0))
+    return jnp.where(plain, L0, L), jnp.where(plain, 0.0, jitter).astype(A.dtype)
 
 
 def _noisy_gram(kernel, X, noise, mask):
@@ -214,15 +224,15 @@ def _clean_inputs(X, mask):
 @jax.jit
 def _condition(kernel, X, y, noise, mean, mask) -> Posterior:
     X = _clean_inputs(X, mask)
-    L = _gram_cholesky(_noisy_gram(kernel, X, noise, mask))
+    L, jitter = _gram_cholesky(_noisy_gram(kernel, X, noise, mask))
     alpha = jsl.cho_solve((L, True), _residual(mean, X, y, mask))
-    return Posterior(kernel, mean, X, L, alpha, noise, mask)
+    return Posterior(kernel, mean, X, L, alpha, noise, mask, jitter)
 
 
 @jax.jit
 def _lml(kernel, X, y, noise, mean, mask):
     X = _clean_inputs(X, mask)
-    L = _gram_cholesky(_noisy_gram(kernel, X, noise, mask))
+    L, _ = _gram_cholesky(_noisy_gram(kernel, X, noise, mask))
     r = _residual(mean, X, y, mask)
     v = jsl.solve_triangular(L, r, lower=True)
     n = X.shape[0] if mask is None else jnp.sum(mask)
@@ -317,7 +327,26 @@ def condition(kernel, X, y, noise, *, mean=None, mask=None) -> Posterior:
             f"expected K(X, X) + diag(noise) to be positive definite in {X.dtype.name}, but its "
             "Cholesky failed even with the largest retry jitter; raise noise or use float64",
         )
+    _warn_jitter(post)
     return post
+
+
+def _warn_jitter(post: Posterior) -> None:
+    """Warn (eager values only) when the retry jitter exceeds 10x the smallest noise variance in
+    use: the posterior is then that of noise + jitter, which can differ visibly."""
+    if not (_checks.is_concrete(post.jitter) and _checks.is_concrete(post.noise)):
+        return
+    noise = np.asarray(post.noise if post.mask is None else post.noise[np.asarray(post.mask)])
+    jitter = float(post.jitter)
+    if noise.size and jitter > 10.0 * float(noise.min()):
+        warnings.warn(
+            f"gp.condition: K(X, X) + diag(noise) factored in {post.chol.dtype} only with a "
+            f"jitter of {jitter:.1e}, {jitter / float(noise.min()):.0f}x the smallest noise "
+            f"variance {float(noise.min()):.1e}; the posterior is that of noise + jitter. "
+            "Use float64 or a larger noise (README, float32).",
+            RuntimeWarning,
+            stacklevel=3,
+        )
 
 
 def predict(post: Posterior, Xs, full_cov: bool = False):
@@ -390,6 +419,20 @@ def cross_covariance(post: Posterior, Xa, Xb):
     return _cross_covariance(post, Xa, Xb)
 
 
+def _check_key(name: str, key):
+    """``key`` checked to be one PRNG key: a typed key of shape () or a raw key of the default
+    implementation's shape and dtype (``jax.random.PRNGKey``)."""
+    raw = jax.eval_shape(jax.random.PRNGKey, 0)
+    dtype, shape = getattr(key, "dtype", None), getattr(key, "shape", None)
+    typed = dtype is not None and jax.dtypes.issubdtype(dtype, jax.dtypes.prng_key)
+    if (typed and shape == ()) or (not typed and (dtype, shape) == (raw.dtype, raw.shape)):
+        return key
+    got = type(key).__name__ if dtype is None else f"{dtype} array of shape {shape}"
+    raise ValueError(
+        f"{name}: expected a PRNG key (jax.random.key(seed) or jax.random.PRNGKey(seed)), got {got}"
+    )
+
+
 def sample(key, post: Posterior, Xs, num_samples: int = 1):
     """Joint samples of the latent f at ``Xs`` from the posterior.
 
@@ -397,7 +440,7 @@ def sample(key, post: Posterior, Xs, num_samples: int = 1):
     mean prior variance at ``Xs``, jitter from ``safejax._checks.jitter``).
 
     Args:
-      key: a ``jax.random`` key.
+      key: one ``jax.random`` key (``jax.random.key`` or ``PRNGKey``; anything else raises).
       post: a ``Posterior``.
       Xs: (m, d) test inputs.
       num_samples: number of joint samples, a Python or NumPy int >= 1 (static).
@@ -405,6 +448,7 @@ def sample(key, post: Posterior, Xs, num_samples: int = 1):
     Returns:
       (num_samples, m) samples.
     """
+    key = _check_key("key", key)
     _check_posterior(post)
     Xs = _check_test_inputs("Xs", Xs, post.X.shape[1])
     num_samples = _checks.count("num_samples", num_samples)  # Python or NumPy int

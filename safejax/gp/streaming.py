@@ -233,8 +233,9 @@ def posterior(state: StreamState) -> exact.Posterior:
 @jax.jit
 def _posterior(state):
     alpha = jsl.solve_triangular(state.L, state.v, lower=True, trans="T")
+    jitter = jnp.zeros((), state.L.dtype)  # the rank-one updates add none
     return exact.Posterior(
-        state.kernel, state.mean, state.X, state.L, alpha, state.noise, state.mask
+        state.kernel, state.mean, state.X, state.L, alpha, state.noise, state.mask, jitter
     )
 
 

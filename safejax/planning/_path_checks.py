@@ -87,8 +87,8 @@ def _check_path(path, mask):
         mask = jnp.asarray(mask)
         if mask.shape != path.shape[:1] or mask.dtype != jnp.bool_:
             raise ValueError(f"mask: expected a ({path.shape[0]},) bool array, got {mask.shape}")
-        if _checks.is_concrete(mask) and int(np.sum(np.asarray(mask))) < 2:
-            raise ValueError("path: expected at least two valid points under mask")
+        xp, valid = _checks.values(mask)
+        _checks.check("path", xp.sum(valid) >= 2, "expected at least two valid points under mask")
     return path.astype(jnp.result_type(path.dtype, jnp.float32)), mask
 
 

@@ -34,6 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from safejax import _checks
 from safejax.planning import qmc as _qmc
 from safejax.planning import sequential
 
@@ -118,7 +119,8 @@ def _lazy_refresh(cache, fresh, r, selected):
         mask = _interval(selected, jnp.argmax(score(cache)))
         return jnp.where(mask, r, cache), fresh | mask, it + 1
 
-    cache, fresh, _ = jax.lax.while_loop(stale_top, refresh, (cache, fresh, jnp.asarray(0)))
+    init = (cache, fresh, jnp.asarray(0))
+    cache, fresh, _ = _checks.while_loop(stale_top, refresh, init, max_iter=selected.shape[0])
     return cache, fresh
 
 
@@ -370,7 +372,7 @@ def _run(
 
         return jax.lax.cond(done, lambda c: c, grow, c)
 
-    carry = jax.lax.while_loop(lambda c: ~c.done, body, carry)
+    carry = _checks.while_loop(lambda c: ~c.done, body, carry, max_iter=max_points + 1)
     prob = sequential.xi(carry.state)
     return AdaptiveResult(
         prob=prob,

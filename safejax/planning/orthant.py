@@ -28,6 +28,7 @@ from jax.scipy.special import ndtr, ndtri
 
 from safejax import _checks
 from safejax.planning import path_safety
+from safejax.planning._path_checks import _check_gaussian
 from safejax.planning.qmc import replica_stderr, rqmc_uniforms
 
 __all__ = ["genz_weights", "rqmc_uniforms", "genz_orthant"]
@@ -71,7 +72,7 @@ def genz_weights(mean, L, u, valid=None):
 def _genz_orthant(key, mean, cov, n_samples, replicas, qmc):
     m = mean.shape[0]
     dt = mean.dtype
-    L = path_safety.sampling_factor(cov, jnp.ones((m,), bool))
+    L, _ = path_safety.sampling_factor(cov, jnp.ones((m,), bool))
     if qmc:
         u = rqmc_uniforms(key, n_samples, m, replicas, dt)
         w = jax.vmap(lambda uu: genz_weights(mean, L, uu))(u).reshape(-1)
@@ -92,11 +93,14 @@ def genz_orthant(key, mean, cov, n_samples: int, *, qmc: bool = True, replicas: 
 
     The covariance is factored as in ``mc_orthant`` (``path_safety.sampling_factor``: the first
     jitter of ``sampling_jitters`` that factors); NaN when none does or the mean is not finite.
+    The inputs are checked as in ``mc_orthant`` (eagerly, and in checked mode under ``jit``): a
+    non-finite mean or covariance, an asymmetric one or one that is not positive definite up to
+    the tolerance raises a ``ValueError`` naming ``mean`` / ``cov``.
 
     Args:
       key: PRNG key.
       mean: (m,) mean.
-      cov: (m, m) symmetric positive definite covariance.
+      cov: (m, m) symmetric positive definite covariance (``PSD_TOL`` of its dtype).
       n_samples: points per replica (QMC; a power of 2 gives balanced nets) or samples.
       qmc: randomized Sobol inputs (``replicas`` independent digital shifts; the standard error
         is the replicas' spread) or pseudo-random ones (the standard error of the N weights).
@@ -107,11 +111,5 @@ def genz_orthant(key, mean, cov, n_samples: int, *, qmc: bool = True, replicas: 
     """
     n_samples = _checks.count("n_samples", n_samples)
     replicas = _checks.count("replicas", replicas)
-    mean = _checks.as_array("mean", mean, ndim=1)
-    cov = _checks.as_array("cov", cov, ndim=2)
-    if cov.shape != (mean.shape[0],) * 2:
-        raise ValueError(
-            f"cov: expected shape {(mean.shape[0],) * 2} for mean {mean.shape}, got {cov.shape}"
-        )
-    dt = jnp.result_type(mean.dtype, cov.dtype, jnp.float32)
-    return _genz_orthant(key, mean.astype(dt), cov.astype(dt), n_samples, replicas, bool(qmc))
+    mean, cov = _check_gaussian(mean, cov, definite=True)  # mc_orthant's checks
+    return _genz_orthant(key, mean, cov, n_samples, replicas, bool(qmc))

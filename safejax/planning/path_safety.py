@@ -28,6 +28,7 @@ options fixed). Inputs are checked at this boundary when they are concrete.
 from __future__ import annotations
 
 import functools
+import warnings
 from typing import Literal, NamedTuple
 
 import jax
@@ -84,6 +85,10 @@ class PathSafety(NamedTuple):
       residual: the largest residual risk at termination ("adaptive"; NaN otherwise).
       converged: "adaptive": stopped by Eq. (5); "equidistant": the spacing fit in ``max_points``;
         deterministic methods: True.
+      jitter: the relative diagonal jitter (a fraction of ``max_i cov_ii``) the samples were
+        drawn with: "equidistant" the first rung of ``sampling_jitters`` that factored,
+        "adaptive" the nugget ``SAMPLING_JITTER`` of its sequential conditioning, 0 for the
+        deterministic methods.
     """
 
     prob: jax.Array
@@ -92,6 +97,7 @@ class PathSafety(NamedTuple):
     s: jax.Array
     residual: jax.Array
     converged: jax.Array
+    jitter: jax.Array
 
 
 # ----------------------------------------------------------------------------------------------
@@ -101,12 +107,29 @@ class PathSafety(NamedTuple):
 def sampling_factor(cov, valid):
     """Lower Cholesky factor of ``cov + j s I`` (masked rows: identity) for the first relative
     jitter ``j`` of ``sampling_jitters`` that factors (``s = max_i cov_ii``); NaN if none does
-    (``gp.exact.first_cholesky``)."""
+    (``gp.exact.first_cholesky``). Returns ``(L (m, m), j ())``."""
     scale = jnp.maximum(jnp.max(jnp.abs(jnp.diagonal(cov))), jnp.finfo(cov.dtype).tiny)
     jitters = jnp.asarray(sampling_jitters(cov.dtype), cov.dtype) * scale
     sym = 0.5 * (cov + cov.T)  # as jnp.linalg.cholesky symmetrizes
     padded = sym + jnp.diag(jnp.where(valid, 0.0, 1.0).astype(cov.dtype))
-    return _exact.first_cholesky(padded, jitters, unit=valid.astype(cov.dtype))
+    L, jitter = _exact.first_cholesky(padded, jitters, unit=valid.astype(cov.dtype))
+    return L, jitter / scale
+
+
+def warn_jitter(jitter, what: str = "mc_orthant") -> None:
+    """Warn (``RuntimeWarning``, eager values only) when a sampling factorization needed more
+    than the nugget ``SAMPLING_JITTER``: the samples then come from a covariance that differs
+    from the given one by that fraction of its largest variance."""
+    if _checks.is_concrete(jitter):
+        j = float(np.max(np.asarray(jitter)))
+        if j > SAMPLING_JITTER * (1 + 1e-6):
+            warnings.warn(
+                f"{what}: the covariance factored only with a relative jitter of {j:.0e} (the "
+                f"nugget is {SAMPLING_JITTER:.0e}); the estimate is that of cov + {j:.0e} "
+                "max_i cov_ii I. Use float64 for tighter covariances.",
+                RuntimeWarning,
+                stacklevel=3,
+            )
 
 
 def _nan_unless(ok, *xs):
@@ -120,7 +143,7 @@ def _mc_orthant(key, mean, cov, n_samples: int, mask=None, qmc=False, replicas=8
     valid = jnp.ones((m,), bool) if mask is None else mask
     pair = valid[:, None] & valid[None, :]
     cov = jnp.where(pair, cov, 0.0)
-    L = sampling_factor(cov, valid)
+    L, jitter = sampling_factor(cov, valid)
     if qmc:
         e = _qmc.rqmc_normals(key, n_samples, m, replicas, mean.dtype)
     else:
@@ -130,7 +153,7 @@ def _mc_orthant(key, mean, cov, n_samples: int, mask=None, qmc=False, replicas=8
     p = jnp.mean(safe)
     se = _qmc.replica_stderr(safe, replicas) if qmc else jnp.sqrt(p * (1.0 - p) / n_samples)
     ok = jnp.all(jnp.isfinite(L)) & jnp.all(jnp.isfinite(jnp.where(valid, mean, 0.0)))
-    return _nan_unless(ok, p, se)
+    return (*_nan_unless(ok, p, se), jitter)
 
 
 def mc_orthant(key, mean, cov, n_samples: int, mask=None, *, qmc=False, replicas=8):
@@ -158,7 +181,9 @@ def mc_orthant(key, mean, cov, n_samples: int, mask=None, *, qmc=False, replicas
 
     Returns:
       ``(p, stderr)``: the estimate and its standard error: binomial ``sqrt(p (1 - p) / N)``,
-      or the replicas' spread under ``qmc``.
+      or the replicas' spread under ``qmc``. An eager call warns (``RuntimeWarning``) when the
+      factorization needed a jitter above ``SAMPLING_JITTER``: the estimate is then that of
+      the covariance plus that jitter (``path_safety`` records it in ``PathSafety.jitter``).
     """
     n_samples, qmc, replicas = _check_sampling(n_samples, qmc=qmc, replicas=replicas)
     mean, cov = _check_gaussian(mean, cov, definite=True)
@@ -168,7 +193,9 @@ def mc_orthant(key, mean, cov, n_samples: int, mask=None, *, qmc=False, replicas
             raise ValueError(
                 f"mask: expected a bool array of shape {mean.shape}, got {mask.dtype} {mask.shape}"
             )
-    return _mc_orthant(key, mean, cov, n_samples, mask, qmc, replicas)
+    p, se, jitter = _mc_orthant(key, mean, cov, n_samples, mask, qmc, replicas)
+    warn_jitter(jitter)
+    return p, se
 
 
 def _marginal_sd(var):
@@ -334,8 +361,8 @@ def _estimate(key, s, valid, fits, mean, cov, eps, gamma, *, method, n_samples, 
     dtype = mean.dtype
     nan = jnp.asarray(jnp.nan, dtype)
     if method == "equidistant":
-        p, se = _mc_orthant(key, mean, cov, n_samples, valid, kw["qmc"], kw["replicas"])
-        return PathSafety(p, se, jnp.sum(valid).astype(jnp.int32), s, nan, fits)
+        p, se, jitter = _mc_orthant(key, mean, cov, n_samples, valid, kw["qmc"], kw["replicas"])
+        return PathSafety(p, se, jnp.sum(valid).astype(jnp.int32), s, nan, fits, jitter)
     if method == "adaptive":
         res = _adaptive.adaptive_orthant(
             key, mean, cov, eps, n_samples=n_samples, max_points=max_points, **kw
@@ -343,7 +370,8 @@ def _estimate(key, s, valid, fits, mean, cov, eps, gamma, *, method, n_samples, 
         s_used = jnp.where(res.order >= 0, s[jnp.maximum(res.order, 0)], jnp.nan)
         finite = jnp.all(jnp.isfinite(mean)) & jnp.all(jnp.isfinite(cov))
         prob, se = _nan_unless(finite, res.prob, res.stderr)
-        return PathSafety(prob, se, res.n_points, s_used, res.residual, res.converged)
+        nugget = jnp.asarray(SAMPLING_JITTER, dtype)
+        return PathSafety(prob, se, res.n_points, s_used, res.residual, res.converged, nugget)
     finite = jnp.all(jnp.isfinite(mean)) & jnp.all(jnp.isfinite(cov))
     var = jnp.diagonal(cov)
     if method == "union_bound":
@@ -356,7 +384,7 @@ def _estimate(key, s, valid, fits, mean, cov, eps, gamma, *, method, n_samples, 
         )
     n = jnp.asarray(s.shape[0], jnp.int32)
     prob, se = _nan_unless(finite, prob, jnp.zeros((), dtype))
-    return PathSafety(prob, se, n, s, nan, jnp.asarray(True))
+    return PathSafety(prob, se, n, s, nan, jnp.asarray(True), jnp.zeros((), dtype))
 
 
 @functools.partial(jax.jit, static_argnames=_STATIC)

@@ -166,6 +166,41 @@ def knn_pairs(vertices, k: int) -> np.ndarray:
     return np.unique(pairs, axis=0)
 
 
+# the keyword options of ``evaluate_paths`` (those of ``path_safety.path_safety`` and ``screen``)
+_PATH_OPTIONS = (
+    "method",
+    "eps",
+    "n_samples",
+    "num_candidates",
+    "max_points",
+    "spacing",
+    "gamma",
+    "stop_rule",
+    "selection",
+    "estimator",
+    "qmc",
+    "replicas",
+    "screen",
+)
+_UNTIL_OPTIONS = ("method", "n_samples", "max_level", "num_candidates")
+_METHODS = ("adaptive", "equidistant", "union_bound", "tube", "until_indefinite")
+
+
+def _check_options(opts, named=()):
+    """Refuse an unknown keyword or method at once, before anything is traced or compiled; the
+    message lists the accepted keywords (the options and a caller's own ``named`` ones)."""
+    method = opts.get("method", "adaptive")
+    if method not in _METHODS:
+        raise ValueError(
+            f"method: expected one of {', '.join(map(repr, _METHODS))}, got {method!r}"
+        )
+    accepted = _UNTIL_OPTIONS if method == "until_indefinite" else _PATH_OPTIONS
+    for name in opts:
+        if name not in accepted:
+            listed = ", ".join(sorted({*accepted, *named}))
+            raise ValueError(f"{name}: unknown keyword argument; expected one of {listed}")
+
+
 def _safety_options(opts):
     """Defaults of Sec. 7.1/7.2 for the estimator; options are those of ``path_safety``."""
     out = dict(method="adaptive", eps=0.01, n_samples=3000, num_candidates=64, max_points=64)
@@ -215,11 +250,13 @@ def evaluate_paths(key, post, polylines, masks=None, ids=None, *, batch_size=Non
         (options n_samples, max_level) runs instead; ``s`` then holds the final spacing.
         ``screen=True`` (adaptive only): paths certified by ``screen.screen`` (their marginals,
         bounded cheaply, already prove Eq. 5) skip the full posterior; the others run the full
-        Algorithm 1.
+        Algorithm 1. An unknown keyword or method is refused at once (``ValueError`` naming it
+        and listing the accepted ones), before anything is compiled.
 
     Returns:
       ``path_safety.PathSafety`` with a leading (B,) axis.
     """
+    _check_options(opts, ("batch_size", "ids", "masks"))
     if not isinstance(post, _gp.Posterior):
         raise ValueError(f"post: expected a safejax.gp.Posterior, got {type(post).__name__}")
     polylines = _checks.as_array("polylines", polylines, ndim=3)
@@ -282,15 +319,15 @@ def _screened(key, post, polylines, masks, ids, opts):
     certified, s = certified[:B], s[:B]
     res = jax.tree.map(lambda x: x[:B], res)
     s_used = jnp.full((B, cap), jnp.nan, s.dtype).at[:, 0].set(s[:, 0]).at[:, 1].set(s[:, -1])
-    out = _ps.PathSafety(res.prob, res.stderr, res.n_points, s_used, res.residual, res.converged)
+    nugget = jnp.full_like(res.prob, _ps.SAMPLING_JITTER)  # the screen's sequential nugget
+    out = _ps.PathSafety(
+        res.prob, res.stderr, res.n_points, s_used, res.residual, res.converged, nugget
+    )
     return np.asarray(certified), out
 
 
 def _until_indefinite(key, post, polylines, masks, ids, opts):
     """The Table A.1 equidistant baseline in the ``PathSafety`` layout (s holds the spacing)."""
-    unknown = set(opts) - {"method", "n_samples", "max_level", "num_candidates"}
-    if unknown:
-        raise ValueError(f"opts: 'until_indefinite' takes n_samples and max_level, got {unknown}")
     keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(ids)
     out = _ps.until_indefinite(
         keys,
@@ -310,6 +347,7 @@ def _until_indefinite(key, post, polylines, masks, ids, opts):
         jnp.asarray(spacing)[:, None],
         jnp.full(len(length), jnp.nan),
         jnp.asarray(out["levels"] > 0),
+        jnp.zeros(len(length)),  # no jitter: an indefinite covariance stops the refinement
     )
 
 
@@ -325,11 +363,13 @@ def build(
         posterior mean is positive, choices B6).
       n_vertices: n_V; k_nn: neighbours per vertex; p_min: edge threshold (edge kept if p > p_min).
       first: pool index of the first vertex.
-      batch_size, **opts: as in ``evaluate_paths`` (defaults: adaptive, eps 0.01, N 3000).
+      batch_size, **opts: as in ``evaluate_paths`` (defaults: adaptive, eps 0.01, N 3000); an
+        unknown keyword is refused at once (``ValueError`` naming it), before any compilation.
 
     Returns:
       ``Roadmap`` (vertices re-indexed after removing unconnected ones).
     """
+    _check_options(opts, ("n_vertices", "k_nn", "p_min", "first", "batch_size"))
     p_min = float(_checks.in_range("p_min", p_min, 0.0, 1.0))
     pool, d = _checks.as_array("pool", pool, ndim=2), _ps._gp_dims(post)
     if pool.shape[1] != d:
@@ -466,6 +506,7 @@ def plan_waypoint(
     Returns:
       ``Plan``.
     """
+    _check_options(opts, ("shuffle_seed", "p_target", "batch_size"))
     cands = waypoint_candidates(roadmap, start, goal, shuffle_seed=shuffle_seed)
     if not cands:
         return Plan(np.zeros(0, np.int64), np.zeros((0, roadmap.vertices.shape[1])), 0.0, 0)
@@ -495,6 +536,7 @@ def plan_weighted(key, post, roadmap: Roadmap, start, goal, *, rho=10.0, **opts)
     The returned path is scored jointly like a waypoint candidate (``key``, ``**opts`` as in
     ``evaluate_paths``) so that both planners report comparable probabilities.
     """
+    _check_options(opts, ("rho",))
     s, g = _nearest(roadmap, start), _nearest(roadmap, goal)
     G = graph(roadmap, rho)
     _, pred = dijkstra(G, directed=False, indices=s, return_predecessors=True)

@@ -192,7 +192,7 @@ def _soft_pi(R, P, zeta0, alpha, gamma, tol, max_iter):
         return new, jnp.max(jnp.abs(new - zeta)), it + 1
 
     init = (zeta0, jnp.asarray(jnp.inf, R.dtype), jnp.asarray(0, jnp.int32))
-    zeta, delta, it = jax.lax.while_loop(cond, body, init)
+    zeta, delta, it = _checks.while_loop(cond, body, init, max_iter=max_iter)
     return SoftPI(zeta, it, delta < tol, delta)
 
 
@@ -409,8 +409,10 @@ def simulate_regret(
     tau0 = _scalar("tau0", _checks.as_array("tau0", tau0))
     if not jnp.issubdtype(tau0.dtype, jnp.integer):
         raise ValueError(f"tau0: expected an integer task index, got dtype {tau0.dtype}")
-    if _checks.is_concrete(tau0) and not 0 <= int(tau0) < R.shape[0]:
-        raise ValueError(f"tau0: expected an index in [0, {R.shape[0]}), got {int(tau0)}")
+    _, t = _checks.values(tau0)
+    _checks.check(
+        "tau0", (t >= 0) & (t < R.shape[0]), f"expected an index in [0, {R.shape[0]}), got {{}}", t
+    )
     if zeta_init is None:
         zeta_init = jnp.full(R.shape, 1.0 / R.shape[1], dtype)
     zeta_init = _check_zeta("zeta_init", zeta_init, R.shape).astype(dtype)
