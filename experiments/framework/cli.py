@@ -3,12 +3,14 @@
 Exit status 0 on success; 2 for a bad config or option, or a run folder that may not be used
 this way (one line on stderr naming the key or option and the way forward); 1 when an experiment
 fails while running, its metrics hold undeclared nan / inf values (one line naming the key) or
-``reproduce`` had failures; 130 on Ctrl-C (one line naming ``--resume --out DIR``).
+``reproduce`` had failures; 130 on Ctrl-C and 143 on SIGTERM (the run's lock released, one line
+naming ``--resume --out DIR``).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import shlex
 import signal
@@ -76,6 +78,36 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread like Ctrl-C's ``KeyboardInterrupt``, so that a run
+    unwinds the same way: its lock released, finished chunks kept, the resume command printed."""
+
+    signum = signal.SIGTERM
+
+
+def _terminate(signum, frame) -> None:
+    raise Terminated
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """While the command runs, SIGTERM raises :class:`Terminated` (where its handler is the
+    default one and this is the main thread); the previous handler is restored after."""
+    try:
+        previous = signal.getsignal(signal.SIGTERM)
+        if previous is not signal.SIG_DFL:
+            previous = None
+        else:
+            signal.signal(signal.SIGTERM, _terminate)
+    except ValueError:  # not the main thread
+        previous = None
+    try:
+        yield
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
 def _one_line(err: BaseException) -> str:
     return " ".join(str(err).split())
 
@@ -103,27 +135,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
         signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
-        if args.command == "run":
-            return _run(args)
-        if args.command == "reproduce":
-            return _reproduce(args)
-        if args.command == "compare":
-            from experiments.framework import compare
-
-            return compare.main(args.runs, args.keys, args.plot, args.csv)
-        return _list(args)
+        with _sigterm_as_interrupt():
+            return _command(args)
     except ConfigError as err:
         print(f"error: {_one_line(err)}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt as err:
+    except KeyboardInterrupt as err:  # Ctrl-C, or SIGTERM (Terminated, RunInterrupted.signum)
         out = getattr(err, "out", None)
+        signum = int(getattr(err, "signum", signal.SIGINT))
         if args.command == "run" and out is not None:
             hint = f"finished chunks are kept; continue with: {resume_command(argv, out)}"
         else:
             hint = "finished runs and chunks are kept; continue a run with --resume --out DIR"
         end_bar = "" if getattr(args, "no_progress", True) else "\n"  # after a progress bar
-        print(f"{end_bar}interrupted: {hint}", file=sys.stderr)
-        return 130
+        what = "terminated" if signum == signal.SIGTERM else "interrupted"
+        print(f"{end_bar}{what}: {hint}", file=sys.stderr)
+        return 128 + signum
     except Exception as err:
         from experiments.framework.runner import NonFiniteMetrics
 
@@ -131,6 +158,18 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"error: {_one_line(err)}", file=sys.stderr)
         return 1
+
+
+def _command(args) -> int:
+    if args.command == "run":
+        return _run(args)
+    if args.command == "reproduce":
+        return _reproduce(args)
+    if args.command == "compare":
+        from experiments.framework import compare
+
+        return compare.main(args.runs, args.keys, args.plot, args.csv)
+    return _list(args)
 
 
 def _run(args) -> int:

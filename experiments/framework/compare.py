@@ -31,23 +31,65 @@ def load_runs(paths: Sequence[str | Path]) -> list[tuple[str, dict[str, Any]]]:
     """``[(label, flat scalar metrics), ...]`` of run or sweep folders (sweeps expanded).
 
     Raises:
-      ConfigError: a path that is neither a run folder nor a sweep folder.
+      ConfigError: a path that is neither a run folder nor a sweep folder, or a ``metrics.json``
+        / ``sweep.json`` that is not JSON or not of the shape the runner writes (the message
+        names the file and what was expected).
     """
     runs = []
     for raw in paths:
         path = Path(raw)
         if (path / "sweep.json").is_file():
-            sweep = _read(path / "sweep.json")
+            sweep = _check_sweep(path / "sweep.json", _read(path / "sweep.json"))
             for row in sweep["rows"]:
                 runs.append((f"{path.name}/{sweep['key']}={row['value']}", dict(row["metrics"])))
         elif (path / "metrics.json").is_file():
             label = path.name + ("" if (path / "run.json").is_file() else " (incomplete)")
-            runs.append((label, scalar_metrics(_read(path / "metrics.json"))))
+            metrics = _read(path / "metrics.json")
+            if not isinstance(metrics, dict):
+                _wrong(path / "metrics.json", "a JSON object of metrics", metrics)
+            runs.append((label, scalar_metrics(metrics)))
         else:
             raise ConfigError(f"compare: {path} holds neither metrics.json nor sweep.json")
     if not runs:
         raise ConfigError("compare: expected at least one run folder")
     return runs
+
+
+def _kind(value: Any) -> str:
+    """What a JSON value is, in words."""
+    if isinstance(value, dict):
+        return "an object"
+    if isinstance(value, list):
+        return "a list"
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, (int, float)):
+        return "a number"
+    return "a string" if isinstance(value, str) else "null"
+
+
+def _wrong(path: Path, expected: str, got: Any, keys: bool = False) -> None:
+    shown = f"keys: {', '.join(map(str, got)) or 'none'}" if keys else _kind(got)
+    raise ConfigError(f"compare: {path}: expected {expected}, got {shown}")
+
+
+def _check_sweep(path: Path, sweep: Any) -> dict:
+    """``sweep`` (the contents of ``path``) checked to be what the runner writes: an object with
+    ``key`` and a list of ``rows``, each an object with ``value`` and an object of ``metrics``."""
+    if not isinstance(sweep, dict):
+        _wrong(path, "a JSON object with 'key' and 'rows'", sweep)
+    if not {"key", "rows"} <= set(sweep):
+        _wrong(path, "a JSON object with 'key' and 'rows'", sweep, keys=True)
+    if not isinstance(sweep["rows"], list):
+        _wrong(path, "'rows' to be a list", sweep["rows"])
+    for i, row in enumerate(sweep["rows"]):
+        if not isinstance(row, dict):
+            _wrong(path, f"rows[{i}] to be an object", row)
+        if not {"value", "metrics"} <= set(row):
+            _wrong(path, f"rows[{i}] to hold 'value' and 'metrics'", row, keys=True)
+        if not isinstance(row["metrics"], dict):
+            _wrong(path, f"rows[{i}].metrics to be an object", row["metrics"])
+    return sweep
 
 
 def _read(path: Path) -> Any:

@@ -15,6 +15,7 @@ import io
 import json
 import math
 import os
+import re
 import signal
 import tempfile
 import threading
@@ -26,6 +27,9 @@ import numpy as np
 import yaml
 
 TMP_PREFIX = ".tmp-"
+# The names atomic_write's temporary files get: the prefix, the destination's name, a dash and
+# tempfile.mkstemp's 8 random characters (lower-case letters, digits, underscore).
+TMP_NAME = re.compile(rf"^{re.escape(TMP_PREFIX)}.+-[a-z0-9_]{{8}}$")
 _UMASK_LOCK = threading.Lock()
 # Test hook: when set to the name of a file the runner writes (``metrics.json``, ``report.md``,
 # ``run.json`` ...) or of a chunk checkpoint (``chunk_00002``: after its ``.tree.json``, before its
@@ -150,3 +154,25 @@ def write_png(path: str | os.PathLike, figure, dpi: int = 120) -> Path:
 def leftover_temp_files(root: str | os.PathLike) -> list[Path]:
     """Temporary files of interrupted writes below ``root`` (empty after clean runs)."""
     return sorted(p for p in Path(root).rglob(f"{TMP_PREFIX}*") if p.is_file())
+
+
+def remove_temp_files(root: str | os.PathLike) -> list[Path]:
+    """Delete the temporary files that interrupted :func:`atomic_write` calls left in ``root``
+    and its sub-folders (a process killed between ``mkstemp`` and ``os.replace``).
+
+    Only regular files whose name matches :data:`TMP_NAME` go; symbolic links, folders and every
+    other file stay, and links to folders are not followed. Call it only on a folder this
+    process holds (the run lock), where no write is in progress.
+
+    Returns:
+      The removed paths, sorted.
+    """
+    removed = []
+    for folder, _, files in os.walk(root):  # followlinks=False
+        for name in files:
+            path = Path(folder) / name
+            if TMP_NAME.match(name) and path.is_file() and not path.is_symlink():
+                with contextlib.suppress(FileNotFoundError):
+                    path.unlink()
+                    removed.append(path)
+    return sorted(removed)

@@ -11,7 +11,9 @@ Rules (:func:`open_run_folder`), which never delete finished work implicitly:
 
 - A folder that does not exist or is empty starts a fresh run.
 - ``--resume`` continues a run folder of the same config; it refuses a folder of another config
-  or one that is not a run folder (no ``checkpoints/fingerprint.json``).
+  or one that is not a run folder (no ``checkpoints/fingerprint.json``). It removes the
+  temporary files of writes a kill interrupted there (``io.remove_temp_files``: only names of
+  the ``io.atomic_write`` pattern) and says so.
 - ``--overwrite`` deletes the folder's contents first; it refuses a folder that holds anything
   the runner does not write (it replaces only an earlier run).
 - Anything else (a run folder without either flag, a folder of other files) is refused with a
@@ -240,6 +242,13 @@ def open_run_folder(directory: Path, digest: str, resume: bool, overwrite: bool)
                 "--overwrite"
             )
         remove_marker(directory)
+        stale = io.remove_temp_files(directory)
+        if stale:
+            names = tuple(sorted(p.name for p in stale))
+            _log(
+                f"resume: removed {len(stale)} temporary file{'s' * (len(stale) > 1)} of "
+                f"interrupted writes in {directory} ({_names(names)})"
+            )
         return True
     if state.kind == "run":
         what = "a complete run" if state.complete else "an unfinished run"

@@ -12,6 +12,7 @@ import dataclasses
 import datetime
 import functools
 import os
+import signal
 import sys
 import time
 import traceback
@@ -52,11 +53,13 @@ KILL_BEFORE_ENV = io.KILL_BEFORE_ENV  # test hook: see experiments.framework.io.
 
 
 class RunInterrupted(KeyboardInterrupt):
-    """Ctrl-C during a run; ``out`` is the run folder, whose finished chunks are kept."""
+    """Ctrl-C (or SIGTERM, ``signum``) during a run; ``out`` is the run folder, whose finished
+    chunks are kept and whose lock is released."""
 
-    def __init__(self, out: Path):
+    def __init__(self, out: Path, signum: int = signal.SIGINT):
         super().__init__(str(out))
         self.out = out
+        self.signum = int(signum)
 
 
 class NonFiniteMetrics(RuntimeError):
@@ -356,7 +359,8 @@ def run_experiment(
     Raises:
       ConfigError: a bad config or option, or a run folder that may not be used this way.
       NonFiniteMetrics: undeclared nan / inf in the metrics (the run is not marked complete).
-      RunInterrupted: Ctrl-C; the finished chunks are kept for ``resume``.
+      RunInterrupted: Ctrl-C, or SIGTERM under the command line (a ``KeyboardInterrupt``
+        carrying ``signum``); the finished chunks are kept for ``resume``.
     """
     if resume and overwrite:
         raise ConfigError("--overwrite: cannot be combined with --resume")
@@ -368,8 +372,8 @@ def run_experiment(
         with rundir.RunLock(out):
             resuming = rundir.open_run_folder(out, digest, resume, overwrite)
             return _run_locked(spec, out, run_id, digest, resuming, on_chunk, progress)
-    except KeyboardInterrupt:
-        raise RunInterrupted(out) from None
+    except KeyboardInterrupt as err:  # Ctrl-C, or the command line's SIGTERM (``signum``)
+        raise RunInterrupted(out, getattr(err, "signum", signal.SIGINT)) from None
 
 
 def _run_locked(spec, out, run_id, digest, resuming, on_chunk, progress) -> Run:

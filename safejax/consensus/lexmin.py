@@ -6,6 +6,11 @@ the earliest iterate and then the lowest owner on ties. Like ``max_consensus`` (
 a flooding procedure: after as many synchronous rounds as the graph's diameter every node holds
 the global minimum. Here the graph is static (``adj`` with self-loops) and an entry is any
 pytree, carried whole (its leaves need not be ordered).
+
+A NaN key ranks after every number (``+inf`` included): an entry whose score is undefined never
+wins a comparison with a scored one, and among NaN scores the next key decides. (A plain
+``min`` would propagate the NaN, match no entry and pick an all-zero entry that then won every
+later comparison.)
 """
 
 from __future__ import annotations
@@ -16,6 +21,8 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from safejax import _checks
 
 __all__ = ["first_true", "lexmin_onehot", "pick", "min_consensus"]
 
@@ -30,9 +37,20 @@ def _top(dtype):
     return jnp.inf if jnp.issubdtype(dtype, jnp.inexact) else jnp.iinfo(dtype).max
 
 
+def _levels(k):
+    """A key as the keys it compares by: a float key ``x`` as ``(isnan(x), x with NaN -> 0)``,
+    so NaN ranks after every number and ties with NaN; other keys as themselves."""
+    k = jnp.asarray(k)
+    if not jnp.issubdtype(k.dtype, jnp.inexact):
+        return (k,)
+    nan = jnp.isnan(k)
+    return nan.astype(jnp.int32), jnp.where(nan, jnp.zeros((), k.dtype), k)
+
+
 def lexmin_onehot(keys: Sequence[jax.Array], mask) -> jax.Array:
     """One-hot ``(..., C)`` of the lexicographic minimum of ``keys`` over the last axis among the
     entries where ``mask``; the first such entry on a full tie, all False where ``mask`` has none.
+    A NaN key ranks after every number (module doc).
 
     Args:
       keys: the key arrays, most significant first, each broadcastable to ``mask``'s shape.
@@ -40,8 +58,9 @@ def lexmin_onehot(keys: Sequence[jax.Array], mask) -> jax.Array:
     """
     m = jnp.asarray(mask, bool)
     for k in keys:
-        v = jnp.where(m, k, _top(jnp.result_type(k)))
-        m = m & (v == jnp.min(v, -1, keepdims=True))
+        for level in _levels(k):
+            v = jnp.where(m, level, _top(level.dtype))
+            m = m & (v == jnp.min(v, -1, keepdims=True))
     return first_true(m)
 
 
@@ -67,11 +86,35 @@ def min_consensus(views: Any, adj, rounds: int, key: Callable[[Any], Sequence[ja
       key: ``views -> (k_1, k_2, ...)`` the ``(V,)`` key arrays, most significant first.
 
     Returns:
-      The views after the rounds: node ``i`` holds the lexmin over its ``rounds``-hop neighbours.
+      The views after the rounds: node ``i`` holds the lexmin over its ``rounds``-hop neighbours
+      (NaN keys ranked last).
+
+    Raises:
+      ValueError: ``adj`` is not ``(V, V)``, or (eagerly, and in checked mode when traced) a node
+        lacks its self-loop: it would drop its own entry, or with no neighbour hold an all-zero
+        entry.
     """
     if isinstance(rounds, bool) or not isinstance(rounds, (int, np.integer)) or rounds < 0:
         raise ValueError(f"rounds: expected a Python int >= 0, got {rounds!r}")
+    leaves = jax.tree_util.tree_leaves(views)
+    if not leaves or any(jnp.ndim(x) < 1 for x in leaves):
+        raise ValueError("views: expected a pytree of arrays with a leading node axis")
+    n = jnp.shape(leaves[0])[0]
+    if any(jnp.shape(x)[0] != n for x in leaves):
+        raise ValueError(f"views: expected every leaf to have the leading node axis {n}")
     mask = jnp.asarray(adj, bool)
+    if mask.shape != (n, n):
+        raise ValueError(
+            f"adj: expected a ({n}, {n}) adjacency (the views' {n} nodes), got shape {mask.shape}"
+        )
+    xp, a = _checks.values(mask)
+    loops = xp.diagonal(a)
+    _checks.check(
+        "adj",
+        xp.all(loops),
+        "expected self-loops (adj[i, i] True for every node), got {} node(s) without one",
+        xp.sum(~loops),
+    )
     for _ in range(int(rounds)):
         views = pick(views, lexmin_onehot(key(views), mask))
     return views

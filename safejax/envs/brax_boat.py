@@ -7,8 +7,10 @@ the index of the episode's wind field.
 
 * reset: a wind field drawn from the environment's bank of fields, a start uniform in the left
   third of the domain, heading uniform, the goal fixed.
-* action: one value in [-1, 1], scaled to the steering angle ``0.3 pi a`` (the text's U is the
-  five values {+-0.3 pi, +-0.15 pi, 0}; a continuous action lets brax's trainers use it).
+* action: (1,), one finite value in [-1, 1] (clipped), scaled to the steering angle
+  ``0.3 pi a`` (the text's U is the five values {+-0.3 pi, +-0.15 pi, 0}; a continuous action
+  lets brax's trainers use it). A wrong shape raises a ``ValueError`` always, a non-finite value
+  eagerly (and in checked mode under ``jit``).
 * observation (6,): ``envs.boat.observe``.
 * reward: metres of progress towards the goal per step, +10 on arrival, -10 on a collision or
   leaving the domain (``BoatSpec(bonus=10, penalty=10)``); the episode ends on any of them.
@@ -23,6 +25,7 @@ import jax
 import jax.numpy as jnp
 from brax.envs import base as brax_base
 
+from safejax import _checks
 from safejax.envs import boat, brax_compat, zermelo
 from safejax.envs import wind as _wind
 
@@ -90,8 +93,13 @@ class BoatEnv(brax_base.Env):
         )
 
     def step(self, state: brax_base.State, action) -> brax_base.State:
+        """One step; ``action`` (1,) finite (a wrong shape raises always, a non-finite value
+        eagerly, and in checked mode under ``jit``)."""
+        action = _checks.as_array("action", action)
+        if action.shape != (1,):
+            raise ValueError(f"action: expected shape (1,), got {action.shape}")
         team, index = state.pipeline_state["team"], state.pipeline_state["field"]
-        u = 0.3 * math.pi * jnp.clip(action.reshape(()), -1.0, 1.0)
+        u = 0.3 * math.pi * jnp.clip(action[0], -1.0, 1.0)
         obs, team, reward, _, done, info = boat.step(self._spec, team, u, self._field(index))
         return state.replace(
             pipeline_state={"team": team, "field": index},

@@ -11,8 +11,9 @@ rollouts, one implementation) on the ``RobotState`` in ``pipeline_state["robot"]
   (``obstacle_course.initial_state``), and the episode's i.i.d. disturbance sequence
   (horizon,) drawn from the reset key
   (``obstacle_course.disturbance_sequence``; zeros for the other disturbances).
-* action (1,): as in ``obstacle_course.rollout`` (steering ``clip(u_max a, +-u_max)``, or the
-  diff-drive heading rate ``5 clip(a, -1, 1)``).
+* action (1,), finite: as in ``obstacle_course.rollout`` (steering ``clip(u_max a, +-u_max)``,
+  or the diff-drive heading rate ``5 clip(a, -1, 1)``). A wrong shape raises a ``ValueError``
+  always, a non-finite value eagerly (and in checked mode under ``jit``).
 * observation (24,): ``[x1, x2, sin x3, cos x3, h_1..h_20]``.
 * reward (``obstacle_course.step``): progress ``x2_{t+1} - x2_t`` per step, +10 on arrival
   (``x2 > y_goal``), -10 on a collision; the episode ends (``done = 1``) on either, and the
@@ -27,6 +28,7 @@ import jax
 import jax.numpy as jnp
 from brax.envs import base as brax_base
 
+from safejax import _checks
 from safejax.envs import brax_compat
 from safejax.envs import obstacle_course as oc
 
@@ -104,11 +106,16 @@ class CourseEnv(brax_base.Env):
         )
 
     def step(self, state: brax_base.State, action) -> brax_base.State:
+        """One step; ``action`` (1,) finite (a wrong shape raises always, a non-finite value
+        eagerly, and in checked mode under ``jit``)."""
+        action = _checks.as_array("action", action)
+        if action.shape != (oc.ACTION_SIZE,):
+            raise ValueError(f"action: expected shape ({oc.ACTION_SIZE},), got {action.shape}")
         cfg, ps = self._cfg, state.pipeline_state
         robot, t = ps["robot"], ps["t"]
         course = self.course(ps["course"])
         d = oc.step_disturbance(robot, ps["d"][jnp.minimum(t, cfg.horizon - 1)], course, cfg)
-        new, reward = oc.step(robot, jnp.reshape(action, (oc.ACTION_SIZE,)), d, course, cfg)
+        new, reward = oc.step(robot, action, d, course, cfg)
         return state.replace(
             pipeline_state={**ps, "robot": new, "t": t + 1},
             obs=oc.observe(new.x, course, cfg),

@@ -26,7 +26,8 @@ clock, the time limit and the auto-reset, so gymnax's wrappers (``LogWrapper``,
 - Observations: Frozen Lake the row-major state index () int32 in ``Discrete(n^2)`` (gymnax's
   own ``FrozenLake-misc`` convention; ``jax.nn.one_hot(obs, n * n)`` gives a one-hot); Acrobot
   Gymnasium's (6,) vector ``cos th1, sin th1, cos th2, sin th2, dth1, dth2`` in a ``Box``.
-  Actions: ``Discrete(4)`` (LEFT, DOWN, RIGHT, UP) and ``Discrete(3)`` (torques -1, 0, +1).
+  Actions: ``Discrete(4)`` (LEFT, DOWN, RIGHT, UP) and ``Discrete(3)`` (torques -1, 0, +1); an
+  eager out-of-range action raises a ``ValueError``, a traced one in checked mode (``step``).
 """
 
 from __future__ import annotations
@@ -34,9 +35,11 @@ from __future__ import annotations
 from typing import Any
 
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 from gymnax.environments import environment, spaces
 
+from safejax import _checks
 from safejax.envs import acrobot, frozen_lake
 
 __all__ = [
@@ -111,8 +114,35 @@ class _TaskMDP(environment.Environment):
         return params
 
     def step(self, key, state, action, params=None):
-        """gymnax's step (auto-reset included) after checking ``params``; see the module doc."""
+        """gymnax's step (auto-reset included) after checking ``action`` and ``params``; see the
+        module doc.
+
+        gymnax jits ``Environment.step``, so the module's own action check sees a tracer there;
+        a concrete ``action`` (a Python, NumPy or jax int) is therefore checked here, before
+        that jit: one outside ``[0, num_actions)`` raises ``ValueError("action: expected an int
+        in [0, n), got ...")``. A traced ``action`` (inside ``jit`` / ``vmap`` / ``scan``, e.g.
+        under gymnax's wrappers) is checked in checked mode (``safejax.checked``: the module's
+        check, ``ValueError`` after the call); unchecked it is neither clipped nor flagged, and
+        an out-of-range action gives an unspecified transition. A wrong dtype or shape is
+        refused always (at trace time).
+        """
+        self._check_concrete_action(action)
         return super().step(key, state, action, self._checked_params(params))
+
+    def _check_concrete_action(self, action) -> None:
+        """Eager range check of a concrete int ``action`` (any shape the module accepts); other
+        dtypes and shapes are left to the module's static check."""
+        if not _checks.is_concrete(action):
+            return
+        try:
+            a = np.asarray(action)
+        except (TypeError, ValueError):
+            return  # not an array: the module's static check names it
+        if a.size and np.issubdtype(a.dtype, np.integer):
+            n = self.num_actions
+            ok = (a >= 0) & (a < n)
+            shown = a if a.ndim == 0 else a[~ok]  # the offending entries of a batch
+            _checks.check("action", ok, f"expected an int in [0, {n}), got {{}}", shown)
 
     def reset(self, key, params=None):
         """gymnax's reset after checking ``params``: ``(obs, MDPState)`` with ``time = 0``."""

@@ -30,6 +30,7 @@ import jax
 import jax.numpy as jnp
 
 from safejax import _checks
+from safejax.gp.exact import _check_kernel
 
 __all__ = ["NNState", "init", "update", "update_many", "batch", "predict"]
 
@@ -211,7 +212,8 @@ def predict(state: NNState, Xs, kernel, noise, mean=None):
     Args:
       state: the nearest-neighbour state.
       Xs: ``(S, d)`` test inputs (the same array as in :func:`update`).
-      kernel: a :class:`safejax.gp.kernels.Kernel` (``evaluate`` on one pair of points).
+      kernel: a :class:`safejax.gp.kernels.Kernel` (``evaluate`` on one pair of points; anything
+        else raises a ``ValueError``).
       noise: observation-noise variance (> 0): scalar, or ``(S,)`` the noise of each test point's
         selected sample (e.g. its owner's noise for pooled data).
       mean: optional prior-mean callable ``(d,) -> ()``; default zero.
@@ -222,6 +224,7 @@ def predict(state: NNState, Xs, kernel, noise, mean=None):
       variances instead of a plausible number.
     """
     Xs = _check_xs(state, Xs)
+    _check_kernel(kernel)
     noise = _checks.positive("noise", _checks.as_array("noise", noise, ndim=(0, 1)))
     if noise.ndim == 1 and noise.shape[0] != Xs.shape[0]:
         raise ValueError(f"noise: expected a scalar or shape ({Xs.shape[0]},), got {noise.shape}")

@@ -56,19 +56,45 @@ def rqmc_normals(key, n_samples: int, m: int, replicas: int, dtype=jnp.float32, 
     first dimensions are the best equidistributed: give them to the coordinates that matter
     most).
     """
-    n_samples, replicas = int(n_samples), int(replicas)
+    n_samples = _checks.count("n_samples", n_samples)
+    replicas = _checks.count("replicas", replicas)
+    m = _checks.count("m", m)
     if n_samples % replicas:
         raise ValueError(
             f"n_samples: expected a multiple of replicas = {replicas}, got {n_samples}"
         )
+    dims = None if dims is None else _check_dims(dims, m)
     u = rqmc_uniforms(key, n_samples // replicas, m, replicas, dtype).reshape(n_samples, m)
     if dims is not None:
         u = u[:, np.asarray(dims)]
     return ndtri(u)
 
 
+def _check_dims(dims, m: int) -> tuple[int, ...]:
+    """``dims`` as a tuple of ints, checked to be a permutation of ``0 .. m - 1`` (static)."""
+    try:
+        got = tuple(np.asarray(dims).tolist()) if np.ndim(dims) else (dims,)
+    except (TypeError, ValueError, jax.errors.TracerArrayConversionError) as err:
+        raise ValueError(
+            f"dims: expected a static permutation of 0..{m - 1}, got {dims!r}"
+        ) from err
+    ints = all(isinstance(d, int) and not isinstance(d, bool) for d in got)
+    if not ints or sorted(got) != list(range(m)):
+        raise ValueError(f"dims: expected a permutation of 0..{m - 1} (m = {m}), got {got}")
+    return got
+
+
 def replica_stderr(values, replicas: int):
     """Standard error of ``mean(values)`` for (N,) per-sample values grouped by replica as
-    ``rqmc_normals`` lays them out: the spread of the replica means / sqrt(replicas)."""
+    ``rqmc_normals`` lays them out: the spread of the replica means / sqrt(replicas).
+
+    ``replicas`` >= 2 (a spread needs two means) must divide N."""
+    replicas = _checks.count("replicas", replicas, 2)
+    values = _checks.as_array("values", values, ndim=1, finite=False)
+    if values.shape[0] % replicas:
+        raise ValueError(
+            f"values: expected a length divisible by replicas = {replicas}, "
+            f"got shape {values.shape}"
+        )
     means = jnp.mean(values.reshape(replicas, -1), axis=1)
     return jnp.std(means, ddof=1) / jnp.sqrt(replicas)

@@ -1,9 +1,10 @@
 """A masked task family as a ``brax.envs.Env`` (the Zermelo boat of ``rl.meta_zermelo``).
 
-Brax trainers emit continuous actions; here an action is a (A,) logits vector and the executed
-action is the argmax of the masked log-probabilities (``rl.masking.masked_log_probs`` with the
-state's ``A^u`` and ``active``). With ``eps = 0`` the unsafe actions have log-probability -inf,
-so the executed action is always outside ``A^u(s)`` (steps stay deterministic, as brax expects).
+Brax trainers emit continuous actions; here an action is a (A,) finite logits vector (a wrong
+shape raises always, a non-finite value eagerly and in checked mode) and the executed action is
+the argmax of the masked log-probabilities (``rl.masking.masked_log_probs`` with the state's
+``A^u`` and ``active``). With ``eps = 0`` the unsafe actions have log-probability -inf, so the
+executed action is always outside ``A^u(s)`` (steps stay deterministic, as brax expects).
 With ``eps > 0`` the masked log-probabilities keep ``eps / (2H)`` on ``A^u``, and the argmax may
 pick an unsafe action only where the logits put that action ahead by more than the mask's log
 ratio.
@@ -24,6 +25,7 @@ import jax
 import jax.numpy as jnp
 from brax.envs import base as brax_base
 
+from safejax import _checks
 from safejax.envs import brax_compat
 from safejax.rl import masking
 from safejax.rl.metaenv import MetaEnv
@@ -105,10 +107,15 @@ class MaskedBoatEnv(brax_base.Env):
         )
 
     def step(self, state: brax_base.State, action) -> brax_base.State:
+        """One step; ``action`` (A,) finite logits (a wrong shape raises always, a non-finite
+        value eagerly, and in checked mode under ``jit``)."""
         env = self._env
+        action = _checks.as_array("action", action)
+        if action.shape != (env.n_actions,):
+            raise ValueError(f"action: expected shape ({env.n_actions},), got {action.shape}")
         index = state.pipeline_state["task"]
         task, mdata = self._pick(self._tasks, index), self._pick(self._mdata, index)
-        logits = jnp.reshape(action, (env.n_actions,)).astype(jnp.float32)
+        logits = action.astype(jnp.float32)
         logp = masking.masked_log_probs(
             logits, state.info["au"], state.info["active"], env.eps, env.horizon
         )

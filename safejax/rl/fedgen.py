@@ -294,8 +294,10 @@ def _merge(cloud: Cloud, cand: Cloud, cfg: FedGenConfig) -> Cloud:
     index on ties" is the lexicographic rule.
     """
     if cfg.topology != "graph":
-        s = cand.score
-        best = lexmin.pick(cand, lexmin.first_true(s == jnp.min(s)))  # first index on ties
+        # the smallest score, first index on ties; a NaN score ranks last (lexmin's rule)
+        best = lexmin.pick(
+            cand, lexmin.lexmin_onehot((cand.score,), jnp.ones_like(cand.score, bool))
+        )
         return _where(best.score < cloud.score, best, cloud)
     views = _where(cand.score < cloud.score, cand, cloud)  # each node merges its own candidate
     adj = _adjacency(cfg, cand.score.shape[0])
@@ -350,6 +352,14 @@ def init(theta0, sigma0, cfg: FedGenConfig) -> FedState:
     )
 
 
+def _check_oracle(oracle) -> None:
+    if not callable(oracle):
+        raise ValueError(
+            "oracle: expected a callable (theta, sigma, key) -> OracleOutput, "
+            f"got {type(oracle).__name__}"
+        )
+
+
 def step(state: FedState, k, root_key, oracle, cfg: FedGenConfig, learner_ids):
     """Ch. 5, Alg. 10: one FedGen iteration k >= 1 (lines 4-28). Pure; k may be traced.
 
@@ -364,6 +374,7 @@ def step(state: FedState, k, root_key, oracle, cfg: FedGenConfig, learner_ids):
     Returns:
       ``(state, StepLog)``.
     """
+    _check_oracle(oracle)
     v = state.theta.shape[0]
     dt = state.theta.dtype
     ids = jnp.asarray(learner_ids)
@@ -462,6 +473,7 @@ def run(theta0, sigma0, root_key, oracle, cfg: FedGenConfig, learner_ids=None, p
     Returns:
       ``(FedState after K iterations, StepLog with leading axis K)``.
     """
+    _check_oracle(oracle)
     progress = _progress.check(progress)
     state = init(theta0, sigma0, cfg)
     v = state.theta.shape[0]

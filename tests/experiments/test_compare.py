@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -51,3 +52,54 @@ def test_keys_filter_and_errors(folders, tmp_path):
     with pytest.raises(ConfigError, match="holds neither metrics.json nor sweep.json"):
         compare.load_runs([tmp_path])
     assert main(["compare", str(a.out), "--keys", "nothing*"]) == 2
+
+
+def _folder(root: Path, name: str, file: str, value) -> Path:
+    folder = root / name
+    folder.mkdir()
+    (folder / file).write_text(json.dumps(value))
+    return folder
+
+
+@pytest.mark.parametrize(
+    "file, value, expected",
+    [
+        ("metrics.json", [1, 2, 3], "a JSON object of metrics, got a list"),
+        ("metrics.json", 3.5, "a JSON object of metrics, got a number"),
+        ("sweep.json", [], "a JSON object with 'key' and 'rows', got a list"),
+        ("sweep.json", {"rows": []}, "a JSON object with 'key' and 'rows', got keys: rows"),
+        ("sweep.json", {"key": "k", "rows": {}}, "'rows' to be a list, got an object"),
+        ("sweep.json", {"key": "k", "rows": [3]}, "rows[0] to be an object, got a number"),
+        (
+            "sweep.json",
+            {"key": "k", "rows": [{"value": 1}]},
+            "rows[0] to hold 'value' and 'metrics', got keys: value",
+        ),
+        (
+            "sweep.json",
+            {"key": "k", "rows": [{"value": 1, "metrics": [1]}]},
+            "rows[0].metrics to be an object, got a list",
+        ),
+    ],
+)
+def test_valid_json_of_the_wrong_shape_exits_2_with_one_line(
+    tmp_path, capsys, file, value, expected
+):
+    folder = _folder(tmp_path, "run", file, value)
+    rc = main(["compare", str(folder)])  # was: an AttributeError / TypeError traceback, exit 1
+    err = capsys.readouterr().err.splitlines()
+    assert rc == 2 and len(err) == 1
+    assert err[0] == f"error: compare: {folder / file}: expected {expected}"
+    with pytest.raises(ConfigError, match=re.escape(f"compare: {folder / file}: expected")):
+        compare.load_runs([folder])
+
+
+def test_a_good_folder_beside_a_bad_one_still_fails_naming_the_bad_file(folders, tmp_path, capsys):
+    _, a, _, _ = folders
+    bad = _folder(tmp_path, "bad", "metrics.json", ["not", "metrics"])
+    assert main(["compare", str(a.out), str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert (
+        err
+        == f"error: compare: {bad / 'metrics.json'}: expected a JSON object of metrics, got a list"
+    )

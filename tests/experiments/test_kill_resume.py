@@ -1,5 +1,7 @@
 """kill -9 in the middle of the chunk loop, then ``--resume``: the same metrics.json and
-arrays.npz as an uninterrupted run, with restored and computed chunks mixed.
+arrays.npz as an uninterrupted run, with restored and computed chunks mixed; SIGTERM handled like
+Ctrl-C (the lock released, the resume command printed, exit 143); ``--resume`` removing the
+temporary files of writes a kill interrupted.
 
 Each case runs two real processes: one SIGKILLed just before it checkpoints chunk ``k`` (its
 ``.tree.json`` written, its orbax directory not: the ``SAFEJAX_TEST_KILL_BEFORE`` hook), then one
@@ -12,9 +14,11 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +26,7 @@ import pytest
 
 from experiments.framework import io, rundir, runner
 from experiments.framework.checkpoint import ChunkStore
+from experiments.framework.cli import main
 
 REPO = Path(__file__).resolve().parents[2]
 TINY = {
@@ -146,3 +151,76 @@ def test_resume_mixes_restored_and_computed_tuple_chunks(tmp_path):
     assert io.to_jsonable(resumed.results.metrics) == io.to_jsonable(reference.results.metrics)
     for key, value in reference.results.arrays.items():
         np.testing.assert_array_equal(resumed.results.arrays[key], value)
+
+
+# --- SIGTERM and the temporary files of a killed write ------------------------------------------
+
+TUPLE = "tests.experiments.tuple_experiment"
+
+
+def test_sigterm_releases_the_lock_and_prints_the_resume_command(tmp_path, capsys):
+    """SIGTERM (what ``kill``, a scheduler or a container stop sends) is handled like Ctrl-C:
+    the lock is released, one line names the command to continue, exit status 128 + 15. Before,
+    the default action killed the process silently and left ``.lock`` behind."""
+    out = tmp_path / "run"
+    config = tmp_path / "slow.yaml"
+    config.write_text(f"experiment: {TUPLE}\nchunks: 10\nsleep: 0.15\n")
+    cmd = [sys.executable, "-m", "experiments", "run", str(config), "--out", str(out)]
+    cmd += ["--allow-module", "--no-progress"]
+    pipe = subprocess.PIPE
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=pipe, stderr=pipe, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not (out / "checkpoints" / "chunk_00000").is_dir() and time.monotonic() < deadline:
+            assert proc.poll() is None, proc.stderr.read()
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGTERM)  # mid-run: chunk 0 saved, 9 chunks (1.35 s) to go
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 128 + signal.SIGTERM, stderr
+    lines = [line for line in stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and "Traceback" not in stderr, stderr
+    assert lines[0].startswith("terminated: finished chunks are kept; continue with: python -m")
+    assert lines[0].endswith(f"--allow-module --no-progress --resume --out {out}")
+    assert not (out / rundir.LOCK_NAME).exists()  # released, not left stale
+    done = ChunkStore(out / "checkpoints", "").completed()
+    assert 1 <= len(done) < 10 and not rundir.is_complete(out)
+    # the printed command continues the run; no stale lock is taken over
+    argv = shlex.split(lines[0].split("continue with: ", 1)[1])[3:]  # after python -m experiments
+    assert main(argv) == 0
+    assert "stale lock" not in capsys.readouterr().err
+    assert rundir.is_complete(out)
+
+
+def test_resume_removes_only_the_runs_own_temporary_files(tmp_path, capsys):
+    """A process killed inside ``io.atomic_write`` leaves its ``.tmp-<name>-XXXXXXXX`` file (the
+    ``tempfile.mkstemp`` name) behind; ``--resume`` removes those in the run folder and keeps
+    every other file."""
+    config = tmp_path / "tup.yaml"
+    config.write_text(f"experiment: {TUPLE}\nchunks: 2\n")
+    out = tmp_path / "run"
+
+    def stop(chunk):
+        raise Interrupt
+
+    with pytest.raises(Interrupt):
+        runner.run_experiment(config, out=out, on_chunk=stop, progress=False, allow_module=True)
+    stale = [out / ".tmp-metrics.json-ab12cd_3", out / "checkpoints" / ".tmp-chunk.json-zz99yy00"]
+    kept = [out / "notes.txt", out / ".tmp-notes", out / ".tmp-x-abc", out / ".tmp-y-ABCDEFGH"]
+    for path in stale + kept:
+        path.write_text("partial")
+    (out / ".tmp-dir-abcdefgh").mkdir()  # a folder, not a file of a write: kept
+    kept.append(out / ".tmp-dir-abcdefgh")
+    argv = ["run", str(config), "--resume", "--out", str(out), "--no-progress", "--allow-module"]
+    assert main(argv) == 0
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert err == [
+        f"resume: removed 2 temporary files of interrupted writes in {out} "
+        "(.tmp-chunk.json-zz99yy00, .tmp-metrics.json-ab12cd_3)"
+    ]
+    assert not any(p.exists() for p in stale)
+    assert all(p.exists() for p in kept)
+    assert (
+        rundir.is_complete(out) and json.loads((out / "metrics.json").read_text())["pair_sum"] == 2
+    )

@@ -443,3 +443,23 @@ def test_diameter_matches_networkx():
                 with pytest.raises(ValueError, match="connected"):
                     graphs.diameter(a)
     assert n_conn > 20
+
+
+@pytest.mark.parametrize("topology", ["star", "graph"])
+def test_a_nan_measurement_never_wins_the_cloud(topology):
+    """An oracle that calls a NaN y finite: the NaN entry ranks last in the Cloud comparison
+    (lexmin's rule), so the Cloud holds the best finite entry, never the NaN one (which used to
+    win the star merge as an all-zero entry)."""
+
+    def oracle(theta, sigma, key):
+        one = jnp.ones((), theta.dtype)
+        y = jnp.where(theta[0] == 0.0, jnp.nan, 0.1 * theta[0])  # learner 0: NaN
+        return fg.OracleOutput(y, jnp.zeros_like(theta), jnp.zeros_like(theta), one, one > 0)
+
+    theta0 = jnp.array([[0.0, 1.0], [5.0, 1.0], [3.0, 1.0]])
+    cfg = fg.FedGenConfig(K=1, n_env=10, topology=topology)
+    if topology == "graph":
+        cfg = cfg._replace(adjacency=tuple(tuple(True for _ in range(3)) for _ in range(3)))
+    state, _ = fg.run(theta0, jnp.ones_like(theta0), jax.random.PRNGKey(0), oracle, cfg)
+    owner, y = np.asarray(state.cloud.owner), np.asarray(state.cloud.y)
+    assert np.all(owner == 2) and np.allclose(y, 0.3)  # the smaller finite y (0.3 < 0.5)
