@@ -52,18 +52,40 @@ def test_step_is_the_zermelo_physics_and_rewards_progress():
 
 
 def test_brax_training_wrappers_and_batched_rollouts():
-    env = training.wrap(_env(), episode_length=50, action_repeat=1)
+    """A vmapped batch of 8 boats through brax's training wrappers is the 8 single-env
+    rollouts (the bare Env, reset with the same key) one by one."""
+    base = _env()
+    env = training.wrap(base, episode_length=50, action_repeat=1)
     keys = jax.random.split(jax.random.PRNGKey(2), 8)
     state = jax.jit(env.reset)(keys)
     assert state.obs.shape == (8, 6)
     step = jax.jit(env.step)
-    total = jnp.zeros(8)
+    obs, rew, done, xs = [state.obs], [], [], []
     for _ in range(10):
         state = step(state, jnp.zeros((8, 1)))  # steer straight
-        total = total + state.reward
-    # heading straight for 10 x 1 s at 0.5 m/s plus wind: |progress| <= 10 (0.5 + 0.2 + 0.05) m
-    assert np.all(np.abs(np.asarray(total)) <= 10 * 0.76 + 1e-6)
+        obs.append(state.obs)
+        rew.append(state.reward)
+        done.append(state.done)
+        xs.append(state.pipeline_state["team"].x)
+    obs, rew, done, xs = (np.asarray(jnp.stack(a, 1)) for a in (obs, rew, done, xs))
+    # no episode ended within the 10 steps, so the auto-reset never replaced a state and the
+    # bare Env's rollouts are the reference
+    assert not done.any()
     assert np.all(np.asarray(state.info["steps"]) == 10)
+    single_reset, single_step = jax.jit(base.reset), jax.jit(base.step)
+    for b in range(8):
+        s = single_reset(keys[b])
+        np.testing.assert_allclose(obs[b, 0], np.asarray(s.obs), rtol=1e-6, atol=1e-6)
+        for t in range(10):
+            s = single_step(s, jnp.zeros(1))
+            np.testing.assert_allclose(obs[b, t + 1], np.asarray(s.obs), rtol=1e-5, atol=1e-6)
+            np.testing.assert_allclose(rew[b, t], float(s.reward), rtol=1e-5, atol=1e-6)
+            np.testing.assert_allclose(
+                xs[b, t], np.asarray(s.pipeline_state["team"].x), rtol=1e-5, atol=1e-5
+            )
+    assert len({tuple(np.round(o, 6)) for o in obs[:, 0]}) > 1  # the 8 starts differ
+    # heading straight for 10 x 1 s at 0.5 m/s plus wind: |progress| <= 10 (0.5 + 0.2 + 0.05) m
+    assert np.all(np.abs(rew.sum(1)) <= 10 * 0.76 + 1e-6)
 
 
 def test_eval_wrapper_accumulates_the_episode_reward():

@@ -5,6 +5,7 @@ initial policies all drive straight, so their test metrics are equal), and the |
 where learner 1 started."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -13,7 +14,6 @@ from scipy import stats
 from experiments import ch5_fedgen
 from experiments.ch5_fedgen import metrics as ch5_fedgen_metrics
 from experiments.framework import runner
-from safejax.rl import generalization
 
 SMALL = {
     "network": "thesis",  # its initial policies drive exactly straight
@@ -68,14 +68,50 @@ def test_bounds_are_counted_against_the_y_sample(run):
     with np.load(run.out / "arrays.npz") as f:
         y, curve = f["y"], f["curve"]
     ks = ch5_fedgen.checkpoints(ch5_fedgen.Config(**SMALL))
-    b = generalization.hoeffding_bias(0.01, 40)
-    assert met["bound_b"] == pytest.approx(b)
+    gamma = ch5_fedgen.Config().gamma
+    b = math.sqrt(math.log(2 / gamma) / (2 * SMALL["y_envs"]))  # Thm 5.3.1, N = 40 rollouts
+    assert met["bound_b"] == pytest.approx(b, rel=1e-12)
     yk = y[ks]
     assert met["bound_violations_T1"] == int(np.sum(curve[..., 0] > yk + b))
-    assert met["bound_violations_T2"] == int(np.sum(curve[..., 1] < 0.99 * (1 - yk - b)))
+    assert met["bound_violations_T2"] == int(np.sum(curve[..., 1] < (1 - gamma) * (1 - yk - b)))
     assert met["bound_checks"] == yk.size == len(ks) * 3
     for name in ("fig5_3.png", "fig5_4.png", "fig5_5.png", "report.md"):
         assert (run.out / name).stat().st_size > 0
+
+
+def test_bound_violations_are_as_rare_as_the_confidence_allows(run):
+    """(T1) ``eta <= y + b_gamma`` fails with probability <= gamma per learner and iteration
+    (Hoeffding on the N = 40 rollouts behind y). The report counts it against the test curve,
+    itself a mean of M = ``curve_envs`` = 60 rollouts on other courses; Hoeffding on the
+    difference of the two independent means (N + M terms in [0, 1]) bounds each check's
+    violation probability by ``exp(-2 b^2 / (1/N + 1/M))`` (0.042 here). Under that rate the
+    count is at most Binomial(checks, rate): a one-sided binomial test at level 0.01 must not
+    reject (with 9 checks it does from 3 violations on; here a b below 0.093 = b / 2.8 would
+    give 3, learner 1 at each checkpoint). The checks share the test courses and, after a stop,
+    the y sample, so they are not independent; the run is seeded, and the test pins that its
+    count is no larger than the per-check rate allows for independent checks.
+
+    (T2) follows from (T1) by Markov's inequality on J >= 1 <=> not safe, which holds per
+    course: 1{safe} >= 1 - J for J in [0, 1]. So on the same test courses the safe rate is at
+    least 1 - E[J], and every (T2) violation is a (T1) violation."""
+    met = json.loads((run.out / "metrics.json").read_text())
+    with np.load(run.out / "arrays.npz") as f:
+        y, curve = f["y"], f["curve"]
+    cfg = ch5_fedgen.Config(**SMALL)
+    yk = y[ch5_fedgen.checkpoints(cfg)]
+    b, gamma = met["bound_b"], cfg.gamma
+    n, m = SMALL["y_envs"], SMALL["curve_envs"]
+    rate = math.exp(-2 * b**2 / (1 / n + 1 / m))
+    assert gamma < rate < 0.05
+    n_checks, v1 = met["bound_checks"], met["bound_violations_T1"]
+    assert stats.binomtest(v1, n_checks, rate, alternative="greater").pvalue >= 0.01
+    # the two-sided form (5.7) holds at every check too: max |test E[J] - y| / b = 0.36
+    assert np.max(np.abs(curve[..., 0] - yk)) < b
+    j, safe = curve[..., 0], curve[..., 1]
+    assert np.all(safe >= 1 - j - 1e-6)  # the mean of 1{safe} >= 1 - J over the courses
+    t1 = j > yk + b
+    t2 = safe < (1 - gamma) * (1 - yk - b)
+    assert not np.any(t2 & ~t1) and met["bound_violations_T2"] <= v1
 
 
 def test_config_refuses_bad_values():

@@ -3,6 +3,7 @@ checked against the true geometry, brute-force thinning and networkx shortest pa
 
 import json
 
+import jax
 import networkx as nx
 import numpy as np
 import pytest
@@ -10,7 +11,7 @@ import pytest
 from experiments import seed2_exploration as ex
 from experiments.framework import runner
 from safejax import geometry
-from safejax.planning import prm, scenarios
+from safejax.planning import prm, scenarios, surface
 
 TINY = {
     "n_runs": 1,
@@ -83,12 +84,82 @@ def test_data_grows_by_the_traversed_paths(run, arrays):
         assert np.min(np.linalg.norm(X[earlier] - X[i], axis=1)) >= sep - 1e-12
 
 
+def _collision_free_target_paths(config, world, start, free, touched, seed=0):
+    """Steps 1-3 of an iteration (docstring of ``experiments.seed2_exploration``) on given data
+    with the robot at ``start``: the GP, the vertex set, the 0.8 roadmap, the 36 target paths
+    checked against the true obstacles. Returns the planned paths' padded polylines and masks,
+    their collision flags (``collides``) and the number of edges of the 0.8 roadmap."""
+    X, z = surface.stack_observations(world.model, free=free, surface=touched)
+    post = ex.fit(config, world.model, X, z)
+    rng = np.random.default_rng(seed)
+    pool = rng.uniform(0.0, 1.0, (config.pool_size, 2))
+    pool = pool[ex.predict(post, pool)[0] > 0.0]
+    fps = pool[prm.farthest_point_sampling(pool, config.n_vertices - ex.N_TARGETS - 1)]
+    V = np.concatenate([start[None], world.targets, fps])
+    pairs = prm.knn_pairs(V, config.k_nn)
+    segs = np.stack([V[pairs[:, 0]], V[pairs[:, 1]]], 1)
+    ids = pairs[:, 0] * len(V) + pairs[:, 1]
+    cap = -(-len(pairs) // TINY["bucket"]) * TINY["bucket"]  # the run's edge batch sizes
+    ones = np.ones((len(pairs), 2), bool)
+    p = ex.evaluate(config, jax.random.PRNGKey(seed), post, segs, ones, ids, 32, cap)
+    rm = ex.threshold(V, pairs, p, config.p_min_eval)
+    paths = ex.target_paths(rm, config.rho, np.arange(1, ex.N_TARGETS + 1))
+    found = np.array([len(q) > 1 for q in paths])
+    polys, masks = prm.pad_paths(paths, V, 32)
+    hit = ex.collides(world.obstacles, polys[found], masks[found])
+    return polys[found], masks[found], hit, len(rm.edges)
+
+
+def test_success_grows_with_data(x64, arrays):
+    """Sec. 7.3's trend: collision-free target paths rise (to 36/36) as the robot collects data.
+
+    The quick run cannot show it: its 3 iterations end with 18 data points and plan no target
+    path. So its first iteration (D0: the start circle every run begins with) is extended by
+    hand-made nested data sets, evaluated by the same steps with the robot at the run's start:
+    D1, D0 plus free points on a 0.07 grid of the true free space (signed distance > 0.03) and
+    touched points every 0.05 on the obstacle boundaries, in the left half of the room; D2, D1
+    plus the same in the right half. With data only at the start, the posterior far from it is
+    the prior (mean 0: P(safe) = 1/2 at every point), so no edge between targets passes
+    p_min = 0.8; with the whole free room observed, every pair must connect around the
+    furniture."""
+    world = scenarios.exploration_world()
+    obs = world.obstacles
+    start, d0 = arrays["robot"][0, 0], arrays["X"][0][arrays["added"][0] == 0]
+    assert len(d0) == ex.Config().n_start and np.all(arrays["z"][0][: len(d0)] > 0)
+    cf0 = int(arrays["collision_free"][0, 0])  # the run's iteration 0, on D0
+    cfg = ex.Config(**{**TINY, "bucket": 256, "max_data": 256})  # D1 and D2: one GP size
+    g = np.arange(0.035, 1.0, 0.07)
+    grid = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    grid = grid[geometry.host_signed_distance(obs, grid) > 0.03]
+    surf = geometry.surface_points(obs, 0.05)
+    surf = surf[np.all((surf >= 0) & (surf <= 1), 1)]
+    lg, ls = grid[:, 0] < 0.5, surf[:, 0] < 0.5
+    data = [
+        (np.concatenate([d0, grid[lg]]), surf[ls]),
+        (np.concatenate([d0, grid[lg], grid[~lg]]), np.concatenate([surf[ls], surf[~ls]])),
+    ]
+    assert len(data[-1][0]) + len(data[-1][1]) <= cfg.bucket
+    (_, _, hit1, e1), (polys, masks, hit2, e2) = (
+        _collision_free_target_paths(cfg, world, start, f, s) for f, s in data
+    )
+    cf1, cf2 = int(np.sum(~hit1)), int(np.sum(~hit2))
+    assert cf0 == 0 < cf1 <= cf2 == 36  # none from the start circle, all with the whole room
+    assert e1 < e2  # the 0.8 roadmap grows with the data
+    # the host-side collision flags of the 36 planned paths agree with the exact geometry
+    exact = jax.vmap(geometry.polyline_collides, in_axes=(None, 0, 0))(obs, polys, masks)
+    np.testing.assert_array_equal(np.asarray(exact), hit2)
+
+
 def test_final_paths_collision_flags_match_geometry(arrays):
+    """A pair without a path never counts as colliding; the planned ones (none in the quick run;
+    36 in ``test_success_grows_with_data``) are flagged as the exact geometry says."""
     obs = scenarios.exploration_world().obstacles
     flags = arrays["target_collides"][0, -1]
-    for b, path in enumerate(arrays["final_paths"][0]):
-        if np.isfinite(path).all():
-            assert bool(geometry.polyline_collides(obs, path)) == flags[b]
+    planned = np.isfinite(arrays["final_paths"][0]).all(axis=(1, 2))
+    assert planned.shape == flags.shape == (36,) and not np.any(flags[~planned])
+    for b in np.flatnonzero(planned):
+        path = arrays["final_paths"][0, b]
+        assert bool(geometry.polyline_collides(obs, path)) == flags[b]
 
 
 def test_collides_hand_cases():

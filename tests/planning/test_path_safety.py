@@ -19,6 +19,17 @@ def _within_3se(p, se, exact):
     return abs(float(p) - exact) <= 3 * max(float(se), 1e-4)
 
 
+def _numpy_orthant(model, pts, rng, n_samples):
+    """Monte Carlo P(g > 0 at all of pts) of a ``NumpyGP`` posterior, sampled through its
+    eigendecomposition (negative rounding eigenvalues clipped), so that it exists at every level,
+    also where LAPACK's Cholesky gives up. Returns (p, binomial standard error)."""
+    mean, cov = model.joint(pts)
+    w, V = np.linalg.eigh(0.5 * (cov + cov.T))
+    Z = mean + (rng.standard_normal((n_samples, len(mean))) * np.sqrt(np.clip(w, 0, None))) @ V.T
+    p = float(np.mean(np.all(Z > 0, axis=1)))
+    return p, np.sqrt(p * (1 - p) / n_samples)
+
+
 def test_mc_orthant_one_two_and_independent_coordinates(x64):
     key = jax.random.PRNGKey(0)
     p, se = ps.mc_orthant(key, jnp.array([0.3]), jnp.array([[0.25]]), 20000)
@@ -168,10 +179,12 @@ def test_until_indefinite_stops_gracefully_at_the_last_valid_level(x64, edge_gp)
     model = ref.NumpyGP(X, z, 0.5, 0.2, 0.01**2)
     rng = np.random.default_rng(0)
     for i in range(2):
-        p, m = ref.until_indefinite(model, *np.asarray(edges[i]), rng, 4000, max_level=9)
-        assert m in (out["n_points"][i], 2 * out["n_points"][i] - 1, (out["n_points"][i] + 1) // 2)
-        if m == out["n_points"][i]:
-            assert abs(p - out["prob"][i]) < 4 * np.hypot(out["stderr"][i], 0.5 / np.sqrt(4000))
+        n = int(out["n_points"][i])
+        _, m = ref.until_indefinite(model, *np.asarray(edges[i]), rng, 4000, max_level=9)
+        assert m in (n, 2 * n - 1, (n + 1) // 2)
+        # the probability at our level, whichever level the port stopped at
+        p, se = _numpy_orthant(model, ref.edge_points(*np.asarray(edges[i]), n), rng, 20000)
+        assert abs(p - out["prob"][i]) <= 4 * max(np.hypot(out["stderr"][i], se), 1e-4)
 
 
 def test_numpy_polyline_ports_match_ours(x64, edge_gp):
@@ -187,11 +200,13 @@ def test_numpy_polyline_ports_match_ours(x64, edge_gp):
         )
     out = ps.until_indefinite(jax.random.PRNGKey(0), post, jnp.asarray(path)[None], n_samples=1000)
     model = ref.NumpyGP(X, z, 0.5, 0.2, 0.01**2)
-    p, m = ref.path_until_indefinite(model, path, np.random.default_rng(0), 4000)
+    rng = np.random.default_rng(0)
+    _, m = ref.path_until_indefinite(model, path, rng, 4000)
     n = int(out["n_points"][0])
     assert m in (n, 2 * n - 1, (n + 1) // 2)
-    if m == n:
-        assert abs(p - out["prob"][0]) < 4 * np.hypot(out["stderr"][0], 0.5 / np.sqrt(4000))
+    # the probability at our level, whichever level the port stopped at
+    p, se = _numpy_orthant(model, ref.polyline_points(path, n), rng, 20000)
+    assert abs(p - out["prob"][0]) <= 4 * max(np.hypot(out["stderr"][0], se), 1e-4)
 
 
 def test_bisection_fractions_are_nested_dyadic():

@@ -1,27 +1,59 @@
-"""Path safety in float32 and float64: the float64 answer within Monte Carlo error, NaN (never a
-silent 0) when the input is broken under jit, and the value checks in eager and checked mode."""
+"""Path safety in float32 and float64: the answer within Monte Carlo error of a float64 SciPy
+reference, NaN (never a silent 0) when the input is broken under jit, and the value checks in
+eager and checked mode."""
+
+import functools
 
 import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from scipy import stats
+from scipy.linalg import cho_factor, cho_solve
 
 from safejax import gp, testing
 from safejax.planning import path_safety as ps
 from safejax.planning import paths, prm
 
-P64 = 0.8635  # float64 estimate of the edge below (2000 samples; stderr 0.0077)
 
-
-def _post(dtype):
+def _data():
     rng = np.random.default_rng(0)
     X = rng.uniform(0, 1, (16, 2))
     z = 0.5 - np.linalg.norm(X - 0.5, axis=1)  # safe inside the disc of radius 0.5
+    return X, z
+
+
+def _post(dtype):
+    X, z = _data()
     return gp.condition(gp.kernels.RBF(0.5, 0.3), X.astype(dtype), z.astype(dtype), 1e-4)
 
 
 EDGE = np.array([[0.2, 0.5], [0.8, 0.5]])
+S51 = np.linspace(0.0, 0.6, 51)  # the equidistant points of EDGE, 0.012 apart
+
+
+@functools.cache
+def _p_ref() -> float:
+    """P(g > 0 at the 51 points of EDGE) in float64, independently of the library: the GP
+    posterior (zero prior mean, RBF variance 0.5, lengthscale 0.3, noise 1e-4) by a NumPy
+    Cholesky solve, and its orthant probability by SciPy's Genz integration (absolute error
+    1e-4, against a Monte Carlo standard error of 0.0077; about 0.8601)."""
+    X, z = _data()
+
+    def k(a, b):
+        return 0.5 * np.exp(-0.5 * np.sum((a[:, None] - b[None]) ** 2, -1) / 0.3**2)
+
+    P = EDGE[0] + S51[:, None] * (EDGE[1] - EDGE[0]) / np.linalg.norm(EDGE[1] - EDGE[0])
+    c = cho_factor(k(X, X) + 1e-4 * np.eye(len(X)), lower=True)
+    Ks = k(P, X)
+    mean = Ks @ cho_solve(c, z)
+    cov = k(P, P) - Ks @ cho_solve(c, Ks.T)
+    cov = 0.5 * (cov + cov.T)
+    mvn = stats.multivariate_normal(
+        -mean, cov, allow_singular=True, seed=0, abseps=1e-4, releps=0.0
+    )
+    return float(mvn.cdf(np.zeros(len(S51))))  # P(-g <= 0)
 
 
 def test_equidistant_float32_matches_float64(dtype):
@@ -31,17 +63,19 @@ def test_equidistant_float32_matches_float64(dtype):
         jax.random.PRNGKey(0), _post(dtype), EDGE, method="equidistant", n_samples=2000
     )
     assert int(res.n_points) == 51 and bool(res.converged)
-    assert abs(float(res.prob) - P64) < 4 * 0.0077
-    assert float(res.stderr) == pytest.approx(0.0077, abs=1e-3)
+    np.testing.assert_allclose(np.asarray(res.s)[:51], S51, atol=1e-6)
+    p, se = float(res.prob), float(res.stderr)
+    assert se == pytest.approx(np.sqrt(p * (1 - p) / 2000), rel=1e-4)  # binomial
+    assert abs(p - _p_ref()) < 4 * se
 
 
 def test_readme_snippet_runs_in_both_dtypes(dtype):
     post = _post(dtype)
-    Xs = paths.points_at(jnp.asarray(EDGE, dtype), jnp.linspace(0.0, 0.6, 51, dtype=dtype))
+    Xs = paths.points_at(jnp.asarray(EDGE, dtype), jnp.asarray(S51, dtype))
     mean, cov = gp.predict(post, Xs, full_cov=True)
     assert cov.dtype == dtype
     p, se = ps.mc_orthant(jax.random.key(0), mean, cov, 3000)  # was rejected in float32
-    assert abs(float(p) - P64) < 4 * (float(se) + 0.0077)
+    assert abs(float(p) - _p_ref()) < 4 * float(se)
 
 
 def test_nan_input_under_jit_gives_nan_not_zero():
