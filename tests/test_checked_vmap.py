@@ -20,6 +20,7 @@ import pytest
 import safejax
 from safejax._checks import while_loop
 from safejax.envs import frozen_lake
+from safejax.envs import obstacle_course as oc
 from safejax.gp import exact, kernels
 from safejax.planning import adaptive, path_safety
 from safejax.rl import masking, soft_pi
@@ -143,6 +144,23 @@ def test_adaptive_orthant_and_its_loops_under_checked_vmap():
     assert int(want[2].max()) > 2  # the loop added points
     for composed in (safejax.checked(jax.vmap(f)), jax.vmap(safejax.checked(f))):
         for g, w in zip(_leaves(composed(means)), want):
+            np.testing.assert_allclose(g, w, rtol=1e-6)
+
+
+def test_course_rollout_with_its_early_exit_under_checked_vmap():
+    """The wheeled robot's rollout (a loop over chunks of steps that exits when the episode
+    ends) in checked mode: the same outcome per key as unchecked."""
+    cfg = oc.course_config("thesis", horizon=30)
+    course = oc.sample_course(KEY, cfg)
+    keys = jax.random.split(KEY, 2)
+
+    def f(key):
+        r = oc.rollout(lambda obs: jnp.tanh(obs[:1]), course, key, cfg)
+        return r.x_end, r.n_steps, r.J
+
+    want = _leaves(jax.vmap(f)(keys))
+    for composed in (safejax.checked(jax.vmap(f)), jax.vmap(safejax.checked(f))):
+        for g, w in zip(_leaves(composed(keys)), want):
             np.testing.assert_allclose(g, w, rtol=1e-6)
 
 
