@@ -11,17 +11,35 @@ Command line
                                    [--overwrite] [--seeds N] [--sweep key=v1,v2,...] [--seed S]
                                    [--allow-module]
     python -m experiments reproduce [--quick] [--only NAME,...] [--allow-module]
+    python -m experiments compare RUN_DIR ... [--keys PATTERN ...] [--plot FILE.png] [--csv FILE]
     python -m experiments list [--allow-module]
+    python -m experiments show NAME [--quick] [--allow-module]
 
 ``NAME`` is ``configs/NAME.yaml`` (``configs/NAME_quick.yaml`` with ``--quick``) or a path to a
-YAML file. The configs directory is ``$SAFEJAX_CONFIGS`` if set, the results root
-``$SAFEJAX_RESULTS`` and the directory of ``reproduction.md`` ``$SAFEJAX_DOCS`` (defaults
-``<repo>/configs``, ``<repo>/results``, ``<repo>/docs``). A bad key, type or value (also a key
-given twice, a non-UTF-8 file, ``inf`` / ``nan`` in a field without ``ALLOW_NONFINITE`` metadata)
-exits with status 2 and one line on stderr that starts with the key. ``experiment:`` names an
-experiment of this package; another module needs ``--allow-module``. Exit status 1: the run
-failed, or its metrics hold nan / inf at a path the module does not list in ``NAN_METRICS``;
-130: Ctrl-C (the line printed names the ``--resume --out DIR`` command that continues).
+YAML file. The configs directory is ``$SAFEJAX_CONFIGS`` if set, else ``<repo>/configs``; the
+directory of ``reproduction.md`` ``$SAFEJAX_DOCS``, else ``<repo>/docs``; the results root
+``$SAFEJAX_RESULTS``, else ``results`` under the current working directory (so an installed
+package never writes into its own folder; ``--out DIR`` names one run's folder). A bad key, type
+or value (also a key given twice, a non-UTF-8 file, ``inf`` / ``nan`` in a field without
+``ALLOW_NONFINITE`` metadata) exits with status 2 and one line on stderr that starts with the key.
+A name with no config exits 2 naming the file looked for and the configs directory, with a close
+name (``unknown experiment 'ch3_lidgp'; did you mean 'ch3_lidgpr'?``) or the way to another
+configs directory (``SAFEJAX_CONFIGS=<clone>/configs`` or a config path); so does ``reproduce``
+when it finds nothing to run (no configs, ``--only`` naming none of them, ``--quick`` without
+``_quick`` variants). ``experiment:`` names an experiment of this package; another module needs
+``--allow-module``. Exit status 1: the run failed, or its metrics hold nan / inf at a path the
+module does not list in ``NAN_METRICS``; 130: Ctrl-C (the line printed names the
+``--resume --out DIR`` command that continues).
+
+``run`` prints the run's scalar metrics (a sweep: a table, one column per sweep value) and, last,
+the run folder. ``list`` starts with the configs directory it read and says, for an experiment
+without a config, which file it did not find. ``show NAME`` lists the config keys of an
+experiment (a config name, a YAML path or an experiment name) with type, default, the config
+file's value and the help text of the field: ``metadata={"help": ...}``, an entry of the
+``Attributes:`` section of the ``Config`` docstring (or a base class's; ``a, b:`` and
+``prefix_*:`` entries cover several keys), an attribute docstring or a trailing ``#`` comment; a
+nested dataclass field's keys are dotted (``ftlpp.sigma0``). ``compare`` prints the config keys
+whose values differ between the runs (from their ``config.yaml``) before the metric table.
 
 Config files
 ============
@@ -148,7 +166,9 @@ What the runner does
   (resolved, re-runnable), ``metrics.json``, ``timing.json`` (if the experiment measured
   wall-clock times), ``arrays.npz``, ``<figure>.png``, ``<table>.csv``, ``report.md`` (a header
   with experiment, config, run id, seed, quick flag and commit, then the experiment's body) and
-  ``run.json`` (run id, seeds, commit, timings). Every file is written atomically (with the
+  ``run.json`` (run id, seeds, commit, timings, and ``versions``: safejax's ``__version__`` and
+  the installed versions of jax, jaxlib, flax, optax, brax, gymnax, numpy and scipy, null for
+  one that is not installed). Every file is written atomically (with the
   umask's permissions); ``run.json``, the completion marker, is removed before a run writes into
   the folder and written after every other file, so only a folder with ``run.json`` is complete.
 - ``reproduce`` runs every ``configs/<name>.yaml`` (``_quick`` variants with ``--quick``) and

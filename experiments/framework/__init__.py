@@ -3,7 +3,7 @@
 ============== ==========================================================================
 module         what it does
 ============== ==========================================================================
-``cli``        ``python -m experiments {run,reproduce,compare,list}``
+``cli``        ``python -m experiments {run,reproduce,compare,list,show}``
 ``registry``   finds the reproductions (one package per folder) and checks their protocol
 ``config``     YAML configs -> typed, validated ``Config`` dataclasses; paths; fingerprints
 ``runner``     runs the chunks (``jit(vmap(simulate))`` or host-side), writes a run folder
@@ -12,6 +12,7 @@ module         what it does
 ``io``         atomic writes (JSON, YAML, npz, PNG, text)
 ``report``     ``Results``, paper-vs-ours tables, ``docs/reproduction.md``
 ``compare``    ``python -m experiments compare``
+``show``       ``python -m experiments show``: config keys, types, defaults, help
 ``progress``   the progress bar inside a chunk
 ============== ==========================================================================
 """

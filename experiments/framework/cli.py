@@ -1,16 +1,17 @@
-"""Command line: ``python -m experiments {run,reproduce,compare,list}``.
+"""Command line: ``python -m experiments {run,reproduce,compare,list,show}``.
 
-Exit status 0 on success; 2 for a bad config or option, or a run folder that may not be used
-this way (one line on stderr naming the key or option and the way forward); 1 when an experiment
-fails while running, its metrics hold undeclared nan / inf values (one line naming the key) or
-``reproduce`` had failures; 130 on Ctrl-C and 143 on SIGTERM (the run's lock released, one line
-naming ``--resume --out DIR``).
+Exit status 0 on success; 2 for a bad config or option, a name with no config, nothing to
+reproduce, or a run folder that may not be used this way (one line on stderr naming the key or
+option and the way forward); 1 when an experiment fails while running, its metrics hold
+undeclared nan / inf values (one line naming the key) or ``reproduce`` had failures; 130 on
+Ctrl-C and 143 on SIGTERM (the run's lock released, one line naming ``--resume --out DIR``).
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import os
 import shlex
 import signal
@@ -22,8 +23,15 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 from experiments.framework.config import ConfigError, configs_dir, parse_overrides  # noqa: E402
 
 
+def _plain(text: str) -> str:
+    """Docstring markup for a terminal: ``x`` -> 'x', :func:`x` -> x."""
+    from experiments.framework.show import plain_text
+
+    return plain_text(text)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m experiments", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m experiments", description=_plain(__doc__))
     sub = parser.add_subparsers(dest="command", required=True)
 
     run = sub.add_parser("run", help="run one experiment config")
@@ -37,7 +45,11 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override a config value (YAML syntax); repeatable",
     )
-    run.add_argument("--out", help="run directory (default results/NAME/<run-id>/)")
+    run.add_argument(
+        "--out",
+        help="run directory (default: results/NAME/<run-id>/ under the current directory, or "
+        "under $SAFEJAX_RESULTS)",
+    )
     run.add_argument(
         "--resume",
         action="store_true",
@@ -69,7 +81,13 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--csv", metavar="FILE.csv", help="write the table as CSV")
 
     lst = sub.add_parser("list", help="list experiments and configs")
-    for p in (run, rep, lst):
+
+    show = sub.add_parser("show", help="an experiment's config keys: type, default and help")
+    show.add_argument(
+        "name", help="config name (configs/NAME.yaml), path to a YAML file, or experiment name"
+    )
+    show.add_argument("--quick", action="store_true", help="use configs/NAME_quick.yaml")
+    for p in (run, rep, lst, show):
         p.add_argument(
             "--allow-module",
             action="store_true",
@@ -169,6 +187,10 @@ def _command(args) -> int:
         from experiments.framework import compare
 
         return compare.main(args.runs, args.keys, args.plot, args.csv)
+    if args.command == "show":
+        from experiments.framework import show
+
+        return show.main(args.name, args.quick, args.allow_module)
     return _list(args)
 
 
@@ -192,16 +214,26 @@ def _run(args) -> int:
     if run.results is not None:
         for key, value in scalar_metrics(run.results.metrics).items():
             print(f"  {key}: {value}")
+    if run.sweep:
+        key = json.loads((run.out / "sweep.json").read_text())["key"]
+        print(sweep_summary(key, run.sweep))
     print(run.out)
     return 0
 
 
-def _reproduce(args) -> int:
-    from experiments.framework.registry import config_names
+def sweep_summary(key: str, sweep) -> str:
+    """A sweep's scalar metrics, one row per metric and one column per sweep point (a markdown
+    table, like ``compare``'s)."""
+    from experiments.framework.report import markdown_table, scalar_metrics
 
-    if not config_names():
-        print(f"reproduce: no configs in {configs_dir()}; nothing to reproduce")
-        return 0
+    flat = [scalar_metrics(results.metrics) for _, results in sweep]
+    metrics = list(dict.fromkeys(k for f in flat for k in f))
+    header = ["metric", *(f"{key}={value}" for value, _ in sweep)]
+    rows = [(m, *(f.get(m) for f in flat)) for m in metrics]
+    return markdown_table(header, rows).rstrip("\n")
+
+
+def _reproduce(args) -> int:
     from experiments.framework import runner
 
     only = [n for n in args.only.split(",") if n] if args.only is not None else None
@@ -218,14 +250,21 @@ def _reproduce(args) -> int:
 def _list(args) -> int:
     from experiments.framework.registry import describe_available
 
+    root = configs_dir()
+    if not root.is_dir():
+        print(f"configs: {root} (no such directory; set SAFEJAX_CONFIGS=<clone>/configs)")
+    else:
+        print(f"configs: {root}")
     rows = describe_available(allow_module=args.allow_module)
     if not rows:
-        print(f"no experiments or configs found (configs directory: {configs_dir()})")
+        print("no experiments or configs found")
         return 0
-    width = max(len(r[0]) for r in rows)
-    vwidth = max(len(r[1]) for r in rows) + 2
-    for name, variants, module, description in rows:
-        print(f"{name:<{width}}  {'[' + variants + ']':<{vwidth}}  {description}  ({module})")
+    shown = [(n, "no config" if v == "none" else v, m, d) for n, v, m, d in rows]
+    width = max(len(r[0]) for r in shown)
+    vwidth = max(len(r[1]) for r in shown) + 2
+    for (name, variants, module, description), (_, found, _, _) in zip(shown, rows, strict=True):
+        why = f": no {name}.yaml in {root}" if found == "none" else ""
+        print(f"{name:<{width}}  {'[' + variants + ']':<{vwidth}}  {description}  ({module}){why}")
     return 0
 
 

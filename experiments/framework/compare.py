@@ -4,7 +4,9 @@ Each argument is a run folder (one holding ``metrics.json``) or a sweep folder (
 ``sweep.json``), which stands for its sub-runs in sweep order. The metrics are flattened to
 ``a.b.c`` keys (:func:`experiments.framework.report.scalar_metrics`); the table has one row per
 key and one column per run, a blank where a run lacks the key, and the rows whose values differ
-between runs first. ``--keys`` keeps the keys matching shell patterns; ``--plot FILE.png`` draws
+between runs first. Before it, a table of the config keys whose values differ between the runs
+(each run's ``config.yaml``; a blank where a run lacks the key, ``?`` where it has no
+``config.yaml``). ``--keys`` keeps the keys matching shell patterns; ``--plot FILE.png`` draws
 one small panel per numeric key (at most :data:`MAX_PANELS`), the runs along the x axis;
 ``--csv FILE`` writes the table as CSV.
 """
@@ -20,11 +22,37 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from experiments.framework import io
-from experiments.framework.config import ConfigError
+from experiments.framework.config import ConfigError, read_yaml
 from experiments.framework.report import scalar_metrics
 
 MAX_PANELS = 24
+
+
+def _entries(paths: Sequence[str | Path]) -> list[tuple[str, dict[str, Any], Path | None]]:
+    """``[(label, flat scalar metrics, run folder or None), ...]`` (see :func:`load_runs`)."""
+    runs = []
+    for raw in paths:
+        path = Path(raw)
+        if (path / "sweep.json").is_file():
+            sweep = _check_sweep(path / "sweep.json", _read(path / "sweep.json"))
+            for row in sweep["rows"]:
+                label = f"{path.name}/{sweep['key']}={row['value']}"
+                folder = path / row["folder"] if isinstance(row.get("folder"), str) else None
+                runs.append((label, dict(row["metrics"]), folder))
+        elif (path / "metrics.json").is_file():
+            label = path.name + ("" if (path / "run.json").is_file() else " (incomplete)")
+            metrics = _read(path / "metrics.json")
+            if not isinstance(metrics, dict):
+                _wrong(path / "metrics.json", "a JSON object of metrics", metrics)
+            runs.append((label, scalar_metrics(metrics), path))
+        else:
+            raise ConfigError(f"compare: {path} holds neither metrics.json nor sweep.json")
+    if not runs:
+        raise ConfigError("compare: expected at least one run folder")
+    return runs
 
 
 def load_runs(paths: Sequence[str | Path]) -> list[tuple[str, dict[str, Any]]]:
@@ -35,24 +63,68 @@ def load_runs(paths: Sequence[str | Path]) -> list[tuple[str, dict[str, Any]]]:
         / ``sweep.json`` that is not JSON or not of the shape the runner writes (the message
         names the file and what was expected).
     """
-    runs = []
-    for raw in paths:
-        path = Path(raw)
-        if (path / "sweep.json").is_file():
-            sweep = _check_sweep(path / "sweep.json", _read(path / "sweep.json"))
-            for row in sweep["rows"]:
-                runs.append((f"{path.name}/{sweep['key']}={row['value']}", dict(row["metrics"])))
-        elif (path / "metrics.json").is_file():
-            label = path.name + ("" if (path / "run.json").is_file() else " (incomplete)")
-            metrics = _read(path / "metrics.json")
-            if not isinstance(metrics, dict):
-                _wrong(path / "metrics.json", "a JSON object of metrics", metrics)
-            runs.append((label, scalar_metrics(metrics)))
+    return [(label, metrics) for label, metrics, _ in _entries(paths)]
+
+
+def load_configs(paths: Sequence[str | Path]) -> list[tuple[str, dict[str, Any] | None]]:
+    """``[(label, flat config), ...]`` in the order of :func:`load_runs`: each run's
+    ``config.yaml`` with nested mappings as dotted keys (None where a run has none).
+
+    Raises:
+      ConfigError: as :func:`load_runs`, or a ``config.yaml`` that is not a YAML mapping.
+    """
+    configs = []
+    for label, _, folder in _entries(paths):
+        file = None if folder is None else folder / "config.yaml"
+        if file is None or not file.is_file():
+            configs.append((label, None))
+            continue
+        try:
+            values = read_yaml(file.read_text())
+        except (OSError, ValueError, yaml.YAMLError) as err:
+            raise ConfigError(
+                f"compare: cannot read {file} ({' '.join(str(err).split())})"
+            ) from err
+        if not isinstance(values, dict):
+            _wrong(file, "a YAML mapping of config keys", values)
+        configs.append((label, _flat(values)))
+    return configs
+
+
+def _flat(values: dict, prefix: str = "") -> dict[str, Any]:
+    out = {}
+    for key, value in values.items():
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{prefix}{key}."))
         else:
-            raise ConfigError(f"compare: {path} holds neither metrics.json nor sweep.json")
-    if not runs:
-        raise ConfigError("compare: expected at least one run folder")
-    return runs
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def _config_cell(value: Any) -> str:
+    """A config value as its YAML spelling (``2.0``, ``[0.0, 1.0]``, ``null``, ``true``)."""
+    if isinstance(value, str):
+        return value
+    if isinstance(value, float):
+        return repr(value)
+    return json.dumps(value, default=str)
+
+
+def config_differences(configs) -> list[tuple[str, list[str]]]:
+    """``[(key, [value per run]), ...]`` for the config keys whose values differ between runs,
+    in first-seen order, each value in its YAML spelling (``2.0``, ``[0.0, 1.0]``, ``null``);
+    ``""`` where a run lacks the key, ``?`` where it has no config."""
+    keys: dict[str, None] = {}
+    for _, values in configs:
+        keys.update(dict.fromkeys(values or {}))
+    rows = []
+    for key in keys:
+        cells = [
+            "?" if v is None else (_config_cell(v[key]) if key in v else "") for _, v in configs
+        ]
+        if len(set(cells)) > 1:
+            rows.append((key, cells))
+    return rows
 
 
 def _kind(value: Any) -> str:
@@ -117,12 +189,14 @@ def _cell(value: Any) -> str:
         return ""
     if isinstance(value, float):
         return "nan" if math.isnan(value) else f"{value:.6g}"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_cell(v) if v is not None else "null" for v in value) + "]"
     return str(value)
 
 
-def markdown(runs, rows) -> str:
-    """The comparison as a markdown table."""
-    head = ["metric", *(label for label, _ in runs)]
+def markdown(runs, rows, first: str = "metric") -> str:
+    """The comparison as a markdown table (``first``: the heading of the key column)."""
+    head = [first, *(label for label, _ in runs)]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     lines += ["| " + " | ".join([key, *map(_cell, values)]) + " |" for key, values in rows]
     return "\n".join(lines)
@@ -175,6 +249,16 @@ def main(paths, keys=(), plot=None, csv_path=None) -> int:
     rows = table_rows(runs, keys)
     if not rows:
         raise ConfigError(f"compare: no metric matches --keys {' '.join(keys)}")
+    if len(runs) > 1:
+        configs = load_configs(paths)
+        differ = config_differences(configs)
+        if differ:
+            print(markdown(configs, differ, "config"))
+        elif all(values is None for _, values in configs):
+            print("config: no config.yaml in these runs")
+        else:
+            print("config: the same in every run")
+        print()
     print(markdown(runs, rows))
     if csv_path:
         io.write_text(csv_path, csv_text(runs, rows))

@@ -17,6 +17,7 @@ one-line message that starts with the offending key.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import hashlib
 import json
 import math
@@ -34,6 +35,9 @@ RESERVED = ("experiment", "seed", "seeds", "sweep")
 # Field metadata key: ``dataclasses.field(default=math.inf, metadata={ALLOW_NONFINITE: True})``
 # lets that field take inf / nan; every other float value must be finite.
 ALLOW_NONFINITE = "allow_nonfinite"
+# The way to a configs directory when none is found (configs ship with the source tree, not the
+# wheel).
+CONFIGS_HINT = "set SAFEJAX_CONFIGS=<clone>/configs or pass a path to a YAML file"
 
 
 class ConfigError(ValueError):
@@ -81,11 +85,53 @@ def configs_dir(path: str | os.PathLike | None = None) -> Path:
 
 
 def results_dir(path: str | os.PathLike | None = None) -> Path:
-    """Root of run outputs: ``path``, else ``$SAFEJAX_RESULTS``, else ``<repo>/results``."""
+    """Root of run outputs: ``path``, else ``$SAFEJAX_RESULTS``, else ``results`` under the
+    current working directory (not the source tree, which may be an installed package)."""
     if path is not None:
         return Path(path)
     env = os.environ.get("SAFEJAX_RESULTS")
-    return Path(env) if env else REPO_ROOT / "results"
+    return Path(env) if env else Path.cwd() / "results"
+
+
+def config_stems(directory: str | os.PathLike | None = None) -> list[str]:
+    """Experiment names of the configs directory: every ``*.yaml`` stem without ``_quick``."""
+    root = configs_dir(directory)
+    if not root.is_dir():
+        return []
+    return sorted({p.stem.removesuffix("_quick") for p in root.glob("*.yaml")})
+
+
+def did_you_mean(name: str, choices: Sequence[str]) -> str:
+    """``"; did you mean 'a'?"`` (or ``'a' or 'b'``) for the close matches of a misspelled name
+    among ``choices`` (:func:`difflib.get_close_matches`), else ``""``."""
+    close = difflib.get_close_matches(name, list(choices), n=3)
+    if not close:
+        return ""
+    quoted = [repr(c) for c in close]
+    alternatives = quoted[0] if len(quoted) == 1 else f"{', '.join(quoted[:-1])} or {quoted[-1]}"
+    return f"; did you mean {alternatives}?"
+
+
+def missing_config(name: str, quick: bool, directory: str | os.PathLike | None = None) -> str:
+    """The one-line message for a config name with no file ``<configs>/NAME[_quick].yaml``: what
+    was looked for and where, and the way forward (a close name, another configs directory)."""
+    root = configs_dir(directory)
+    path = root / f"{name}{'_quick' if quick else ''}.yaml"
+    if not root.is_dir():
+        return f"config: no configs directory {root} (looked for {path.name}); {CONFIGS_HINT}"
+    known = config_stems(root)
+    if not known:
+        return f"config: no configs in {root} (looked for {path.name}); {CONFIGS_HINT}"
+    if name in known:  # only the other variant exists
+        flag = "without" if quick else "with"
+        return f"config: no config file {path} ({name} has no {path.name}; run it {flag} --quick)"
+    hint = did_you_mean(name, known)
+    if hint:
+        return f"config: unknown experiment {name!r}{hint} (no config file {path})"
+    return (
+        f"config: unknown experiment {name!r}: no config file {path} ('python -m experiments list' "
+        f"shows the names); {CONFIGS_HINT}"
+    )
 
 
 def reproduction_doc(path: str | os.PathLike | None = None) -> Path:
@@ -123,11 +169,11 @@ def resolve_config_path(
         if not root.is_dir():
             raise ConfigError(
                 f"config: no configs directory {root} (configs ship with the source tree, not the "
-                "wheel); set SAFEJAX_CONFIGS=<clone>/configs or pass a path to a YAML file"
+                f"wheel); {CONFIGS_HINT}"
             )
         path = root / f"{text}{'_quick' if quick else ''}.yaml"
         if not path.is_file():
-            raise ConfigError(f"config: no config file {path} for experiment name {text!r}")
+            raise ConfigError(missing_config(text, quick, root))
     stem = path.stem
     is_quick = stem.endswith("_quick")
     return path, stem[: -len("_quick")] if is_quick else stem, is_quick or quick

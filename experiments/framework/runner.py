@@ -17,6 +17,7 @@ import sys
 import time
 import traceback
 from collections.abc import Callable, Mapping, Sequence
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -25,12 +26,14 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
+import safejax
 from experiments.framework import io, rundir
 from experiments.framework import progress as progress_mod
 from experiments.framework.checkpoint import ChunkStore
 from experiments.framework.config import (
     REPO_ROOT,
     ConfigError,
+    did_you_mean,
     fingerprint,
     reproduction_doc,
     results_dir,
@@ -50,6 +53,9 @@ from experiments.framework.report import (
 )
 
 KILL_BEFORE_ENV = io.KILL_BEFORE_ENV  # test hook: see experiments.framework.io.kill_point
+# The distributions whose versions run.json records beside safejax's (null: not installed).
+_OTHER_CONFIGS = "set SAFEJAX_CONFIGS=<clone>/configs for another configs directory"
+DEPENDENCIES = ("jax", "jaxlib", "flax", "optax", "brax", "gymnax", "numpy", "scipy")
 
 
 class RunInterrupted(KeyboardInterrupt):
@@ -86,6 +92,18 @@ class Run:
 
 def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
+
+
+def package_versions() -> dict[str, str | None]:
+    """``{"safejax": safejax.__version__, dist: version or None, ...}`` for :data:`DEPENDENCIES`
+    (installed distribution versions, from ``importlib.metadata``), as ``run.json`` records them."""
+    versions: dict[str, str | None] = {"safejax": safejax.__version__}
+    for name in DEPENDENCIES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
 
 
 @functools.cache
@@ -348,7 +366,8 @@ def run_experiment(
       overwrite: delete an earlier run in ``out`` first (``--overwrite``).
       allow_module: let ``experiment:`` name a module outside the ``experiments`` package.
       configs_dir: directory of configs (default ``$SAFEJAX_CONFIGS`` or ``<repo>/configs``).
-      results_root: root for default run directories (``$SAFEJAX_RESULTS`` or ``<repo>/results``).
+      results_root: root for default run directories (``$SAFEJAX_RESULTS``, else ``results``
+        under the current working directory).
       progress: tqdm bars on stderr.
       on_chunk: called with the chunk index after each computed chunk is checkpointed (an
         exception raised there interrupts the run, as a crash would).
@@ -395,6 +414,7 @@ def _run_locked(spec, out, run_id, digest, resuming, on_chunk, progress) -> Run:
             "backend": jax.default_backend(),
             "devices": jax.device_count(),
         },
+        "versions": package_versions(),
     }
     extras = {
         "seed_axis": spec.seeds is not None,
@@ -507,19 +527,35 @@ def reproduce(
         theirs); None: all.
 
     Returns:
-      ``[(name, run dir | exception | None if skipped), ...]``; empty when there are no configs
-      (then no document is written).
+      ``[(name, run dir | exception | None if skipped), ...]``.
+
+    Raises:
+      ConfigError: nothing to run: no configs directory, no ``<name>.yaml`` in it, ``only``
+        naming none of them, or ``quick`` with no ``<name>_quick.yaml`` among those selected
+        (then nothing is run and no document is written).
     """
     root = resolve_configs_dir(configs_dir)
     names = config_names(root)
+    if not names:
+        where = "no configs directory" if not root.is_dir() else "no configs (NAME.yaml) in"
+        raise ConfigError(
+            f"reproduce: {where} {root}; set SAFEJAX_CONFIGS=<clone>/configs (the configs of a "
+            "source tree)"
+        )
     if only is not None:
         unknown = sorted(set(only) - set(names))
         if unknown or not only:
+            hint = "".join(did_you_mean(u, names) for u in unknown[:1])
             raise ConfigError(
                 f"only: expected names among the configs of {root} ({', '.join(names)}), "
-                f"got {', '.join(unknown) or 'none'}"
+                f"got {', '.join(unknown) or 'none'}{hint or '; ' + _OTHER_CONFIGS}"
             )
         names = [n for n in names if n in set(only)]
+    if quick and not any((root / f"{name}_quick.yaml").is_file() for name in names):
+        raise ConfigError(
+            f"--quick: no {names[0] + '_quick.yaml' if len(names) == 1 else 'NAME_quick.yaml'} "
+            f"in {root} for {', '.join(names)}; run without --quick"
+        )
     outcome: list[tuple[str, Path | BaseException | None]] = []
     for name in names:
         if quick and not (root / f"{name}_quick.yaml").is_file():

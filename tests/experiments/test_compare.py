@@ -32,6 +32,7 @@ def test_table_has_each_runs_numbers_and_differing_rows_first(folders, capsys, t
     args = ["compare", str(a.out), str(b.out), str(s.out), "--csv", str(csv_path)]
     assert main([*args, "--plot", str(png)]) == 0
     out = capsys.readouterr().out.splitlines()
+    out = out[out.index("") + 1 :]  # after the config differences
     assert out[0] == "| metric | a | b | s/scale=0.5 | s/scale=3.0 |"
     rows = {r[0]: r[1:] for r in csv.reader(csv_path.read_text().splitlines())}
     sweep = json.loads((s.out / "sweep.json").read_text())["rows"]
@@ -43,6 +44,37 @@ def test_table_has_each_runs_numbers_and_differing_rows_first(folders, capsys, t
     keys = [line.split(" | ")[0].lstrip("| ") for line in out[2:]]
     assert keys.index("mean") < keys.index("n")  # differing values before equal ones
     assert png.stat().st_size > 1000
+
+
+def test_config_differences_come_before_the_metrics(folders, capsys, tmp_path):
+    root, a, b, s = folders
+    assert main(["compare", str(a.out), str(b.out), str(s.out)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    # by hand: toy.yaml's scale 2.0, seed 0 unless --seed 3 (b), the sweep's scale per value;
+    # num_samples 4 and chunks 1 everywhere, so not shown
+    assert out[: out.index("")] == [
+        "| config | a | b | s/scale=0.5 | s/scale=3.0 |",
+        "|---|---|---|---|---|",
+        "| seed | 0 | 3 | 0 | 0 |",
+        "| scale | 2.0 | 2.0 | 0.5 | 3.0 |",
+    ]
+    assert out[out.index("") + 1].startswith("| metric | a | b |")
+
+    assert main(["compare", str(a.out), str(a.out)]) == 0
+    assert capsys.readouterr().out.splitlines()[:2] == ["config: the same in every run", ""]
+
+    bare = tmp_path / "bare"  # metrics without config.yaml: "?" in every key's row
+    bare.mkdir()
+    (bare / "metrics.json").write_text((a.out / "metrics.json").read_text())
+    assert main(["compare", str(a.out), str(bare)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == "| config | a | bare (incomplete) |"
+    assert "| num_samples | 4 | ? |" in out[: out.index("")]
+    assert "| probes | [0.0, 1.0] | ? |" in out[: out.index("")]
+
+    configs = compare.load_configs([a.out, s.out])
+    assert [label for label, _ in configs] == ["a", "s/scale=0.5", "s/scale=3.0"]
+    assert [c["scale"] for _, c in configs] == [2.0, 0.5, 3.0]  # from each sub-run's folder
 
 
 def test_keys_filter_and_errors(folders, tmp_path):

@@ -397,8 +397,11 @@ def test_cli_subprocess_run_and_empty_reproduce(tmp_path):
         text=True,
         timeout=120,
     )
-    assert proc.returncode == 0, proc.stderr
-    assert "nothing to reproduce" in proc.stdout
+    assert proc.returncode == 2, proc.stderr  # nothing to run is an error (was: exit 0)
+    assert proc.stdout == "" and proc.stderr.splitlines() == [
+        f"error: reproduce: no configs (NAME.yaml) in {tmp_path / 'empty'}; set "
+        "SAFEJAX_CONFIGS=<clone>/configs (the configs of a source tree)"
+    ]
     assert not (tmp_path / "results").exists()
 
 
