@@ -61,3 +61,43 @@ def test_no_import_hook_is_installed():
 
     owners = {type(f).__module__.split(".")[0] for f in sys.meta_path}
     assert not owners & {"safejax", "experiments"}, owners
+
+
+_NO_PATCH_SCRIPT = r"""
+import importlib, json, pkgutil, sys, types
+import jax, jax.numpy, jax.lax, jax.random, jax.tree_util, jax.sharding
+MODULES = [jax, jax.numpy, jax.lax, jax.random, jax.tree_util, jax.sharding]
+
+def snapshot():
+    return {m.__name__: {k: id(getattr(m, k)) for k in dir(m) if not k.startswith("_")}
+            for m in MODULES}
+
+before = snapshot()
+import safejax
+names = [m.name for m in pkgutil.walk_packages(safejax.__path__, "safejax.")]
+for name in names:
+    importlib.import_module(name)
+after = snapshot()
+
+def submodule(m, k):  # a submodule imported on the way (jax.extend by brax): not a patch
+    v = getattr(sys.modules[m], k, None)
+    return isinstance(v, types.ModuleType) and v.__name__ == f"{m}.{k}"
+
+changed = {m: sorted(k for k in set(before[m]) ^ set(after[m]) if not submodule(m, k))
+              + sorted(k for k in before[m] if k in after[m] and before[m][k] != after[m][k])
+           for m in before}
+print(json.dumps({"modules": len(names), "changed": {m: c for m, c in changed.items() if c}}))
+"""
+
+
+def test_importing_safejax_changes_nothing_in_jax():
+    """Every safejax module imported (brax and gymnax adapters included): the public attributes
+    of jax and its main namespaces are the same objects as before (no global patch)."""
+    import json
+
+    out = subprocess.run(
+        [sys.executable, "-c", _NO_PATCH_SCRIPT], capture_output=True, text=True, check=True
+    )
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    assert res["modules"] > 60, res  # the walk reached the whole package
+    assert res["changed"] == {}, res["changed"]

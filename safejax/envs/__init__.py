@@ -23,8 +23,7 @@ Adapters to the ecosystem's protocols (they call the pure modules):
   MDPs: time limit, auto-reset, spaces, ``info["cost"]``).
 - ``brax_course``, ``brax_boat`` — ``brax.envs.Env`` s of the course and the boat, for brax's
   wrappers and trainers (the masked boat family's Env is ``safejax.rl.brax_masked_boat``: it
-  needs the masks of ``rl``); ``brax_compat`` keeps brax 0.14's PPO / SAC / APG working on this
-  JAX.
+  needs the masks of ``rl``).
 
 To add an environment: write the pure ``reset``/``step`` on params/state pytrees first, test it
 against a brute-force transcription, then add an adapter only where a trainer needs one.
@@ -40,7 +39,6 @@ _LAZY = (
     "acrobot",
     "boat",
     "brax_boat",
-    "brax_compat",
     "brax_course",
     "frozen_lake",
     "frozen_lake_eval",

@@ -26,10 +26,8 @@ import jax.numpy as jnp
 from brax.envs import base as brax_base
 
 from safejax import _checks
-from safejax.envs import boat, brax_compat, zermelo
+from safejax.envs import boat, zermelo
 from safejax.envs import wind as _wind
-
-brax_compat.install()  # brax's PPO / SAC / APG on this JAX (see brax_compat)
 
 __all__ = ["BoatEnv"]
 

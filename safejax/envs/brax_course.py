@@ -29,10 +29,7 @@ import jax.numpy as jnp
 from brax.envs import base as brax_base
 
 from safejax import _checks
-from safejax.envs import brax_compat
 from safejax.envs import obstacle_course as oc
-
-brax_compat.install()  # brax's PPO / SAC / APG on this JAX (see brax_compat)
 
 __all__ = ["CourseEnv"]
 

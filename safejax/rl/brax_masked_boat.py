@@ -26,11 +26,8 @@ import jax.numpy as jnp
 from brax.envs import base as brax_base
 
 from safejax import _checks
-from safejax.envs import brax_compat
 from safejax.rl import masking
 from safejax.rl.metaenv import MetaEnv
-
-brax_compat.install()  # brax's PPO / SAC / APG on this JAX (see brax_compat)
 
 __all__ = ["MaskedBoatEnv"]
 

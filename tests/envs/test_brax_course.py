@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from brax.envs.wrappers import training
 
-from safejax.envs import brax_compat, brax_course
+from safejax.envs import brax_course
 from safejax.envs import obstacle_course as oc
 
 _LOADER = importlib.util.spec_from_file_location(
@@ -125,21 +125,11 @@ def _reported_reward_is_the_episode_return(env, cfg, make_policy, params, metric
 
 @pytest.mark.parametrize("kind", ["es", "ppo"])
 def test_brax_trainer_reward_is_a_reproducible_episode_return(kind):
-    """brax's ES and PPO train on the course (PPO calls jax.device_put_replicated, which this
-    JAX removed: the Env modules install ``brax_compat``'s drop-in replacement), and their
-    deterministic evaluation equals a ``rollout`` of the returned policy."""
+    """brax's ES and PPO train on the course, unpatched (PPO calls jax.device_put_replicated:
+    the pin jax < 0.10 keeps it), and their deterministic evaluation equals a ``rollout`` of the
+    returned policy."""
     cfg = oc.course_config("thesis", disturbance="none", horizon=20)
     env = brax_course.CourseEnv(_bank(cfg, 1), cfg)  # one course, no noise: deterministic
     make_policy, params, metrics = brax_trainers.train(kind, env, cfg.horizon)
     got = _reported_reward_is_the_episode_return(env, cfg, make_policy, params, metrics)
     assert got > -10.8  # above the worst case: turning back into the bottom wall
-
-
-def test_device_put_replicated_replacement():
-    x = {"a": jnp.arange(3.0), "b": 2.0}
-    out = brax_compat.device_put_replicated(x, jax.local_devices())
-    n = len(jax.local_devices())
-    np.testing.assert_array_equal(np.asarray(out["a"]), np.tile(np.arange(3.0), (n, 1)))
-    assert out["b"].shape == (n,) and out["a"].sharding.device_set == set(jax.local_devices())
-    with pytest.raises(ValueError, match="^devices: expected a non-empty sequence"):
-        brax_compat.device_put_replicated(x, [])
