@@ -25,7 +25,7 @@ from typing import Any
 import yaml
 
 from experiments.framework import io
-from experiments.framework.config import ConfigError, read_yaml
+from experiments.framework.config import ConfigError, dotted, read_yaml
 from experiments.framework.report import scalar_metrics
 
 MAX_PANELS = 24
@@ -87,18 +87,8 @@ def load_configs(paths: Sequence[str | Path]) -> list[tuple[str, dict[str, Any] 
             ) from err
         if not isinstance(values, dict):
             _wrong(file, "a YAML mapping of config keys", values)
-        configs.append((label, _flat(values)))
+        configs.append((label, dotted(values)))
     return configs
-
-
-def _flat(values: dict, prefix: str = "") -> dict[str, Any]:
-    out = {}
-    for key, value in values.items():
-        if isinstance(value, dict):
-            out.update(_flat(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
 
 
 def _config_cell(value: Any) -> str:

@@ -404,6 +404,17 @@ def config_to_dict(config) -> dict[str, Any]:
     return {f: plain(getattr(config, f)) for f in config_fields(type(config))}
 
 
+def dotted(values: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested mappings (a nested config's values) flattened to dotted keys."""
+    out = {}
+    for key, value in values.items():
+        if isinstance(value, Mapping):
+            out.update(dotted(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
 def fingerprint(resolved: Mapping[str, Any]) -> str:
     """Short stable hash of a resolved config (8 hex digits)."""
     text = json.dumps(resolved, sort_keys=True, default=str)

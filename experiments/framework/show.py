@@ -34,6 +34,7 @@ from experiments.framework.config import (
     config_stems,
     configs_dir,
     did_you_mean,
+    dotted,
     load_yaml,
     resolve_config_path,
 )
@@ -274,21 +275,10 @@ def resolve(name: str, quick: bool = False, allow_module: bool = False):
     return load_experiment(str(raw.pop("experiment")), allow_module), path, raw
 
 
-def _flat(values: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Nested mappings (a nested config's values) as dotted keys."""
-    out = {}
-    for key, value in values.items():
-        if isinstance(value, dict):
-            out.update(_flat(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
-
-
 def render(experiment, path: Path | None, values: dict[str, Any]) -> str:
     """The text ``show`` prints: a header, then one aligned row per key."""
     keys = config_keys(experiment.config_cls)
-    values = _flat(values)
+    values = dotted(values)
     lines = [
         f"{experiment.name}: {experiment.description}"
         if experiment.description

@@ -14,11 +14,9 @@ from __future__ import annotations
 
 import json
 import os
-import shlex
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -156,41 +154,6 @@ def test_resume_mixes_restored_and_computed_tuple_chunks(tmp_path):
 # --- SIGTERM and the temporary files of a killed write ------------------------------------------
 
 TUPLE = "tests.experiments.tuple_experiment"
-
-
-def test_sigterm_releases_the_lock_and_prints_the_resume_command(tmp_path, capsys):
-    """SIGTERM (what ``kill``, a scheduler or a container stop sends) is handled like Ctrl-C:
-    the lock is released, one line names the command to continue, exit status 128 + 15. Before,
-    the default action killed the process silently and left ``.lock`` behind."""
-    out = tmp_path / "run"
-    config = tmp_path / "slow.yaml"
-    config.write_text(f"experiment: {TUPLE}\nchunks: 10\nsleep: 0.15\n")
-    cmd = [sys.executable, "-m", "experiments", "run", str(config), "--out", str(out)]
-    cmd += ["--allow-module", "--no-progress"]
-    pipe = subprocess.PIPE
-    proc = subprocess.Popen(cmd, cwd=REPO, stdout=pipe, stderr=pipe, text=True)
-    try:
-        deadline = time.monotonic() + 60
-        while not (out / "checkpoints" / "chunk_00000").is_dir() and time.monotonic() < deadline:
-            assert proc.poll() is None, proc.stderr.read()
-            time.sleep(0.02)
-        proc.send_signal(signal.SIGTERM)  # mid-run: chunk 0 saved, 9 chunks (1.35 s) to go
-        _, stderr = proc.communicate(timeout=60)
-    finally:
-        proc.kill()
-    assert proc.returncode == 128 + signal.SIGTERM, stderr
-    lines = [line for line in stderr.splitlines() if line.strip()]
-    assert len(lines) == 1 and "Traceback" not in stderr, stderr
-    assert lines[0].startswith("terminated: finished chunks are kept; continue with: python -m")
-    assert lines[0].endswith(f"--allow-module --no-progress --resume --out {out}")
-    assert not (out / rundir.LOCK_NAME).exists()  # released, not left stale
-    done = ChunkStore(out / "checkpoints", "").completed()
-    assert 1 <= len(done) < 10 and not rundir.is_complete(out)
-    # the printed command continues the run; no stale lock is taken over
-    argv = shlex.split(lines[0].split("continue with: ", 1)[1])[3:]  # after python -m experiments
-    assert main(argv) == 0
-    assert "stale lock" not in capsys.readouterr().err
-    assert rundir.is_complete(out)
 
 
 def test_resume_removes_only_the_runs_own_temporary_files(tmp_path, capsys):

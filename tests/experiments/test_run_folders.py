@@ -8,6 +8,7 @@ import json
 import math
 import os
 import re
+import shlex
 import signal
 import subprocess
 import sys
@@ -147,10 +148,18 @@ def test_ctrl_c_prints_the_resume_command_and_exits_130(tmp_path, capsys, config
     assert cli(capsys, config, "--resume", "--out", out)[0] == 0  # the printed command works
 
 
-def test_sigint_to_a_running_process(tmp_path):
+@pytest.mark.parametrize(
+    "sig, status, word",
+    [(signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 128 + 15, "terminated")],
+    ids=["SIGINT", "SIGTERM"],
+)
+def test_a_signal_to_a_running_process(tmp_path, capsys, sig, status, word):
+    """Ctrl-C and SIGTERM (what ``kill``, a scheduler or a container stop sends) alike: the lock
+    is released, one line names the command to continue, and that command finishes the run
+    without a stale-lock message. Before, SIGTERM killed the process silently, ``.lock`` left."""
     out = tmp_path / "run"
     config = tmp_path / "slow.yaml"
-    config.write_text(f"experiment: {MODULE}\nchunks: 50\nsleep: 0.2\n")
+    config.write_text(f"experiment: {MODULE}\nchunks: 10\nsleep: 0.15\n")
     cmd = [sys.executable, "-m", "experiments", "run", str(config), "--out", str(out)]
     cmd += ["--allow-module", "--no-progress"]
     pipe = subprocess.PIPE
@@ -159,18 +168,23 @@ def test_sigint_to_a_running_process(tmp_path):
         deadline = time.monotonic() + 60
         while not (out / "checkpoints" / "chunk_00000").is_dir() and time.monotonic() < deadline:
             assert proc.poll() is None, proc.stderr.read()
-            time.sleep(0.05)
-        proc.send_signal(signal.SIGINT)  # mid-run: chunk 0 is saved, 49 chunks to go
+            time.sleep(0.02)
+        proc.send_signal(sig)  # mid-run: chunk 0 is saved, 9 chunks (1.35 s) to go
         _, stderr = proc.communicate(timeout=60)
     finally:
         proc.kill()
-    assert proc.returncode == 130, stderr
+    assert proc.returncode == status, stderr
     lines = [line for line in stderr.splitlines() if line.strip()]
-    assert len(lines) == 1 and "Traceback" not in stderr
-    assert lines[0].startswith("interrupted: finished chunks are kept; continue with: python -m")
+    assert len(lines) == 1 and "Traceback" not in stderr, stderr
+    assert lines[0].startswith(f"{word}: finished chunks are kept; continue with: python -m")
     assert lines[0].endswith(f"--allow-module --no-progress --resume --out {out}")
-    assert 1 <= len(ChunkStore(out / "checkpoints", "").completed()) < 50
+    assert not (out / rundir.LOCK_NAME).exists()  # released, not left stale
+    assert 1 <= len(ChunkStore(out / "checkpoints", "").completed()) < 10
     assert not rundir.is_complete(out)
+    argv = shlex.split(lines[0].split("continue with: ", 1)[1])[3:]  # after python -m experiments
+    assert main(argv) == 0
+    assert "stale lock" not in capsys.readouterr().err
+    assert rundir.is_complete(out)
 
 
 # --- non-finite values -------------------------------------------------------------------------
