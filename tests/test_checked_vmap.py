@@ -22,7 +22,7 @@ from safejax._checks import while_loop
 from safejax.envs import frozen_lake
 from safejax.envs import obstacle_course as oc
 from safejax.gp import exact, kernels
-from safejax.planning import adaptive, path_safety
+from safejax.planning import path_safety
 from safejax.rl import masking, soft_pi
 
 KEY = jax.random.PRNGKey(0)
@@ -33,6 +33,13 @@ COV = jnp.array([[1.0, 0.6, 0.2], [0.6, 1.0, 0.6], [0.2, 0.6, 1.0]])
 INDEFINITE = jnp.array([[1.0, 0.9, 0.0], [0.9, 1.0, 0.9], [0.0, 0.9, 1.0]])  # eigenvalue -0.27
 POST = exact.condition(RBF, jax.random.uniform(KEY, (12, 2)), jnp.full((12,), 1.0), noise=1e-2)
 PATH = jnp.array([[0.2, 0.2], [0.8, 0.7]])
+# a shorter lengthscale: Algorithm 1 adds points along PATH (its loop and the Fig. A.2 refresh run)
+POST_ROUGH = exact.condition(
+    kernels.RBF(lengthscale=0.15, variance=1.0),
+    jax.random.uniform(KEY, (12, 2)),
+    jnp.full((12,), 1.0),
+    noise=1e-2,
+)
 T_SMALL = jnp.array(  # (S=3, A=2, S=3): state 2 absorbing and unsafe
     [
         [[0.8, 0.2, 0.0], [0.1, 0.0, 0.9]],
@@ -77,7 +84,18 @@ CASES = {
     ),
     "path_safety_adaptive": (
         lambda p: (
-            path_safety.path_safety(KEY, POST, p, n_samples=64, num_candidates=8, max_points=4).prob
+            path_safety.path_safety(
+                KEY,
+                POST_ROUGH,
+                p,
+                n_samples=64,
+                num_candidates=8,
+                max_points=4,
+                selection="intervals",
+            ).n_points,
+            path_safety.path_safety(
+                KEY, POST_ROUGH, p, n_samples=64, num_candidates=8, max_points=4
+            ).prob,
         ),
         jnp.stack([PATH, 0.5 * PATH + 0.1]),
         jnp.stack([PATH, PATH.at[1, 0].set(jnp.nan)]),
@@ -118,6 +136,8 @@ CASES = {
 def test_checked_vmap_both_ways(name):
     f, good, bad, match = CASES[name]
     want = _leaves(jax.vmap(f)(good))
+    if name == "path_safety_adaptive":
+        assert np.all(want[0] == 4)  # Algorithm 1 added points: its loops ran
     for composed in (safejax.checked(jax.vmap(f)), jax.vmap(safejax.checked(f))):
         got = _leaves(composed(good))
         assert len(got) == len(want)
@@ -125,26 +145,6 @@ def test_checked_vmap_both_ways(name):
             np.testing.assert_allclose(g, w, rtol=1e-6, atol=1e-7)
         with pytest.raises(ValueError, match=match):
             composed(bad)
-
-
-def test_adaptive_orthant_and_its_loops_under_checked_vmap():
-    """Algorithm 1's two loops (the main one and the Fig. A.2 lazy refresh) in checked mode:
-    the same points, order and estimate as unchecked (no input checks by design)."""
-    means = jnp.stack([jnp.full((8,), 1.0), jnp.linspace(0.5, 2.0, 8)])
-    s = jnp.linspace(0.0, 1.0, 8)
-    cov = jnp.exp(-((s[:, None] - s[None, :]) ** 2) / 0.1) + 1e-6 * jnp.eye(8)
-
-    def f(m):
-        res = adaptive.adaptive_orthant(
-            KEY, m, cov, 0.05, n_samples=256, max_points=6, selection="intervals"
-        )
-        return res.prob, res.order, res.n_points
-
-    want = _leaves(jax.vmap(f)(means))
-    assert int(want[2].max()) > 2  # the loop added points
-    for composed in (safejax.checked(jax.vmap(f)), jax.vmap(safejax.checked(f))):
-        for g, w in zip(_leaves(composed(means)), want):
-            np.testing.assert_allclose(g, w, rtol=1e-6)
 
 
 def test_course_rollout_with_its_early_exit_under_checked_vmap():

@@ -16,12 +16,12 @@ from safejax.planning import prm
 
 JIT_SIMULATE = False  # host-side roadmap and graph search; the estimators jit their own pieces
 
-_COMPILE_S = [0.0]  # seconds spent compiling (tracing, lowering, XLA) since the listener was set
+_COMPILE = []  # (end, seconds) of every compile phase (tracing, lowering, XLA) since listening
 
 
 def _on_event(name: str, seconds: float, **_):
     if name.startswith("/jax/core/compile/"):
-        _COMPILE_S[0] += seconds
+        _COMPILE.append((time.perf_counter(), seconds))
 
 
 @functools.cache
@@ -30,9 +30,16 @@ def _listen():
 
 
 def _compile_clock():
-    """Seconds of JAX compilation so far in this process (a duration listener, set once)."""
+    """Seconds of JAX compilation so far in this process (a duration listener, set once): the
+    length of the union of the phases' time intervals, since phases nest (some JAX versions
+    report a trace inside a trace, which a plain sum would count twice)."""
     _listen()
-    return _COMPILE_S[0]
+    total, reach = 0.0, -np.inf
+    for start, end in sorted((end - s, end) for end, s in _COMPILE):
+        if end > reach:
+            total += end - max(start, reach)
+            reach = end
+    return total
 
 
 def _options(config: Config, method: str) -> dict:
