@@ -56,6 +56,13 @@ def _leaves(out):
     return [np.asarray(x) for x in jax.tree_util.tree_leaves(out)]
 
 
+def _adaptive_points_and_prob(path):
+    r = path_safety.path_safety(
+        KEY, POST_ROUGH, path, n_samples=64, num_candidates=8, max_points=4, selection="intervals"
+    )
+    return r.n_points, r.prob
+
+
 # name: (f of one batch element, valid batch, batch with one bad element, message of the bad one)
 CASES = {
     "condition": (
@@ -83,20 +90,7 @@ CASES = {
         "^cov: expected a positive-definite",
     ),
     "path_safety_adaptive": (
-        lambda p: (
-            path_safety.path_safety(
-                KEY,
-                POST_ROUGH,
-                p,
-                n_samples=64,
-                num_candidates=8,
-                max_points=4,
-                selection="intervals",
-            ).n_points,
-            path_safety.path_safety(
-                KEY, POST_ROUGH, p, n_samples=64, num_candidates=8, max_points=4
-            ).prob,
-        ),
+        _adaptive_points_and_prob,
         jnp.stack([PATH, 0.5 * PATH + 0.1]),
         jnp.stack([PATH, PATH.at[1, 0].set(jnp.nan)]),
         "^path: contains non-finite",
