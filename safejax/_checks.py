@@ -258,13 +258,21 @@ def values(x):
     return jnp, x
 
 
-def as_array(name: str, x, *, ndim: int | Sequence[int] | None = None, finite: bool = True):
-    """Convert ``x`` to a jax array and check its rank and finiteness.
+def as_array(
+    name: str,
+    x,
+    *,
+    ndim: int | Sequence[int] | None = None,
+    shape: tuple[int, ...] | None = None,
+    finite: bool = True,
+):
+    """Convert ``x`` to a jax array and check its rank (or exact shape) and finiteness.
 
     Args:
       name: argument name used in the error message.
       x: array-like.
       ndim: required rank, or a sequence of allowed ranks.
+      shape: required shape (static, checked always).
       finite: if True, non-finite values fail (eagerly, or in checked mode under tracing).
 
     Returns:
@@ -281,6 +289,8 @@ def as_array(name: str, x, *, ndim: int | Sequence[int] | None = None, finite: b
         if arr.ndim not in allowed:
             want = " or ".join(str(a) for a in allowed)
             raise ValueError(f"{name}: expected a {want}-d array, got shape {arr.shape}")
+    if shape is not None and arr.shape != tuple(shape):
+        raise ValueError(f"{name}: expected shape {tuple(shape)}, got {arr.shape}")
     if finite and arr.size and jnp.issubdtype(arr.dtype, jnp.inexact):
         xp, vals = values(arr)
         check(name, xp.all(xp.isfinite(vals)), "contains non-finite values (nan or inf)")

@@ -93,9 +93,7 @@ class BoatEnv(brax_base.Env):
     def step(self, state: brax_base.State, action) -> brax_base.State:
         """One step; ``action`` (1,) finite (a wrong shape raises always, a non-finite value
         eagerly, and in checked mode under ``jit``)."""
-        action = _checks.as_array("action", action)
-        if action.shape != (1,):
-            raise ValueError(f"action: expected shape (1,), got {action.shape}")
+        action = _checks.as_array("action", action, shape=(1,))
         team, index = state.pipeline_state["team"], state.pipeline_state["field"]
         u = 0.3 * math.pi * jnp.clip(action[0], -1.0, 1.0)
         obs, team, reward, _, done, info = boat.step(self._spec, team, u, self._field(index))

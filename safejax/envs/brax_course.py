@@ -105,9 +105,7 @@ class CourseEnv(brax_base.Env):
     def step(self, state: brax_base.State, action) -> brax_base.State:
         """One step; ``action`` (1,) finite (a wrong shape raises always, a non-finite value
         eagerly, and in checked mode under ``jit``)."""
-        action = _checks.as_array("action", action)
-        if action.shape != (oc.ACTION_SIZE,):
-            raise ValueError(f"action: expected shape ({oc.ACTION_SIZE},), got {action.shape}")
+        action = _checks.as_array("action", action, shape=(oc.ACTION_SIZE,))
         cfg, ps = self._cfg, state.pipeline_state
         robot, t = ps["robot"], ps["t"]
         course = self.course(ps["course"])

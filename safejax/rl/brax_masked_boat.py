@@ -107,9 +107,7 @@ class MaskedBoatEnv(brax_base.Env):
         """One step; ``action`` (A,) finite logits (a wrong shape raises always, a non-finite
         value eagerly, and in checked mode under ``jit``)."""
         env = self._env
-        action = _checks.as_array("action", action)
-        if action.shape != (env.n_actions,):
-            raise ValueError(f"action: expected shape ({env.n_actions},), got {action.shape}")
+        action = _checks.as_array("action", action, shape=(env.n_actions,))
         index = state.pipeline_state["task"]
         task, mdata = self._pick(self._tasks, index), self._pick(self._mdata, index)
         logits = action.astype(jnp.float32)
