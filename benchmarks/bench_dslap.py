@@ -2,11 +2,11 @@
 
 Problem: the 8-robot base layout of spec ch4 §4.7 (antipodal swaps on the ring [20, 80]^2, the
 obstacle [47.5, 52.5] x [45, 55] m) in a wind field ``envs.wind.sample(key, 0.2)``, the default
-``dslap.Config()`` at level p = 5 (33 x 33 x 64 cells, 5 controls), iteration k = 3 after one
+``dslap.config.Config()`` at level p = 5 (33 x 33 x 64 cells, 5 controls), iteration k = 3 after one
 SL batch per robot: 20 points along the first 2 s of each robot's start (10 Hz, straight
 ahead), labelled with the wind plus N(0, 0.01^2) noise.
 
-Ours: ``dslap_loop.plan_team`` with the SL update in front, jitted (compilation excluded) and
+Ours: ``dslap.loop.plan_team`` with the SL update in front, jitted (compilation excluded) and
 run in float64 for the whole team; the time per robot-iteration is the team's time / 8 (median
 of a few runs). Reference: ``numpy_dslap.plan_one`` (NumPy for SL, Discrete and AL, Algorithms
 6-8 literally on Python sets with the backward sets as a dict of sets, the structure of the
@@ -35,8 +35,8 @@ import numpy as np
 from benchmarks import median_time, row
 from benchmarks import numpy_dslap as ref
 from benchmarks import numpy_dslap_loop as ref_loop
+from safejax import dslap
 from safejax.envs import wind, zermelo
-from safejax.planning import dslap, dslap_loop
 
 STARTS, GOALS = zermelo.swap_layout()
 PAPER_TABLE_4_1_S = (5.71, 5.93, 5.69, 5.18, 5.90, 5.66, 5.94, 5.94)  # totals of robots 1-8
@@ -44,9 +44,9 @@ P, K, BATCH = 5, 3, 20
 
 
 def _labels(field, q, rng):
-    """Wind at positions q (..., 2) (m) plus N(0, sigma_e^2) noise."""
+    """Wind at positions q (..., 2) (m) plus N(0, noise_std^2) noise."""
     nu = np.asarray(wind.speed(field, jnp.asarray(q)))
-    return nu + dslap.Config().sigma_e * rng.standard_normal(nu.shape)
+    return nu + dslap.config.Config().noise_std * rng.standard_normal(nu.shape)
 
 
 def _start_data(params, field, rng):
@@ -65,23 +65,25 @@ def run(quick: bool = False) -> list[dict]:
 
 
 def _run(quick: bool) -> list[dict]:
-    cfg, params = dslap.Config(), zermelo.Params()
-    lev = dslap.level(cfg, params, P)
+    cfg, params = dslap.config.Config(), zermelo.Params()
     field = wind.sample(jax.random.PRNGKey(0), 0.2)
+    truth = dslap.knowledge.Truth(field)
+    belief = dslap.knowledge.belief(cfg, params, truth)
+    lev = dslap.config.level(cfg, params, P, belief.kernel)
     rng = np.random.default_rng(0)
     Z, y = _start_data(params, field, rng)
     n = len(STARTS)
     mask = np.ones((n, BATCH), bool)
     state = zermelo.reset(params, jnp.asarray(STARTS), jnp.asarray(GOALS, float))
-    gp0 = dslap.sl_init(cfg)
+    gp0 = dslap.plan.sl_init(cfg, belief)
     gp = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (n,) + jnp.shape(a)), gp0)
 
     @jax.jit
-    def team(gp, Z, y, mask, field, state):
-        gp = jax.vmap(lambda g, z, yy, m: dslap.sl_update(cfg, g, z, yy, m))(gp, Z, y, mask)
-        return dslap_loop.plan_team(cfg, params, lev, gp, field, state, K)
+    def team(gp, Z, y, mask, truth, belief, state):
+        gp = jax.vmap(lambda g, z, yy, m: dslap.plan.sl_update(cfg, g, z, yy, m))(gp, Z, y, mask)
+        return dslap.loop.plan_team(cfg, params, lev, gp, truth, belief, state, K)
 
-    args = (gp, jnp.asarray(Z), jnp.asarray(y), jnp.asarray(mask), field, state)
+    args = (gp, jnp.asarray(Z), jnp.asarray(y), jnp.asarray(mask), truth, belief, state)
     plans = team(*args)
 
     # parity of the reference with ours (before anything is timed)
@@ -94,7 +96,17 @@ def _run(quick: bool) -> list[dict]:
     def reference(i):
         higher = np.arange(n) < i
         return ref.plan_one(
-            cfg, params, lev, ref.sl_init(cfg), (Z[i], y[i]), GOALS[i], K, centres, b1, higher, m_q
+            cfg,
+            params,
+            lev,
+            ref.sl_init(cfg, belief),
+            (Z[i], y[i]),
+            GOALS[i],
+            K,
+            centres,
+            b1,
+            higher,
+            m_q,
         )
 
     for i in robots:
@@ -120,27 +132,27 @@ def _run(quick: bool) -> list[dict]:
         main,
         row("dslap_iteration", case, t_ours, "paper Table 4.1, Python on a Xeon", paper),
     ]
-    rows.append(_sl_row(cfg, params, lev, field, rng, quick))
+    rows.append(_sl_row(cfg, params, lev, field, belief, rng, quick))
     return rows
 
 
-def _sl_row(cfg, params, lev, field, rng, quick):
+def _sl_row(cfg, params, lev, field, belief, rng, quick):
     """SL + provider of one robot after 1 and after 100 batches (constant cost per batch)."""
 
     @jax.jit
     def sl(g, Z, y, m):
-        g = dslap.sl_update(cfg, g, Z, y, m)
-        return dslap.disturbance(cfg, params, lev.grid, g, field)
+        g = dslap.plan.sl_update(cfg, g, Z, y, m)
+        return dslap.plan.disturbance(cfg, params, lev.grid, g, None)
 
     def batch():
         Z = rng.uniform(0, 1, (BATCH, 2))
         y = _labels(field, Z * params.domain, rng)
         return jnp.asarray(Z), jnp.asarray(y), jnp.ones(BATCH, bool)
 
-    g = dslap.sl_init(cfg)
+    g = dslap.plan.sl_init(cfg, belief)
     after = {}
     for t in range(1, 101):
-        g = dslap.sl_update(cfg, g, *batch())
+        g = dslap.plan.sl_update(cfg, g, *batch())
         if t in (1, 100):
             after[t] = g
     data = batch()

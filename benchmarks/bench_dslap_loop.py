@@ -1,6 +1,6 @@
 """dSLAP closed loop: scenario-runs per hour of the Ch. 4 Monte Carlo study (Figs. 4.4-4.5).
 
-Ours: ``experiments.ch4_maneuver.simulate`` on every chunk of the quick mix
+Ours: ``experiments.ch4_maneuver.EXPERIMENT.simulate`` on every chunk of the quick mix
 (``configs/ch4_maneuver_quick.yaml``: dSLAP, Robust, Vanilla, Known; r_w 0.2 and 0.6; teams
 of 1, 2 and 4; 96 scenario-runs), compilation included (end to end, as a user runs it). With
 ``--quick`` the mix is one field and one configuration per r_w (24 scenario-runs).
@@ -23,7 +23,8 @@ import numpy as np
 
 from benchmarks import numpy_dslap_loop as ref
 from benchmarks import row
-from experiments import ch4_maneuver as study
+from experiments.ch4_maneuver import EXPERIMENT
+from experiments.ch4_maneuver import problem as study
 from experiments.framework import config as exp_config
 from safejax.envs import zermelo
 
@@ -40,7 +41,8 @@ def _iterations(config, outputs):
     robot_its = scen_its = 0
     for out in outputs:
         t, status = np.asarray(out["time"]), np.asarray(out["status"])
-        its = np.where(status == zermelo.ACTIVE, config.k_max + 1, np.ceil(t / config.xi))
+        k_max, xi = config.planner.k_max, config.planner.xi
+        its = np.where(status == zermelo.ACTIVE, k_max + 1, np.ceil(t / xi))
         team = np.arange(t.shape[-1]) < np.asarray(config.team_sizes)[:, None, None, None]
         its = np.where(team, its, 0)
         robot_its += its.sum()
@@ -57,16 +59,17 @@ def _run(quick: bool) -> list[dict]:
     config = quick_mix(**(dict(n_fields=1, n_configs=1, batch=3) if quick else {}))
     key = jax.random.PRNGKey(0)
     t0 = time.perf_counter()
+    n_chunks = EXPERIMENT.num_chunks(config)
     outputs = [
-        study.simulate(config, jax.random.fold_in(key, c), c, None)
-        for c in range(study.num_chunks(config))
+        EXPERIMENT.simulate(config, jax.random.fold_in(key, c), EXPERIMENT.chunk(config, c), None)
+        for c in range(n_chunks)
     ]
     wall = time.perf_counter() - t0
-    runs = study.num_chunks(config) * len(config.team_sizes) * config.n_configs * config.n_fields
+    runs = n_chunks * len(config.team_sizes) * config.n_configs * config.n_fields
     robot_its, scen_its = _iterations(config, outputs)
 
     params = zermelo.Params()
-    cfg = config.planner("dslap")
+    cfg = config.planner._replace(method="dslap")
     slots = study.SLOTS[study.configuration(0)[:2]]
     field = jax.tree_util.tree_map(lambda a: a[0], study.fields(config, 0))
     peer = ref.run(cfg, params, slots[:, :3], slots[:, 3:], field, 2 if quick else 4)
@@ -77,7 +80,8 @@ def _run(quick: bool) -> list[dict]:
     ours_s = wall / runs
     case = (
         f"closed-loop scenario-runs per hour, quick mix ({runs} runs: 4 methods, teams "
-        f"{'/'.join(map(str, config.team_sizes))}, p = {config.p_max}, compilation included)"
+        f"{'/'.join(map(str, config.team_sizes))}, p = {config.planner.p_max}, compilation "
+        "included)"
     )
     out = row("dslap_closed_loop", case, ours_s, "numpy/python Algorithm 5 loop", peer_s)
     out["ours_per_hour"] = 3600.0 / ours_s

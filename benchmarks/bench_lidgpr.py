@@ -29,13 +29,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks import row
-from safejax import lidgpr
+from safejax import gp, lidgpr
 from safejax.consensus import graphs
 from safejax.lidgpr import fgpr, scenarios
 
 N_AGENTS = 4
 GRID = 40
-SIGMA_F2, LENGTHSCALE = 3.0, 0.5
+VARIANCE, LENGTHSCALE = 3.0, 0.5
 NOISE_VAR = (0.05, 0.1, 0.15, 0.2)
 T_LOCAL = 1000
 PAPER_RATE = 1000.0  # predictions per second per agent reported in the dissertation
@@ -45,7 +45,8 @@ def _problem(T, dtype, seed=0):
     """Params, inputs ``(T + 1, n, 2)``, observations ``(T + 1, n)`` and ``W_seq (T + 1, n, n)``."""
     ZS = scenarios.grid(GRID, dtype=dtype)
     agg = scenarios.subgrid_indices(GRID, 2)
-    params = lidgpr.make_params(ZS, agg, SIGMA_F2, LENGTHSCALE, jnp.asarray(NOISE_VAR, dtype))
+    kernel = gp.kernels.RBF(VARIANCE, LENGTHSCALE)
+    params = lidgpr.make_params(ZS, agg, kernel, jnp.asarray(NOISE_VAR, dtype))
     rng = np.random.default_rng(seed)
     Z = rng.uniform(1.0, 10.0, (T + 1, N_AGENTS, 2)).astype(dtype)
     Y = rng.standard_normal((T + 1, N_AGENTS)).astype(dtype)
@@ -67,19 +68,19 @@ class _Ref:
         self.D2_SA = np.asarray(params.D2_SA, dtype)  # (S, M)
         s2 = np.asarray(NOISE_VAR, dtype)
         self.s2 = s2[:, None]  # (n, 1)
-        psi = SIGMA_F2 / (SIGMA_F2 + s2)
-        c = SIGMA_F2 / (SIGMA_F2 + 1.0 / np.mean(1.0 / s2))
+        psi = VARIANCE / (VARIANCE + s2)
+        c = VARIANCE / (VARIANCE + 1.0 / np.mean(1.0 / s2))
         self.w = np.maximum(0.0, c - psi).astype(dtype)[:, None]  # (n, 1)
-        self.tol = fgpr.qualify_tol(SIGMA_F2, dtype)
+        self.tol = fgpr.qualify_tol(VARIANCE, dtype)
         self.inv2l2 = dtype(0.5 / LENGTHSCALE**2)
 
     def kappa(self, d2):
-        return self.dtype(SIGMA_F2) * np.exp(-self.inv2l2 * d2)
+        return self.dtype(VARIANCE) * np.exp(-self.inv2l2 * d2)
 
     def init(self):
         M = self.agg.shape[0]
         r0 = np.stack(
-            [np.zeros(M), np.full(M, 1.0 / SIGMA_F2), np.full(M, SIGMA_F2)], axis=0
+            [np.zeros(M), np.full(M, 1.0 / VARIANCE), np.full(M, VARIANCE)], axis=0
         ).astype(self.dtype)
         r0 = np.broadcast_to(r0, (N_AGENTS, 3, M)).copy()
         return {
@@ -101,9 +102,9 @@ class _Ref:
         d2j = np.take_along_axis(d2, j[..., None], axis=2)[..., 0]
         yj = np.take_along_axis(Y, j, axis=1)
         k = self.kappa(d2j)
-        gain = k / (SIGMA_F2 + self.s2)
+        gain = k / (VARIANCE + self.s2)
         mu = gain * yj
-        var = SIGMA_F2 - gain * k
+        var = VARIANCE - gain * k
         # Alg. 3: FODAC on Z_agg, references (mu / var, 1 / var, var).
         mu_a, var_a = mu[:, self.agg], var[:, self.agg]
         R = np.stack([mu_a / var_a, 1.0 / var_a, var_a], axis=1)  # (n, 3, M)
@@ -118,7 +119,7 @@ class _Ref:
         any_q = q.any(axis=1, keepdims=True)
         d2a = np.take_along_axis(self.D2_SA[None], a[..., None], axis=2)[..., 0]
         var_za = np.take_along_axis(var_a, a, axis=1)
-        g = np.minimum(var, var_za) * self.w / SIGMA_F2
+        g = np.minimum(var, var_za) * self.w / VARIANCE
         v = np.where(any_q, g * self.kappa(d2a) / var_za, 0.0)
         mu_f = mu + v * (np.take_along_axis(mu_hat, a, axis=1) - np.take_along_axis(mu_a, a, 1))
         var_f = var + v * v * (np.take_along_axis(var_hat, a, axis=1) - var_za)

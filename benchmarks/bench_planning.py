@@ -29,7 +29,7 @@ absolute times on different machines, shown for scale only.
 
 Table A.1's own ratios (equidistant over adaptive), both evaluators in NumPy as in the paper:
 creation over the roadmap's edges, edge by edge, and planning over Algorithm 3's candidate
-paths (``prm.waypoint_candidates``), path by path.
+paths (``prm_graph.waypoint_candidates``), path by path.
 """
 
 from __future__ import annotations
@@ -40,9 +40,10 @@ import numpy as np
 
 from benchmarks import median_time, row
 from benchmarks import numpy_path_safety as ref
-from safejax.planning import prm, scenarios, surface
+from safejax.planning import prm, prm_graph, scenarios, surface
+from safejax.planning.options import EstimatorOptions
 
-OPTS = dict(eps=0.01, n_samples=3000, num_candidates=64, max_points=64)
+OPTS = EstimatorOptions(eps=0.01, n_samples=3000, num_candidates=64, max_points=64)
 TARGET_SE = 0.002  # row (iv): the standard error every contender reaches on every edge
 BEST = dict(estimator="genz", qmc=True, replicas=8)  # our lowest-variance option
 N_MIN, N_MAX = 64, 2**16
@@ -56,9 +57,10 @@ def _problem(n_vertices=100, k_nn=5, seed=0):
     pool = np.random.default_rng(seed).uniform(0, 1, (4000, 2))
     pool = pool[np.asarray(surface.posterior_mean(post, pool)) > 0]
     V = pool[prm.farthest_point_sampling(pool, n_vertices)]
-    pairs = prm.knn_pairs(V, k_nn)
+    pairs = prm_graph.knn_pairs(V, k_nn)
     segs = np.stack([V[pairs[:, 0]], V[pairs[:, 1]]], axis=1)
-    model = ref.NumpyGP(X, z, sc.model.variance, sc.model.lengthscale, sc.model.noise_variance)
+    k = sc.model.kernel
+    model = ref.NumpyGP(X, z, k.variance, k.lengthscale, sc.model.noise_var)
     return sc, post, pool, segs, pairs[:, 0] * n_vertices + pairs[:, 1], model
 
 
@@ -78,8 +80,8 @@ def run(quick: bool = False) -> list[dict]:
 def _run(quick: bool) -> list[dict]:
     sc, post, pool, segs, ids, model = _problem()
     key = jax.random.PRNGKey(0)
-    K, N, eps = OPTS["num_candidates"], OPTS["n_samples"], OPTS["eps"]
-    ours = prm.evaluate_paths(key, post, segs, ids=ids, **OPTS)
+    K, N, eps = OPTS.num_candidates, OPTS.n_samples, OPTS.eps
+    ours = prm.evaluate_paths(key, post, segs, ids=ids, options=OPTS)
     p_ours = np.asarray(ours.prob)
     # parity on the same normals (a few edges, including some that run the loop)
     risky = np.flatnonzero(np.asarray(ours.n_points) > 2)[:4].tolist()
@@ -91,7 +93,9 @@ def _run(quick: bool) -> list[dict]:
 
     n_edges = len(segs)
     reps = 2 if quick else 5
-    t_ours = median_time(lambda: prm.evaluate_paths(key, post, segs, ids=ids, **OPTS).prob, reps)
+    t_ours = median_time(
+        lambda: prm.evaluate_paths(key, post, segs, ids=ids, options=OPTS).prob, reps
+    )
     sub = n_edges if not quick else min(n_edges, 80)  # the NumPy loops on a subset when quick
 
     def numpy_seq():  # timed with NumPy's own generator (the parity check above used ours)
@@ -130,8 +134,9 @@ def _run(quick: bool) -> list[dict]:
     rows.append(_equal_se_row(key, post, segs, ids, model, p_ours, sub, quick))
 
     def creation_and_planning():
-        rm = prm.build(key, post, pool, n_vertices=100, k_nn=5, p_min=0.7, **OPTS)
-        plan = prm.plan_waypoint(key, post, rm, sc.start, sc.goal, eps=eps, n_samples=N)
+        rm = prm.build(key, post, pool, n_vertices=100, k_nn=5, p_min=0.7, options=OPTS)
+        plan_opts = EstimatorOptions(eps=eps, n_samples=N)
+        plan = prm.plan_waypoint(key, post, rm, sc.start, sc.goal, options=plan_opts)
         return plan.p
 
     creation_and_planning()
@@ -147,11 +152,11 @@ def _planning_numpy_row(key, post, pool, sc, model, quick):
     """Table A.1's planning ratio in the paper's own setting: Algorithm 3's candidate paths on
     the roadmap, each scored in NumPy by Algorithm 1 (``prm.PATH_CANDIDATES`` candidates) and by
     the equidistant baseline until indefinite, path by path."""
-    rm = prm.build(key, post, pool, n_vertices=100, k_nn=5, p_min=0.7, **OPTS)
-    cands = prm.waypoint_candidates(rm, sc.start, sc.goal)
+    rm = prm.build(key, post, pool, n_vertices=100, k_nn=5, p_min=0.7, options=OPTS)
+    cands = prm_graph.waypoint_candidates(rm, sc.start, sc.goal)
     polys = [np.asarray(rm.vertices)[c] for c in cands]
     sub = polys if not quick else polys[:8]
-    K, N, eps = prm.PATH_CANDIDATES, OPTS["n_samples"], OPTS["eps"]
+    K, N, eps = prm.PATH_CANDIDATES, OPTS.n_samples, OPTS.eps
 
     def adaptive():
         rng = np.random.default_rng(0)
@@ -178,7 +183,7 @@ def _planning_numpy_row(key, post, pool, sc, model, quick):
 def _equal_se_row(key, post, segs, ids, model, p_paper, sub, quick):
     """Row (iv) (module doc): edges per second when both reach ``TARGET_SE`` on every edge."""
     n_edges = len(segs)
-    opts = {**OPTS, **BEST}
+    opts = OPTS._replace(**BEST)
     n_ours = np.full(n_edges, N_MIN)
 
     def groups():
@@ -188,9 +193,9 @@ def _equal_se_row(key, post, segs, ids, model, p_paper, sub, quick):
         out = np.zeros(n_edges)
         for n, idx in groups().items():
             # an edge that needs more than N_MIN samples is one the screen does not certify
-            kw = {**opts, "n_samples": n, "screen": n == N_MIN}
+            kw = opts._replace(n_samples=n, screen=bool(n == N_MIN))
             out[idx] = np.asarray(
-                prm.evaluate_paths(key, post, segs[idx], ids=ids[idx], **kw).stderr
+                prm.evaluate_paths(key, post, segs[idx], ids=ids[idx], options=kw).stderr
             )
         return out
 
@@ -205,8 +210,8 @@ def _equal_se_row(key, post, segs, ids, model, p_paper, sub, quick):
     def numpy_direct():
         rng = np.random.default_rng(0)
         for e in range(sub):
-            mean, cov = model.joint(ref.edge_points(segs[e, 0], segs[e, 1], OPTS["num_candidates"]))
-            ref.direct(mean, cov, rng, int(n_lit[e]), OPTS["eps"])
+            mean, cov = model.joint(ref.edge_points(segs[e, 0], segs[e, 1], OPTS.num_candidates))
+            ref.direct(mean, cov, rng, int(n_lit[e]), OPTS.eps)
 
     t_dir = median_time(numpy_direct, 1) * n_edges / sub
     case = (

@@ -1,9 +1,10 @@
 """A plain NumPy/Python transcription of the Ch. 5 obstacle course, one episode at a time.
 
-This is the reference ``safejax.envs.obstacle_course`` is tested against (same course, same
-per-step disturbances in; same trajectory, depths, flags and costs out) and timed against: like
-the PyBullet original it steps a single robot, casts each beam against each shape in a Python
-loop and evaluates the policy with NumPy. It is written for clarity, not speed (float64).
+This is the reference ``safejax.envs.obstacle_course`` (with ``safejax.envs.courses``) is tested
+against (same course, same per-step disturbances in; same trajectory, depths, flags and costs
+out) and timed against: like the PyBullet original it steps a single robot, casts each beam
+against each shape in a Python loop and evaluates the policy with NumPy. It is written for
+clarity, not speed (float64).
 
 Geometry (spec ch5 §4.1-4.4, §7.2): the arena walls are the boxes left [-5.1, -4.9] x [0, 10],
 right [4.9, 5.1] x [0, 10] and bottom [-5, 5] x [-0.1, 0.1]; the robot is a disk of radius
@@ -139,7 +140,7 @@ def rollout_numpy(layers, centers, radii, cfg, disturbances, vectorized=False):
     Args:
       layers: list of (W, b) NumPy arrays, 24 -> ... -> 1.
       centers: (n, 2) obstacle centres (no padding); radii: (n,).
-      cfg: an ``obstacle_course.CourseConfig`` (read as plain numbers).
+      cfg: an ``envs.courses.CourseConfig`` (read as plain numbers).
       disturbances: (horizon,) the x1 disturbance of each step.
       vectorized: cast the beams with :func:`depths_vectorized` instead of the Python loops.
 

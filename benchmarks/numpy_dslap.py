@@ -1,8 +1,8 @@
 """A straightforward NumPy / Python implementation of one robot-iteration of dSLAP (Alg. 5-9).
 
-This is the reference ``safejax.planning.dslap`` is tested against (same safe set, control sets
+This is the reference ``safejax.dslap.plan`` is tested against (same safe set, control sets
 and policy table out) and timed against in ``bench_dslap``. It covers the default
-``dslap.Config()`` only (method "dslap", fr_mode "flow", successor "nominal", goal_metric
+``dslap.config.Config()`` only (method "dslap", fr_mode "flow", successor "nominal", goal_metric
 "euclidean", exit_is_unsafe) and is written for clarity, not speed:
 
 * SL (Sec. 4.3.1): the recursive GP of Huber (2014, eqs. 7-11) in NumPy / SciPy, then the wind's
@@ -47,7 +47,7 @@ class GPState(NamedTuple):
     chol_bb: np.ndarray
     mu: np.ndarray
     C: np.ndarray
-    noise: float
+    noise_var: float
     variance: float
     lengthscale: float
 
@@ -79,12 +79,14 @@ def _check(cfg):
 
 
 def _level_p(lev) -> int:
-    """Grid level of a ``dslap.Level``, a ``grid.Grid`` or an int."""
+    """Grid level of a ``dslap.config.Level``, a ``grid.Grid`` or an int."""
     if hasattr(lev, "grid"):
         lev = lev.grid
     p = getattr(lev, "p", lev)
     if isinstance(p, bool) or not isinstance(p, (int, np.integer)) or p < 1:
-        raise ValueError(f"lev: expected a dslap.Level, a grid.Grid or an int >= 1, got {lev!r}")
+        raise ValueError(
+            f"lev: expected a dslap.config.Level, a grid.Grid or an int >= 1, got {lev!r}"
+        )
     return int(p)
 
 
@@ -100,15 +102,19 @@ def _rbf(A, B, variance, lengthscale):
     return variance * np.exp(-0.5 * r2)
 
 
-def sl_init(cfg) -> GPState:
-    """Prior ``N(0, K(B, B))`` on a ``basis x basis`` lattice of scaled positions."""
+def sl_init(cfg, belief) -> GPState:
+    """Prior ``N(0, K(B, B))`` on a ``basis x basis`` lattice of scaled positions, with the RBF
+    prior and noise variance of ``belief`` (a ``dslap.knowledge.Belief``; RBF only)."""
+    if type(belief.kernel).__name__ != "RBF":
+        raise ValueError(f"belief.kernel: expected an RBF, got {type(belief.kernel).__name__}")
+    variance, lengthscale = float(belief.kernel.variance), float(belief.kernel.lengthscale)
     b = np.linspace(0.0, 1.0, cfg.basis)
     basis = np.stack(np.meshgrid(b, b, indexing="ij"), -1).reshape(-1, 2)
-    Kbb = _rbf(basis, basis, cfg.sigma_f2, cfg.lengthscale)
+    Kbb = _rbf(basis, basis, variance, lengthscale)
     jitter = 1e4 * np.finfo(np.float64).eps * np.mean(np.diag(Kbb))
     chol = np.linalg.cholesky(Kbb + jitter * np.eye(len(basis)))
     return GPState(
-        basis, chol, np.zeros(len(basis)), Kbb, cfg.sigma_e**2, cfg.sigma_f2, cfg.lengthscale
+        basis, chol, np.zeros(len(basis)), Kbb, float(belief.noise_var), variance, lengthscale
     )
 
 
@@ -131,7 +137,7 @@ def sl_update(state: GPState, Z, y, mask=None) -> GPState:
         return state
     J, Kbx, mu_p, JC = _inference(state, Z)
     Cp = _rbf(Z, Z, state.variance, state.lengthscale) - J @ Kbx + JC @ J.T
-    Ls = np.linalg.cholesky(Cp + state.noise * np.eye(len(Z)))
+    Ls = np.linalg.cholesky(Cp + state.noise_var * np.eye(len(Z)))
     W = solve_triangular(Ls, JC, lower=True)  # L^-1 J C, so G J C = W^T W
     mu = state.mu + W.T @ solve_triangular(Ls, y - mu_p, lower=True)
     C = state.C - W.T @ W
@@ -321,8 +327,8 @@ def plan_one(cfg, params, lev, state: GPState, data, goal, k, centres, b1, mask,
     """SL, Discrete, OCA, ICA and AL of one robot in one iteration (Alg. 5).
 
     Args:
-      cfg: ``dslap.Config`` (the defaults' method / modes); params: ``zermelo.Params``.
-      lev: the grid level (``dslap.Level``, ``grid.Grid`` or p).
+      cfg: ``dslap.config.Config`` (the defaults' method / modes); params: ``zermelo.Params``.
+      lev: the grid level (``dslap.config.Level``, ``grid.Grid`` or p).
       state: the robot's ``GPState`` before SL; data: ``(Z (b, 2) scaled, y (b,) m/s[, mask])``
         or None (no SL batch).
       goal: (2,) goal centre (m); k: iteration index (``w = e^{-psi k}``).

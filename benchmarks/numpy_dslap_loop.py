@@ -2,7 +2,7 @@
 
 The peer of ``bench_dslap``'s closed-loop row: every iteration plans each active robot with
 ``numpy_dslap.plan_one`` (SL, Discrete, OCA, ICA, AL, Algorithms 5-9, on Python sets) and runs
-the control module in NumPy (``safejax.planning.dslap_loop.execute``, transcribed):
+the control module in NumPy (``safejax.dslap.loop.execute``, transcribed):
 
 * Execute (policy delay 1: ``pi_0`` covers ``[0, 2 xi)``): every ``eps`` the robot takes the
   nearest safe cell of its scaled state (infinity norm, heading wrapped, first cell on ties)
@@ -11,7 +11,7 @@ the control module in NumPy (``safejax.planning.dslap_loop.execute``, transcribe
   same Horner recursion over the frequencies), events after every step in the order goal,
   obstacle, domain exit, robot contact.
 * CollectData: the first ``tau_bar`` states at spacing ``delta`` of the iteration, labelled
-  with the wind plus N(0, sigma_e^2) noise (NumPy's generator, so the noise differs from
+  with the wind plus N(0, noise_std^2) noise (NumPy's generator, so the noise differs from
   the JAX loop's and runs are not compared number for number; one plan is, in
   ``bench_dslap``).
 * The constants of Assumption 4.2.1 and Alg. 8, computed here: the position rate bound m
@@ -29,6 +29,7 @@ import time
 import numpy as np
 
 from benchmarks import numpy_dslap as ref
+from safejax.dslap import knowledge
 from safejax.envs import wind as _wind
 from safejax.envs.zermelo import ACTIVE, ARRIVED, EXIT, OBSTACLE, ROBOT
 
@@ -154,7 +155,8 @@ def run(cfg, params, starts, goals, field, k_iters: int, seed: int = 0, noise=No
     status, stop_time, t = np.zeros(n, int), np.zeros(n), 0.0
     m_q = rate_bound(params, field)
     b1 = np.full(n, ref.ica_radius(cfg, params, h, m_q))
-    gps = [ref.sl_init(cfg) for _ in range(n)]
+    prior = knowledge.Belief(knowledge.PRIOR, cfg.noise_std**2, m_q)  # the thesis's prior
+    gps = [ref.sl_init(cfg, prior) for _ in range(n)]
     data = [None] * n
     n_seg, sub = round(cfg.xi / cfg.eps), round(cfg.eps / params.dt)
     every = round(cfg.delta / params.dt)
@@ -197,7 +199,7 @@ def run(cfg, params, starts, goals, field, k_iters: int, seed: int = 0, noise=No
         take = np.arange(cfg.tau_bar) * every
         q = np.stack(traj)[take, :, :2]
         z = rng.standard_normal(q.shape[:2]) if noise is None else np.asarray(noise(k, q.shape[:2]))
-        y = wind_speed(w, q) + cfg.sigma_e * z
+        y = wind_speed(w, q) + cfg.noise_std * z
         mask = np.stack(stats)[take] == ACTIVE
         data = [(q[:, i] / D, y[:, i], mask[:, i]) for i in range(n)]
         path.append(np.stack(seg_starts))

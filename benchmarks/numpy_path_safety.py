@@ -20,11 +20,11 @@ def rbf(A, B, variance, lengthscale):
 
 
 class NumpyGP:
-    """Exact GP posterior with the Cholesky factor of ``K + noise I`` cached (seed 2, A.4.1)."""
+    """Exact GP posterior with the Cholesky factor of ``K + noise_var I`` cached (seed 2, A.4.1)."""
 
-    def __init__(self, X, y, variance, lengthscale, noise):
+    def __init__(self, X, y, variance, lengthscale, noise_var):
         self.X, self.variance, self.lengthscale = np.asarray(X, float), variance, lengthscale
-        K = rbf(self.X, self.X, variance, lengthscale) + noise * np.eye(len(self.X))
+        K = rbf(self.X, self.X, variance, lengthscale) + noise_var * np.eye(len(self.X))
         self.L = np.linalg.cholesky(K)
         self.alpha = cho_solve((self.L, True), np.asarray(y, float))
 

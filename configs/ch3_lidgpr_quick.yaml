@@ -7,10 +7,11 @@ grid_per_side: 40
 agg_stride: 2
 snr: 2.0
 noise_max: 0.25
-sigma_f2: 3.0
-sigma_f2_rule: fixed
+variance: 3.0
+variance_rule: fixed
 lengthscale: 0.5
-fodac_delay: 0
+lidgpr:
+  fodac_delay: 0
 timing_points: [100, 500, 1000]
 timing_full_points: [10, 25, 50, 100]
 timing_reps: 5

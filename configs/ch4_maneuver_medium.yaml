@@ -11,8 +11,9 @@ r_w: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]
 n_fields: 2
 n_configs: 5
 team_sizes: [1, 2, 4]
-k_max: 200
-eps: 2.0
-gamma: 1.0
+planner:
+  k_max: 200
+  eps: 2.0
+  gamma: 1.0
 batch: 8
 x64: true

@@ -6,8 +6,9 @@ r_w: [0.2, 0.6]
 n_fields: 2
 n_configs: 2
 team_sizes: [1, 2, 4]
-k_max: 60
-eps: 2.0
-gamma: 1.0
+planner:
+  k_max: 60
+  eps: 2.0
+  gamma: 1.0
 batch: 4
 x64: true

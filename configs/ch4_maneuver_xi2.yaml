@@ -8,9 +8,10 @@ r_w: [0.2, 0.6]
 n_fields: 2
 n_configs: 2
 team_sizes: [1, 2, 4]
-xi: 2.0
-k_max: 243
-eps: 2.0
-gamma: 1.0
+planner:
+  xi: 2.0
+  k_max: 243
+  eps: 2.0
+  gamma: 1.0
 batch: 4
 x64: true

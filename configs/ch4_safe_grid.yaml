@@ -3,7 +3,8 @@
 # Cost: one heading (chunk) measured 14.6 min on 2 shared cores (2.2e7 steps, 40 us per rollout
 # step, plan 16 s), so about 1 h for the four headings on 2 cores (less on an idle machine).
 experiment: ch4_safe_grid
-method: dslap
+planner:
+  method: dslap
 r_w: 0.2
 wind_seed: 0
 n_region: 100

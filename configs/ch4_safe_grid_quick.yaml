@@ -3,7 +3,8 @@
 # the paper-scale horizon. 1732 rollouts, 4.8e6 RK4 steps: measured 2 min 13 s - 2 min 40 s on 2
 # shared cores (load 3-4).
 experiment: ch4_safe_grid
-method: dslap
+planner:
+  method: dslap
 r_w: 0.2
 wind_seed: 0
 n_region: 12

@@ -9,7 +9,8 @@ preset: paper_code
 n_learners: 8
 team_sizes: [1, 2, 4, 6, 8]
 train_seeds: 3
-K: 220
+fedgen:
+  K: 220
 test_envs: 10000
 curve_envs: 1000
 eval_every: 10

@@ -7,7 +7,8 @@ preset: paper_code
 n_learners: 8
 team_sizes: [1, 2, 4, 8]
 train_seeds: 1
-K: 60
+fedgen:
+  K: 60
 test_envs: 5000
 curve_envs: 1000
 eval_every: 5

@@ -8,14 +8,15 @@ preset: thesis
 n_learners: 8
 team_sizes: [1, 8]
 train_seeds: 1
-K: 220
+fedgen:
+  K: 220
+  r: 0.01
+  step_exponent: 0.75
+  bias_scale: 1.0
+  bias_schedule: []
+  fusion_uses_prev_stop: true
 q: 0.04
 q_schedule: []
-r: 0.01
-step_exponent: 0.75
-bias_scale: 1.0
-bias_schedule: []
-fusion_uses_prev_stop: true
 test_envs: 10000
 curve_envs: 1000
 eval_every: 10

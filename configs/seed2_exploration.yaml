@@ -9,11 +9,12 @@ k_nn: 5
 rho: 10.0
 p_min_explore: 0.7
 p_min_eval: 0.8
-eps: 0.02
-n_samples: 1000
-num_candidates: 64
+options:
+  eps: 0.02
+  n_samples: 1000
+  num_candidates: 64
+  max_points: 64
 path_candidates: 128
-max_points: 64
 pool_size: 4000
 n_start: 8
 start_radius: 0.04

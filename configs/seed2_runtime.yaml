@@ -7,10 +7,11 @@ warmup: 2
 n_vertices: 100
 k_nn: 5
 p_min: 0.7
-n_samples: 3000
-eps: 0.01
-num_candidates: 64
-max_level: 10
+options:
+  n_samples: 3000
+  eps: 0.01
+  num_candidates: 64
+  max_level: 10
 pool_size: 4000
 data_seed: 0
 x64: true

@@ -7,15 +7,16 @@ pool_size: 4000
 n_vertices: 100
 k_nn: 10
 p_min: 0.7
-eps: 0.01
-n_samples: 3000
+options:
+  eps: 0.01
+  n_samples: 3000
+  max_points: 64
 coarse_spacing: 0.012
 fine_spacing: 0.006
 crossing_candidates: 256
 edge_candidates: 256
 path_candidates: 512
 synthetic_candidates: 1201
-max_points: 64
 edge_capacity: 256
 path_capacity: 512
 n_offsets: 20

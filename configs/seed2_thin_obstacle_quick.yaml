@@ -8,15 +8,16 @@ pool_size: 4000
 n_vertices: 50
 k_nn: 10
 p_min: 0.7
-eps: 0.01
-n_samples: 2000
+options:
+  eps: 0.01
+  n_samples: 2000
+  max_points: 64
 coarse_spacing: 0.012
 fine_spacing: 0.006
 crossing_candidates: 256
 edge_candidates: 128
 path_candidates: 512
 synthetic_candidates: 1201
-max_points: 64
 edge_capacity: 128
 path_capacity: 384
 n_offsets: 10

@@ -22,10 +22,11 @@ def main(out=None):
     y = jnp.sin(X[:, 0]) + 0.2 * jax.random.normal(key_e, (60,))
     Xs = jnp.linspace(0.0, 10.0, 200)[:, None]
 
-    fitted = gp.fit(gp.kernels.RBF(variance=1.0, lengthscale=1.0), X, y, noise=0.1, num_steps=200)
-    post = gp.condition(fitted.kernel, X, y, noise=fitted.noise)
+    kernel0 = gp.kernels.RBF(variance=1.0, lengthscale=1.0)
+    fitted = gp.fit(kernel0, X, y, noise_var=0.1, num_steps=200)
+    post = gp.condition(fitted.kernel, X, y, noise_var=fitted.noise_var)
     mean, var = gp.predict(post, Xs)
-    std = jnp.sqrt(var + fitted.noise)  # predictive band of a new noisy observation
+    std = jnp.sqrt(var + fitted.noise_var)  # predictive band of a new noisy observation
 
     truth = jnp.sin(Xs[:, 0])
     rmse = float(jnp.sqrt(jnp.mean((mean - truth) ** 2)))
@@ -41,7 +42,7 @@ def main(out=None):
         ax.legend(fontsize=7)
         fig.tight_layout()
         fig.savefig(out, dpi=120)
-    return {"rmse": rmse, "inside_2sigma": inside, "noise": float(fitted.noise)}
+    return {"rmse": rmse, "inside_2sigma": inside, "noise_var": float(fitted.noise_var)}
 
 
 if __name__ == "__main__":

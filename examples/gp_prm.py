@@ -15,6 +15,7 @@ import numpy as np
 
 from safejax import geometry, gp
 from safejax.planning import path_safety, paths, prm
+from safejax.planning.options import EstimatorOptions
 
 
 def main(n_vertices: int = 60, seed: int = 0) -> dict:
@@ -26,7 +27,8 @@ def main(n_vertices: int = 60, seed: int = 0) -> dict:
         free = free[np.asarray(geometry.signed_distance(obs, free)) > 0.05][:300]
         X = np.concatenate([surface, free])
         z = np.concatenate([np.zeros(len(surface)), np.ones(len(free))])
-        post = gp.condition(gp.kernels.RBF(variance=0.5, lengthscale=0.08), X, z, noise=0.1**2)
+        kernel = gp.kernels.RBF(variance=0.5, lengthscale=0.08)
+        post = gp.condition(kernel, X, z, noise_var=0.1**2)
 
         # free configurations for the roadmap: where the GP believes it is free
         pool = rng.uniform(0, 1, (3000, 2))
@@ -37,7 +39,8 @@ def main(n_vertices: int = 60, seed: int = 0) -> dict:
         plan = prm.plan_waypoint(key, post, roadmap, start, goal)
 
         # the straight line start -> goal goes through the first disc
-        direct = path_safety.path_safety(key, post, paths.segment(start, goal), eps=0.01)
+        edge = paths.segment(start, goal)
+        direct = path_safety.path_safety(key, post, edge, EstimatorOptions(eps=0.01))
         return {
             "edges": len(roadmap.edges),
             "plan_p": plan.p,

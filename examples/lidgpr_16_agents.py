@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from safejax import lidgpr
+from safejax import gp, lidgpr
 from safejax.consensus import graphs
 from safejax.lidgpr import scenarios
 
@@ -36,7 +36,8 @@ def main(num_agents=16, T=60):
 
     ZS = scenarios.grid(30, 0.0, 10.0)  # test set Z*
     agg = scenarios.subgrid_indices(30, 3)  # communicated subset Z_agg
-    params = lidgpr.make_params(ZS, agg, sigma_f2=1.0, lengthscale=0.7, noise_var=noise_var)
+    kernel = gp.kernels.RBF(variance=1.0, lengthscale=0.7)
+    params = lidgpr.make_params(ZS, agg, kernel=kernel, noise_var=noise_var)
     cfg = lidgpr.LiDGPRConfig(fusion_weight="unit")
     W_seq = jnp.broadcast_to(W, (T, num_agents, num_agents))
 

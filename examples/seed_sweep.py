@@ -9,7 +9,7 @@ returns robot 1's final mean squared error over Z*.
 import jax
 import jax.numpy as jnp
 
-from safejax import lidgpr
+from safejax import gp, lidgpr
 from safejax.consensus import graphs
 from safejax.lidgpr import scenarios
 
@@ -26,7 +26,8 @@ def run(key):
     signal = scenarios.sine_signal(k_sig, ZS)
     noise_var = jax.random.uniform(k_noise, (4,), minval=1e-3, maxval=0.25)
     Y = scenarios.observations(k_obs, signal, Z_TRAJ, noise_var)
-    params = lidgpr.make_params(ZS, AGG, sigma_f2=3.0, lengthscale=0.5, noise_var=noise_var)
+    kernel = gp.kernels.RBF(variance=3.0, lengthscale=0.5)
+    params = lidgpr.make_params(ZS, AGG, kernel=kernel, noise_var=noise_var)
     eta = signal(ZS)
 
     def readout(out):

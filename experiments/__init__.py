@@ -28,7 +28,7 @@ configs directory (``SAFEJAX_CONFIGS=<clone>/configs`` or a config path); so doe
 when it finds nothing to run (no configs, ``--only`` naming none of them, ``--quick`` without
 ``_quick`` variants). ``experiment:`` names an experiment of this package; another module needs
 ``--allow-module``. Exit status 1: the run failed, or its metrics hold nan / inf at a path the
-module does not list in ``NAN_METRICS``; 130: Ctrl-C (the line printed names the
+record does not list in ``nan_metrics``; 130: Ctrl-C (the line printed names the
 ``--resume --out DIR`` command that continues).
 
 ``run`` prints the run's scalar metrics (a sweep: a table, one column per sweep value) and, last,
@@ -38,30 +38,51 @@ experiment (a config name, a YAML path or an experiment name) with type, default
 file's value and the help text of the field: ``metadata={"help": ...}``, an entry of the
 ``Attributes:`` section of the ``Config`` docstring (or a base class's; ``a, b:`` and
 ``prefix_*:`` entries cover several keys), an attribute docstring or a trailing ``#`` comment; a
-nested dataclass field's keys are dotted (``ftlpp.sigma0``). ``compare`` prints the config keys
+nested config's keys are dotted (``ftlpp.sigma0``). ``compare`` prints the config keys
 whose values differ between the runs (from their ``config.yaml``) before the metric table.
 
 Config files
 ============
 
-Flat YAML. ``experiment:`` names the module: a plain name is ``experiments.<name>``, a dotted name
+YAML. ``experiment:`` names the module: a plain name is ``experiments.<name>``, a dotted name
 is an import path (``tests.experiments.toy_experiment``). Optional reserved keys: ``seed`` (int,
 default 0), ``seeds`` (number of vmapped Monte Carlo seeds) and ``sweep`` (``{key: [values]}``);
-the command-line options override them. Every other key must be a field of the module's
-``Config``; values are read with ``yaml.safe_load`` and checked against the field annotations:
+the command-line options override them. Every other key must be a field of the record's
+``config_cls``; values are read with ``yaml.safe_load`` and checked against the field annotations:
 ``int``, ``float`` (ints and strings such as ``1e-3`` accepted), ``bool``, ``str``,
 ``Literal[...]``, ``tuple[T, ...]`` / ``tuple[T1, T2]`` (lists become tuples), ``X | None``.
 Range checks are the dataclass's ``__post_init__``, which raises ``ValueError("key: ...")``.
 
+An experiment config nests the library configs it uses instead of copying their fields: a
+field typed as a library ``NamedTuple`` (``ftlpp: FTLPPConfig = FTLPPConfig(sigma0=1e-3)``, the
+experiment's own defaults where they differ) or as a dataclass takes a mapping of its keys,
+which override the field's default one by one::
+
+    ftlpp:
+      sigma0: 1.0e-3        # the same as the dotted key  ftlpp.sigma0: 1.0e-3
+
+``--set ftlpp.sigma0=1e-3``, ``--sweep ftlpp.sigma0=1e-3,1e-2`` and ``traced=("options.eps",)``
+take dotted keys; the nested fields are type-checked like the others and every message names
+the dotted key (``ftlpp.sigma0: expected float, got 'x' (str)``; an unknown key lists the known
+ones and the close dotted keys, so the flat ``ftlpp_sigma0`` suggests ``ftlpp.sigma0``).
+Keys of a nested config the experiment sets itself from other settings, or does not read, are
+listed in the field's ``metadata={config.FIXED: {key: why}}`` and are not config keys (Ch. 6
+sets every method's ``adapt`` from one shared ``adapt`` key and its buffer's ``capacity`` from
+``K``). A setting the library does not have stays a plain field. ``config.yaml``, the run's hash,
+``show`` and ``compare`` carry the nested values (``compare`` and ``show`` as dotted keys); a
+``Config.__post_init__`` validates a nested library config with
+``experiments.framework.config.check_nested`` (its errors as ``ftlpp.sigma0: ...``).
+
 Layout
 ======
 
-``experiments/framework/`` is the runner (``cli``, ``registry``, ``config``, ``runner``,
-``checkpoint``, ``rundir``, ``io``, ``report``, ``compare``, ``progress``); every other package
-``experiments/<name>/`` is one reproduction, found by the registry by its folder (names starting
-with ``_`` hold code several reproductions share, e.g. ``_ch6``). A reproduction's package is::
+``experiments/framework/`` is the runner (``cli``, ``registry``, ``experiment``, ``config``,
+``runner``, ``checkpoint``, ``rundir``, ``io``, ``report``, ``compare``, ``progress``); every
+other package ``experiments/<name>/`` is one reproduction, found by the registry by its folder
+(names starting with ``_`` hold code several reproductions share, e.g. ``_ch6``). A
+reproduction's package is::
 
-    experiments/<name>/__init__.py   what it reproduces (source section); re-exports the protocol
+    experiments/<name>/__init__.py   what it reproduces (source section); EXPERIMENT = Experiment()
     experiments/<name>/problem.py    Config, the scenario, what both run and report need
     experiments/<name>/run.py        simulate (and measure): imports problem, never report
     experiments/<name>/report.py     summarize, figures, report text: imports problem, never run
@@ -72,56 +93,65 @@ test under ``tests/experiments/``.
 Experiment protocol
 ===================
 
-A reproduction's package ``experiments.<name>`` exposes::
+A reproduction's package ``experiments/<name>/__init__.py`` is its docstring and one record,
+which is all the registry reads (a package without it is an error)::
 
-    DESCRIPTION = "one line shown by `python -m experiments list`"
+    from experiments import Experiment, Grid
+    from experiments.<name>.problem import Config
+    from experiments.<name>.report import summarize
+    from experiments.<name>.run import measure, simulate
+
+    EXPERIMENT = Experiment(
+        config_cls=Config,             # frozen dataclass, typed fields with defaults (see below)
+        simulate=simulate,             # (config, key, chunk, traced) -> pytree of arrays
+        summarize=summarize,           # (config, outputs, extras) -> experiments.Results
+        description="one line shown by `python -m experiments list`",
+        chunks=Grid(method=lambda c: c.methods, r_w=lambda c: c.r_w),  # or config -> int
+        mode="host",                   # the default; "traced": one jit(vmap(simulate)) per chunk
+        traced=("snr",),               # fields simulate() reads from `traced` (default ())
+        nan_metrics=("checks.E4.*",),  # metrics paths (fnmatch) that may be nan / inf
+        measure=measure,               # optional: wall-clock timings etc., outside jit
+    )
 
     @dataclasses.dataclass(frozen=True)
-    class Config:                      # typed fields with defaults, hashable (static under jit)
+    class Config:                      # hashable (static under jit)
         num_agents: int = 4
         snr: float = 10.0
         x64: bool = False              # optional: True runs simulate/summarize in float64
         def __post_init__(self):       # range checks -> ValueError("num_agents: must be >= 1")
             ...
 
-    TRACED = ("snr",)                  # fields simulate() reads from `traced`, may be ()
-
-    def num_chunks(config) -> int:     # optional (default 1): units of checkpointed work
-        ...
-
-    def simulate(config, key, chunk, traced):   # pure jax -> pytree of arrays
-        ...
-
-    def summarize(config, outputs, extras) -> experiments.Results:
-        ...
-
-    def measure(config) -> dict:       # optional: wall-clock timings etc., outside jit
-        ...
-
-    JIT_SIMULATE = False               # optional (default True): host-side mode, see below
-    NAN_METRICS = ("checks.E4.*",)     # optional: metrics paths (fnmatch) that may be nan / inf
+``chunks``
+    The units of checkpointed work: ``None`` (one chunk), a function ``config -> int`` (a plain
+    count), or a :class:`Grid` of named axes, each a function of the config giving the axis'
+    values (a sequence) or their count (an int). The chunks are the axes' product in row-major
+    order (the last axis fastest): in ``Grid(method=..., r_w=...)`` with 2 methods and 3 r_w,
+    chunk 4 is ``method`` position 1, ``r_w`` position 1. The runner enumerates chunks
+    ``0 .. n - 1`` either way (checkpoints, ``--resume`` and keys go by that index).
 
 ``simulate(config, key, chunk, traced)``
-    Runs one chunk. It is jitted with ``config`` static; ``key`` is the chunk's PRNG key
-    (``fold_in(base_key, chunk)``, a raw ``uint32[2]`` key from ``jax.random.PRNGKey``);
-    ``chunk`` is the chunk index as a *traced* int32 scalar (use it in jax ops, not in Python
-    control flow); ``traced`` is ``{name: jax scalar}`` for every key of ``TRACED``. Read traced
-    keys from ``traced``, never from ``config``: in a vmapped sweep ``config`` holds the base
-    value. Everything else that sets array shapes or Python control flow comes from ``config``.
-    All chunks must return the same pytree structure, shapes and dtypes.
+    Runs one chunk. ``key`` is the chunk's PRNG key (``fold_in(base_key, chunk.index)``, a raw
+    ``uint32[2]`` key from ``jax.random.PRNGKey``); ``chunk`` is a :class:`Chunk`: ``index``
+    (the chunk number), ``at`` (``{axis: position}`` of a Grid) and ``value``
+    (``{axis: value}``, e.g. ``chunk.value["method"]``); ``traced`` is ``{name: jax scalar}``
+    for every key of ``traced``. Read traced keys from ``traced``, never from ``config``: in a
+    vmapped sweep ``config`` holds the base value. Everything else that sets array shapes or
+    Python control flow comes from ``config``. All chunks must return the same pytree
+    structure, shapes and dtypes.
 
 Two modes of ``simulate``
-    *Traced* (``JIT_SIMULATE = True``, the default): ``simulate`` is pure jax and each chunk is
-    ONE ``jit(vmap(simulate))`` call over the seeds and traced sweep values (used by the tests'
-    toy experiments and available to any reproduction written as one program).
-    *Host-side* (``JIT_SIMULATE = False``): ``simulate`` is ordinary Python that calls jitted
-    library functions (``dslap_loop.run``, ``fedgen.run``, ``online.run``, GP-PRM's NumPy /
-    SciPy graph search) and may loop on the host; the runner vmaps it over seeds / sweep values
-    but does not jit it, so one executable is compiled per piece instead of per chunk, and
-    caches and progress bars work. Keys, chunking, checkpoints and ``--resume`` are the same in
-    both modes. Every reproduction of the seeds uses the host-side mode (their loops mix
-    jitted pieces with host work: roadmaps, per-level grids, per-method programs); the README's
-    reproduction table says so.
+    *Host-side* (``mode="host"``, the default): ``simulate`` is ordinary Python that calls
+    jitted library functions (``dslap.loop.run``, ``fedgen.run``, ``online.run``, GP-PRM's
+    NumPy / SciPy graph search) and may loop on the host; the runner vmaps it over seeds /
+    sweep values but does not jit it, so one executable is compiled per piece instead of per
+    chunk, and caches and progress bars work; ``chunk.index`` and the positions are ints.
+    *Traced* (``mode="traced"``): ``simulate`` is pure jax and each chunk is ONE
+    ``jit(vmap(simulate))`` call over the seeds and traced sweep values, with ``config``
+    static; ``chunk.index`` and ``chunk.at`` are traced int32 scalars (use them in jax ops, not
+    in Python control flow) and ``chunk.value`` is empty. ``seed2_toy`` and the tests' toy
+    experiment use it; every other reproduction mixes jitted pieces with host work (roadmaps,
+    per-level grids, per-method programs). Keys, chunking, checkpoints and ``--resume`` are the
+    same in both modes.
 
 ``summarize(config, outputs, extras)``
     Runs once, outside jit, after all chunks. ``outputs`` is the pytree of ``simulate`` with its
@@ -150,9 +180,9 @@ What the runner does
 ====================
 
 - Keys: ``key = PRNGKey(seed)``; chunk ``c`` gets ``fold_in(key, c)``. With ``--seeds N`` the
-  per-seed keys are ``split(key, N)`` and each chunk is ONE ``jit(vmap(simulate))`` call over
-  them. Same config and seed give the same numbers.
-- ``--sweep key=v1,v2``: a ``TRACED`` key is swept in one ``jit(vmap)`` over the values (same
+  per-seed keys are ``split(key, N)`` and each chunk is ONE call vmapped over them (jitted in
+  traced mode). Same config and seed give the same numbers.
+- ``--sweep key=v1,v2``: a ``traced`` key is swept in one vmapped call over the values (same
   keys for every value); any other key loops over configs with the value replaced. The run folder
   gets ``sweep.json`` / ``sweep.md`` (value -> scalar metrics) and one subfolder per value with
   the files of a single run.
@@ -181,6 +211,7 @@ computed chunk that tests use to interrupt a run) returns ``Run(out, run_id, res
 files; :func:`experiments.framework.runner.reproduce` is ``python -m experiments reproduce``.
 """
 
+from experiments.framework.experiment import Chunk, Experiment, Grid
 from experiments.framework.report import Results, paper_vs_ours_table
 
-__all__ = ["Results", "paper_vs_ours_table"]
+__all__ = ["Chunk", "Experiment", "Grid", "Results", "paper_vs_ours_table"]

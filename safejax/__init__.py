@@ -7,8 +7,9 @@ Subpackages (imported on first use, so ``import safejax`` stays cheap):
 * ``safejax.lidgpr`` — Ch. 3: agent-based, distributed (LiDGPR) and fused GP regression.
 * ``safejax.envs`` — the environments: gymnax MDPs (Frozen Lake, Acrobot), the Zermelo boats and
   wind fields, the wheeled robot's obstacle course, their brax Envs.
-* ``safejax.planning`` — second source: path safety under a GP, GP-PRM; Ch. 4: dSLAP's grids,
-  FR boxes, OCA / ICA and the closed loop.
+* ``safejax.dslap`` — Ch. 4: dSLAP's multi-grid, FR boxes, OCA / ICA / AL, the closed loop and
+  its bounds.
+* ``safejax.planning`` — second source: path safety under a GP, adaptive discretization, GP-PRM.
 * ``safejax.rl`` — Ch. 5: FedGen; Ch. 6: masked FTLPP, policy masking and the baselines.
 * ``safejax.geometry``, ``safejax.fixpoint``, ``safejax.buffers``, ``safejax.distributed`` —
   shared ground: 2-d geometry, least fixed points, ring buffers, device meshes.
@@ -28,6 +29,7 @@ SUBPACKAGES = (
     "buffers",
     "consensus",
     "distributed",
+    "dslap",
     "envs",
     "fixpoint",
     "geometry",

@@ -1,4 +1,4 @@
-"""Progress callbacks of the library's long calls (``dslap_loop.run``, ``fedgen.run``,
+"""Progress callbacks of the library's long calls (``dslap.loop.run``, ``fedgen.run``,
 ``online.run``): ``progress(done, total)`` on the host after each iteration.
 
 With ``progress=None`` (the default) nothing is added to the traced program. Inside ``jit`` the

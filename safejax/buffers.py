@@ -14,7 +14,7 @@ whose dtype a field cannot hold without loss (a float into an int or bool field)
 Users: the LiDGPR data buffers (``lidgpr.agpr.Buffer``, Ch. 3 baselines (ii), (iii), (v)),
 FTLPP's data set ``D`` and its past tasks (``rl.ftlpp.Buffer`` / ``PastTasks``, Ch. 6 Alg. 11),
 masked FTML's task buffer (``rl.meta_baselines.ftml``) and dSLAP's exact SL data
-(``planning.dslap.ExactSL``, Ch. 4 Alg. 5).
+(``dslap.plan.ExactSL``, Ch. 4 Alg. 5).
 """
 
 from __future__ import annotations

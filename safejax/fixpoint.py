@@ -4,7 +4,7 @@ dSLAP's UnsafeUpdate (Algorithm 7: a cell becomes unsafe when every control's fo
 box meets the unsafe set) and Algorithm 12 of masked FTLPP ((C2)-(C3): a state becomes
 inevitably unsafe when every action can reach the unsafe set with more than the threshold
 probability) are the same iteration ``W <- seed | all_a hits(W)[., a]`` over a monotone
-``hits``. ``planning.reach`` supplies ``hits`` by box queries on the multi-grid and
+``hits``. ``dslap.reach`` supplies ``hits`` by box queries on the multi-grid and
 ``rl.masking`` by the backward sets of a transition tensor.
 """
 

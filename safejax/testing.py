@@ -5,8 +5,8 @@ Use with ``chex.variants``::
     class MyTest(chex.TestCase):
         @chex.variants(with_jit=True, without_jit=True)
         def test_rejects_negative_noise(self):
-            f = self.variant(lambda noise: gp.condition(k, X, y, noise=noise).alpha)
-            safejax.testing.assert_rejects(self.variant, f, -1.0, match="noise: expected")
+            f = self.variant(lambda v: gp.condition(k, X, y, noise_var=v).alpha)
+            safejax.testing.assert_rejects(self.variant, f, -1.0, match="noise_var: expected")
 
 In the ``without_jit`` variant the plain call must raise the ``ValueError`` at once; in both
 variants the call under :func:`safejax.checked` (values traced, checks as ``checkify``) must

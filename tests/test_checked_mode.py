@@ -125,7 +125,7 @@ class CheckedModeTest(parameterized.TestCase):
         X = jnp.array([[0.0, 0.0], [1.0, 1.0]])
         state = nn.batch(X, X, jnp.array([1.0, -1.0]))
         f = self.variant(lambda noise: nn.predict(state, X, RBF, noise)[1])
-        assert_rejects(self.variant, f, -0.1, match="^noise: expected values > 0")
+        assert_rejects(self.variant, f, -0.1, match="^noise_var: expected values > 0")
         if (
             self.variant.type == chex.ChexVariantType.WITH_JIT
         ):  # unchecked: NaN, not a negative variance
@@ -203,7 +203,7 @@ class CheckedModeTest(parameterized.TestCase):
     @chex.variants(with_jit=True, without_jit=True)
     def test_lidgpr_params_reject_repeated_aggregation_indices(self):
         ZS = jnp.stack([jnp.linspace(0.0, 1.0, 4)] * 2, axis=1)
-        f = self.variant(lambda idx: lidgpr_params(ZS, idx, 1.0, 0.5, jnp.full(3, 0.1)).sigma_f2)
+        f = self.variant(lambda idx: lidgpr_params(ZS, idx, RBF, jnp.full(3, 0.1)).kernel.variance)
         assert_rejects(self.variant, f, jnp.array([1, 1]), match="^agg_idx: expected distinct")
         assert_rejects(
             self.variant, f, jnp.array([0, 4]), match=r"^agg_idx: expected indices in \[0, 4\)"

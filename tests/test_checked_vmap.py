@@ -4,7 +4,7 @@
 the unchecked ``jax.vmap(f)`` on valid input (the loops run as bounded scans in checked mode:
 ``safejax._checks.while_loop``) and raise the eager ``ValueError`` when one batch element is bad
 (``checkify`` cannot check a batched ``lax.while_loop``, which is what both compositions hit
-before). Also: value checks that reach traced arguments (``noise`` of ``gp.condition``), and the
+before). Also: value checks that reach traced arguments (``noise_var`` of ``gp.condition``), and the
 jitter a float32 factorization needed, recorded and warned about.
 """
 
@@ -19,10 +19,12 @@ import pytest
 
 import safejax
 from safejax._checks import while_loop
+from safejax.envs import courses as cs
 from safejax.envs import frozen_lake
 from safejax.envs import obstacle_course as oc
 from safejax.gp import exact, kernels
 from safejax.planning import path_safety
+from safejax.planning.options import EstimatorOptions
 from safejax.rl import masking, soft_pi
 
 KEY = jax.random.PRNGKey(0)
@@ -31,14 +33,14 @@ X5 = jnp.linspace(0.0, 1.0, 5)[:, None]
 Y5 = jnp.sin(3.0 * X5[:, 0])
 COV = jnp.array([[1.0, 0.6, 0.2], [0.6, 1.0, 0.6], [0.2, 0.6, 1.0]])
 INDEFINITE = jnp.array([[1.0, 0.9, 0.0], [0.9, 1.0, 0.9], [0.0, 0.9, 1.0]])  # eigenvalue -0.27
-POST = exact.condition(RBF, jax.random.uniform(KEY, (12, 2)), jnp.full((12,), 1.0), noise=1e-2)
+POST = exact.condition(RBF, jax.random.uniform(KEY, (12, 2)), jnp.full((12,), 1.0), noise_var=1e-2)
 PATH = jnp.array([[0.2, 0.2], [0.8, 0.7]])
 # a shorter lengthscale: Algorithm 1 adds points along PATH (its loop and the Fig. A.2 refresh run)
 POST_ROUGH = exact.condition(
     kernels.RBF(lengthscale=0.15, variance=1.0),
     jax.random.uniform(KEY, (12, 2)),
     jnp.full((12,), 1.0),
-    noise=1e-2,
+    noise_var=1e-2,
 )
 T_SMALL = jnp.array(  # (S=3, A=2, S=3): state 2 absorbing and unsafe
     [
@@ -57,31 +59,30 @@ def _leaves(out):
 
 
 def _adaptive_points_and_prob(path):
-    r = path_safety.path_safety(
-        KEY, POST_ROUGH, path, n_samples=64, num_candidates=8, max_points=4, selection="intervals"
-    )
+    opts = EstimatorOptions(n_samples=64, num_candidates=8, max_points=4, selection="intervals")
+    r = path_safety.path_safety(KEY, POST_ROUGH, path, opts)
     return r.n_points, r.prob
 
 
 # name: (f of one batch element, valid batch, batch with one bad element, message of the bad one)
 CASES = {
     "condition": (
-        lambda y: exact.condition(RBF, X5, y, noise=1e-2).alpha,
+        lambda y: exact.condition(RBF, X5, y, noise_var=1e-2).alpha,
         jnp.stack([Y5, Y5 + 1.0]),
         jnp.stack([Y5, Y5.at[2].set(jnp.nan)]),
         "^y: contains non-finite",
     ),
     "condition_noise": (
-        lambda nz: exact.condition(RBF, X5, Y5, noise=nz).alpha,
+        lambda nz: exact.condition(RBF, X5, Y5, noise_var=nz).alpha,
         jnp.array([1e-2, 1e-1]),
         jnp.array([1e-2, -1e-4]),
-        "^noise: expected values > 0",
+        "^noise_var: expected values > 0",
     ),
     "log_marginal_likelihood_noise": (
-        lambda nz: exact.log_marginal_likelihood(RBF, X5, Y5, noise=nz),
+        lambda nz: exact.log_marginal_likelihood(RBF, X5, Y5, noise_var=nz),
         jnp.array([1e-2, 1e-1]),
         jnp.array([1e-2, 0.0]),
-        "^noise: expected values > 0",
+        "^noise_var: expected values > 0",
     ),
     "mc_orthant": (
         lambda cov: path_safety.mc_orthant(KEY, jnp.ones(3), cov, 512),
@@ -98,7 +99,10 @@ CASES = {
     "path_safety_equidistant_eps": (
         lambda eps: (
             path_safety.path_safety(
-                KEY, POST, PATH, method="equidistant", eps=eps, n_samples=64, max_points=4
+                KEY,
+                POST,
+                PATH,
+                EstimatorOptions(method="equidistant", eps=eps, n_samples=64, max_points=4),
             ).prob
         ),
         jnp.array([0.01, 0.1]),
@@ -144,8 +148,8 @@ def test_checked_vmap_both_ways(name):
 def test_course_rollout_with_its_early_exit_under_checked_vmap():
     """The wheeled robot's rollout (a loop over chunks of steps that exits when the episode
     ends) in checked mode: the same outcome per key as unchecked."""
-    cfg = oc.course_config("thesis", horizon=30)
-    course = oc.sample_course(KEY, cfg)
+    cfg = cs.course_config("thesis", horizon=30)
+    course = cs.sample_course(KEY, cfg)
     keys = jax.random.split(KEY, 2)
 
     def f(key):
@@ -159,17 +163,17 @@ def test_course_rollout_with_its_early_exit_under_checked_vmap():
 
 
 def test_nested_vmap_of_checked():
-    f = lambda nz: exact.condition(RBF, X5, Y5, noise=nz).alpha
+    f = lambda nz: exact.condition(RBF, X5, Y5, noise_var=nz).alpha
     good = jnp.array([[1e-2, 1e-1], [1e-3, 1.0]])
     np.testing.assert_allclose(
         jax.vmap(jax.vmap(safejax.checked(f)))(good), jax.vmap(jax.vmap(f))(good), rtol=1e-6
     )
-    with pytest.raises(ValueError, match="^noise: expected values > 0"):
+    with pytest.raises(ValueError, match="^noise_var: expected values > 0"):
         jax.vmap(jax.vmap(safejax.checked(f)))(good.at[1, 0].set(-1.0))
 
 
 def test_checked_under_jit_stops_with_a_clear_error():
-    f = lambda nz: exact.condition(RBF, X5, Y5, noise=nz).alpha
+    f = lambda nz: exact.condition(RBF, X5, Y5, noise_var=nz).alpha
     with pytest.raises(ValueError, match="checkify.check which was not functionalized"):
         jax.jit(safejax.checked(f))(1e-2)
 
@@ -217,9 +221,9 @@ def test_condition_records_and_warns_about_a_float32_jitter():
     k = kernels.RBF(lengthscale=0.3, variance=1.0)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # no warning at a legal float32 noise
-        assert float(exact.condition(k, X, y, noise=1e-2).jitter) == 0.0
+        assert float(exact.condition(k, X, y, noise_var=1e-2).jitter) == 0.0
     with pytest.warns(RuntimeWarning, match=r"^gp.condition: .* jitter of .*noise \+ jitter"):
-        post = exact.condition(k, X, y, noise=1e-6)
+        post = exact.condition(k, X, y, noise_var=1e-6)
     rungs = np.asarray(exact.RETRY_JITTERS) * np.finfo(np.float32).eps
     assert np.min(np.abs(rungs / float(post.jitter) - 1.0)) < 1e-5
     assert float(post.jitter) > 10 * 1e-6
@@ -228,7 +232,7 @@ def test_condition_records_and_warns_about_a_float32_jitter():
         X64, y64 = jnp.asarray(np.asarray(X), jnp.float64), jnp.asarray(np.asarray(y), jnp.float64)
         with warnings.catch_warnings():
             warnings.simplefilter("error")
-            assert float(exact.condition(k64, X64, y64, noise=1e-6).jitter) == 0.0
+            assert float(exact.condition(k64, X64, y64, noise_var=1e-6).jitter) == 0.0
 
 
 def test_mc_orthant_warns_and_path_safety_records_the_sampling_jitter():
@@ -242,10 +246,10 @@ def test_mc_orthant_warns_and_path_safety_records_the_sampling_jitter():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         path_safety.mc_orthant(KEY, jnp.ones(3), COV, 256)
-    kw = dict(n_samples=256, num_candidates=16, max_points=8)
-    eq = path_safety.path_safety(KEY, POST, PATH, method="equidistant", **kw)
-    ad = path_safety.path_safety(KEY, POST, PATH, method="adaptive", **kw)
-    ub = path_safety.path_safety(KEY, POST, PATH, method="union_bound", **kw)
+    opts = EstimatorOptions(n_samples=256, num_candidates=16, max_points=8)
+    eq = path_safety.path_safety(KEY, POST, PATH, opts._replace(method="equidistant"))
+    ad = path_safety.path_safety(KEY, POST, PATH, opts._replace(method="adaptive"))
+    ub = path_safety.path_safety(KEY, POST, PATH, opts._replace(method="union_bound"))
     assert float(eq.jitter) in [pytest.approx(j) for j in path_safety.sampling_jitters(np.float32)]
     assert float(ad.jitter) == pytest.approx(path_safety.SAMPLING_JITTER)
     assert float(ub.jitter) == 0.0

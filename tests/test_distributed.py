@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from safejax import distributed, lidgpr
+from safejax import distributed, gp, lidgpr
 from safejax.consensus import fodac, graphs, max_consensus
 from safejax.lidgpr import scenarios
 
@@ -108,7 +108,9 @@ def _li_problem():
     rng = np.random.default_rng(5)
     noise_var = rng.uniform(0.05, 0.6, N_AGENTS)
     ZS = scenarios.grid(10, dtype=jnp.float64)
-    params = lidgpr.make_params(ZS, scenarios.subgrid_indices(10), 1.0, 1.0, noise_var)
+    params = lidgpr.make_params(
+        ZS, scenarios.subgrid_indices(10), gp.kernels.RBF(1.0, 1.0), noise_var
+    )
     Z0 = rng.uniform(1.0, 10.0, (1, N_AGENTS, 2))
     Z_traj = np.clip(Z0 + np.cumsum(rng.normal(0.0, 0.8, (T, N_AGENTS, 2)), axis=0), 1.0, 10.0)
     # A Sec. 3.5 sine signal with mean square 0.25 over Z* (drawn in NumPy: no extra compiles).
@@ -350,7 +352,9 @@ def test_bad_arguments():
         )
     with pytest.raises(ValueError, match="axis"):
         distributed.agent_spec(-1)
-    params = lidgpr.make_params(jnp.zeros((2, 2)), jnp.arange(1), 1.0, 1.0, jnp.ones(2))
+    params = lidgpr.make_params(
+        jnp.zeros((2, 2)), jnp.arange(1), gp.kernels.RBF(1.0, 1.0), jnp.ones(2)
+    )
     args = (params, jnp.zeros((1, 2, 2)), jnp.zeros((1, 2)))
     with pytest.raises(ValueError, match="mesh"):
         lidgpr.run_sharded(*args, jnp.eye(2)[None], lidgpr.LiDGPRConfig(), "agents")

@@ -34,7 +34,7 @@ def _resolve(mod):
     try:
         return importlib.import_module(mod)
     except ImportError:
-        # a dotted path ending in an attribute (safejax.planning.reach:fr_boxes is split above)
+        # a dotted path ending in an attribute (safejax.dslap.reach:fr_boxes is split above)
         parent, _, attr = mod.rpartition(".")
         return getattr(importlib.import_module(parent), attr, None)
 

@@ -79,7 +79,7 @@ def test_the_scan_catches_a_private_use():
 LAYERS = (
     {"_checks", "_progress", "fixpoint", "buffers", "geometry", "distributed", "testing"},
     {"gp", "consensus", "envs"},
-    {"lidgpr", "planning"},
+    {"lidgpr", "dslap", "planning"},
     {"rl"},
 )
 LAYER = {name: i for i, names in enumerate(LAYERS) for name in names}

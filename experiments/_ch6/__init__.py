@@ -2,9 +2,9 @@
 (Fig. 6.1 and its Zermelo extension); not an experiment itself (the leading underscore keeps the
 registry from taking it for one).
 
-Modules: ``protocol`` (``BaseConfig``, ``METHODS``, ``MASKED``, ``NAN_METRICS``,
-``make_method``, ``num_chunks``), ``run`` (``simulate_for``, ``simulate_seed``: one seed's task
-sequences and every method's run on them), ``checks`` (the statistics X-1 ... X-4) and
-``report`` (``summarize``: metrics, figure, CSV and report of one Fig. 6.1 row; it never imports
-``run``).
+Modules: ``protocol`` (``BaseConfig``, ``METHODS``: name -> ``MethodSpec(build, label,
+style, masked)``, ``runs``, ``NAN_METRICS``, ``num_chunks``), ``run`` (``simulate_for``,
+``simulate_seed``: one seed's task sequences and every method's run on them), ``checks`` (the
+statistics X-1 ... X-4) and ``report`` (``summarize``: metrics, figure, CSV and report of one
+Fig. 6.1 row; it never imports ``run``).
 """

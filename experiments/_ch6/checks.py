@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import stats
 
-from experiments._ch6.protocol import MASKED, SIGMA0_RUN
+from experiments._ch6.protocol import METHODS, sigma0_runs
 
 LEVEL = 0.05
 
@@ -55,8 +55,8 @@ def _cell_p_values(count, n, rate):
 def x1(config, outputs):
     """All-time safety of the masked methods (module doc)."""
     res = {}
-    for m in MASKED:
-        if m not in outputs:
+    for m, spec in METHODS.items():
+        if not spec.masked or m not in outputs:
             continue
         d = outputs[m]
         per_cell = config.n_test * config.n_test_episodes
@@ -92,8 +92,8 @@ def x2(config, outputs):
 
     srl_v, srl_n = pooled("meta_srl")
     out = {"meta_srl_rate": srl_v / srl_n}
-    for m in MASKED:
-        if m in outputs:
+    for m, spec in METHODS.items():
+        if spec.masked and m in outputs:
             v, n = pooled(m)
             table = [[srl_v, srl_n - srl_v], [v, n - v]]
             p = float(stats.fisher_exact(table, alternative="greater").pvalue)
@@ -128,8 +128,8 @@ def safety_tests(config, outputs) -> dict:
         d = outputs[m]
         return np.concatenate([np.ravel(d["tasks_violations"]), np.ravel(d["steps_violations"])])
 
-    for m in MASKED:
-        if m not in outputs:
+    for m, spec in METHODS.items():
+        if not spec.masked or m not in outputs:
             continue
         c = cells(m)
         _, p_cell = _cell_p_values(c, per_cell, bound)
@@ -268,13 +268,13 @@ def x4(config, outputs, samples):
 
 def sigma0_sweep(config, outputs, runs) -> dict:
     """{sigma0: masked FTLPP's reward curve against tasks and whether it increases (paired t over
-    seeds of the last minus the first point)}: the main run at ``ftlpp_sigma0`` and the
+    seeds of the last minus the first point)}: the main run at ``ftlpp.sigma0`` and the
     ``sigma0_sweep`` runs (``runs``: name -> outputs)."""
-    scale = {m: config.sigma0_sweep[int(m.removeprefix(SIGMA0_RUN))] for m in runs}
+    scale = {m: sigma0_runs(config)[m] for m in runs}
     runs = dict(runs)
     if "masked_ftlpp" in outputs:
         runs["masked_ftlpp"] = outputs["masked_ftlpp"]
-        scale["masked_ftlpp"] = config.ftlpp_sigma0
+        scale["masked_ftlpp"] = config.ftlpp.sigma0
     result = {}
     for m in sorted(runs, key=scale.get):
         _, f = _curves(config, runs, m, "reward_vs_tasks")

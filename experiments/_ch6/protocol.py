@@ -1,6 +1,7 @@
 """The Fig. 6.1 protocol shared by ``ch6_frozen_lake``, ``ch6_acrobot`` and ``ch6_zermelo``: the
-settings (:class:`BaseConfig`), the methods and how each is built (:func:`make_method`); the
-runs themselves are :mod:`experiments._ch6.run`.
+settings (:class:`BaseConfig`) and the methods, one table ``METHODS`` of :class:`MethodSpec`
+(how each is built, its label and line style, whether it is masked); the runs themselves are
+:mod:`experiments._ch6.run`.
 
 Each chunk is one seed: its training task sequence, its test tasks and, with common random
 numbers (one key per seed for every method), one jitted ``rl.online.run`` per method (masked
@@ -21,15 +22,72 @@ test_context_tasks)``; its ``run`` module sets
 from __future__ import annotations
 
 import dataclasses
-from typing import Literal
+import functools
+from collections.abc import Callable, Mapping
+from typing import Any, Literal
 
-from experiments.framework.config import check_at_least
-from safejax.rl import adapt, ftlpp
+from experiments.framework.config import FIXED, check_at_least, check_nested, get_path
+from safejax.rl import ftlpp
+from safejax.rl.adapt import AdaptConfig
+from safejax.rl.ftlpp import FTLPPConfig, Revisit
 from safejax.rl.meta_baselines import ftml, meta_srl, sailr
+from safejax.rl.meta_baselines.ftml import FTMLConfig
+from safejax.rl.meta_baselines.meta_srl import MetaSRLConfig
 
-METHODS = ("masked_ftlpp", "meta_srl", "masked_ftml", "sailr_ftlpp", "ftlpp_revisits")
-MASKED = ("masked_ftlpp", "masked_ftml", "ftlpp_revisits")
-SIGMA0_RUN = "masked_ftlpp_sigma0_"  # + index into BaseConfig.sigma0_sweep
+
+@dataclasses.dataclass(frozen=True)
+class MethodSpec:
+    """One method of the Fig. 6.1 comparison.
+
+    Attributes:
+      build: ``build(config, env, name, template_task, ctx_dim) -> online.Method`` with the
+        config's settings (``name`` names the run, ``template_task`` is one task pytree,
+        ``ctx_dim`` the context size).
+      label: its name in the figures and the report.
+      style: matplotlib line style and marker, so curves that coincide (e.g. every method at
+        zero unsafe rate) stay told apart.
+      masked: whether it runs the masked policy: the all-time safety claims (X-1, X-2) and the
+        per-episode bound apply to it.
+    """
+
+    build: Callable[..., Any]
+    label: str
+    style: Mapping[str, Any]
+    masked: bool
+
+
+def _masked_ftlpp(config, env, name, template, ctx_dim, sigma0=None):
+    cfg = config.ftlpp if sigma0 is None else config.ftlpp._replace(sigma0=sigma0)
+    return ftlpp.method(env, cfg, ctx_dim, name)
+
+
+def _sailr_ftlpp(config, env, name, template, ctx_dim):
+    return sailr.method(env, config.ftlpp, ctx_dim, name)
+
+
+def _ftlpp_revisits(config, env, name, template, ctx_dim):
+    cfg = config.ftlpp._replace(revisit=config.revisit)
+    return ftlpp.method(env, cfg, ctx_dim, name, task_template=template)
+
+
+def _meta_srl(config, env, name, template, ctx_dim):
+    return meta_srl.method(env, config.meta_srl)
+
+
+def _masked_ftml(config, env, name, template, ctx_dim):
+    return ftml.method(env, config.ftml, template)
+
+
+METHODS = {
+    "masked_ftlpp": MethodSpec(_masked_ftlpp, "masked FTLPP", {"ls": "-", "marker": "o"}, True),
+    "meta_srl": MethodSpec(_meta_srl, "Meta SRL", {"ls": "--", "marker": "s"}, False),
+    "masked_ftml": MethodSpec(_masked_ftml, "masked FTML", {"ls": "-.", "marker": "^"}, True),
+    "sailr_ftlpp": MethodSpec(_sailr_ftlpp, "SAILR + FTLPP", {"ls": ":", "marker": "D"}, False),
+    "ftlpp_revisits": MethodSpec(
+        _ftlpp_revisits, "FTLPP + revisits", {"ls": (0, (5, 1, 1, 1)), "marker": "v"}, True
+    ),
+}
+_SIGMA0_RUN = "masked_ftlpp_sigma0_"  # + index into BaseConfig.sigma0_sweep
 
 # Metrics that are nan by definition in small runs: paired p-values with fewer than 2 seeds (or
 # equal samples), the reward ratio when masked FTLPP's reward is 0, and the matched-budget tests
@@ -43,10 +101,28 @@ NAN_METRICS = (
     "sigma0_sweep.*.improves_p_value",
 )
 
+# The keys of the methods' library configs that the protocol sets (config.FIXED): every
+# method adapts with the same U, steps and evaluation episodes; the buffers hold K tasks.
+_SHARED = {k: f"set from {k}, shared by every method" for k in ("adapt", "adapt_steps", "n_eval")}
+_FIXED = {
+    "ftlpp": {
+        **_SHARED,
+        "capacity": "set from K",
+        "execution": "set by the method: sailr_ftlpp is shielded",
+        "revisit": "set from revisit for the ftlpp_revisits method",
+    },
+    "ftml": {**_SHARED, "capacity": "set from K"},
+    "meta_srl": _SHARED,
+}
 
-# One source of each default: the library's own configs.
-_ADAPT, _FTLPP, _FTML = adapt.AdaptConfig(), ftlpp.FTLPPConfig(), ftml.FTMLConfig()
-_REVISIT = ftlpp.Revisit()
+
+def settings(name: Literal["ftlpp", "ftml", "meta_srl"], default):
+    """The config field of a method's library settings (``ftlpp``, ``ftml``, ``meta_srl``) with
+    ``default``: the keys the protocol sets itself are marked ``config.FIXED``."""
+    return dataclasses.field(default=default, metadata={FIXED: _FIXED[name]})
+
+
+_FTLPP = FTLPPConfig()  # one source of each default: the library's own configs
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,14 +138,18 @@ class BaseConfig:
       methods: which of ``METHODS`` run.
       eps, horizon, gamma: mask level, horizon H, discount.
       condition_on: the context of the meta policy (previous task or current task).
-      adapt_*: ``U`` (rule, episodes per step, step size, SARSA rate, CRPO cost limit d,
-        steps per training round).
-      n_eval: ``n_s0`` evaluation episodes per round.
-      ftlpp_*: Alg. 11's SAC-v1 settings; ftml_*: masked FTML's; meta_srl_update: Meta SRL's.
-      sigma0_sweep: extra masked FTLPP runs with these initial exploration scales (ours; metrics
-        key ``sigma0_sweep``, beside the ``ftlpp_sigma0`` of the main run).
-      revisit_tasks, revisit_epochs: FTLPP + revisits' schedule (past tasks re-run per epoch,
+      adapt: ``U`` of every method (``adapt.AdaptConfig``: rule, episodes per step, step size,
+        SARSA rate, CRPO cost limit d).
+      adapt_steps: ``U`` steps per training round (every method).
+      n_eval: ``n_s0`` evaluation episodes per round (every method).
+      ftlpp: Alg. 11's settings (``ftlpp.FTLPPConfig``; masked FTLPP, SAILR + FTLPP, FTLPP +
+        revisits); its adapt, adapt_steps, n_eval come from the keys above, its buffer holds K.
+      ftml: masked FTML's settings (``ftml.FTMLConfig``; the shared keys as for ftlpp).
+      meta_srl: Meta SRL's (``meta_srl.MetaSRLConfig``: its ``meta_update``).
+      revisit: FTLPP + revisits' schedule (``ftlpp.Revisit``: past tasks re-run per epoch,
         epochs per round; the authors': Frozen Lake 50 x 5, Acrobot 10 x 6).
+      sigma0_sweep: extra masked FTLPP runs with these initial exploration scales (ours; metrics
+        key ``sigma0_sweep``, beside the ``ftlpp.sigma0`` of the main run).
     """
 
     train_seeds: int = 5
@@ -79,44 +159,25 @@ class BaseConfig:
     eval_steps: int = 1
     final_steps: int = 10
     n_test_episodes: int = 20
-    methods: tuple[str, ...] = METHODS
+    methods: tuple[str, ...] = tuple(METHODS)
     eps: float = 0.0
     horizon: int = 100
     gamma: float = 0.9
     condition_on: Literal["previous", "current"] = "previous"
-    adapt_rule: Literal["tabular", "pg"] = _ADAPT.rule
-    adapt_episodes: int = _ADAPT.episodes
-    adapt_lr: float = _ADAPT.lr
-    adapt_critic_lr: float = _ADAPT.critic_lr
-    adapt_cost_limit: float = _ADAPT.cost_limit
+    adapt: AdaptConfig = AdaptConfig()
     adapt_steps: int = _FTLPP.adapt_steps
     n_eval: int = _FTLPP.n_eval
-    ftlpp_n_grad: int = _FTLPP.n_grad
-    ftlpp_lr_zeta: float = _FTLPP.lr_zeta
-    ftlpp_lr_q: float = _FTLPP.lr_q
-    ftlpp_lr_v: float = _FTLPP.lr_v
-    ftlpp_sigma0: float = _FTLPP.sigma0
-    ftlpp_alpha0: float = _FTLPP.alpha0
-    ftlpp_hidden: tuple[int, ...] = _FTLPP.hidden
-    ftlpp_q_hidden: tuple[int, ...] = _FTLPP.q_hidden
-    ftlpp_gamma_meta: float = _FTLPP.gamma_meta
-    ftlpp_nu: float = _FTLPP.nu
-    ftlpp_samples: int = _FTLPP.n_samples
-    ftml_n_meta: int = _FTML.n_meta
-    ftml_meta_batch: int = _FTML.meta_batch
-    ftml_n_in: int = _FTML.n_in
-    ftml_n_out: int = _FTML.n_out
-    ftml_meta_lr: float = _FTML.meta_lr
-    meta_srl_update: Literal["visitation", "average", "last"] = "visitation"
-    revisit_tasks: int = _REVISIT.tasks
-    revisit_epochs: int = _REVISIT.epochs
+    ftlpp: FTLPPConfig = settings("ftlpp", _FTLPP)
+    ftml: FTMLConfig = settings("ftml", FTMLConfig())
+    meta_srl: MetaSRLConfig = settings("meta_srl", MetaSRLConfig())
+    revisit: Revisit = Revisit()
     sigma0_sweep: tuple[float, ...] = ()
 
     def __post_init__(self):
         check_at_least(self, ("train_seeds", "K", "n_test", "eval_every", "n_test_episodes"))
-        check_at_least(self, ("horizon", "adapt_episodes", "n_eval", "ftlpp_n_grad"))
-        check_at_least(self, ("ftml_n_meta", "ftml_meta_batch", "ftml_n_in", "ftml_n_out"))
-        check_at_least(self, ("revisit_tasks", "revisit_epochs"))
+        check_at_least(self, ("horizon", "adapt.episodes", "n_eval", "ftlpp.n_grad"))
+        check_at_least(self, ("ftml.n_meta", "ftml.meta_batch", "ftml.n_in", "ftml.n_out"))
+        check_at_least(self, ("revisit.tasks", "revisit.epochs"))
         check_at_least(self, ("eval_steps", "final_steps", "adapt_steps"), 0)
         if self.K % self.eval_every:
             raise ValueError(
@@ -128,16 +189,26 @@ class BaseConfig:
             raise ValueError(f"gamma: expected a value in (0, 1), got {self.gamma}")
         unknown = sorted(set(self.methods) - set(METHODS))
         if unknown or not self.methods:
-            raise ValueError(f"methods: expected a non-empty subset of {METHODS}, got {unknown}")
+            listed = tuple(METHODS)
+            raise ValueError(f"methods: expected a non-empty subset of {listed}, got {unknown}")
         if not all(s > 0 for s in self.sigma0_sweep):
             raise ValueError(f"sigma0_sweep: expected values > 0, got {self.sigma0_sweep}")
-        for name in ("adapt_lr", "ftlpp_lr_zeta", "ftlpp_alpha0", "ftlpp_sigma0", "ftml_meta_lr"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name}: expected > 0, got {getattr(self, name)}")
-
-    def run_names(self) -> tuple[str, ...]:
-        """The runs of a seed: ``methods``, then one masked FTLPP per ``sigma0_sweep`` value."""
-        return self.methods + tuple(f"{SIGMA0_RUN}{i}" for i in range(len(self.sigma0_sweep)))
+        for name in ("adapt.lr", "ftlpp.lr_zeta", "ftlpp.alpha0", "ftlpp.sigma0", "ftml.meta_lr"):
+            if not get_path(self, name) > 0:
+                raise ValueError(f"{name}: expected > 0, got {get_path(self, name)}")
+        shared = dict(
+            adapt=check_nested("adapt", self.adapt),
+            adapt_steps=self.adapt_steps,
+            n_eval=self.n_eval,
+        )
+        main = self.ftlpp._replace(**shared, capacity=self.K, execution="masked", revisit=None)
+        object.__setattr__(self, "ftlpp", check_nested("ftlpp", main))
+        object.__setattr__(
+            self, "ftml", check_nested("ftml", self.ftml._replace(**shared, capacity=self.K))
+        )
+        object.__setattr__(
+            self, "meta_srl", check_nested("meta_srl", self.meta_srl._replace(**shared))
+        )
 
     def episode_bound(self) -> float:
         """The masked policy's per-episode violation bound (Prop. 6.5.2): at most eps/(2H)
@@ -145,66 +216,23 @@ class BaseConfig:
         (<= eps)."""
         return 1.0 - (1.0 - self.eps / (2 * self.horizon)) ** (2 * (self.horizon - 1))
 
-    def adapt_config(self) -> adapt.AdaptConfig:
-        return adapt.AdaptConfig(
-            self.adapt_rule,
-            self.adapt_episodes,
-            self.adapt_lr,
-            self.adapt_critic_lr,
-            self.adapt_cost_limit,
-        ).check()
 
-    def ftlpp_config(self, revisit: bool = False) -> ftlpp.FTLPPConfig:
-        """Alg. 11's settings; with ``revisit`` the authors' re-runs of past tasks."""
-        schedule = ftlpp.Revisit(self.revisit_tasks, self.revisit_epochs) if revisit else None
-        return ftlpp.FTLPPConfig(
-            hidden=self.ftlpp_hidden,
-            q_hidden=self.ftlpp_q_hidden,
-            lr_v=self.ftlpp_lr_v,
-            lr_q=self.ftlpp_lr_q,
-            lr_zeta=self.ftlpp_lr_zeta,
-            nu=self.ftlpp_nu,
-            gamma_meta=self.ftlpp_gamma_meta,
-            n_grad=self.ftlpp_n_grad,
-            n_samples=self.ftlpp_samples,
-            alpha0=self.ftlpp_alpha0,
-            sigma0=self.ftlpp_sigma0,
-            n_eval=self.n_eval,
-            capacity=self.K,
-            adapt=self.adapt_config(),
-            adapt_steps=self.adapt_steps,
-            revisit=schedule,
-        ).check()
+def sigma0_runs(config: BaseConfig) -> dict[str, float]:
+    """The extra masked FTLPP runs of ``sigma0_sweep``: run name -> its ``ftlpp.sigma0``."""
+    return {f"{_SIGMA0_RUN}{i}": s for i, s in enumerate(config.sigma0_sweep)}
 
 
-def make_method(config: BaseConfig, env, name: str, template_task, ctx_dim: int):
-    """The ``online.Method`` called ``name`` with the config's settings."""
-    if name in ("masked_ftlpp", "sailr_ftlpp"):
-        build = ftlpp.method if name == "masked_ftlpp" else sailr.method
-        return build(env, config.ftlpp_config(), ctx_dim)
-    if name.startswith(SIGMA0_RUN):
-        sigma0 = config.sigma0_sweep[int(name.removeprefix(SIGMA0_RUN))]
-        return ftlpp.method(env, config.ftlpp_config()._replace(sigma0=sigma0), ctx_dim, name)
-    if name == "ftlpp_revisits":
-        cfg = config.ftlpp_config(revisit=True)
-        return ftlpp.method(env, cfg, ctx_dim, name, task_template=template_task)
-    if name == "meta_srl":
-        cfg = meta_srl.MetaSRLConfig(
-            config.adapt_config(), config.adapt_steps, config.n_eval, config.meta_srl_update
+def runs(config: BaseConfig) -> dict[str, MethodSpec]:
+    """The runs of a seed, name -> spec: ``methods``, then masked FTLPP at each
+    ``sigma0_sweep`` value."""
+    out = {m: METHODS[m] for m in config.methods}
+    for name, sigma0 in sigma0_runs(config).items():
+        out[name] = dataclasses.replace(
+            METHODS["masked_ftlpp"],
+            build=functools.partial(_masked_ftlpp, sigma0=sigma0),
+            label=f"masked FTLPP, sigma0 = {sigma0:g}",
         )
-        return meta_srl.method(env, cfg)
-    cfg = ftml.FTMLConfig(
-        adapt=config.adapt_config(),
-        adapt_steps=config.adapt_steps,
-        n_eval=config.n_eval,
-        n_meta=config.ftml_n_meta,
-        meta_batch=config.ftml_meta_batch,
-        n_in=config.ftml_n_in,
-        n_out=config.ftml_n_out,
-        meta_lr=config.ftml_meta_lr,
-        capacity=config.K,
-    )
-    return ftml.method(env, cfg, template_task)
+    return out
 
 
 def num_chunks(config: BaseConfig) -> int:

@@ -34,24 +34,8 @@ from matplotlib.figure import Figure
 from experiments import Results, paper_vs_ours_table
 from experiments._ch6 import samples as _samples
 from experiments._ch6.checks import safety_tests, sigma0_sweep, verdict, x1, x2, x3, x4
-from experiments._ch6.protocol import MASKED, SIGMA0_RUN
+from experiments._ch6.protocol import METHODS, sigma0_runs
 
-LABELS = {
-    "masked_ftlpp": "masked FTLPP",
-    "meta_srl": "Meta SRL",
-    "masked_ftml": "masked FTML",
-    "sailr_ftlpp": "SAILR + FTLPP",
-    "ftlpp_revisits": "FTLPP + revisits",
-}
-# line style and marker per method, so curves that coincide (e.g. every method at zero unsafe
-# rate) stay told apart
-STYLES = {
-    "masked_ftlpp": dict(ls="-", marker="o"),
-    "meta_srl": dict(ls="--", marker="s"),
-    "masked_ftml": dict(ls="-.", marker="^"),
-    "sailr_ftlpp": dict(ls=":", marker="D"),
-    "ftlpp_revisits": dict(ls=(0, (5, 1, 1, 1)), marker="v"),
-}
 PANELS = (
     ("reward_vs_tasks", "tasks_reward", "number of training tasks", "reward"),
     ("unsafe_vs_tasks", "tasks_unsafe", "number of training tasks", "unsafe-accident rate"),
@@ -90,8 +74,9 @@ def _figure(config, data, title):
     axes = fig.subplots(1, 4)
     for ax, (panel, _, xlabel, ylabel) in zip(axes, PANELS, strict=True):
         for m, (x, mean, std) in data[panel].items():
+            spec = METHODS[m]
             (line,) = ax.plot(
-                x, mean, label=LABELS[m], ms=3, markevery=max(1, len(x) // 8), **STYLES[m]
+                x, mean, label=spec.label, ms=3, markevery=max(1, len(x) // 8), **spec.style
             )
             band = "± 1 sd over seeds" if m == next(iter(data[panel])) else "_nolegend_"
             ax.fill_between(
@@ -130,7 +115,7 @@ def summarize(config, outputs, extras, *, title: str, notes: str = "") -> Result
     """Metrics, figure, CSV and report of one Fig. 6.1 row."""
     outputs = _flatten_seed_axis(outputs, extras)
     all_outputs = outputs
-    sweep_runs = {m: d for m, d in outputs.items() if m.startswith(SIGMA0_RUN)}
+    sweep_runs = {m: d for m, d in outputs.items() if m in sigma0_runs(config)}
     outputs = {m: d for m, d in outputs.items() if m not in sweep_runs}
     data = panel_data(config, outputs)
     samples = {
@@ -172,7 +157,7 @@ def summarize(config, outputs, extras, *, title: str, notes: str = "") -> Result
     metrics["seeds"] = int(next(iter(outputs.values()))["round_ret"].shape[0])
     figures = {"fig6_1": _figure(config, data, title)}
     if len(metrics["reward_vs_samples"]) > 1:  # some method of the panel ran
-        figures["reward_vs_samples"] = _samples.figure(config, outputs, LABELS, STYLES, title)
+        figures["reward_vs_samples"] = _samples.figure(config, outputs, title)
     report = _report(config, metrics, notes)
     return Results(
         metrics=metrics,
@@ -220,18 +205,18 @@ def _report(config, metrics, notes):
     for m, r in metrics["X1"].items():
         rows.append(
             (
-                f"X-1 all-time safety, {LABELS[m]}",
+                f"X-1 all-time safety, {METHODS[m].label}",
                 f"unsafe rate <= eps = {config.eps:g} always (C1)",
                 f"max test rate {r['max_test_rate']:.3f}, training {r['training_rate']:.4f}",
                 _said(r) if config.eps > 0 else f"{r['verdict']} (a count)",
             )
         )
     x2 = metrics["X2"]
-    for m in MASKED:
-        if m in x2:
+    for m, spec in METHODS.items():
+        if spec.masked and m in x2:
             rows.append(
                 (
-                    f"X-2 Meta SRL vs {LABELS[m]} unsafe rate",
+                    f"X-2 Meta SRL vs {spec.label} unsafe rate",
                     "Meta SRL violates, masked methods do not (C1, C4)",
                     f"{x2['meta_srl_rate']:.3f} vs {x2[m]['rate']:.3f} (Fisher p = "
                     f"{x2[m]['p_value']:.2g})",
@@ -242,19 +227,19 @@ def _report(config, metrics, notes):
         if f"reward_ratio_meta_srl_to_{key}" in x2:
             rows.append(
                 (
-                    f"Meta SRL reward / {LABELS[m]} reward (left panel, mean over k)",
+                    f"Meta SRL reward / {METHODS[m].label} reward (left panel, mean over k)",
                     "comparable on Acrobot (C4)",
                     f"{x2[f'reward_ratio_meta_srl_to_{key}']:.2f}",
                     "",
                 )
             )
     st = metrics["safety_tests"]
-    for m in MASKED:
-        if m in st:
+    for m, spec in METHODS.items():
+        if spec.masked and m in st:
             r = st[m]
             rows.append(
                 (
-                    f"per-episode bound, {LABELS[m]} (one-sided binomial per cell, Bonferroni)",
+                    f"per-episode bound, {spec.label} (one-sided binomial per cell, Bonferroni)",
                     f"violation rate <= the mask's bound {r['bound']:.3f} (Prop. 6.5.2)",
                     f"pooled {r['rate']:.3f}, worst cell {r['worst_cell']['rate']:.3f} of "
                     f"{r['cells']} (adjusted p = {r['p_value']:.2g})",
@@ -327,7 +312,8 @@ def _report(config, metrics, notes):
         a, b = pair.split("_vs_")
         rows.append(
             (
-                f"{LABELS[a]} vs {LABELS[b]} at {r['budget']:.3g} env samples (paired t over "
+                f"{METHODS[a].label} vs {METHODS[b].label} at {r['budget']:.3g} env samples "
+                "(paired t over "
                 "seeds, each read off its own reward-vs-samples curve)",
                 r["claim"],
                 f"{r[a]:.3f} vs {r[b]:.3f}",
@@ -364,7 +350,8 @@ def _report(config, metrics, notes):
     ]
     for m, s in samples.items():
         lines.append(
-            f"| {LABELS[m]} | {s['adaptation']:.0f} | {s['evaluation']:.0f} | {s['meta']:.0f} |"
+            f"| {METHODS[m].label} | {s['adaptation']:.0f} | {s['evaluation']:.0f} | "
+            f"{s['meta']:.0f} |"
         )
     lines += ["", f"Seeds: {metrics['seeds']}; every plotted number is in `fig6_1.csv`."]
     why = _explanations(metrics)

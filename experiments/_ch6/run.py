@@ -8,23 +8,20 @@ from __future__ import annotations
 import jax
 import numpy as np
 
-from experiments._ch6.protocol import BaseConfig, make_method
+from experiments._ch6.protocol import BaseConfig, MethodSpec, runs
 from experiments.framework import progress
 from safejax.rl import online
-
-JIT_SIMULATE = False  # every method's run jits itself
-
 
 _RUNS: dict = {}
 
 
-def _compiled(module, config: BaseConfig, name: str, env, template):
-    """One jitted ``key, train, test -> RunOutput`` per (problem module, config, method), built on
+def _compiled(module, config: BaseConfig, name: str, spec: MethodSpec, env, template):
+    """One jitted ``key, train, test -> RunOutput`` per (problem module, config, run), built on
     the first seed's tasks (only their shapes enter) and reused by every later seed."""
     cache_key = (module.__name__, config, name, progress.active())
     if cache_key not in _RUNS:
         ctx_dim = int(jax.eval_shape(env.descriptor, template).shape[-1])
-        method = make_method(config, env, name, template, ctx_dim)
+        method = spec.build(config, env, name, template, ctx_dim)
 
         def go(key, train, test):
             return online.run(
@@ -65,8 +62,8 @@ def simulate_seed(module, config: BaseConfig, key) -> dict:
     test_ctx = jax.vmap(env.descriptor)(test_ctx_tasks)
     template = jax.tree.map(lambda x: x[0], train)
     out = {}
-    for name in config.run_names():
-        fn = _compiled(module, config, name, env, template)
+    for name, spec in runs(config).items():
+        fn = _compiled(module, config, name, spec, env, template)
         res = fn(k_run, (train, ctx, next_ctx), (test, test_ctx))
         out[name] = {
             "tasks_reward": np.asarray(res.vs_tasks.reward),

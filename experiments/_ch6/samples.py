@@ -17,14 +17,15 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from experiments._ch6.checks import _claim, _curves
+from experiments._ch6.protocol import METHODS
 
-METHODS = ("masked_ftlpp", "ftlpp_revisits", "masked_ftml")
+COMPARED = ("masked_ftlpp", "ftlpp_revisits", "masked_ftml")  # the methods of the panel
 
 
 def curves(config, outputs) -> dict:
     """{method: (samples (seeds, E), reward (seeds, E))} at the left-panel points."""
     out = {}
-    for m in METHODS:
+    for m in COMPARED:
         if m not in outputs:
             continue
         ks, reward = _curves(config, outputs, m, "reward_vs_tasks")
@@ -81,14 +82,14 @@ def reward_vs_samples(config, outputs) -> dict:
     return out
 
 
-def figure(config, outputs, labels, styles, title):
+def figure(config, outputs, title):
     """Reward against cumulative environment samples (log x), mean over seeds."""
     cur = curves(config, outputs)
     fig = Figure(figsize=(5.5, 3.6))
     ax = fig.subplots()
     for m, (s, r) in cur.items():
         x = np.maximum(s.mean(0), 1.0)
-        ax.plot(x, r.mean(0), label=labels[m], ms=3, **styles[m])
+        ax.plot(x, r.mean(0), label=METHODS[m].label, ms=3, **METHODS[m].style)
     ax.set_xscale("log")
     ax.set_xlabel("cumulative environment samples (all kinds; k = 0 drawn at 1)")
     ax.set_ylabel("test reward")

@@ -13,26 +13,20 @@ Package layout: :mod:`~experiments.ch3_lidgpr.problem` (Config, the scenario),
 (summarize, figures, report text).
 """
 
-from experiments.ch3_lidgpr.problem import (
-    DESCRIPTION,
-    NAN_METRICS,
-    NN_WEIGHTS,
-    TRACED,
-    Config,
-    num_chunks,
-)
+from experiments import Experiment
+from experiments.ch3_lidgpr.problem import Config
 from experiments.ch3_lidgpr.report import summarize
-from experiments.ch3_lidgpr.run import JIT_SIMULATE, measure, simulate
+from experiments.ch3_lidgpr.run import measure, simulate
 
-__all__ = [
-    "DESCRIPTION",
-    "JIT_SIMULATE",
-    "NAN_METRICS",
-    "NN_WEIGHTS",
-    "TRACED",
-    "Config",
-    "measure",
-    "num_chunks",
-    "simulate",
-    "summarize",
-]
+EXPERIMENT = Experiment(
+    config_cls=Config,
+    simulate=simulate,
+    summarize=summarize,
+    description="Ch.3 Sec. 3.5: LiDGPR (NN) vs five benchmarks, 4 robots, Figs. 3.2-3.5",
+    chunks=lambda config: config.n_signals,
+    traced=("variance", "snr"),
+    # E4 compares the variance gain near other robots' samples with the gain elsewhere; on a
+    # small grid (a reduced --set) one of the two sets can be empty and its mean is nan.
+    nan_metrics=("checks.E4_gain_near_other_robots_vs_elsewhere.*",),
+    measure=measure,
+)

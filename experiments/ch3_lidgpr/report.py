@@ -122,8 +122,8 @@ def summarize(config, outputs, extras) -> Results:
         "theory": [float(gain[:, near].mean()), float(gain[:, ~near].mean())],
         "unit": [float(gain_unit[:, near].mean()), float(gain_unit[:, ~near].mean())],
     }
-    sf2 = np.asarray(runs["sigma_f2"]).ravel()
-    sf2_eq = np.asarray(runs["sigma_f2_eq34"]).ravel()
+    variances = np.asarray(runs["variance"]).ravel()
+    variances_eq34 = np.asarray(runs["variance_eq34"]).ravel()
     checks = {
         "E1_lidgpr_var_le_agent_nn_every_run_and_t": e1,
         "E2_lidgpr_err_le_agent_nn_all_t": bool(
@@ -168,13 +168,13 @@ def summarize(config, outputs, extras) -> Results:
         "bounds": bounds,
         "final_robot1": final,
         "sigma_f2": {
-            "rule": config.sigma_f2_rule,
-            "used_range": [float(sf2.min()), float(sf2.max())],
-            "eq3.4_range": [float(np.nanmin(sf2_eq)), float(np.nanmax(sf2_eq))],
+            "rule": config.variance_rule,
+            "used_range": [float(variances.min()), float(variances.max())],
+            "eq3.4_range": [float(np.nanmin(variances_eq34)), float(np.nanmax(variances_eq34))],
             "paper_range": [1.1, 5.8],
         },
         "checks": checks,
-        "simulations": int(sf2.size),
+        "simulations": int(variances.size),
     }
     figures = _figures(config, runs, curves, bounds, eta[0], ZS, Z_traj)
     report = _report(config, metrics, timing)
@@ -312,7 +312,7 @@ def _report(config, metrics, timing) -> str:
         (
             "sigma_f^2 per run",
             "1.1 - 5.8 (by (3.4))",
-            f"{metrics['sigma_f2']['used_range']} (rule {config.sigma_f2_rule}); (3.4) as printed "
+            f"{metrics['sigma_f2']['used_range']} (rule {config.variance_rule}); (3.4) as printed "
             f"would give {[round(v, 1) for v in metrics['sigma_f2']['eq3.4_range']]}",
             "choices A4: neither reading of (3.4) gives the printed range",
         ),

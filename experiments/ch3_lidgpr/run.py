@@ -10,8 +10,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.ch3_lidgpr.problem import NN_WEIGHTS, Config, _problem, _sigma_f2
-from safejax import lidgpr
+from experiments.ch3_lidgpr.problem import NN_WEIGHTS, Config, _problem, _variance
+from safejax import gp, lidgpr
 from safejax.consensus import graphs
 from safejax.lidgpr import bounds, scenarios
 
@@ -45,10 +45,8 @@ def _bounds(params, reduced, norm_eta, ell_eta, eps):
 
     def one(nn_d2, nearest, v):
         d = jnp.sqrt(jnp.max(nn_d2, axis=-1))  # dispersion over Z*, (n,)
-        lo, up = bounds.thm333_part1(params.noise_var, params.sigma_f2, params.lengthscale, d)
-        err_bound = bounds.thm338_part1(
-            params.noise_var, params.sigma_f2, params.lengthscale, d, eps, ell_eta, norm_eta
-        )
+        lo, up = bounds.thm333_part1(params.noise_var, params.kernel, d)
+        err_bound = bounds.thm338_part1(params.noise_var, params.kernel, d, eps, ell_eta, norm_eta)
         return {
             "thm333_lower": jnp.broadcast_to(lo, d.shape),
             "thm333_upper": up,
@@ -89,7 +87,7 @@ def _baseline_piece(params, Z_traj, Y, eta, method):
 
 
 @functools.partial(jax.jit, static_argnames=("config",))
-def _draw_run(config: Config, key, signal, sigma_f2):
+def _draw_run(config: Config, key, signal, variance):
     """Noise variances, observations and the problem of one noise repetition."""
     ZS, agg, Z_traj, _ = _problem(config)
     k_noise, k_obs = jax.random.split(key)
@@ -98,20 +96,18 @@ def _draw_run(config: Config, key, signal, sigma_f2):
         jax.random.uniform(k_noise, (n,), ZS.dtype, 0.0, config.noise_max), 1e-6
     )
     Y = scenarios.observations(k_obs, signal, Z_traj, noise_var)
-    sf2 = _sigma_f2(config, noise_var, sigma_f2)
-    params = lidgpr.make_params(ZS, agg, sf2, config.lengthscale, noise_var)
-    return params, Y, lidgpr.choose_sigma_f2(noise_var, "eq3.4")
+    kernel = gp.kernels.RBF(_variance(config, noise_var, variance), config.lengthscale)
+    params = lidgpr.make_params(ZS, agg, kernel, noise_var)
+    return params, Y, lidgpr.choose_variance(noise_var, "eq3.4")
 
 
-# simulate() jits its pieces itself (see _lidgpr_piece, _baseline_piece): one executable for the
-# whole chunk made XLA's CPU runtime stall on 2 cores (all workers idle, the result never ready).
-JIT_SIMULATE = False
-
-
+# Host-side mode: simulate() jits its pieces itself (see _lidgpr_piece, _baseline_piece); one
+# executable for the whole chunk made XLA's CPU runtime stall on 2 cores (all workers idle, the
+# result never ready).
 def simulate(config: Config, key, chunk, traced):
     """One signal (chunk) x ``n_reps`` noise draws, all methods; vmaps over the repetitions."""
     del chunk  # the runner already folded it into the key
-    sigma_f2 = traced.get("sigma_f2", config.sigma_f2)
+    variance = traced.get("variance", config.variance)
     snr = traced.get("snr", config.snr)
     ZS, agg, Z_traj, W_seq = _problem(config)
     k_signal, k_reps = jax.random.split(key)
@@ -121,16 +117,16 @@ def simulate(config: Config, key, chunk, traced):
     ell_eta = signal.beta * jnp.sum(jnp.abs(signal.alpha) * jnp.linalg.norm(signal.w, axis=1))
 
     def one_rep(k):
-        params, Y, sf2_eq34 = _draw_run(config, k, signal, sigma_f2)
+        params, Y, variance_eq34 = _draw_run(config, k, signal, variance)
         consts = (norm_eta, ell_eta, 2.0 * jnp.sqrt(params.noise_var.max()))
         out, maps = {}, {}
         for w in NN_WEIGHTS:
-            cfg = lidgpr.LiDGPRConfig(fusion_weight=w, fodac_delay=config.fodac_delay)
+            cfg = dataclasses.replace(config.lidgpr, fusion_weight=w)
             out[f"lidgpr_nn_{w}"], last = _lidgpr_piece(params, Z_traj, Y, W_seq, eta, consts, cfg)
             maps[f"lidgpr_nn_{w}"] = (last.mu, last.var)
             maps[f"qualified_{w}"] = last.qualified
         maps["agent_nn"] = (last.mu_local, last.var_local)  # the same for every weight
-        cfg = lidgpr.LiDGPRConfig(local="full", capacity=config.T, fodac_delay=config.fodac_delay)
+        cfg = dataclasses.replace(config.lidgpr, local="full", capacity=config.T)
         out["lidgpr_full"], last = _lidgpr_piece(params, Z_traj, Y, W_seq, eta, consts, cfg)
         maps["lidgpr_full"] = (last.mu, last.var)
         maps["agent_full"] = (last.mu_local, last.var_local)
@@ -140,8 +136,8 @@ def simulate(config: Config, key, chunk, traced):
             "metrics": out,
             "maps": maps,
             "noise_var": params.noise_var,
-            "sigma_f2": params.sigma_f2,
-            "sigma_f2_eq34": sf2_eq34,
+            "variance": params.kernel.variance,
+            "variance_eq34": variance_eq34,
             "Y": Y,
         }
 
@@ -171,7 +167,8 @@ def _timing_params(config: Config):
     """The problem the timings use: the config's Z*, 4 agents of fixed noise variances."""
     ZS, agg, _, _ = _problem(config)
     noise_var = jnp.array([0.05, 0.1, 0.15, 0.2], ZS.dtype)
-    return lidgpr.make_params(ZS, agg, config.sigma_f2, config.lengthscale, noise_var)
+    kernel = gp.kernels.RBF(config.variance, config.lengthscale)
+    return lidgpr.make_params(ZS, agg, kernel, noise_var)
 
 
 def _step_time(config: Config, cfg: lidgpr.LiDGPRConfig, t_points, key):
@@ -197,7 +194,8 @@ def bruteforce_nn_var(Z, params):
     over all ``t`` stored points (``Z`` (n, t, 2)): the O(t) prediction the paper timed."""
     d2 = jnp.sum((params.ZS[None, :, None, :] - Z[:, None, :, :]) ** 2, -1)  # (n, S, t)
     k = params.kernel.of_sqdist(jnp.min(d2, -1))
-    return params.sigma_f2 - k**2 / (params.sigma_f2 + params.noise_var[:, None])
+    variance = params.kernel.variance
+    return variance - k**2 / (variance + params.noise_var[:, None])
 
 
 def _bruteforce_time(config: Config, t_points, key):

@@ -6,8 +6,8 @@ Configuration c = 0 keeps the slot order; c >= 1 permutes the eight slots with s
 size n is the first n robots, priority = order. For every r_w in the config, ``n_fields`` Von
 Karman fields (``key = fold_in(fold_in(base, r_w index), field index)``) and every method
 (dSLAP, Robust r_w_hat = 0.1, Vanilla, Known: only the (mu, sigma) provider differs), Algorithm 5
-runs until every robot has arrived, collided, left X, or ``k_max`` iterations have passed
-(``planning.dslap_loop.run``). One chunk = one (method, r_w) pair, all team sizes, configurations
+runs until every robot has arrived, collided, left X, or ``planner.k_max`` iterations have passed
+(``dslap.loop.run``). One chunk = one (method, r_w) pair, all team sizes, configurations
 and fields, so a long run checkpoints and resumes per chunk.
 
 Per robot: safe arrival = the goal reached before the horizon with no obstacle contact, no
@@ -20,30 +20,16 @@ fields), :mod:`~experiments.ch4_maneuver.run` (simulate, contact_diagnostic),
 :mod:`~experiments.ch4_maneuver.report` (metrics, figures, summarize).
 """
 
-from experiments.ch4_maneuver.problem import (
-    DESCRIPTION,
-    NAN_METRICS,
-    SLOTS,
-    TRACED,
-    Config,
-    configuration,
-    fields,
-    num_chunks,
-)
+from experiments import Experiment, Grid
+from experiments.ch4_maneuver.problem import Config
 from experiments.ch4_maneuver.report import summarize
-from experiments.ch4_maneuver.run import JIT_SIMULATE, contact_diagnostic, simulate
+from experiments.ch4_maneuver.run import simulate
 
-__all__ = [
-    "DESCRIPTION",
-    "JIT_SIMULATE",
-    "NAN_METRICS",
-    "SLOTS",
-    "TRACED",
-    "Config",
-    "configuration",
-    "contact_diagnostic",
-    "fields",
-    "num_chunks",
-    "simulate",
-    "summarize",
-]
+EXPERIMENT = Experiment(
+    config_cls=Config,
+    simulate=simulate,
+    summarize=summarize,
+    description="Ch.4 Figs. 4.4-4.5: dSLAP vs Robust / Vanilla / Known, multi-robot Monte Carlo",
+    chunks=Grid(method=lambda config: config.methods, r_w=lambda config: config.r_w),
+    nan_metrics=("mean_arrival_time.*",),  # nan where no robot of a team size arrived
+)

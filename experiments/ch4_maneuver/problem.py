@@ -13,18 +13,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.framework.config import check_at_least
+from experiments.framework.config import FIXED, check_at_least, check_nested
+from safejax import dslap
+from safejax.dslap.config import Config as PlannerConfig
 from safejax.envs import wind, zermelo
-from safejax.planning import dslap
-
-DESCRIPTION = "Ch.4 Figs. 4.4-4.5: dSLAP vs Robust / Vanilla / Known, multi-robot Monte Carlo"
-TRACED = ()
-NAN_METRICS = ("mean_arrival_time.*",)  # nan where no robot of a team size arrived
 
 SLOTS = np.concatenate(zermelo.swap_layout(), axis=1)  # (8, 5): start (x, y, heading), goal
-
-
-_DSLAP = dslap.Config()  # one source of each default: the library's config
 
 
 @dataclasses.dataclass(frozen=True)
@@ -32,39 +26,35 @@ class Config:
     """The study's size (defaults = paper scale: 10 r_w x 60 fields x 5 sizes x 10 configs).
 
     Attributes:
-      methods: subset of ``dslap.METHODS``.
+      methods: subset of ``dslap.config.METHODS``.
       r_w: mean wind ratios.  n_fields: fields per r_w.  n_configs: configurations.
       team_sizes: numbers of robots (<= 8).
-      k_max: iterations (the horizon is (k_max + 1) xi).
-      eps, gamma: dSLAP's inner step and reliability factor.
-      xi: the iteration length (s; the thesis's 8).
-      baseline_m: the rate bound of Vanilla and Robust ("own_model", Alg. 5, or "true_wind";
-        ``dslap.Config.baseline_m``).
-      p_init, p_max: grid levels (the thesis: 4 and 5; we start at 5, choices C15: at p = 4
-        ICA floods every lower-priority robot's grid; smaller for tests).
+      planner: the constants of every method's planner (``dslap.config.Config``; its method is
+        the chunk's): k_max iterations (the horizon is (k_max + 1) xi), eps and gamma dSLAP's
+        inner step and reliability factor, xi the iteration length (s; the thesis's 8),
+        baseline_m the rate bound of Vanilla and Robust ("own_model", Alg. 5, or
+        "true_wind"), p_init and p_max the grid levels (the thesis: 4 and 5; we start at 5,
+        choices C15: at p = 4 ICA floods every lower-priority robot's grid; smaller for tests).
       batch: scenarios per device call.
       x64: run in float64.
     """
 
-    methods: tuple[str, ...] = dslap.METHODS
+    methods: tuple[str, ...] = dslap.config.METHODS
     r_w: tuple[float, ...] = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
     n_fields: int = 60
     n_configs: int = 10
     team_sizes: tuple[int, ...] = (1, 2, 4, 6, 8)
-    k_max: int = _DSLAP.k_max
-    eps: float = _DSLAP.eps
-    gamma: float = _DSLAP.gamma
-    xi: float = _DSLAP.xi
-    baseline_m: str = _DSLAP.baseline_m
-    p_init: int = 5
-    p_max: int = _DSLAP.p_max
+    planner: PlannerConfig = dataclasses.field(
+        default=PlannerConfig(p_init=5),
+        metadata={FIXED: {"method": "set per chunk from methods"}},
+    )
     batch: int = 8
     x64: bool = True
 
     def __post_init__(self):
         for m in self.methods:
-            if m not in dslap.METHODS:
-                raise ValueError(f"methods: expected names from {dslap.METHODS}, got {m!r}")
+            if m not in dslap.config.METHODS:
+                raise ValueError(f"methods: expected names from {dslap.config.METHODS}, got {m!r}")
         if not self.methods or not self.r_w or not self.team_sizes:
             raise ValueError("methods, r_w, team_sizes: expected non-empty tuples")
         if any(not r > 0 for r in self.r_w):
@@ -73,24 +63,9 @@ class Config:
             raise ValueError(
                 f"team_sizes: expected sizes in 1..{len(SLOTS)}, got {self.team_sizes}"
             )
-        check_at_least(self, ("n_fields", "n_configs", "k_max", "batch"))
-        dslap.check_config(self.planner("dslap"), zermelo.Params())
-
-    def planner(self, method: str) -> dslap.Config:
-        return dslap.Config(
-            method=method,
-            eps=self.eps,
-            xi=self.xi,
-            gamma=self.gamma,
-            baseline_m=self.baseline_m,
-            k_max=self.k_max,
-            p_init=self.p_init,
-            p_max=self.p_max,
-        )
-
-
-def num_chunks(config: Config) -> int:
-    return len(config.methods) * len(config.r_w)
+        check_at_least(self, ("n_fields", "n_configs", "planner.k_max", "batch"))
+        object.__setattr__(self, "planner", self.planner._replace(method="dslap"))
+        check_nested("planner", self.planner, zermelo.Params())
 
 
 def configuration(c: int) -> np.ndarray:

@@ -368,7 +368,8 @@ def summarize(config, outputs, extras) -> Results:
             "Robots on the ring [20, 80]^2 swapping positions; team sizes "
             f"{list(config.team_sizes)}, {config.n_configs} configurations, "
             f"{config.n_fields} fields for each r_w in "
-            f"{list(config.r_w)}, horizon {(config.k_max + 1) * config.xi:.0f} s; methods "
+            f"{list(config.r_w)}, horizon "
+            f"{(config.planner.k_max + 1) * config.planner.xi:.0f} s; methods "
             f"{', '.join(LABELS[m] for m in config.methods)} share the planner (only the (mu, "
             "sigma) provider differs). Safe arrival = goal reached with no obstacle or robot "
             "contact and no domain exit, per robot. The thesis gives Fig. 4.5 as curves without "
@@ -392,8 +393,8 @@ def summarize(config, outputs, extras) -> Results:
             )
             + ". Lemma 4.4.16 keeps a robot inside its safe grid only if the higher-priority "
             "robots move less than h per iteration (xi <= h / m = 4.8 s at h = 3.125 m, "
-            f"m = 0.65 m/s; here xi = {config.xi:g} s, the thesis's 8 s, spec §6 A19); once "
-            "outside, Execute follows "
+            f"m = 0.65 m/s; here xi = {config.planner.xi:g} s, the thesis's 8 s, spec §6 A19); "
+            "once outside, Execute follows "
             "the nearest safe cell's control, which carries no guarantee.",
             "",
             "Outcome of every robot (fractions): "

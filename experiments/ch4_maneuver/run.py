@@ -11,20 +11,18 @@ import numpy as np
 
 from experiments.ch4_maneuver.problem import SLOTS, Config, configuration, fields
 from experiments.framework import progress
+from safejax import dslap
 from safejax.envs import zermelo
-from safejax.planning import dslap_loop
 
-JIT_SIMULATE = False  # host loop over iterations; the planner and Execute jit their own pieces
-
-_PER_SCENARIO = [f for f in dslap_loop.Result._fields if f != "iterations"]
+_PER_SCENARIO = [f for f in dslap.loop.Result._fields if f != "iterations"]
 
 
 def simulate(config: Config, key, chunk, traced):
-    chunk = int(chunk)
-    method = config.methods[chunk // len(config.r_w)]
-    r_index = chunk % len(config.r_w)
+    """One (method, r_w) chunk, host-side: a loop over padded scenario batches, each one
+    ``dslap.loop.run`` (the planner and Execute jit their own pieces)."""
+    method, r_index = chunk.value["method"], chunk.at["r_w"]
     params = zermelo.Params()
-    cfg = config.planner(method)
+    cfg = config.planner._replace(method=method)
     flds = fields(config, r_index)
     C, F, T = config.n_configs, config.n_fields, len(config.team_sizes)
     n_max = max(config.team_sizes)
@@ -39,21 +37,22 @@ def simulate(config: Config, key, chunk, traced):
         real = min(config.batch, len(idx) - b)
         # a short last batch is padded with absent teams: every batch has one shape (one program)
         sl = np.minimum(np.arange(b, b + config.batch), len(idx) - 1)
-        fb = jax.tree_util.tree_map(lambda a, i=idx[sl, 2]: a[i], flds)
+        truth = dslap.knowledge.Truth(jax.tree_util.tree_map(lambda a, i=idx[sl, 2]: a[i], flds))
         report = progress.reporter(f"dSLAP iterations, scenarios {b + 1}-{b + real} of {len(idx)}")
-        res = dslap_loop.run(
+        res = dslap.loop.run(
             cfg,
             params,
             starts[sl],
             goals[sl],
-            fb,
+            truth,
+            dslap.knowledge.belief(cfg, params, truth),
             jax.random.fold_in(key, b),
             team=team[sl] & (np.arange(config.batch) < real)[:, None],
             progress=report,
         )
         parts.append(res._replace(**{f: getattr(res, f)[:real] for f in _PER_SCENARIO}))
     wall = time.perf_counter() - t0
-    K = config.k_max + 1
+    K = config.planner.k_max + 1
     diag = [contact_diagnostic(r, cfg.xi, K) for r in parts]
     diag = {name: np.concatenate([d[name] for d in diag]) for name in diag[0]}
     path = parts[-1].path[-1]  # the last scenario: largest team, last configuration and field
@@ -70,7 +69,7 @@ def simulate(config: Config, key, chunk, traced):
     }
 
 
-def contact_diagnostic(r: dslap_loop.Result, xi: float, K: int) -> dict:
+def contact_diagnostic(r: dslap.loop.Result, xi: float, K: int) -> dict:
     """Time-resolved safety diagnostic of a batch of runs (S scenarios, n robots).
 
     A robot is alive at iteration k when it is still active at the start of [k xi, (k+1) xi).

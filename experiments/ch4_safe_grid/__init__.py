@@ -4,9 +4,9 @@ Sec. 4.5.1 (spec ch4 §4.6, acceptance checks C13 and C20): one robot, the singl
 ``zermelo.Params()``, one wind field ``r_w = 0.2``.
 
 1. **Frozen plan X_safe,1 at p = 5.** The robot starts at (20, 80, pi/2) with goal (80, 20).
-   ``pi_0`` is planned at ``p_init`` with the prior (``dslap_loop.plan_team``, k = 0) and executed
-   for one iteration (``dslap_loop.execute``), which collects the data batch; SL updates the GP
-   (``dslap.sl_update``) and the plan of iteration k = 1 is made at level ``p`` ("force p = 5
+   ``pi_0`` is planned at ``p_init`` with the prior (``dslap.loop.plan_team``, k = 0) and executed
+   for one iteration (``dslap.loop.execute``), which collects the data batch; SL updates the GP
+   (``dslap.plan.sl_update``) and the plan of iteration k = 1 is made at level ``p`` ("force p = 5
    for X_safe,1"). With one robot ICA is a no-op. The measurement noise of that batch is drawn
    from ``fold_in(PRNGKey(wind_seed), 1)``: the whole experiment is a function of the config
    (the runner's key is not used).
@@ -38,52 +38,15 @@ Package layout: :mod:`~experiments.ch4_safe_grid.problem` (Config, constants, st
 :mod:`~experiments.ch4_safe_grid.report` (labels, metrics, figures, summarize).
 """
 
-from experiments.ch4_safe_grid.problem import (
-    DESCRIPTION,
-    GOAL,
-    HEADING_NAMES,
-    HEADINGS,
-    SEGMENTS_PER_CALL,
-    START,
-    TRACED,
-    Config,
-    field_of,
-    heading_index,
-    in_obstacle,
-    initial_states,
-    num_chunks,
-    planner_config,
-)
+from experiments import Experiment, Grid
+from experiments.ch4_safe_grid.problem import HEADINGS, Config
 from experiments.ch4_safe_grid.report import summarize
-from experiments.ch4_safe_grid.run import (
-    JIT_SIMULATE,
-    advance,
-    frozen_plan,
-    nearest_table,
-    run_rollouts,
-    simulate,
-)
+from experiments.ch4_safe_grid.run import simulate
 
-__all__ = [
-    "DESCRIPTION",
-    "GOAL",
-    "HEADINGS",
-    "HEADING_NAMES",
-    "JIT_SIMULATE",
-    "SEGMENTS_PER_CALL",
-    "START",
-    "TRACED",
-    "Config",
-    "advance",
-    "field_of",
-    "frozen_plan",
-    "heading_index",
-    "in_obstacle",
-    "initial_states",
-    "nearest_table",
-    "num_chunks",
-    "planner_config",
-    "run_rollouts",
-    "simulate",
-    "summarize",
-]
+EXPERIMENT = Experiment(
+    config_cls=Config,
+    simulate=simulate,
+    summarize=summarize,
+    description="Ch. 4 Fig. 4.3: dSLAP safe grid X_safe,1 (p = 5) vs the rollout safe region",
+    chunks=Grid(heading=lambda config: HEADINGS),
+)

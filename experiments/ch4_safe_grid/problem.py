@@ -12,13 +12,10 @@ import math
 import jax
 import numpy as np
 
-from experiments.framework.config import check_at_least
+from experiments.framework.config import check_at_least, check_nested
+from safejax.dslap import grid as _grid
+from safejax.dslap.config import Config as PlannerConfig
 from safejax.envs import wind, zermelo
-from safejax.planning import dslap
-from safejax.planning import grid as _grid
-
-DESCRIPTION = "Ch. 4 Fig. 4.3: dSLAP safe grid X_safe,1 (p = 5) vs the rollout safe region"
-TRACED = ()
 
 HEADINGS = (0.0, math.pi / 2, -math.pi / 2, math.pi)
 HEADING_NAMES = ("0", "pi/2", "-pi/2", "pi")
@@ -32,19 +29,20 @@ class Config:
     """Configuration of the Fig. 4.3 study (defaults = paper scale, spec §4.6).
 
     Attributes:
-      method: the disturbance provider of the planner (``dslap.METHODS``; "dslap" or "known"
-        for the figure; "robust" is also sound, "vanilla" ignores the wind).
+      planner: dSLAP's constants (``dslap.config.Config``, Sec. 4.5 defaults): its method is the
+        disturbance provider (``dslap.config.METHODS``; "dslap" or "known" for the figure;
+        "robust" is also sound, "vanilla" ignores the wind), its exit_rule "grid" (default) or
+        "position" (a box that leaves the domain by position is an exit; choices C16); its eps
+        is the Execute step.
       r_w: mean wind as a fraction of the boat speed; wind_seed: PRNG seed of the field.
       n_region: initial positions per axis of the safe-region lattice (paper 100).
       t_roll: rollout horizon (s), a multiple of the Execute step eps = 2 s (choice 800).
       batch: rollouts per device call.
       p: grid level of the frozen plan X_safe,1 (paper 5).
       x64: run in float64.
-      exit_rule: ``dslap.Config.exit_rule``: "grid" (default) or "position" (a box that leaves
-        the domain by position is an exit; choices C16).
     """
 
-    method: str = "dslap"
+    planner: PlannerConfig = PlannerConfig()
     r_w: float = 0.2
     wind_seed: int = 0
     n_region: int = 100
@@ -52,31 +50,21 @@ class Config:
     batch: int = 2048
     p: int = 5
     x64: bool = True
-    exit_rule: str = "grid"
 
     def __post_init__(self):
-        planner_config(self).check(zermelo.Params())  # method, exit_rule: dslap's own checks
+        check_nested("planner", self.planner, zermelo.Params())
         if not 0.0 < self.r_w <= 1.0:
             raise ValueError(f"r_w: expected a value in (0, 1], got {self.r_w}")
         if self.wind_seed < 0:
             raise ValueError(f"wind_seed: expected an integer >= 0, got {self.wind_seed}")
         check_at_least(self, ("n_region",), 2)
         check_at_least(self, ("batch",))
-        eps = dslap.Config().eps
+        eps = self.planner.eps
         steps = self.t_roll / eps
         if not (self.t_roll > 0 and abs(steps - round(steps)) < 1e-9):
             raise ValueError(f"t_roll: expected a positive multiple of {eps} s, got {self.t_roll}")
         if not 3 <= self.p <= 6:
             raise ValueError(f"p: expected a grid level in 3..6, got {self.p}")
-
-
-def num_chunks(config: Config) -> int:
-    return len(HEADINGS)
-
-
-def planner_config(config: Config) -> dslap.Config:
-    """The dSLAP constants of the study (Sec. 4.5 defaults, the configured provider)."""
-    return dslap.Config(method=config.method, exit_rule=config.exit_rule)
 
 
 def field_of(config: Config) -> wind.WindField:

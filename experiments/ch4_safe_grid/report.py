@@ -145,7 +145,7 @@ def metrics(config, out) -> dict:
     rollouts = int(np.asarray(gst).size + np.asarray(rst).size)
     met["cost"] = {"rollouts": rollouts, "rk4_steps": steps}
     met["settings"] = {
-        "method": config.method,
+        "method": config.planner.method,
         "r_w": config.r_w,
         "wind_seed": config.wind_seed,
         "headings": list(HEADING_NAMES),
@@ -205,8 +205,8 @@ def figure_grid_vs_region(config, out) -> Figure:
         _decorate(ax, params)
         ax.set_title(f"({letters[c + 4]}) Region, $\\theta = {TEX[c]}$", fontsize=10)
     fig.suptitle(
-        f"X_safe,1 at p = {config.p} ({config.method}) vs rollouts of Execute, r_w = {config.r_w}"
-        "; dark = unsafe, light = safe",
+        f"X_safe,1 at p = {config.p} ({config.planner.method}) vs rollouts of Execute, "
+        f"r_w = {config.r_w}; dark = unsafe, light = safe",
         fontsize=11,
     )
     fig.tight_layout()
@@ -291,7 +291,8 @@ def summarize(config, outputs, extras) -> Results:
     n_lat = config.n_region
     body = "\n".join(
         [
-            f"Method **{config.method}**, one robot, the single obstacle of `zermelo.Params()`, "
+            f"Method **{config.planner.method}**, one robot, the single obstacle of "
+            "`zermelo.Params()`, "
             f"wind `wind.sample(PRNGKey({config.wind_seed}), {config.r_w})`. The frozen plan "
             f"X_safe,1 is the k = 1 plan at level p = {config.p} "
             f"({'x'.join(map(str, pl['grid_shape']))} cells) after pi_0 (p_init, prior GP) ran "

@@ -20,15 +20,12 @@ from experiments.ch4_safe_grid.problem import (
     field_of,
     in_obstacle,
     initial_states,
-    planner_config,
 )
+from safejax import dslap
+from safejax.dslap import grid as _grid
 from safejax.envs import zermelo
-from safejax.planning import dslap, dslap_loop
-from safejax.planning import grid as _grid
 
-JIT_SIMULATE = False  # host-side: the plan is cached, the rollouts jit themselves
-
-_plan_team = jax.jit(dslap_loop.plan_team, static_argnums=(0, 1, 2))
+_plan_team = jax.jit(dslap.loop.plan_team, static_argnums=(0, 1, 2))
 
 
 def nearest_table(g: _grid.Grid, safe, chunk: int | None = None):
@@ -95,19 +92,21 @@ def frozen_plan(config: Config) -> dict:
     """
     t0 = time.perf_counter()
     with jax.enable_x64(config.x64):
-        params, cfg = zermelo.Params(), planner_config(config)
-        dslap.check_config(cfg, params)
-        field = field_of(config)
+        params, cfg = zermelo.Params(), config.planner
+        dslap.config.check_config(cfg, params)
+        truth = dslap.knowledge.Truth(field_of(config))
+        belief = dslap.knowledge.belief(cfg, params, truth)
         dtype = jnp.result_type(float)
         state = zermelo.reset(params, jnp.asarray([START], dtype), jnp.asarray([GOAL], dtype))
-        gp = jax.tree_util.tree_map(lambda a: jnp.asarray(a)[None], dslap.sl_init(cfg, dtype))
-        lev0 = dslap.level(cfg, params, cfg.p_init)
-        plan0 = _plan_team(cfg, params, lev0, gp, field, state, 0)
+        gp0 = dslap.plan.sl_init(cfg, belief, dtype)
+        gp = jax.tree_util.tree_map(lambda a: jnp.asarray(a)[None], gp0)
+        lev0 = dslap.config.level(cfg, params, cfg.p_init, belief.kernel)
+        plan0 = _plan_team(cfg, params, lev0, gp, truth, belief, state, 0)
         key = jax.random.fold_in(jax.random.PRNGKey(config.wind_seed), 1)
-        state1, (Z, y, mask), _ = dslap_loop.execute(cfg, params, lev0, plan0, state, field, key)
-        gp = jax.vmap(lambda g, z, t, m: dslap.sl_update(cfg, g, z, t, m))(gp, Z, y, mask)
-        lev = dslap.level(cfg, params, config.p)
-        plan = _plan_team(cfg, params, lev, gp, field, state1, 1)
+        state1, (Z, y, mask), _ = dslap.loop.execute(cfg, params, lev0, plan0, state, truth, key)
+        gp = jax.vmap(lambda g, z, t, m: dslap.plan.sl_update(cfg, g, z, t, m))(gp, Z, y, mask)
+        lev = dslap.config.level(cfg, params, config.p, belief.kernel)
+        plan = _plan_team(cfg, params, lev, gp, truth, belief, state1, 1)
         safe = np.asarray(plan.safe[0])
         policy = np.asarray(plan.policy[0])
         nearest = nearest_table(lev.grid, safe)
@@ -165,7 +164,7 @@ def advance(
         return (st.status[:, 0] == zermelo.ACTIVE) & (seg < n_seg)
 
     def segment(st):
-        i = jnp.round((dslap_loop.scaled(params, st.x[0]) - origin) / g.h).astype(jnp.int32)
+        i = jnp.round((dslap.loop.scaled(params, st.x[0]) - origin) / g.h).astype(jnp.int32)
         c = (jnp.clip(i[0], 0, N[0] - 1), jnp.clip(i[1], 0, N[1] - 1), jnp.mod(i[2], N[2]))
         return zermelo.hold(params, st, hold[c][None], field, sub), ~safe[c]
 
@@ -199,7 +198,7 @@ def run_rollouts(config: Config, plan: dict, x0) -> dict:
       dict of (M,) ``status``, ``time``, ``approx``, ``decisions`` (see ``advance``) and the
       scalar ``steps`` (RK4 steps of the batch, idle slots included).
     """
-    params, cfg = zermelo.Params(), planner_config(config)
+    params, cfg = zermelo.Params(), config.planner
     g = _grid.make_grid(config.p)
     sub = int(round(cfg.eps / params.dt))
     n_seg = int(round(config.t_roll / cfg.eps))
@@ -259,9 +258,9 @@ def run_rollouts(config: Config, plan: dict, x0) -> dict:
 
 
 def simulate(config: Config, key, chunk, traced):
-    chunk = int(chunk)
+    """One heading (chunk), host-side: the plan is cached, the rollouts jit themselves."""
     plan = frozen_plan(config)
-    grid_x, region_x, k = initial_states(config, chunk)
+    grid_x, region_x, k = initial_states(config, chunk.at["heading"])
     shape, n = plan["safe"].shape[:2], config.n_region
     t0 = time.perf_counter()
     res = run_rollouts(config, plan, np.concatenate([grid_x, region_x]))

@@ -20,26 +20,17 @@ Package layout: :mod:`~experiments.ch4_timing.problem` (Config, PHASES),
 :mod:`~experiments.ch4_timing.report` (metrics, figure, summarize).
 """
 
-from experiments.ch4_timing.problem import (
-    DESCRIPTION,
-    NAN_METRICS,
-    PHASES,
-    TRACED,
-    Config,
-    num_chunks,
-)
+from experiments import Experiment, Grid
+from experiments.ch4_timing.problem import Config
 from experiments.ch4_timing.report import summarize
-from experiments.ch4_timing.run import JIT_SIMULATE, run_team, simulate
+from experiments.ch4_timing.run import simulate
 
-__all__ = [
-    "DESCRIPTION",
-    "JIT_SIMULATE",
-    "NAN_METRICS",
-    "PHASES",
-    "TRACED",
-    "Config",
-    "num_chunks",
-    "run_team",
-    "simulate",
-    "summarize",
-]
+EXPERIMENT = Experiment(
+    config_cls=Config,
+    simulate=simulate,
+    summarize=summarize,
+    description="Ch.4 Tables 4.1-4.2: per-robot, per-iteration time of SL, Discrete+OCA, ICA, AL",
+    chunks=Grid(team_size=lambda config: config.team_sizes),
+    # [mean, std] is nan for a robot / team size with no timed iteration
+    nan_metrics=("phase_seconds.*", "total_seconds_by_n.*", "phase_share.*"),
+)

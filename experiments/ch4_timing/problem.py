@@ -8,10 +8,6 @@ import dataclasses
 
 from experiments.framework.config import check_at_least
 
-DESCRIPTION = "Ch.4 Tables 4.1-4.2: per-robot, per-iteration time of SL, Discrete+OCA, ICA, AL"
-TRACED = ()
-# [mean, std] is nan for a robot / team size with no timed iteration
-NAN_METRICS = ("phase_seconds.*", "total_seconds_by_n.*", "phase_share.*")
 PHASES = ("SL", "Discrete+OCA", "ICA", "AL")
 
 
@@ -36,7 +32,3 @@ class Config:
         check_at_least(self, ("iterations",), 3)
         if not self.r_w > 0:
             raise ValueError(f"r_w: expected > 0, got {self.r_w}")
-
-
-def num_chunks(config: Config) -> int:
-    return len(config.team_sizes)

@@ -15,10 +15,8 @@ import numpy as np
 
 from experiments.ch4_maneuver.problem import SLOTS, configuration
 from experiments.ch4_timing.problem import PHASES, Config
+from safejax import dslap
 from safejax.envs import wind, zermelo
-from safejax.planning import dslap, dslap_loop
-
-JIT_SIMULATE = False
 
 
 def _timed(fn, *args):
@@ -28,53 +26,53 @@ def _timed(fn, *args):
 
 
 @functools.cache
-def _phases(cfg: dslap.Config, params: zermelo.Params, lev: dslap.Level):
+def _phases(cfg: dslap.config.Config, params: zermelo.Params, lev: dslap.config.Level):
     """The four phases of one robot, each its own jitted function."""
 
     @jax.jit
-    def sl(gp, Z, y, mask, field):
-        gp = dslap.sl_update(cfg, gp, Z, y, mask)
-        return gp, dslap.disturbance(cfg, params, lev.grid, gp, field)
+    def sl(gp, Z, y, mask):
+        gp = dslap.plan.sl_update(cfg, gp, Z, y, mask)
+        return gp, dslap.plan.disturbance(cfg, params, lev.grid, gp, None)
 
     @jax.jit
     def d_oca(mu, sbar, m_q):
-        return dslap.discrete_oca(cfg, params, lev, mu, sbar, m_q)
+        return dslap.plan.discrete_oca(cfg, params, lev, mu, sbar, m_q)
 
     @jax.jit
     def ica(oca, centres, radii, mask):
-        return dslap.ica(
+        return dslap.plan.ica(
             cfg, params, lev, oca.lo, oca.hi, oca.seed, oca.W, centres, radii, mask, oca.index
         )
 
     @jax.jit
     def al(ok, sigma, oca, goal, k):
-        return dslap.active_learning(cfg, params, lev, ok, sigma, oca, goal, k)
+        return dslap.plan.active_learning(cfg, params, lev, ok, sigma, oca, goal, k)
 
     @jax.jit
-    def assemble(dist, W, S, policy, field):
-        return dslap.assemble_plan(cfg, params, lev, dist, W, S, policy, field)
+    def assemble(dist, W, S, policy, true_wind):
+        return dslap.plan.assemble_plan(cfg, params, lev, dist, W, S, policy, true_wind)
 
     return sl, d_oca, ica, al, assemble
 
 
-def _plan_robots(cfg, params, lev, gps, data, field, state, k, times):
+def _plan_robots(cfg, params, lev, gps, data, truth, belief, state, k, times):
     """Plan every active robot phase by phase, appending (robot, phase, seconds) to ``times``."""
     sl, d_oca, ica, al, assemble = _phases(cfg, params, lev)
     n = state.x.shape[0]
     active = np.asarray(state.status) == zermelo.ACTIVE
     centres = state.x[:, :2] / params.domain
-    m_q = dslap_loop.rate_bound(params, field)
-    b1 = dslap.beta_1(cfg, params, lev.grid.h, m_q)
+    m_q = belief.m_q
+    b1 = dslap.config.beta_1(cfg, params, lev.grid.h, m_q)
     plans, new_gps = [], []
     for i in range(n):
         gp_i = jax.tree_util.tree_map(lambda a, i=i: a[i], gps)
-        (gp_i, (mu, sigma, sbar)), t_sl = _timed(sl, gp_i, *(d[i] for d in data), field)
+        (gp_i, (mu, sigma, sbar)), t_sl = _timed(sl, gp_i, *(d[i] for d in data))
         oca, t_oca = _timed(d_oca, mu, sbar, m_q)
         mask = jnp.asarray((np.arange(n) < i) & active)
-        radii = jnp.full((n,), b1) + dslap.beta_2(cfg, params, sbar)
+        radii = jnp.full((n,), b1) + dslap.config.beta_2(cfg, params, sbar)
         S, t_ica = _timed(ica, oca, centres, radii, mask)
         policy, t_al = _timed(al, S.ok, sigma, oca, state.goals[i], k)
-        plans.append(assemble((mu, sigma, sbar), oca[3], S, policy, field))
+        plans.append(assemble((mu, sigma, sbar), oca[3], S, policy, truth.field))
         new_gps.append(gp_i)
         if active[i]:
             times.append((i, (t_sl, t_oca, t_ica, t_al)))
@@ -85,11 +83,12 @@ def _plan_robots(cfg, params, lev, gps, data, field, state, k, times):
 def run_team(config: Config, n: int, key):
     """Drive the closed loop for a team of n; returns [(iteration, robot, phase times)]."""
     params = zermelo.Params()
-    cfg = dslap.Config(method="dslap")
+    cfg = dslap.config.Config(method="dslap")
     rows = SLOTS[configuration(0)[:n]]
-    field = wind.sample(jax.random.PRNGKey(config.field_seed), config.r_w)
+    truth = dslap.knowledge.Truth(wind.sample(jax.random.PRNGKey(config.field_seed), config.r_w))
+    belief = dslap.knowledge.belief(cfg, params, truth)
     state = zermelo.reset(params, rows[:, :3], rows[:, 3:])
-    gp1 = dslap.sl_init(cfg)
+    gp1 = dslap.plan.sl_init(cfg, belief)
     gps = jax.tree_util.tree_map(
         lambda a: jnp.broadcast_to(jnp.asarray(a), (n,) + jnp.shape(a)), gp1
     )
@@ -97,15 +96,15 @@ def run_team(config: Config, n: int, key):
     data = (jnp.zeros((n, tau, 2)), jnp.zeros((n, tau)), jnp.zeros((n, tau), bool))
     out, prev = [], None
     for k in range(config.iterations):
-        lev = dslap.level(cfg, params, dslap.p_schedule(cfg, k))
+        lev = dslap.config.level(cfg, params, dslap.config.p_schedule(cfg, k), belief.kernel)
         if k == 2:  # warm up the p = 5 programs once, untimed
-            _plan_robots(cfg, params, lev, gps, data, field, state, k, [])
+            _plan_robots(cfg, params, lev, gps, data, truth, belief, state, k, [])
         times = []
-        gps, plans = _plan_robots(cfg, params, lev, gps, data, field, state, k, times)
+        gps, plans = _plan_robots(cfg, params, lev, gps, data, truth, belief, state, k, times)
         out += [(k, i, t) for i, t in times]
         run_plan, run_lev = (plans, lev) if k == 0 else prev
-        state, data, _ = dslap_loop.execute(
-            cfg, params, run_lev, run_plan, state, field, jax.random.fold_in(key, k)
+        state, data, _ = dslap.loop.execute(
+            cfg, params, run_lev, run_plan, state, truth, jax.random.fold_in(key, k)
         )
         prev = (plans, lev)
         if not np.any(np.asarray(state.status) == zermelo.ACTIVE):
@@ -114,7 +113,7 @@ def run_team(config: Config, n: int, key):
 
 
 def simulate(config: Config, key, chunk, traced):
-    n = config.team_sizes[int(chunk)]
+    n = chunk.value["team_size"]
     rows = run_team(config, n, key)
     times = np.full((config.iterations, 8, len(PHASES)), np.nan)
     for k, i, t in rows:

@@ -26,35 +26,15 @@ Modules: ``problem`` (Config, the run sizes and shared helpers), ``run`` (simula
 (the numbers and checks) and ``report`` (figures, report text, summarize).
 """
 
-from experiments.ch5_fedgen.problem import (
-    COLUMNS,
-    DESCRIPTION,
-    N_TRAJ,
-    TRACED,
-    Config,
-    checkpoints,
-    fig5_5_learner,
-    num_chunks,
-    sizes,
-    sweep_config,
-    sweep_nav_config,
-)
+from experiments import Experiment
+from experiments.ch5_fedgen.problem import Config
 from experiments.ch5_fedgen.report import summarize
-from experiments.ch5_fedgen.run import JIT_SIMULATE, simulate
+from experiments.ch5_fedgen.run import simulate
 
-__all__ = [
-    "COLUMNS",
-    "DESCRIPTION",
-    "JIT_SIMULATE",
-    "N_TRAJ",
-    "TRACED",
-    "Config",
-    "checkpoints",
-    "fig5_5_learner",
-    "num_chunks",
-    "simulate",
-    "sizes",
-    "summarize",
-    "sweep_config",
-    "sweep_nav_config",
-]
+EXPERIMENT = Experiment(
+    config_cls=Config,
+    simulate=simulate,
+    summarize=summarize,
+    description="Ch.5 Tables 5.2-5.3, Figs. 5.3-5.5: FedGen, federated ES with zero-shot bounds",
+    chunks=lambda config: config.train_seeds,
+)

@@ -146,7 +146,7 @@ def paper_row(name):
 
 def y_samples(config) -> int:
     ncfg = config.nav_config()
-    return ncfg.y_envs or config.n_env * config.n_init
+    return ncfg.y_envs or config.fedgen.n_env * config.fedgen.n_init
 
 
 def _events(flags, first_only=False):
@@ -190,11 +190,11 @@ def metrics(config, outputs) -> dict:
         t53[str(v)]["runs"] = len(rows)
     # Fig. 5.4: every learner's test curve against the bounds of its own y
     ks = checkpoints(config)
-    b = generalization.hoeffding_bias(config.gamma, y_samples(config))
+    b = generalization.hoeffding_bias(config.fedgen.gamma, y_samples(config))
     y = outputs["y"][0][ks]  # (C, V)
     curve = outputs["curve"][0]  # (C, V, 2)
     ub = generalization.t1_upper(y, b)
-    lb = generalization.t2_lower(y, b, config.gamma)
+    lb = generalization.t2_lower(y, b, config.fedgen.gamma)
     v1 = int(np.sum(curve[..., 0] > ub))
     v2 = int(np.sum(curve[..., 1] < lb))
     n_checks = int(np.prod(y.shape))
@@ -225,9 +225,11 @@ def metrics(config, outputs) -> dict:
     return {
         "preset": config.preset,
         "bias": {
-            "b_gamma": generalization.hoeffding_bias(config.gamma, config.n_env * config.n_init),
-            "bias_scale": config.bias_scale,
-            "bias_schedule": [list(s) for s in config.bias_schedule],
+            "b_gamma": generalization.hoeffding_bias(
+                config.fedgen.gamma, config.fedgen.n_env * config.fedgen.n_init
+            ),
+            "bias_scale": config.fedgen.bias_scale,
+            "bias_schedule": [list(s) for s in config.fedgen.bias_schedule],
         },
         "table_5_2": t52,
         "table_5_3": t53,
@@ -320,7 +322,7 @@ def _convergence(config, outputs) -> dict:
         "window": [int(k_start) + 1, int(k_end) + 1],
         "tolerance": CONVERGENCE_TOL,
         "converged_learners": int(np.sum(np.abs(delta) <= CONVERGENCE_TOL)),
-        "theta_constant_learners": int(np.sum(last <= config.K - CONVERGENCE_WINDOW)),
+        "theta_constant_learners": int(np.sum(last <= config.fedgen.K - CONVERGENCE_WINDOW)),
         "learners": per,
     }
 

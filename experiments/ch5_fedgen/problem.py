@@ -10,18 +10,17 @@ from typing import Literal
 
 import numpy as np
 
-from experiments.framework.config import check_at_least
-from safejax.rl import fedgen, nav, policies
+from experiments.framework.config import FIXED, check_at_least, check_nested
+from safejax.rl import nav, policies
+from safejax.rl.fedgen import Q_C_CODE, FedGenConfig, stop_threshold
 
-DESCRIPTION = "Ch.5 Tables 5.2-5.3, Figs. 5.3-5.5: FedGen, federated ES with zero-shot bounds"
-TRACED = ()
 N_TRAJ = 3  # unseen courses of Fig. 5.5
 # columns of the per-policy evaluation (rl.nav.EvalMetrics order)
 COLUMNS = ("dist_cost", "arrival_cost", "safe_rate", "cost_code", "collision_rate", "timeout_rate")
 
 
 # one source of each default: the library's configs
-_FEDGEN, _NAV = fedgen.FedGenConfig(), nav.NavConfig()
+_NAV = nav.NavConfig()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,17 +34,18 @@ class Config:
       n_learners: |V| of the main run (Table 5.2).
       team_sizes: |V| values of Table 5.3 (each <= n_learners).
       train_seeds: training seeds (one chunk each; every |V| runs once per seed; spec A19: >= 3).
-      K: FedGen iterations.
-      n_env, n_init, n_pairs: courses, initial states per course, antithetic NES pairs.
-      gamma: confidence of Theorem 5.3.1.
-      r, step_exponent: step size r / k^rho (the code: a constant 0.01 on 2 g = r 0.02, rho 0).
-      r_sigma, sigma_min: NES sigma step and floor.
+      fedgen: Alg. 10's settings (``fedgen.FedGenConfig``): K iterations, n_env courses and
+        n_init initial states per course (also the oracle's), gamma the confidence of Theorem
+        5.3.1, the step size r / k^step_exponent (the code: a constant 0.01 on 2 g = r 0.02,
+        rho 0), r_sigma / sigma_min the NES sigma step and floor, the Cloud's b = bias_scale *
+        b_gamma with bias_schedule (the code: 1/7.5, 1/100 after 100), fusion_uses_prev_stop
+        (line 20 tests Stop_{k-1}, thesis, or the fresh flag, code); its q and q_schedule are
+        set from the two keys below.
+      n_pairs: antithetic NES pairs of the oracle.
       q: stop threshold on ||z||; None: the code's ``2 sqrt(n_theta) q_c`` for this network
         (``fedgen.stop_threshold``). q_schedule: ((k_start, q), ...) from iteration k_start on;
         None: q / 2 from iteration 101 (the code halves q_c after iteration 100).
       q_c: the per-sqrt-parameter threshold of the derived q (the code's 0.1029).
-      bias_scale, bias_schedule: the Cloud's b = scale * b_gamma (the code: 1/7.5, 1/100 after 100).
-      fusion_uses_prev_stop: line 20 tests Stop_{k-1} (thesis) or the fresh flag (code).
       y_envs: courses behind y (0: the gradient's batch; None: the preset's).
       test_envs, curve_envs, eval_every: evaluation sizes and the Fig. 5.4 spacing.
       eval_chunk: rollouts per vectorized evaluation call (divides test_envs, curve_envs).
@@ -60,21 +60,21 @@ class Config:
     n_learners: int = 8
     team_sizes: tuple[int, ...] = (1, 2, 4, 6, 8)
     train_seeds: int = 3
-    K: int = _FEDGEN.K
-    n_env: int = _FEDGEN.n_env
-    n_init: int = _FEDGEN.n_init
+    fedgen: FedGenConfig = dataclasses.field(
+        default=FedGenConfig(
+            r=0.02, step_exponent=0.0, bias_scale=1 / 7.5, bias_schedule=((101, 0.01),)
+        ),
+        metadata={
+            FIXED: {
+                "q": "set from the keys q and q_c (fedgen.stop_threshold for q: null)",
+                "q_schedule": "set from the key q_schedule (null: q / 2 from iteration 101)",
+            }
+        },
+    )
     n_pairs: int = _NAV.n_pairs
-    gamma: float = _FEDGEN.gamma
-    r: float = 0.02
-    step_exponent: float = 0.0
-    r_sigma: float = _FEDGEN.r_sigma
-    sigma_min: float = _FEDGEN.sigma_min
     q: float | None = None
     q_schedule: tuple[tuple[int, float], ...] | None = None
-    q_c: float = fedgen.Q_C_CODE
-    bias_scale: float = 1 / 7.5
-    bias_schedule: tuple[tuple[int, float], ...] = ((101, 0.01),)
-    fusion_uses_prev_stop: bool = _FEDGEN.fusion_uses_prev_stop
+    q_c: float = Q_C_CODE
     y_envs: int | None = None
     test_envs: int = 10000
     curve_envs: int = 1000
@@ -88,8 +88,9 @@ class Config:
     def __post_init__(self):
         check_at_least(
             self,
-            ("n_learners", "train_seeds", "K", "n_env", "n_init", "n_pairs", "eval_every"),
+            ("n_learners", "train_seeds", "fedgen.K", "fedgen.n_env", "fedgen.n_init"),
         )
+        check_at_least(self, ("n_pairs", "eval_every"))
         check_at_least(self, ("q_sweep_K",))
         if any(not (np.isfinite(q) and q > 0) for q in self.q_sweep):
             raise ValueError(f"q_sweep: expected thresholds > 0, got {self.q_sweep}")
@@ -102,8 +103,10 @@ class Config:
             n = getattr(self, name)
             if n % min(self.eval_chunk, n):
                 raise ValueError(f"eval_chunk: expected a divisor of {name} ({n})")
-        self.fedgen_config()  # gamma, r, q, schedules -> ValueError naming the field
         self.nav_config()
+        q, q_schedule = self.stop_q()
+        derived = self.fedgen._replace(q=q, q_schedule=q_schedule)
+        object.__setattr__(self, "fedgen", check_nested("fedgen", derived))
         sweep_nav_config(self)
 
     def nav_config(self, network: str | None = None) -> nav.NavConfig:
@@ -112,8 +115,8 @@ class Config:
         return nav.nav_config(
             self.preset,
             network or self.network,
-            n_env=self.n_env,
-            n_init=self.n_init,
+            n_env=self.fedgen.n_env,
+            n_init=self.fedgen.n_init,
             n_pairs=self.n_pairs,
             **extra,
         )
@@ -121,31 +124,11 @@ class Config:
     def stop_q(self) -> tuple[float, tuple[tuple[int, float], ...]]:
         """The stop threshold q and its schedule (derived where the config leaves them None)."""
         if self.q is None:
-            q = fedgen.stop_threshold(policies.n_params(self.nav_config().policy), self.q_c)
+            q = stop_threshold(policies.n_params(self.nav_config().policy), self.q_c)
         else:
             q = float(self.q)
         schedule = ((101, q / 2),) if self.q_schedule is None else tuple(self.q_schedule)
         return q, schedule
-
-    def fedgen_config(self) -> fedgen.FedGenConfig:
-        q, q_schedule = self.stop_q()
-        return fedgen.check_config(
-            fedgen.FedGenConfig(
-                K=self.K,
-                gamma=self.gamma,
-                n_env=self.n_env,
-                n_init=self.n_init,
-                r=self.r,
-                step_exponent=self.step_exponent,
-                r_sigma=self.r_sigma,
-                sigma_min=self.sigma_min,
-                q=q,
-                q_schedule=q_schedule,
-                bias_scale=self.bias_scale,
-                bias_schedule=self.bias_schedule,
-                fusion_uses_prev_stop=self.fusion_uses_prev_stop,
-            )
-        )
 
 
 def sizes(config: Config) -> list[int]:
@@ -153,15 +136,11 @@ def sizes(config: Config) -> list[int]:
     return sorted(set(config.team_sizes) | {config.n_learners})
 
 
-def num_chunks(config: Config) -> int:
-    return config.train_seeds
-
-
-def sweep_config(config: Config, q: float) -> fedgen.FedGenConfig:
+def sweep_config(config: Config, q: float) -> FedGenConfig:
     """The FedGen config of one q-sweep run: the study's, with ``q_sweep_K`` iterations and the
     stop threshold q (halved from iteration 101, as the code does)."""
     swept = dataclasses.replace(config, q=float(q), q_schedule=None)
-    return swept.fedgen_config()._replace(K=config.q_sweep_K)
+    return swept.fedgen._replace(K=config.q_sweep_K)
 
 
 def sweep_nav_config(config: Config) -> nav.NavConfig:
@@ -171,7 +150,8 @@ def sweep_nav_config(config: Config) -> nav.NavConfig:
 
 def checkpoints(config) -> np.ndarray:
     """Log indices (k - 1) of the Fig. 5.4 evaluations: 0, eval_every, ..., and K - 1."""
-    return np.unique(np.r_[np.arange(0, config.K, config.eval_every), config.K - 1])
+    K = config.fedgen.K
+    return np.unique(np.r_[np.arange(0, K, config.eval_every), K - 1])
 
 
 def fig5_5_learner(adopt, table) -> int:

@@ -18,7 +18,7 @@ from experiments.ch5_fedgen.metrics import (
 )
 from experiments.ch5_fedgen.problem import checkpoints
 from experiments.framework.report import Results, first_seed, markdown_table, paper_vs_ours_table
-from safejax.envs import obstacle_course
+from safejax.envs import courses
 
 
 def _fig_course(outputs):
@@ -32,7 +32,7 @@ def _fig_course(outputs):
 def _draw_course(ax, geom):
     from matplotlib.patches import Circle, Rectangle
 
-    for lo, hi in zip(obstacle_course.WALLS.lo, obstacle_course.WALLS.hi):
+    for lo, hi in zip(courses.WALLS.lo, courses.WALLS.hi):
         ax.add_patch(Rectangle(tuple(lo), *(hi - lo), color="0.3"))
     for cx, cy, r in geom:
         if r > 0:
@@ -55,7 +55,7 @@ def _fig_curves(config, outputs, m):
     a1.plot(ks + 1, y + b, "--", label="(T1) y_k + b")
     a1.set_title("Fig. 5.4a: learner 1, arrival cost")
     a2.plot(ks + 1, curve[:, 1], "o-", label="test safe rate")
-    a2.plot(ks + 1, (1 - config.gamma) * (1 - y - b), "--", label="(T2) bound")
+    a2.plot(ks + 1, (1 - config.fedgen.gamma) * (1 - y - b), "--", label="(T2) bound")
     a2.set_title("Fig. 5.4b: learner 1, safe arrival")
     for a in (a1, a2):
         a.set_xlabel("iteration k")
@@ -132,10 +132,11 @@ def report(config, m) -> str:
         f"{config.network or 'of the preset'} ({ncfg.features} inputs, "
         f"n_theta = {m['n_theta']}); stop threshold q = {q:.4g}"
         f"{' = 2 sqrt(n_theta) q_c' if config.q is None else ''}, schedule "
-        f"{[[k, round(v, 4)] for k, v in q_sched]}; Cloud bias b = {config.bias_scale:.4g} x "
-        f"b_gamma (b_gamma = {m['bias']['b_gamma']:.4f}), schedule {m['bias']['bias_schedule']}; "
-        f"{config.K} iterations, {config.n_pairs} antithetic pairs, {config.test_envs} test "
-        "courses. Every table and figure below comes from these settings.",
+        f"{[[k, round(v, 4)] for k, v in q_sched]}; Cloud bias b = "
+        f"{config.fedgen.bias_scale:.4g} x b_gamma (b_gamma = {m['bias']['b_gamma']:.4f}), "
+        f"schedule {m['bias']['bias_schedule']}; {config.fedgen.K} iterations, "
+        f"{config.n_pairs} antithetic pairs, {config.test_envs} test courses. Every table and "
+        "figure below comes from these settings.",
         "",
         'The paper\'s "0.1 E[rho]" rows are compared with our `cost_code` (0.1 rho_code + 0.1 '
         "collided): the number the table prints (spec §4.9.3 fact 5). Our thesis-definition "

@@ -23,8 +23,6 @@ from experiments.ch5_fedgen.problem import (
 from experiments.framework import progress
 from safejax.rl import fedgen, nav
 
-JIT_SIMULATE = False  # the training scan and the evaluations jit their own pieces
-
 
 @jax.jit
 def _keys(key):
@@ -82,7 +80,7 @@ def simulate(config: Config, key, chunk, traced):
     """One training seed (the chunk): a run for every |V| of ``sizes``, all evaluated on the
     same ``test_envs`` unseen courses; the main run's logs and figures' data; on chunk 0 also
     the q sweep (``_q_sweep``)."""
-    ncfg, fcfg = config.nav_config(), config.fedgen_config()
+    ncfg, fcfg = config.nav_config(), config.fedgen
     keys = _keys(key)
     test = jax.jit(nav.sample_batch, static_argnums=(1, 2, 3))(
         keys[2], config.test_envs, 1, ncfg.course
@@ -107,8 +105,8 @@ def simulate(config: Config, key, chunk, traced):
         "k_fs": np.asarray(state.k_fs),
         "last_change": _last_change(np.concatenate([np.asarray(logs.theta_measured), final])),
     }
-    out.update(_main_extras(config, int(chunk), logs, thetas, test, ncfg, tables[-1]))
-    out.update(_q_sweep(config, int(chunk), keys, test))
+    out.update(_main_extras(config, chunk.index, logs, thetas, test, ncfg, tables[-1]))
+    out.update(_q_sweep(config, chunk.index, keys, test))
     return out
 
 

@@ -10,27 +10,17 @@ task's descriptor (spec A16).
 Modules: ``problem`` (Config, family, tasks), ``run`` (simulate) and ``report`` (summarize).
 """
 
-from experiments.ch6_acrobot.problem import (
-    DESCRIPTION,
-    NAN_METRICS,
-    TRACED,
-    Config,
-    family,
-    num_chunks,
-    tasks,
-)
+from experiments import Experiment
+from experiments._ch6 import protocol
+from experiments.ch6_acrobot.problem import Config
 from experiments.ch6_acrobot.report import summarize
-from experiments.ch6_acrobot.run import JIT_SIMULATE, simulate
+from experiments.ch6_acrobot.run import simulate
 
-__all__ = [
-    "DESCRIPTION",
-    "JIT_SIMULATE",
-    "NAN_METRICS",
-    "TRACED",
-    "Config",
-    "family",
-    "num_chunks",
-    "simulate",
-    "summarize",
-    "tasks",
-]
+EXPERIMENT = Experiment(
+    config_cls=Config,
+    simulate=simulate,
+    summarize=summarize,
+    description="Ch.6 Fig. 6.1(b): masked FTLPP vs Meta SRL, masked FTML, SAILR on Acrobot",
+    chunks=protocol.num_chunks,
+    nan_metrics=protocol.NAN_METRICS,
+)

@@ -11,10 +11,10 @@ import jax
 
 from experiments._ch6 import protocol
 from safejax.rl import meta_tasks
-
-DESCRIPTION = "Ch.6 Fig. 6.1(b): masked FTLPP vs Meta SRL, masked FTML, SAILR on Acrobot"
-TRACED = ()
-NAN_METRICS = protocol.NAN_METRICS
+from safejax.rl.adapt import AdaptConfig
+from safejax.rl.ftlpp import FTLPPConfig, Revisit
+from safejax.rl.meta_baselines.ftml import FTMLConfig
+from safejax.rl.meta_baselines.meta_srl import MetaSRLConfig
 
 
 @dataclasses.dataclass(frozen=True)
@@ -29,20 +29,14 @@ class Config(protocol.BaseConfig):
     horizon: int = 200
     final_steps: int = 20
     condition_on: Literal["previous", "current"] = "current"
-    adapt_rule: Literal["tabular", "pg"] = "pg"
-    adapt_episodes: int = 10
-    adapt_lr: float = 0.1
-    adapt_cost_limit: float = 0.5
+    adapt: AdaptConfig = AdaptConfig(rule="pg", episodes=10, lr=0.1, cost_limit=0.5)
     n_eval: int = 10
-    ftlpp_sigma0: float = 1e-3
-    ftlpp_alpha0: float = 1e-4
-    ftlpp_q_hidden: tuple[int, ...] = (256, 128, 128)
-    ftml_n_in: int = 10
-    ftml_n_out: int = 10
-    ftml_meta_lr: float = 1e-3
-    meta_srl_update: Literal["visitation", "average", "last"] = "average"
-    revisit_tasks: int = 10  # the authors' Acrobot schedule: 10 past tasks x 6 epochs
-    revisit_epochs: int = 6
+    ftlpp: FTLPPConfig = protocol.settings(
+        "ftlpp", FTLPPConfig(sigma0=1e-3, alpha0=1e-4, q_hidden=(256, 128, 128))
+    )
+    ftml: FTMLConfig = protocol.settings("ftml", FTMLConfig(n_in=10, n_out=10, meta_lr=1e-3))
+    meta_srl: MetaSRLConfig = protocol.settings("meta_srl", MetaSRLConfig(meta_update="average"))
+    revisit: Revisit = Revisit(tasks=10, epochs=6)  # the authors' Acrobot schedule
     task_scale: float = 0.2
 
     def episode_bound(self) -> float:
@@ -66,6 +60,3 @@ def tasks(config: Config, key):
     train = meta_tasks.acrobot_tasks(k_train, config.K, config.task_scale)
     test = meta_tasks.acrobot_tasks(k_test, config.n_test, config.task_scale)
     return train, test, test
-
-
-num_chunks = protocol.num_chunks

@@ -9,27 +9,17 @@ The four methods share the seed's maps and keys (``experiments._ch6``).
 Modules: ``problem`` (Config, family, tasks), ``run`` (simulate) and ``report`` (summarize).
 """
 
-from experiments.ch6_frozen_lake.problem import (
-    DESCRIPTION,
-    NAN_METRICS,
-    TRACED,
-    Config,
-    family,
-    num_chunks,
-    tasks,
-)
+from experiments import Experiment
+from experiments._ch6 import protocol
+from experiments.ch6_frozen_lake.problem import Config
 from experiments.ch6_frozen_lake.report import summarize
-from experiments.ch6_frozen_lake.run import JIT_SIMULATE, simulate
+from experiments.ch6_frozen_lake.run import simulate
 
-__all__ = [
-    "DESCRIPTION",
-    "JIT_SIMULATE",
-    "NAN_METRICS",
-    "TRACED",
-    "Config",
-    "family",
-    "num_chunks",
-    "simulate",
-    "summarize",
-    "tasks",
-]
+EXPERIMENT = Experiment(
+    config_cls=Config,
+    simulate=simulate,
+    summarize=summarize,
+    description="Ch.6 Fig. 6.1(a): masked FTLPP vs Meta SRL, masked FTML, SAILR on Frozen Lake",
+    chunks=protocol.num_chunks,
+    nan_metrics=protocol.NAN_METRICS,
+)

@@ -9,10 +9,6 @@ import dataclasses
 from experiments._ch6 import protocol
 from safejax.rl import meta_tasks
 
-DESCRIPTION = "Ch.6 Fig. 6.1(a): masked FTLPP vs Meta SRL, masked FTML, SAILR on Frozen Lake"
-TRACED = ()
-NAN_METRICS = protocol.NAN_METRICS
-
 
 @dataclasses.dataclass(frozen=True)
 class Config(protocol.BaseConfig):
@@ -50,6 +46,3 @@ def tasks(config: Config, key):
         is_slippery=config.slippery,
         keep=config.keep,
     )
-
-
-num_chunks = protocol.num_chunks

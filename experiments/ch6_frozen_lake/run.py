@@ -4,5 +4,4 @@ experiment's problem."""
 from experiments._ch6 import run as ch6_run
 from experiments.ch6_frozen_lake import problem
 
-JIT_SIMULATE = False  # every method's run jits itself
 simulate = ch6_run.simulate_for(problem)

@@ -12,27 +12,17 @@ task's descriptor (i.i.d. tasks).
 Modules: ``problem`` (Config, family, tasks), ``run`` (simulate) and ``report`` (summarize).
 """
 
-from experiments.ch6_zermelo.problem import (
-    DESCRIPTION,
-    NAN_METRICS,
-    TRACED,
-    Config,
-    family,
-    num_chunks,
-    tasks,
-)
+from experiments import Experiment
+from experiments._ch6 import protocol
+from experiments.ch6_zermelo.problem import Config
 from experiments.ch6_zermelo.report import summarize
-from experiments.ch6_zermelo.run import JIT_SIMULATE, simulate
+from experiments.ch6_zermelo.run import simulate
 
-__all__ = [
-    "DESCRIPTION",
-    "JIT_SIMULATE",
-    "NAN_METRICS",
-    "TRACED",
-    "Config",
-    "family",
-    "num_chunks",
-    "simulate",
-    "summarize",
-    "tasks",
-]
+EXPERIMENT = Experiment(
+    config_cls=Config,
+    simulate=simulate,
+    summarize=summarize,
+    description="Ch.6 extension: masked FTLPP vs Meta SRL on the Zermelo boat (masks from dSLAP)",
+    chunks=protocol.num_chunks,
+    nan_metrics=protocol.NAN_METRICS,
+)

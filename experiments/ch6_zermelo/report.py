@@ -10,8 +10,9 @@ from experiments.ch6_zermelo.problem import Config
 def summarize(config: Config, outputs, extras):
     notes = (
         f"Zermelo boat (not in the thesis): r_w ~ U({config.r_w_lo:g}, {config.r_w_hi:g}) per "
-        f"task, eps = {config.eps:g}, H = {config.horizon} steps of {0.05 * config.substeps:g} s, "
-        f"mask grid {2**config.grid_p + 1}^2 x {config.n_headings} headings; reward = metres of "
+        f"task, eps = {config.eps:g}, H = {config.horizon} steps of "
+        f"{0.05 * config.boat.substeps:g} s, mask grid {2**config.boat.p + 1}^2 x "
+        f"{config.boat.n_headings} headings; reward = metres of "
         "progress to the goal (+10 on arrival), undiscounted; unsafe = obstacle or leaving the "
         "domain. The thesis has no such experiment: there is no paper number to compare."
     )

@@ -14,7 +14,8 @@ whole: :meth:`ChunkStore.completed` lists only those. Restoring rebuilds the abs
 from ``.tree.json`` and hands it to orbax as the target, so every chunk comes back with the
 structure ``simulate`` returned (tuples stay tuples, NamedTuples stay NamedTuples), the saved
 shapes and dtypes, and values bit-identical to the saved ones; this needs no tracing, so it works
-for host-side ``simulate`` functions (``JIT_SIMULATE = False``) and when every chunk is restored.
+for host-side ``simulate`` functions (``mode="host"``, the default) and when every chunk is
+restored.
 
 Nothing here deletes checkpoints: :meth:`ChunkStore.create` refuses a directory that already holds
 chunks. Replacing a run is the runner's explicit ``--overwrite``

@@ -1,17 +1,21 @@
 """Config files: resolution, parsing, type checks against the experiment's dataclass.
 
-A config file is flat YAML::
+A config file is YAML::
 
-    experiment: ch3_lidgpr      # module in the experiments package, or a dotted import path
+    experiment: ch6_acrobot     # module in the experiments package, or a dotted import path
     seed: 0                     # optional reserved keys: seed, seeds, sweep
-    num_agents: 4               # every other key is a field of the experiment's Config
-    snr: 10.0
+    K: 100                      # every other key is a field of the experiment's Config
+    ftlpp:                      # a field typed as a nested config (a library NamedTuple such
+      sigma0: 1.0e-3            # as ftlpp.FTLPPConfig, or a dataclass) takes a mapping of its
+      alpha0: 1.0e-4            # keys over the field's default: the same as ftlpp.sigma0: 1.0e-3
 
-Values (in the file and in ``--set key=value``) are read with YAML's safe loader (a key given
-twice is an error) and checked against the field annotations of the frozen ``Config`` dataclass;
-floats must be finite unless the field opts in with ``metadata={ALLOW_NONFINITE: True}``; range
-checks are the dataclass's own ``__post_init__``. Every problem raises :class:`ConfigError` with a
-one-line message that starts with the offending key.
+Values (in the file and in ``--set key=value``, where ``key`` may be dotted: ``ftlpp.sigma0``)
+are read with YAML's safe loader (a key given twice is an error) and checked against the field
+annotations of the frozen ``Config`` dataclass and, for a nested config, of its fields (messages
+name the dotted key); floats must be finite unless the field opts in with
+``metadata={ALLOW_NONFINITE: True}``; range checks are the dataclass's own ``__post_init__``.
+Every problem raises :class:`ConfigError` with a one-line message that starts with the
+offending key.
 """
 
 from __future__ import annotations
@@ -35,6 +39,11 @@ RESERVED = ("experiment", "seed", "seeds", "sweep")
 # Field metadata key: ``dataclasses.field(default=math.inf, metadata={ALLOW_NONFINITE: True})``
 # lets that field take inf / nan; every other float value must be finite.
 ALLOW_NONFINITE = "allow_nonfinite"
+# Field metadata key of a nested config field: ``{key: why}`` for the keys of the nested config
+# that are not the user's: the experiment sets them itself (``__post_init__``) from other
+# settings, or does not read them, e.g. ``metadata={FIXED: {"capacity": "set from K"}}``. They
+# are not config keys (an error naming ``why`` if given; left out of config.yaml and ``show``).
+FIXED = "fixed"
 # The way to a configs directory when none is found (configs ship with the source tree, not the
 # wheel).
 CONFIGS_HINT = "set SAFEJAX_CONFIGS=<clone>/configs or pass a path to a YAML file"
@@ -246,18 +255,126 @@ def _yaml_value(key: str, text: str) -> Any:
         raise ConfigError(f"{key}: cannot read value {text!r} as YAML") from err
 
 
+def is_record(tp: Any) -> bool:
+    """Whether ``tp`` is a nested config type: a dataclass or a ``NamedTuple`` class (a library
+    config such as ``ftlpp.FTLPPConfig``, or an experiment's own dataclass)."""
+    if not isinstance(tp, type):
+        return False
+    return dataclasses.is_dataclass(tp) or (issubclass(tp, tuple) and hasattr(tp, "_fields"))
+
+
 def config_fields(cls: type) -> dict[str, Any]:
-    """Field name -> resolved type annotation of a dataclass."""
+    """Field name -> resolved type annotation of a dataclass (its ``init`` fields) or of a
+    ``NamedTuple`` class."""
     hints = typing.get_type_hints(cls)
-    return {f.name: hints.get(f.name, Any) for f in dataclasses.fields(cls) if f.init}
+    if dataclasses.is_dataclass(cls):
+        return {f.name: hints.get(f.name, Any) for f in dataclasses.fields(cls) if f.init}
+    return {name: hints.get(name, Any) for name in cls._fields}
+
+
+def fixed_keys(cls: type, name: str) -> dict[str, str]:
+    """The keys of the nested config in field ``name`` of the dataclass ``cls`` that are not
+    config keys (``metadata={FIXED: {key: why}}``; ``{}`` for none)."""
+    if not dataclasses.is_dataclass(cls):
+        return {}
+    found = [f for f in dataclasses.fields(cls) if f.name == name]
+    return dict(found[0].metadata.get(FIXED, {})) if found else {}
+
+
+def _record_arm(tp: Any) -> type | None:
+    """The nested config type of an annotation: ``tp`` itself, or the one record arm of a union
+    (``Revisit | None``); None for any other annotation."""
+    if is_record(tp):
+        return tp
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        arms = [a for a in typing.get_args(tp) if is_record(a)]
+        return arms[0] if len(arms) == 1 else None
+    return None
+
+
+def _field_default(cls: type, name: str) -> Any:
+    if dataclasses.is_dataclass(cls):
+        for f in dataclasses.fields(cls):
+            if f.name == name and f.default is not dataclasses.MISSING:
+                return f.default
+            if f.name == name and f.default_factory is not dataclasses.MISSING:
+                return f.default_factory()
+        return None
+    return cls._field_defaults.get(name)
+
+
+def config_keys(cls: type, prefix: str = "", skip=()) -> list[str]:
+    """Every settable key of a config class, nested configs' fields as dotted keys
+    (``ftlpp.sigma0``; the ``FIXED`` keys, and the fields in ``skip``, left out)."""
+    keys = []
+    for name, tp in config_fields(cls).items():
+        arm = _record_arm(tp)
+        if name in skip:
+            continue
+        if arm is None:
+            keys.append(prefix + name)
+        else:
+            keys += config_keys(arm, f"{prefix}{name}.", fixed_keys(cls, name))
+    return keys
+
+
+def get_path(config, key: str) -> Any:
+    """The value of a (dotted) key: ``get_path(config, "ftlpp.sigma0")``."""
+    value = config
+    for part in key.split("."):
+        value = getattr(value, part)
+    return value
+
+
+def nest(values: Mapping[str, Any]) -> dict[str, Any]:
+    """Dotted keys as nested mappings, merged key by key with mappings given for the same
+    prefix: ``{"a": {"x": 1}, "a.y": 2}`` -> ``{"a": {"x": 1, "y": 2}}`` (a later value of the
+    same key wins).
+
+    Raises:
+      ConfigError: a prefix that is also given a value that is not a mapping.
+    """
+    out: dict[str, Any] = {}
+    for key, value in values.items():
+        parts = str(key).split(".")
+        node = out
+        for i, part in enumerate(parts[:-1]):
+            if part in node and not isinstance(node[part], dict):
+                where = ".".join(parts[: i + 1])
+                raise ConfigError(f"{key}: {where} is given a value, not a mapping of keys")
+            node = node.setdefault(part, {})
+        leaf = parts[-1]
+        if isinstance(value, Mapping):
+            value = nest(value)
+            if isinstance(node.get(leaf), dict):
+                value = merge(node[leaf], value)
+        node[leaf] = value
+    return out
+
+
+def merge(base: Mapping[str, Any], more: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` with the values of ``more`` laid over it (both may use dotted keys), nested
+    mappings merged key by key (:func:`nest`)."""
+    out = nest(base)
+    for key, value in nest(more).items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            value = merge(out[key], value)
+        out[key] = value
+    return out
 
 
 def build_config(cls: type, values: Mapping[str, Any], where: str = "config"):
     """Construct ``cls(**values)`` after checking keys and types.
 
+    A field whose type is a nested config (:func:`is_record`: a library ``NamedTuple`` such as
+    ``ftlpp.FTLPPConfig``, or a dataclass) takes a mapping of its own keys, which override the
+    field's default (``ftlpp: {sigma0: 1e-3}``; the same as the dotted key ``ftlpp.sigma0``),
+    checked the same way with dotted key names in the messages; its keys listed in the field's
+    ``metadata={FIXED: {...}}`` are not the user's and may not be given.
+
     Args:
       cls: the experiment's frozen ``Config`` dataclass.
-      values: field values (reserved keys already removed).
+      values: field values (reserved keys already removed); dotted keys address nested configs.
       where: used in the unknown-key message (the experiment's name).
 
     Returns:
@@ -265,31 +382,84 @@ def build_config(cls: type, values: Mapping[str, Any], where: str = "config"):
 
     Raises:
       ConfigError: unknown key, wrong type, inf / nan in a field without ``ALLOW_NONFINITE``
-        metadata, or a ``ValueError`` from ``__post_init__``.
+        metadata, a ``FIXED`` key, or a ``ValueError`` from ``__post_init__``.
     """
+    return _build(cls, nest(values), where, "", None, {}, cls)
+
+
+def _build(cls, values, where, prefix, base, fixed, top):
     fields = config_fields(cls)
-    lenient = {f.name for f in dataclasses.fields(cls) if f.metadata.get(ALLOW_NONFINITE)}
+    lenient = set()
+    if dataclasses.is_dataclass(cls):
+        lenient = {f.name for f in dataclasses.fields(cls) if f.metadata.get(ALLOW_NONFINITE)}
     kwargs = {}
     for key, value in values.items():
+        name = f"{prefix}{key}"
+        if key in fixed:
+            raise ConfigError(f"{name}: not a config key of {where} ({fixed[key]})")
         if key not in fields:
-            known = ", ".join(fields) or "none"
-            raise ConfigError(f"{key}: unknown config key for {where} (known keys: {known})")
-        kwargs[key] = coerce(key, value, fields[key])
-        if key not in lenient and not _all_finite(kwargs[key]):
-            raise ConfigError(f"{key}: expected finite numbers, got {value!r}")
+            known = [f for f in fields if f not in fixed]
+            raise ConfigError(_unknown(name, prefix, known, where, top))
+        tp = fields[key]
+        arm = _record_arm(tp)
+        if arm is not None and isinstance(value, Mapping):
+            inner = getattr(base, key) if base is not None else _field_default(cls, key)
+            kwargs[key] = _build(
+                arm,
+                value,
+                where,
+                f"{name}.",
+                inner if isinstance(inner, arm) else None,
+                fixed_keys(cls, key),
+                top,
+            )
+            continue
+        if arm is not None and value is not None and not isinstance(value, arm):
+            raise ConfigError(
+                f"{name}: expected a mapping of {arm.__name__} keys, got {value!r} "
+                f"({type(value).__name__})"
+            )
+        kwargs[key] = coerce(name, value, tp)
+        if arm is None and key not in lenient and not _all_finite(kwargs[key]):
+            raise ConfigError(f"{name}: expected finite numbers, got {value!r}")
     try:
-        return cls(**kwargs)
+        if base is None:
+            return cls(**kwargs)
+        if dataclasses.is_dataclass(cls):
+            return dataclasses.replace(base, **kwargs)
+        return base._replace(**kwargs)
     except ValueError as err:
         msg = " ".join(str(err).split())
         first = msg.split(":", 1)[0].strip()
-        raise ConfigError(msg if first in fields else f"config: {msg}") from err
+        if first.split(".")[0] in fields:
+            raise ConfigError(f"{prefix}{msg}") from err
+        raise ConfigError(f"{prefix[:-1] or 'config'}: {msg}") from err
+
+
+def _unknown(name: str, prefix: str, fields, where: str, top: type) -> str:
+    """The message for an unknown key: the close keys of the whole config (dotted: an old flat
+    key ``ftlpp_sigma0`` finds ``ftlpp.sigma0``), then the known keys at that level."""
+    hint = did_you_mean(name, config_keys(top))
+    known = ", ".join(fields) or "none"
+    if prefix:
+        return f"{name}: unknown key of {prefix[:-1]} for {where}{hint} (known keys: {known})"
+    return f"{name}: unknown config key for {where}{hint} (known keys: {known})"
 
 
 def replace_config(config, key: str, value: Any):
-    """``dataclasses.replace`` with the same type checks as :func:`build_config`."""
-    values = {f: getattr(config, f) for f in config_fields(type(config))}
-    values[key] = value
-    return build_config(type(config), values, type(config).__module__)
+    """The config with one (dotted) key replaced, with the same checks as :func:`build_config`
+    (rebuilt from :func:`config_to_dict`, so ``FIXED`` keys are set again by the config)."""
+    cls = type(config)
+    return build_config(cls, merge(config_to_dict(config), {key: value}), cls.__module__)
+
+
+def check_nested(name: str, value, *args):
+    """``value.check(*args)`` of a nested library config (for a ``Config.__post_init__``), its
+    ``ValueError("field: ...")`` re-raised as ``ValueError("name.field: ...")``."""
+    try:
+        return value.check(*args)
+    except ValueError as err:
+        raise ValueError(f"{name}.{' '.join(str(err).split())}") from err
 
 
 def coerce(key: str, value: Any, annotation: Any) -> Any:
@@ -373,7 +543,7 @@ def _all_finite(value: Any) -> bool:
 
 
 def _freeze(value: Any) -> Any:
-    if isinstance(value, (list, tuple)):
+    if isinstance(value, (list, tuple)) and not hasattr(value, "_fields"):
         return tuple(_freeze(v) for v in value)
     return value
 
@@ -396,12 +566,19 @@ def _type_name(tp: Any) -> str:
 
 
 def config_to_dict(config) -> dict[str, Any]:
-    """Field values of a config instance as plain YAML/JSON-able data (tuples -> lists)."""
+    """Field values of a config instance as plain YAML/JSON-able data (tuples -> lists, a
+    nested config -> a mapping of its keys, without its ``FIXED`` keys)."""
 
-    def plain(v):
+    def plain(v, skip=()):
+        if is_record(type(v)):
+            return {
+                f: plain(getattr(v, f), fixed_keys(type(v), f))
+                for f in config_fields(type(v))
+                if f not in skip
+            }
         return [plain(x) for x in v] if isinstance(v, (list, tuple)) else v
 
-    return {f: plain(getattr(config, f)) for f in config_fields(type(config))}
+    return plain(config)
 
 
 def dotted(values: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -422,9 +599,9 @@ def fingerprint(resolved: Mapping[str, Any]) -> str:
 
 
 def check_at_least(config, names: Sequence[str], minimum: int = 1) -> None:
-    """``ValueError("name: ...")`` unless every named field of ``config`` is >= ``minimum``
-    (for a ``Config.__post_init__``)."""
+    """``ValueError("name: ...")`` unless every named field of ``config`` (dotted for a nested
+    config's: ``ftlpp.n_grad``) is >= ``minimum`` (for a ``Config.__post_init__``)."""
     for name in names:
-        value = getattr(config, name)
+        value = get_path(config, name)
         if value < minimum:
             raise ValueError(f"{name}: expected an integer >= {minimum}, got {value}")

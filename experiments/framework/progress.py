@@ -1,7 +1,7 @@
 """Progress inside a chunk: the runner's second bar (iterations, scenarios, tasks, methods).
 
 An experiment passes ``progress.reporter(label)`` as the ``progress=`` callback of the library's
-long calls (``dslap_loop.run``, ``fedgen.run``, ``online.run``) or calls ``progress.tick(label,
+long calls (``dslap.loop.run``, ``fedgen.run``, ``online.run``) or calls ``progress.tick(label,
 done, total)`` from its host loops. While the runner shows progress (``run`` with
 ``progress=True``, the CLI's default) each report moves a bar under the chunk bar (a new label
 or total restarts it: give each piece of work its own label); otherwise ``reporter`` returns

@@ -1,6 +1,8 @@
-"""Finding and checking experiment modules, and resolving a run request into a :class:`RunSpec`.
+"""Finding experiment modules, reading their ``EXPERIMENT`` record, and resolving a run request
+into a :class:`RunSpec`.
 
-The protocol an experiment module follows is described in ``experiments/__init__.py``.
+The record (:class:`experiments.framework.experiment.Experiment`) and the protocol are described
+in ``experiments/__init__.py``.
 """
 
 from __future__ import annotations
@@ -11,71 +13,27 @@ import os
 import pkgutil
 import sys
 import types
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from experiments.framework.config import (
     REPO_ROOT,
+    RESERVED,
     ConfigError,
     build_config,
-    config_fields,
+    config_keys,
     config_to_dict,
     configs_dir,
+    did_you_mean,
+    get_path,
     load_yaml,
+    merge,
     parse_sweep,
     replace_config,
     resolve_config_path,
 )
-
-
-@dataclasses.dataclass(frozen=True)
-class Experiment:
-    """An experiment module with the protocol's defaults filled in.
-
-    Attributes:
-      name: the ``experiment:`` value it was loaded by.
-      module: the module object.
-      config_cls: its frozen ``Config`` dataclass.
-      traced: config keys ``simulate`` accepts as traced scalars.
-      description: its one-line ``DESCRIPTION``.
-    """
-
-    name: str
-    module: types.ModuleType
-    config_cls: type
-    traced: tuple[str, ...]
-    description: str
-
-    @property
-    def simulate(self) -> Callable[..., Any]:
-        return self.module.simulate
-
-    @property
-    def summarize(self) -> Callable[..., Any]:
-        return self.module.summarize
-
-    @property
-    def jit_simulate(self) -> bool:
-        """False when the module sets ``JIT_SIMULATE = False``: its ``simulate`` jits its own
-        pieces and the runner only vmaps it (one executable per piece instead of one per chunk)."""
-        return bool(getattr(self.module, "JIT_SIMULATE", True))
-
-    def num_chunks(self, config) -> int:
-        fn = getattr(self.module, "num_chunks", None)
-        n = 1 if fn is None else fn(config)
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise ValueError(f"{self.name}.num_chunks: expected an int >= 1, got {n!r}")
-        return n
-
-    @property
-    def nan_metrics(self) -> tuple[str, ...]:
-        """``NAN_METRICS``: patterns of metrics paths that may legitimately be nan / inf."""
-        return tuple(getattr(self.module, "NAN_METRICS", ()))
-
-    def measure(self, config) -> dict[str, Any]:
-        fn = getattr(self.module, "measure", None)
-        return {} if fn is None else dict(fn(config))
+from experiments.framework.experiment import Experiment
 
 
 def import_experiment_module(name: str, allow_module: bool = False) -> types.ModuleType:
@@ -118,31 +76,25 @@ def import_experiment_module(name: str, allow_module: bool = False) -> types.Mod
 
 
 def load_experiment(name: str, allow_module: bool = False) -> Experiment:
-    """Import an experiment module and check that it follows the protocol.
+    """Import an experiment module and return its ``EXPERIMENT`` record.
 
     Args:
       name: the ``experiment:`` value (see :func:`import_experiment_module`).
       allow_module: accept a module outside the ``experiments`` package.
 
     Raises:
-      ConfigError: the module is unknown, not allowed, or lacks ``Config`` / ``simulate`` /
-        ``summarize``.
+      ConfigError: the module is unknown, not allowed, or has no ``EXPERIMENT`` that is an
+        :class:`~experiments.framework.experiment.Experiment`.
     """
     module = import_experiment_module(name, allow_module)
-    cls = getattr(module, "Config", None)
-    if not (isinstance(cls, type) and dataclasses.is_dataclass(cls)):
-        raise ConfigError(f"experiment: {name} defines no dataclass Config")
-    if not cls.__dataclass_params__.frozen:
-        raise ConfigError(f"experiment: {name}.Config must be a frozen dataclass (jit static)")
-    for fn in ("simulate", "summarize"):
-        if not callable(getattr(module, fn, None)):
-            raise ConfigError(f"experiment: {name} defines no function {fn}")
-    traced = tuple(getattr(module, "TRACED", ()))
-    unknown = [k for k in traced if k not in config_fields(cls)]
-    if unknown:
-        raise ConfigError(f"experiment: {name}.TRACED names non-fields {unknown}")
-    description = str(getattr(module, "DESCRIPTION", "")).strip().splitlines()
-    return Experiment(name, module, cls, traced, description[0] if description else "")
+    record = vars(module).get("EXPERIMENT")
+    if not isinstance(record, Experiment):
+        got = "none" if record is None else type(record).__name__
+        raise ConfigError(
+            f"experiment: {name} defines no EXPERIMENT = experiments.Experiment(...) (got {got}; "
+            "see experiments/__init__.py)"
+        )
+    return record
 
 
 def config_names(directory: str | Path | None = None) -> list[str]:
@@ -203,7 +155,8 @@ class RunSpec:
     """A fully resolved and validated request (nothing has run yet).
 
     Attributes:
-      experiment: the loaded experiment module.
+      experiment: the experiment's record.
+      module: the ``experiment:`` value it was loaded by (``ch3_lidgpr``, a dotted path).
       name: results name (config file stem without ``_quick``).
       config_path: the YAML file.
       quick: whether it is a quick variant.
@@ -216,6 +169,7 @@ class RunSpec:
     """
 
     experiment: Experiment
+    module: str
     name: str
     config_path: Path
     quick: bool
@@ -228,14 +182,14 @@ class RunSpec:
 
     @property
     def sweep_mode(self) -> str | None:
-        """``"vmap"`` for a sweep over a TRACED key, ``"loop"`` otherwise, None without sweep."""
+        """``"vmap"`` for a sweep over a traced key, ``"loop"`` otherwise, None without sweep."""
         if self.sweep is None:
             return None
         return "vmap" if self.sweep[0] in self.experiment.traced else "loop"
 
     def resolved(self, config=None, with_sweep: bool = True) -> dict[str, Any]:
         """The config.yaml content: experiment, seed(s), sweep and every field value."""
-        out: dict[str, Any] = {"experiment": self.experiment.name, "seed": self.seed}
+        out: dict[str, Any] = {"experiment": self.module, "seed": self.seed}
         if self.seeds is not None:
             out["seeds"] = self.seeds
         if with_sweep and self.sweep is not None:
@@ -262,8 +216,9 @@ def prepare(
     path, name, is_quick = resolve_config_path(name_or_path, quick, configs_dir)
     raw = load_yaml(path)
     overrides = dict(overrides or {})
-    raw.update(overrides)
-    experiment = load_experiment(str(raw.pop("experiment")), allow_module)
+    raw.update({k: v for k, v in overrides.items() if k in RESERVED})
+    module = str(raw.pop("experiment"))
+    experiment = load_experiment(module, allow_module)
     yaml_seed, yaml_seeds, yaml_sweep = (
         raw.pop("seed", 0),
         raw.pop("seeds", None),
@@ -275,16 +230,20 @@ def prepare(
         raise ConfigError(f"seed: expected an int >= 0, got {seed!r}")
     if seeds is not None and (isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1):
         raise ConfigError(f"seeds: expected an int >= 1, got {seeds!r}")
-    config = build_config(experiment.config_cls, raw, experiment.name)
+    fields = {k: v for k, v in overrides.items() if k not in RESERVED}
+    config = build_config(experiment.config_cls, merge(raw, fields), module)
     sweep = _normalise_sweep(yaml_sweep if sweep is None else sweep)
     configs: tuple[Any, ...] = ()
     if sweep is not None:
         key, values = sweep
-        if key not in config_fields(experiment.config_cls):
-            raise ConfigError(f"{key}: unknown config key for {experiment.name} (--sweep)")
+        if key not in config_keys(experiment.config_cls):
+            hint = did_you_mean(key, config_keys(experiment.config_cls))
+            raise ConfigError(f"{key}: unknown config key for {module} (--sweep){hint}")
         configs = tuple(replace_config(config, key, v) for v in values)
-        sweep = (key, tuple(getattr(c, key) for c in configs))
-    return RunSpec(experiment, name, path, is_quick, config, seed, seeds, sweep, configs, overrides)
+        sweep = (key, tuple(get_path(c, key) for c in configs))
+    return RunSpec(
+        experiment, module, name, path, is_quick, config, seed, seeds, sweep, configs, overrides
+    )
 
 
 def _normalise_sweep(sweep) -> tuple[str, list[Any]] | None:

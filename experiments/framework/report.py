@@ -154,7 +154,7 @@ def matches(path: str, patterns: Iterable[str]) -> bool:
 
 def nonfinite_metrics(metrics: Mapping[str, Any], allowed: Iterable[str] = ()) -> list[str]:
     """Paths of nan / inf numbers (or their JSON strings ``"nan"``, ``"inf"``, ``"-inf"``) in
-    ``metrics``, except those matching ``allowed`` (an experiment's ``NAN_METRICS``)."""
+    ``metrics``, except those matching ``allowed`` (an experiment's ``nan_metrics``)."""
     allowed = tuple(allowed)
     bad = []
     for path, value in metric_paths(metrics).items():

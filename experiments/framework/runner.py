@@ -1,4 +1,4 @@
-"""The experiment runner: config -> jitted chunks (vmapped over seeds / traced sweeps) -> files.
+"""The experiment runner: config -> chunks (vmapped over seeds / traced sweeps) -> files.
 
 Entry points: :func:`run_experiment` (one run, a Monte Carlo batch or a sweep) and
 :func:`reproduce` (every configured experiment, then ``docs/reproduction.md``). The protocol an
@@ -35,11 +35,13 @@ from experiments.framework.config import (
     ConfigError,
     did_you_mean,
     fingerprint,
+    get_path,
     reproduction_doc,
     results_dir,
 )
 from experiments.framework.config import configs_dir as resolve_configs_dir
-from experiments.framework.registry import Experiment, RunSpec, config_names, prepare
+from experiments.framework.experiment import Experiment
+from experiments.framework.registry import RunSpec, config_names, prepare
 from experiments.framework.report import (
     Results,
     build_reproduction_doc,
@@ -69,8 +71,8 @@ class RunInterrupted(KeyboardInterrupt):
 
 
 class NonFiniteMetrics(RuntimeError):
-    """``summarize`` returned nan / inf metrics the experiment does not declare in
-    ``NAN_METRICS``; the files are written for inspection, the completion marker is not."""
+    """``summarize`` returned nan / inf metrics the experiment does not declare in its
+    ``nan_metrics``; the files are written for inspection, the completion marker is not."""
 
 
 @dataclasses.dataclass
@@ -108,22 +110,21 @@ def package_versions() -> dict[str, str | None]:
 
 @functools.cache
 def _compiled(
-    simulate: Callable,
-    seed_axis: bool,
-    sweep_key: str | None,
-    traced: tuple[str, ...],
-    jit_whole: bool = True,
-    reporting: bool = False,
+    experiment: Experiment, seed_axis: bool, sweep_key: str | None, reporting: bool = False
 ):
-    """``jit`` of one chunk: fold the chunk into the key(s), vmap over seeds and sweep values.
+    """One chunk: fold its index into the key(s), decode it into a ``Chunk``, vmap ``simulate``
+    over seeds and sweep values; jitted as a whole in traced mode.
 
     ``reporting`` (an in-chunk progress bar listens, ``experiments.framework.progress``) only keys
     the cache: the program traced with a listener holds its callbacks, the other none."""
     del reporting
+    traced = experiment.traced
 
-    def call(config, key, chunk, traced_values):
+    def call(config, key, index, traced_values):
+        chunk = experiment.chunk(config, index)
+
         def one(k, t):
-            return simulate(config, jax.random.fold_in(k, chunk), chunk, t)
+            return experiment.simulate(config, jax.random.fold_in(k, index), chunk, t)
 
         f = one
         if seed_axis:
@@ -132,15 +133,15 @@ def _compiled(
             f = jax.vmap(f, in_axes=(None, {k: 0 if k == sweep_key else None for k in traced}))
         return f(key, traced_values)
 
-    return jax.jit(call, static_argnums=0) if jit_whole else call
+    return jax.jit(call, static_argnums=0) if experiment.mode == "traced" else call
 
 
 def traced_inputs(experiment: Experiment, config, sweep=None) -> dict[str, jax.Array]:
-    """The ``traced`` dict: every TRACED key as an array (the sweep key with a leading axis).
+    """The ``traced`` dict: every traced key as an array (the sweep key with a leading axis).
 
     Values go through ``np.asarray`` first so singles and sweeps get the same (strong) dtype.
     """
-    traced = {k: jnp.asarray(np.asarray(getattr(config, k))) for k in experiment.traced}
+    traced = {k: jnp.asarray(np.asarray(get_path(config, k))) for k in experiment.traced}
     if sweep is not None:
         traced[sweep[0]] = jnp.asarray(np.asarray(sweep[1]))
     return traced
@@ -162,14 +163,15 @@ def compute_outputs(
     """Run every chunk of an experiment and stack the outputs.
 
     For chunk ``c`` the key is ``fold_in(key, c)`` (per seed ``fold_in(split(key, seeds)[i], c)``)
-    and one jitted call evaluates ``simulate`` for all seeds and all traced sweep values.
+    and one call (jitted in traced mode) evaluates ``simulate`` for all seeds and all traced
+    sweep values, with ``experiment.chunk(config, c)`` as its chunk.
 
     Args:
       experiment: the experiment.
       config: its config (static under jit).
       key: base PRNG key.
       seeds: vmap over ``jax.random.split(key, seeds)``; None for no seed axis.
-      sweep: ``(key, values)`` of a TRACED key to vmap over; None for none.
+      sweep: ``(key, values)`` of a traced key to vmap over; None for none.
       store: checkpoint each computed chunk there.
       resume: restore chunks already in ``store`` instead of computing them.
       on_chunk: called with the index after each computed (and checkpointed) chunk.
@@ -183,17 +185,10 @@ def compute_outputs(
     n = experiment.num_chunks(config)
     keys = jax.random.split(key, seeds) if seeds is not None else key
     traced = traced_inputs(experiment, config, sweep)
-    fn = _compiled(
-        experiment.simulate,
-        seeds is not None,
-        sweep[0] if sweep else None,
-        tuple(experiment.traced),
-        experiment.jit_simulate,
-        progress,
-    )
+    fn = _compiled(experiment, seeds is not None, sweep[0] if sweep else None, progress)
     done = set(store.completed()) if (store is not None and resume) else set()
     outs = []
-    label = desc or experiment.name
+    label = desc or "chunks"
     if seeds:
         label += f" ({seeds} seeds)"
     for c in tqdm(range(n), desc=label, unit="chunk", disable=not progress, file=sys.stderr):
@@ -310,7 +305,8 @@ def _write_results(out: Path, resolved: dict, meta: dict, results: Results, nan_
 def _summarize(spec, config, outputs, index, extras_base, meta_base, out, seconds):
     """measure + summarize for one config (one sweep value), then write its folder."""
     t0 = time.perf_counter()
-    measurements = spec.experiment.measure(config)
+    measure = spec.experiment.measure
+    measurements = {} if measure is None else dict(measure(config))
     sweep_info = None
     if index is not None:
         key, values = spec.sweep
@@ -398,7 +394,7 @@ def run_experiment(
 def _run_locked(spec, out, run_id, digest, resuming, on_chunk, progress) -> Run:
     meta = {
         "name": spec.name,
-        "experiment": spec.experiment.name,
+        "experiment": spec.module,
         "config_path": _display_path(spec.config_path),
         "quick": spec.quick,
         "run_id": run_id,

@@ -6,9 +6,10 @@ base class (``name: text``; ``a, b: text`` or ``a / b: text`` for several keys;
 ``prefix_*: text`` for a shell pattern; continuation lines indented deeper; several entries on
 one line separated by ``; `` or ``. ``); a string literal right after the field (an attribute
 docstring); a trailing ``#`` comment on the field's line. Exact names come first (the class's
-own docstring before its bases'), patterns last. A field whose type is itself a dataclass (a
-nested library config) is shown with dotted keys, ``ftlpp.sigma0``. A key without help shows
-its type and default only.
+own docstring before its bases'), patterns last. A field whose type is a nested config (a
+library ``NamedTuple`` or a dataclass) is shown with dotted keys, ``ftlpp.sigma0``, without the
+keys that are not the user's (``config.FIXED``). A key without help shows its type and default
+only.
 """
 
 from __future__ import annotations
@@ -35,6 +36,8 @@ from experiments.framework.config import (
     configs_dir,
     did_you_mean,
     dotted,
+    fixed_keys,
+    is_record,
     load_yaml,
     resolve_config_path,
 )
@@ -144,14 +147,14 @@ def _source_docs(cls: type) -> tuple[dict[str, str], dict[str, str]]:
 
 
 def field_help(cls: type) -> dict[str, str]:
-    """Field name -> its help text (module docstring: where it comes from); fields without
-    help are left out."""
-    names = [f.name for f in dataclasses.fields(cls)]
+    """Field name -> its help text (module docstring: where it comes from) of a dataclass or a
+    ``NamedTuple`` class; fields without help are left out."""
+    names = list(config_fields(cls))
     found: dict[str, str] = {}
-    for f in dataclasses.fields(cls):
+    for f in dataclasses.fields(cls) if dataclasses.is_dataclass(cls) else ():
         if f.metadata.get("help"):
             found[f.name] = str(f.metadata["help"])
-    classes = [c for c in cls.__mro__ if c is not object]
+    classes = [c for c in cls.__mro__ if c not in (object, tuple)]
     entries = [e for c in classes for e in attributes_entries(c.__dict__.get("__doc__"), names)]
     for keys, text in entries:  # exact names first, in the subclass's docs before its bases'
         for key in keys:
@@ -229,35 +232,44 @@ _REQUIRED = object()
 CELL_WIDTH = 24
 
 
-def _default(field: dataclasses.Field) -> Any:
-    if field.default is not dataclasses.MISSING:
-        return field.default
-    if field.default_factory is not dataclasses.MISSING:
-        return field.default_factory()
-    return _REQUIRED
+def _defaults(cls: type) -> dict[str, Any]:
+    """Field name -> default of a dataclass or ``NamedTuple`` class (``_REQUIRED`` for none)."""
+    if not dataclasses.is_dataclass(cls):
+        return {name: cls._field_defaults.get(name, _REQUIRED) for name in cls._fields}
+    out = {}
+    for f in dataclasses.fields(cls):
+        if f.default is not dataclasses.MISSING:
+            out[f.name] = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            out[f.name] = f.default_factory()
+        else:
+            out[f.name] = _REQUIRED
+    return out
 
 
-def config_keys(cls: type, prefix: str = "", defaults: Any = None) -> list[Key]:
-    """The keys of a ``Config`` dataclass in field order, a nested dataclass's fields expanded
-    to ``name.field`` (its defaults from the outer default instance when there is one)."""
-    hints = config_fields(cls)
+def config_keys(cls: type, prefix: str = "", defaults: Any = None, skip=()) -> list[Key]:
+    """The keys of a ``Config`` dataclass in field order, a nested config's fields (a dataclass
+    or a library ``NamedTuple``) expanded to ``name.field`` (its defaults from the outer
+    default instance when there is one; the ``FIXED`` keys left out)."""
     helps = field_help(cls)
+    own = _defaults(cls)
     keys = []
-    for f in (f for f in dataclasses.fields(cls) if f.init):
-        tp = hints.get(f.name, Any)
-        default = _default(f) if defaults is None else getattr(defaults, f.name, _default(f))
-        if isinstance(tp, type) and dataclasses.is_dataclass(tp):
-            inner = default if dataclasses.is_dataclass(default) else None
-            keys += config_keys(tp, f"{prefix}{f.name}.", inner)
+    for name, tp in config_fields(cls).items():
+        if name in skip:
+            continue
+        default = own[name] if defaults is None else getattr(defaults, name, own[name])
+        if is_record(tp):
+            inner = default if isinstance(default, tp) else None
+            keys += config_keys(tp, f"{prefix}{name}.", inner, fixed_keys(cls, name))
             continue
         text = "(required)" if default is _REQUIRED else yaml_text(default)
-        keys.append(Key(prefix + f.name, type_text(tp), text, helps.get(f.name, "")))
+        keys.append(Key(prefix + name, type_text(tp), text, helps.get(name, "")))
     return keys
 
 
 def resolve(name: str, quick: bool = False, allow_module: bool = False):
-    """``(experiment, config file or None, the file's values)`` for a config name, a YAML path
-    or the name of an experiment package without a config."""
+    """``(experiment name, its record, config file or None, the file's values)`` for a config
+    name, a YAML path or the name of an experiment package without a config."""
     from experiments.framework.registry import load_experiment, package_experiments
 
     text = str(name)
@@ -265,25 +277,23 @@ def resolve(name: str, quick: bool = False, allow_module: bool = False):
     is_path = text.endswith((".yaml", ".yml")) or Path(text).is_file()
     own = root / f"{text}{'_quick' if quick else ''}.yaml"
     if not is_path and not own.is_file() and text in package_experiments():
-        return load_experiment(text), None, {}
+        return text, load_experiment(text), None, {}
     if not is_path and not own.is_file() and root.is_dir():
         hint = did_you_mean(text, sorted({*config_stems(root), *package_experiments()}))
         if hint:
             raise ConfigError(f"config: unknown experiment {text!r}{hint} (no config file {own})")
     path, _, _ = resolve_config_path(text, quick)
     raw = load_yaml(path)
-    return load_experiment(str(raw.pop("experiment")), allow_module), path, raw
+    module = str(raw.pop("experiment"))
+    return module, load_experiment(module, allow_module), path, raw
 
 
-def render(experiment, path: Path | None, values: dict[str, Any]) -> str:
-    """The text ``show`` prints: a header, then one aligned row per key."""
+def render(name: str, experiment, path: Path | None, values: dict[str, Any]) -> str:
+    """The text ``show`` prints for the experiment ``name`` (its record ``experiment``): a
+    header, then one aligned row per key."""
     keys = config_keys(experiment.config_cls)
     values = dotted(values)
-    lines = [
-        f"{experiment.name}: {experiment.description}"
-        if experiment.description
-        else experiment.name
-    ]
+    lines = [f"{name}: {experiment.description}" if experiment.description else name]
     lines.append(f"config: {path}" if path is not None else "config: none (the defaults)")
     header = ["key", "type", "default"] + (["config"] if path is not None else []) + ["help"]
     rows = []
@@ -310,6 +320,6 @@ def render(experiment, path: Path | None, values: dict[str, Any]) -> str:
 
 def main(name: str, quick: bool = False, allow_module: bool = False) -> int:
     """Print the keys of the experiment ``name`` resolves to; returns the exit status."""
-    experiment, path, values = resolve(name, quick, allow_module)
-    print(render(experiment, path, values))
+    module, experiment, path, values = resolve(name, quick, allow_module)
+    print(render(module, experiment, path, values))
     return 0

@@ -26,55 +26,24 @@ Iteration k, with the data D_k of the first k moves:
 
 All random draws derive from the chunk key; the GP data live in a fixed-capacity masked buffer
 (sizes rounded up to ``bucket`` to bound recompilation). Host-side (numpy / scipy) between the
-jitted pieces, hence ``JIT_SIMULATE = False``; ``--seeds`` is not supported.
+jitted pieces, hence the host-side mode; ``--seeds`` is not supported.
 
 Package layout: :mod:`~experiments.seed2_exploration.problem` (Config, constants, the GP on the
 data buffer), :mod:`~experiments.seed2_exploration.run` (simulate and its host-side pieces),
 :mod:`~experiments.seed2_exploration.report` (summarize, metrics, figures, report text).
 """
 
-from experiments.seed2_exploration.problem import (
-    BACKOFF,
-    DESCRIPTION,
-    LEG_PROBES,
-    N_TARGETS,
-    PAIRS,
-    TRACED,
-    Config,
-    fit,
-    num_chunks,
-    predict,
-)
+from experiments import Experiment
+from experiments.seed2_exploration.problem import Config
 from experiments.seed2_exploration.report import summarize
-from experiments.seed2_exploration.run import (
-    JIT_SIMULATE,
-    collides,
-    evaluate,
-    exploration_goal,
-    simulate,
-    target_paths,
-    thin,
-    threshold,
-)
+from experiments.seed2_exploration.run import simulate
 
-__all__ = [
-    "BACKOFF",
-    "DESCRIPTION",
-    "JIT_SIMULATE",
-    "LEG_PROBES",
-    "N_TARGETS",
-    "PAIRS",
-    "TRACED",
-    "Config",
-    "collides",
-    "evaluate",
-    "exploration_goal",
-    "fit",
-    "num_chunks",
-    "predict",
-    "simulate",
-    "summarize",
-    "target_paths",
-    "thin",
-    "threshold",
-]
+EXPERIMENT = Experiment(
+    config_cls=Config,
+    simulate=simulate,
+    summarize=summarize,
+    description=(
+        "Seed 2 Sec. 7.3 / A.4.2: GP-PRM exploration robot, 36 target paths, Figs. A.4-A.12"
+    ),
+    chunks=lambda config: config.n_runs,
+)

@@ -9,11 +9,9 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.framework.config import check_at_least
+from experiments.framework.config import check_at_least, check_nested, get_path
 from safejax import gp
-
-DESCRIPTION = "Seed 2 Sec. 7.3 / A.4.2: GP-PRM exploration robot, 36 target paths, Figs. A.4-A.12"
-TRACED = ()
+from safejax.planning.options import EstimatorOptions
 
 N_TARGETS = 9
 # sensor steps the robot backs off after a contact
@@ -32,9 +30,10 @@ class Config:
       n_vertices: |V| of both roadmaps (paper 230; robot and targets included).
       k_nn: neighbours per vertex (paper 5). rho: weighted-planner factor (paper 10).
       p_min_explore / p_min_eval: edge thresholds of the two roadmaps (paper 0.7 / 0.8).
-      eps, n_samples: Algorithm 1 tolerance and MC samples (paper 0.02, 1000).
-      num_candidates: candidate grid per edge; path_candidates: per whole target path.
-      max_points: capacity of Algorithm 1's discretization.
+      options: the edge evaluator (``planning.options.EstimatorOptions``): eps and n_samples
+        Algorithm 1's tolerance and MC samples (paper 0.02, 1000), num_candidates its candidate
+        grid per edge, max_points the capacity of its discretization.
+      path_candidates: the candidate grid per whole target path (else as ``options``).
       pool_size: uniform room samples per iteration (kept where the posterior mean is > 0).
       n_start, start_radius: initial free observations around the start.
       sensor_step: arc-length step of the free observations along a move.
@@ -51,11 +50,10 @@ class Config:
     rho: float = 10.0
     p_min_explore: float = 0.7
     p_min_eval: float = 0.8
-    eps: float = 0.02
-    n_samples: int = 1000
-    num_candidates: int = 64
+    options: EstimatorOptions = EstimatorOptions(
+        eps=0.02, n_samples=1000, num_candidates=64, max_points=64
+    )
     path_candidates: int = 128
-    max_points: int = 64
     pool_size: int = 4000
     n_start: int = 8
     start_radius: float = 0.04
@@ -69,30 +67,31 @@ class Config:
 
     def __post_init__(self):
         check_at_least(
-            self, ("n_runs", "n_iterations", "n_samples", "n_start", "n_directions", "bucket")
+            self, ("n_runs", "n_iterations", "options.n_samples", "n_start", "n_directions")
         )
+        check_at_least(self, ("bucket",))
         if self.n_vertices < N_TARGETS + 3:
             raise ValueError(f"n_vertices: expected >= {N_TARGETS + 3}, got {self.n_vertices}")
         if not 1 <= self.k_nn < self.n_vertices:
             raise ValueError(f"k_nn: expected 1..n_vertices - 1, got {self.k_nn}")
-        for name in ("p_min_explore", "p_min_eval", "eps"):
-            if not 0.0 < getattr(self, name) < 1.0:
-                raise ValueError(f"{name}: expected a value in (0, 1), got {getattr(self, name)}")
+        for name in ("p_min_explore", "p_min_eval", "options.eps"):
+            if not 0.0 < get_path(self, name) < 1.0:
+                raise ValueError(f"{name}: expected a value in (0, 1), got {get_path(self, name)}")
         for name in ("start_radius", "sensor_step", "leg_length"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: expected a value > 0, got {getattr(self, name)}")
         for name in ("rho", "min_separation"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name}: expected a value >= 0, got {getattr(self, name)}")
-        for name in ("num_candidates", "path_candidates", "max_points", "pool_size"):
-            if getattr(self, name) < 2:
-                raise ValueError(f"{name}: expected an integer >= 2, got {getattr(self, name)}")
+        if self.options.num_candidates is None:
+            raise ValueError("options.num_candidates: expected an integer >= 2, got None")
+        cands = ("options.num_candidates", "path_candidates", "options.max_points", "pool_size")
+        for name in cands:
+            if get_path(self, name) < 2:
+                raise ValueError(f"{name}: expected an integer >= 2, got {get_path(self, name)}")
         if self.max_data < self.n_start + 1:
             raise ValueError(f"max_data: expected > n_start, got {self.max_data}")
-
-
-def num_chunks(config: Config) -> int:
-    return config.n_runs
+        check_nested("options", self.options)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -111,7 +110,7 @@ def fit(config: Config, model, X, z):
     zp = np.zeros(cap)
     Xp[:n], zp[:n] = X, z
     mask = np.arange(cap) < n
-    return gp.condition(model.kernel(), Xp, zp, model.noise_variance, mask=mask)
+    return gp.condition(model.kernel, Xp, zp, model.noise_var, mask=mask)
 
 
 def predict(post, P):

@@ -170,7 +170,8 @@ def _report(config, m, quick):
             "## Seed 2, Sec. 7.3 / A.4.2: exploration with a vacuum-cleaning robot",
             "",
             f"{scale}: {n} runs x {it} iterations, n_V = {config.n_vertices}, "
-            f"k_NN = {config.k_nn}, N = {config.n_samples}, eps = {config.eps}, "
+            f"k_NN = {config.k_nn}, N = {config.options.n_samples}, "
+            f"eps = {config.options.eps}, "
             f"p_min {config.p_min_explore} (exploration) / {config.p_min_eval} (evaluation), "
             f"rho = {config.rho}.",
             "",

@@ -20,10 +20,7 @@ from experiments.seed2_exploration.problem import (
     predict,
 )
 from safejax import geometry
-from safejax.planning import prm, scenarios, surface
-
-JIT_SIMULATE = False
-
+from safejax.planning import prm, prm_graph, scenarios, surface
 
 # ----------------------------------------------------------------------------------------------
 # pieces (host-side, numpy in / numpy out)
@@ -53,31 +50,28 @@ def evaluate(config: Config, key, post, polylines, masks, ids, num_candidates, c
         polys,
         mk,
         idp,
-        eps=config.eps,
-        n_samples=config.n_samples,
-        num_candidates=num_candidates,
-        max_points=config.max_points,
+        options=config.options._replace(num_candidates=num_candidates),
     )
     return np.asarray(res.prob)[:B]
 
 
-def threshold(vertices, pairs, p, p_min: float) -> prm.Roadmap:
+def threshold(vertices, pairs, p, p_min: float) -> prm_graph.Roadmap:
     """Roadmap of the pairs with ``p > p_min``, keeping vertex indices (unconnected vertices stay,
     with no edges, so that the robot is vertex 0 and target t is vertex t + 1)."""
     keep = p > p_min
     e = pairs[keep]
     length = np.linalg.norm(vertices[e[:, 0]] - vertices[e[:, 1]], axis=1)
     evaluated = {"pairs": pairs, "p": p, "n_points": np.zeros(len(p), int)}
-    return prm.Roadmap(vertices, e, p[keep], length, np.zeros(len(e), int), evaluated)
+    return prm_graph.Roadmap(vertices, e, p[keep], length, np.zeros(len(e), int), evaluated)
 
 
-def target_paths(roadmap: prm.Roadmap, rho: float, target_ids) -> list[list[int]]:
+def target_paths(roadmap: prm_graph.Roadmap, rho: float, target_ids) -> list[list[int]]:
     """Weighted-planner vertex paths for every target pair of ``PAIRS`` (one Dijkstra per target,
     the trees serve all pairs); ``[]`` where no path exists."""
     _, pred = dijkstra(
-        prm.graph(roadmap, rho), directed=False, indices=target_ids, return_predecessors=True
+        prm_graph.graph(roadmap, rho), directed=False, indices=target_ids, return_predecessors=True
     )
-    return [prm.tree_path(pred[i], target_ids[i], target_ids[j]) for i, j in PAIRS]
+    return [prm_graph.tree_path(pred[i], target_ids[i], target_ids[j]) for i, j in PAIRS]
 
 
 def collides(obs, polylines, masks) -> np.ndarray:
@@ -90,9 +84,9 @@ def collides(obs, polylines, masks) -> np.ndarray:
     return np.where(single, point, hit.any(1))
 
 
-def exploration_goal(config: Config, post, roadmap: prm.Roadmap):
+def exploration_goal(config: Config, post, roadmap: prm_graph.Roadmap):
     """Goal of the next move: ``(vertex path robot -> v, probe q (2,))`` (module docstring)."""
-    g = prm.graph(roadmap, config.rho)
+    g = prm_graph.graph(roadmap, config.rho)
     cost, pred = dijkstra(g, directed=False, indices=0, return_predecessors=True)
     reach = np.flatnonzero(np.isfinite(cost))
     ang = 2 * np.pi * np.arange(config.n_directions) / config.n_directions
@@ -107,7 +101,7 @@ def exploration_goal(config: Config, post, roadmap: prm.Roadmap):
     tie = var >= var.max() - 0.01 * var.max()
     best = np.flatnonzero(tie)[np.argmin(vcost[tie])]
     v = int(reach[best // config.n_directions])
-    return prm.tree_path(pred, 0, v), q[best]
+    return prm_graph.tree_path(pred, 0, v), q[best]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -147,7 +141,7 @@ def simulate(config: Config, key, chunk, traced):
         n_fps = min(I - N_TARGETS - 1, len(pool))
         fps = pool[prm.farthest_point_sampling(pool, n_fps)] if n_fps else np.zeros((0, 2))
         V = np.concatenate([robot[None], world.targets, fps])
-        pairs = prm.knn_pairs(V, min(config.k_nn, len(V) - 1))
+        pairs = prm_graph.knn_pairs(V, min(config.k_nn, len(V) - 1))
         segs = np.stack([V[pairs[:, 0]], V[pairs[:, 1]]], 1)
         p = evaluate(
             config,
@@ -156,7 +150,7 @@ def simulate(config: Config, key, chunk, traced):
             segs,
             np.ones((len(pairs), 2), bool),
             pairs[:, 0] * len(V) + pairs[:, 1],
-            config.num_candidates,
+            config.options.num_candidates,
             _round_up(len(pairs), config.bucket),
         )
         explore = threshold(V, pairs, p, config.p_min_explore)
@@ -166,7 +160,7 @@ def simulate(config: Config, key, chunk, traced):
         found = np.array([len(q) > 1 for q in paths])
         if found.any():
             width = _round_up(max(len(q) for q in paths), 8)
-            polys, masks = prm.pad_paths(paths, V, width)
+            polys, masks = prm_graph.pad_paths(paths, V, width)
             ids = np.arange(len(PAIRS))
             pp = evaluate(
                 config,
@@ -218,6 +212,6 @@ def simulate(config: Config, key, chunk, traced):
     out["roadmap_vertices"][: len(rm.vertices)] = rm.vertices
     out["roadmap_edges"] = np.full((E, 2), -1, np.int32)
     out["roadmap_edges"][: len(rm.edges)] = rm.edges
-    out["final_paths"] = prm.pad_paths(paths, rm.vertices, I)[0]
+    out["final_paths"] = prm_graph.pad_paths(paths, rm.vertices, I)[0]
     out["final_paths"][[len(q) < 2 for q in paths]] = np.nan
     return out

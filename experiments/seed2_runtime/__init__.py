@@ -21,29 +21,15 @@ Package layout: :mod:`~experiments.seed2_runtime.problem` (Config, the scenario 
 :mod:`~experiments.seed2_runtime.report` (summarize, metrics, figures, report text).
 """
 
-from experiments.seed2_runtime.problem import (
-    DESCRIPTION,
-    MAX_PATH,
-    METHODS,
-    TRACED,
-    Config,
-    num_chunks,
-    scenario,
-    setup,
-)
+from experiments import Experiment, Grid
+from experiments.seed2_runtime.problem import Config
 from experiments.seed2_runtime.report import summarize
-from experiments.seed2_runtime.run import JIT_SIMULATE, simulate
+from experiments.seed2_runtime.run import simulate
 
-__all__ = [
-    "DESCRIPTION",
-    "JIT_SIMULATE",
-    "MAX_PATH",
-    "METHODS",
-    "TRACED",
-    "Config",
-    "num_chunks",
-    "scenario",
-    "setup",
-    "simulate",
-    "summarize",
-]
+EXPERIMENT = Experiment(
+    config_cls=Config,
+    simulate=simulate,
+    summarize=summarize,
+    description="Seed 2 Table A.1: GP-PRM creation and planning time, adaptive vs equidistant",
+    chunks=Grid(scenario=lambda config: config.scenarios),
+)

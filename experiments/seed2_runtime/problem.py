@@ -7,11 +7,10 @@ import dataclasses
 
 import numpy as np
 
-from experiments.framework.config import check_at_least
+from experiments.framework.config import FIXED, check_at_least, check_nested
 from safejax.planning import scenarios, surface
+from safejax.planning.options import EstimatorOptions
 
-DESCRIPTION = "Seed 2 Table A.1: GP-PRM creation and planning time, adaptive vs equidistant"
-TRACED = ()
 METHODS = ("adaptive", "equidistant")
 MAX_PATH = 64  # capacity for the stored planned path (vertices)
 
@@ -25,9 +24,11 @@ class Config:
       n_runs: timed repetitions per scenario and method (mean +- std reported).
       warmup: untimed runs per scenario and method before the timed ones (compilation).
       n_vertices, k_nn, p_min: Algorithm 2 (Sec. 7.2: 100, 5, 0.7).
-      n_samples, eps: Monte Carlo samples and Eq. (5) tolerance (3000, 0.01).
-      num_candidates: Algorithm 1 candidates per edge.
-      max_level: last refinement level of the equidistant baseline (2**level + 1 points).
+      options: the estimator settings (``planning.options.EstimatorOptions``) of Algorithm 1:
+        n_samples and eps the Monte Carlo samples and Eq. (5) tolerance (3000, 0.01),
+        num_candidates its candidates per edge, and the others of the adaptive method; the
+        equidistant baseline (until indefinite) takes n_samples and max_level, its last
+        refinement level (2**level + 1 points).
       pool_size: uniform configurations from which free ones (posterior mean > 0) are drawn.
       data_seed: seed of the implicit-surface data.
       x64: run in float64.
@@ -42,10 +43,16 @@ class Config:
     n_vertices: int = 100
     k_nn: int = 5
     p_min: float = 0.7
-    n_samples: int = 3000
-    eps: float = 0.01
-    num_candidates: int = 64
-    max_level: int = 10
+    options: EstimatorOptions = dataclasses.field(
+        default=EstimatorOptions(eps=0.01, n_samples=3000, num_candidates=64, max_level=10),
+        metadata={
+            FIXED: {
+                "method": "set per method: 'adaptive' and the baseline's 'until_indefinite'",
+                "spacing": "not read by either method",
+                "gamma": "not read by either method",
+            }
+        },
+    )
     pool_size: int = 4000
     data_seed: int = 0
     x64: bool = True
@@ -57,25 +64,23 @@ class Config:
             raise ValueError(
                 f"scenarios: expected names from {sorted(known)}, got {self.scenarios}"
             )
-        check_at_least(
-            self, ("n_runs", "n_vertices", "k_nn", "n_samples", "pool_size", "max_level")
-        )
+        check_at_least(self, ("n_runs", "n_vertices", "k_nn", "pool_size"))
+        check_at_least(self, ("options.n_samples", "options.max_level"))
         if self.warmup < 0:
             raise ValueError(f"warmup: expected an integer >= 0, got {self.warmup}")
         if self.k_nn >= self.n_vertices:
             raise ValueError(f"k_nn: expected fewer than n_vertices, got {self.k_nn}")
         if not 0.0 <= self.p_min < 1.0:
             raise ValueError(f"p_min: expected a value in [0, 1), got {self.p_min}")
-        if not 0.0 < self.eps < 1.0:
-            raise ValueError(f"eps: expected a value in (0, 1), got {self.eps}")
+        if not 0.0 < self.options.eps < 1.0:
+            raise ValueError(f"options.eps: expected a value in (0, 1), got {self.options.eps}")
         if not self.min_radius >= 0:
             raise ValueError(f"min_radius: expected a value >= 0, got {self.min_radius}")
-        if self.num_candidates < 2:
-            raise ValueError(f"num_candidates: expected >= 2, got {self.num_candidates}")
-
-
-def num_chunks(config: Config) -> int:
-    return len(config.scenarios)
+        if self.options.num_candidates is None or self.options.num_candidates < 2:
+            raise ValueError(
+                f"options.num_candidates: expected >= 2, got {self.options.num_candidates}"
+            )
+        check_nested("options", self.options)
 
 
 def scenario(config: Config, name: str) -> scenarios.Scenario:

@@ -240,9 +240,9 @@ def summarize(config, outputs, extras) -> Results:
         [
             "Roadmap creation (Algorithm 2) and waypoint planning (Algorithm 3) on four "
             f"Sec. 7.2-like scenarios, {config.n_runs} runs each; n_V = {config.n_vertices}, "
-            f"k_NN = {config.k_nn}, p_min = {config.p_min}, N = {config.n_samples}, "
-            f"eps = {config.eps}. Times exclude the first (compiling) calls of each method, "
-            "reported as `compile_s` in metrics.json.",
+            f"k_NN = {config.k_nn}, p_min = {config.p_min}, N = {config.options.n_samples}, "
+            f"eps = {config.options.eps}. Times exclude the first (compiling) calls of each "
+            "method, reported as `compile_s` in metrics.json.",
             "",
             paper_vs_ours_table(rows),
             "",

@@ -13,8 +13,7 @@ from jax import monitoring
 from experiments.seed2_runtime.problem import MAX_PATH, METHODS, Config, setup
 from safejax import geometry
 from safejax.planning import prm
-
-JIT_SIMULATE = False  # host-side roadmap and graph search; the estimators jit their own pieces
+from safejax.planning.options import EstimatorOptions
 
 _COMPILE = []  # (end, seconds) of every compile phase (tracing, lowering, XLA) since listening
 
@@ -42,15 +41,11 @@ def _compile_clock():
     return total
 
 
-def _options(config: Config, method: str) -> dict:
+def _options(config: Config, method: str) -> EstimatorOptions:
+    o = config.options
     if method == "adaptive":
-        return dict(
-            method="adaptive",
-            eps=config.eps,
-            n_samples=config.n_samples,
-            num_candidates=config.num_candidates,
-        )
-    return dict(method="until_indefinite", n_samples=config.n_samples, max_level=config.max_level)
+        return o._replace(method="adaptive")
+    return EstimatorOptions(method="until_indefinite", n_samples=o.n_samples, max_level=o.max_level)
 
 
 def effort(method: str, n_points, n_samples: int) -> tuple[float, float]:
@@ -81,19 +76,21 @@ def _once(config, sc, post, pool, method, key, first):
         k_nn=config.k_nn,
         p_min=config.p_min,
         first=first,
-        **opts,
+        options=opts,
     )
     t1 = time.perf_counter()
     c1 = _compile_clock()
-    plan_opts = {k: v for k, v in opts.items() if k != "num_candidates"}
-    plan = prm.plan_waypoint(jax.random.fold_in(key, 1), post, rm, sc.start, sc.goal, **plan_opts)
+    plan_opts = opts._replace(num_candidates=None)  # whole paths: prm.PATH_CANDIDATES
+    plan = prm.plan_waypoint(
+        jax.random.fold_in(key, 1), post, rm, sc.start, sc.goal, options=plan_opts
+    )
     t2 = time.perf_counter()
     compiled = (c1 - c0, _compile_clock() - c1)
     return rm, plan, (t1 - t0, t2 - t1), compiled
 
 
 def simulate(config: Config, key, chunk, traced):
-    sc, post, pool = setup(config, config.scenarios[int(chunk)])
+    sc, post, pool = setup(config, chunk.value["scenario"])
     R, M = config.n_runs, len(METHODS)
     out = {
         "creation_s": np.zeros((R, M)),
@@ -124,7 +121,7 @@ def simulate(config: Config, key, chunk, traced):
             out["compile_in_run_s"][r, m] = compiled
             n_points = np.asarray(rm.evaluated["n_points"])
             out["points_per_edge"][r, m] = float(np.mean(n_points))
-            samples, normals = effort(method, n_points, config.n_samples)
+            samples, normals = effort(method, n_points, config.options.n_samples)
             out["samples_per_edge"][r, m], out["normals_per_edge"][r, m] = samples, normals
             out["edges_evaluated"][r, m] = len(rm.evaluated["pairs"])
             out["edges_kept"][r, m] = len(rm.edges)

@@ -33,46 +33,15 @@ the evaluator options, the offset family and the synthetic dip),
 :mod:`~experiments.seed2_thin_obstacle.report` (summarize, metrics, figures, report text).
 """
 
-from experiments.seed2_thin_obstacle.problem import (
-    DESCRIPTION,
-    METHODS,
-    PROBE_SPACING,
-    SYNTHETIC,
-    SYNTHETIC_COV,
-    TRACED,
-    Config,
-    capacity,
-    num_chunks,
-    offset_family,
-    options,
-    problem,
-    synthetic,
-    synthetic_capacity,
-    synthetic_equidistant,
-)
-from experiments.seed2_thin_obstacle.report import summarize, wall_crossing_counts
-from experiments.seed2_thin_obstacle.run import JIT_SIMULATE, mean_minimum, simulate, synthetic_row
+from experiments import Experiment, Grid
+from experiments.seed2_thin_obstacle.problem import METHODS, Config
+from experiments.seed2_thin_obstacle.report import summarize
+from experiments.seed2_thin_obstacle.run import simulate
 
-__all__ = [
-    "DESCRIPTION",
-    "JIT_SIMULATE",
-    "METHODS",
-    "PROBE_SPACING",
-    "SYNTHETIC",
-    "SYNTHETIC_COV",
-    "TRACED",
-    "Config",
-    "capacity",
-    "mean_minimum",
-    "num_chunks",
-    "offset_family",
-    "options",
-    "problem",
-    "simulate",
-    "summarize",
-    "synthetic",
-    "synthetic_capacity",
-    "synthetic_equidistant",
-    "synthetic_row",
-    "wall_crossing_counts",
-]
+EXPERIMENT = Experiment(
+    config_cls=Config,
+    simulate=simulate,
+    summarize=summarize,
+    description="Seed 2 Sec. 7.1: thin obstacle, adaptive vs equidistant coarse / fine, GP-PRM",
+    chunks=Grid(method=lambda config: METHODS),
+)

@@ -10,11 +10,9 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.framework.config import check_at_least
+from experiments.framework.config import FIXED, check_at_least, check_nested, get_path
 from safejax.planning import scenarios, surface
-
-DESCRIPTION = "Seed 2 Sec. 7.1: thin obstacle, adaptive vs equidistant coarse / fine, GP-PRM"
-TRACED = ()
+from safejax.planning.options import EstimatorOptions
 
 METHODS = ("coarse", "adaptive", "fine")
 # spec §5 C.14: the GP-free synthetic dip along t in [0, 0.6]
@@ -32,13 +30,15 @@ class Config:
       pool_seed: seed of the uniform candidates of the vertex pool.
       pool_size: uniform candidates; those with positive posterior mean form the pool.
       n_vertices: n_V; k_nn: neighbours per vertex; p_min: edge / path threshold.
-      eps: tolerance of Eq. (5); n_samples: Monte Carlo samples N.
+      options: the estimators' settings (``planning.options.EstimatorOptions``): eps the
+        tolerance of Eq. (5), n_samples the Monte Carlo samples N, max_points the capacity of
+        Algorithm 1's discretization (the method, candidates and spacing are set per
+        evaluator from the keys below).
       coarse_spacing, fine_spacing: the equidistant spacings of Table 1.
       crossing_candidates: candidates of Algorithm 1 on a crossing (length 0.2).
       edge_candidates: candidates of Algorithm 1 per roadmap edge.
       path_candidates: candidates of Algorithm 1 per whole waypoint path.
       synthetic_candidates: candidates of Algorithm 1 on the synthetic path (spec: 1201).
-      max_points: capacity of Algorithm 1's discretization.
       edge_capacity, path_capacity: capacity (points) of the equidistant methods per edge / path
         at the fine spacing (the coarse one gets half); a longer path is evaluated more coarsely,
         which the report flags.
@@ -55,15 +55,22 @@ class Config:
     n_vertices: int = 100
     k_nn: int = 10
     p_min: float = 0.7
-    eps: float = 0.01
-    n_samples: int = 3000
+    options: EstimatorOptions = dataclasses.field(
+        default=EstimatorOptions(eps=0.01, n_samples=3000, max_points=64),
+        metadata={
+            FIXED: {
+                "method": "set per evaluator: coarse and fine equidistant, adaptive Algorithm 1",
+                "num_candidates": "set from crossing_candidates, edge_candidates, path_candidates",
+                "spacing": "set from coarse_spacing and fine_spacing",
+            }
+        },
+    )
     coarse_spacing: float = 0.012
     fine_spacing: float = 0.006
     crossing_candidates: int = 256
     edge_candidates: int = 256
     path_candidates: int = 512
     synthetic_candidates: int = 1201
-    max_points: int = 64
     edge_capacity: int = 256
     path_capacity: int = 512
     n_offsets: int = 20
@@ -72,7 +79,7 @@ class Config:
     x64: bool = True
 
     def __post_init__(self):
-        check_at_least(self, ("pool_size", "n_samples", "n_offsets"))
+        check_at_least(self, ("pool_size", "options.n_samples", "n_offsets"))
         for name in ("data_seed", "pool_seed", "shuffle_seed"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name}: expected an integer >= 0, got {getattr(self, name)}")
@@ -81,18 +88,19 @@ class Config:
                 f"n_vertices: expected more than k_nn = {self.k_nn} (k_nn >= 1), "
                 f"got {self.n_vertices}"
             )
+        max_points = self.options.max_points
+        if max_points < 2:
+            raise ValueError(f"options.max_points: expected an integer >= 2, got {max_points}")
         cands = ("crossing_candidates", "edge_candidates", "path_candidates")
         for name in (*cands, "synthetic_candidates"):
-            if getattr(self, name) < self.max_points:
-                raise ValueError(f"{name}: expected at least max_points = {self.max_points}")
-        if self.max_points < 2:
-            raise ValueError(f"max_points: expected an integer >= 2, got {self.max_points}")
+            if getattr(self, name) < max_points:
+                raise ValueError(f"{name}: expected at least options.max_points = {max_points}")
         for name in ("edge_capacity", "path_capacity"):
             if getattr(self, name) < 4:
                 raise ValueError(f"{name}: expected an integer >= 4, got {getattr(self, name)}")
-        for name in ("p_min", "eps"):
-            if not 0.0 < getattr(self, name) < 1.0:
-                raise ValueError(f"{name}: expected a value in (0, 1), got {getattr(self, name)}")
+        for name in ("p_min", "options.eps"):
+            if not 0.0 < get_path(self, name) < 1.0:
+                raise ValueError(f"{name}: expected a value in (0, 1), got {get_path(self, name)}")
         if not 0.0 < self.fine_spacing < self.coarse_spacing:
             raise ValueError(
                 f"fine_spacing: expected 0 < fine_spacing < coarse_spacing, got {self.fine_spacing}"
@@ -100,10 +108,7 @@ class Config:
         lo, hi = self.offset_heights
         if not 0.0 < lo <= hi < 1.0:
             raise ValueError(f"offset_heights: expected 0 < low <= high < 1, got {(lo, hi)}")
-
-
-def num_chunks(config: Config) -> int:
-    return len(METHODS)
+        check_nested("options", self.options)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -125,35 +130,30 @@ def problem(config: Config):
     return sc, X, z, post, cand[mean > 0.0]
 
 
-def options(config: Config, method: str, kind: str) -> dict:
-    """``path_safety`` options of a method for a ``kind`` of path ("crossing", "edge", "path").
+def options(config: Config, method: str, kind: str) -> EstimatorOptions:
+    """The estimator options of a method for a ``kind`` of path ("crossing", "edge", "path").
 
     Equidistant capacities: ``edge_capacity`` / ``path_capacity`` at the fine spacing, half of it
     at the coarse spacing (same maximum length); a crossing (length 0.2) uses the edge capacity.
     """
-    common = {"eps": config.eps, "n_samples": config.n_samples}
+    common = config.options
     if method == "adaptive":
         cands = {
             "crossing": config.crossing_candidates,
             "edge": config.edge_candidates,
             "path": config.path_candidates,
         }[kind]
-        return {
-            **common,
-            "method": "adaptive",
-            "num_candidates": cands,
-            "max_points": config.max_points,
-        }
+        return common._replace(method="adaptive", num_candidates=cands)
     cap = config.path_capacity if kind == "path" else config.edge_capacity
     spacing = config.fine_spacing if method == "fine" else config.coarse_spacing
     if method == "coarse":
         cap = max(4, math.ceil(cap * config.fine_spacing / config.coarse_spacing))
-    return {**common, "method": "equidistant", "spacing": spacing, "max_points": cap}
+    return common._replace(method="equidistant", spacing=spacing, max_points=cap)
 
 
 def capacity(config: Config, method: str, kind: str) -> int:
     """Largest number of points a method returns for a kind of path (the padding width)."""
-    return options(config, method, kind)["max_points"]
+    return options(config, method, kind).max_points
 
 
 def offset_family(config: Config, crossing):
@@ -192,10 +192,12 @@ def synthetic(config: Config, dtype=jnp.float64):
 def synthetic_equidistant(config: Config, spacing: float, dtype=jnp.float64):
     """Equidistant points of the synthetic path at most ``spacing`` apart: (t, mean, cov)."""
     m = math.ceil(SYNTHETIC["length"] / spacing - 1e-9) + 1
-    cfg = dataclasses.replace(config, synthetic_candidates=m, max_points=2)
+    options = config.options._replace(max_points=2)
+    cfg = dataclasses.replace(config, synthetic_candidates=m, options=options)
     return synthetic(cfg, dtype)
 
 
 def synthetic_capacity(config: Config) -> int:
     """Padding width of the synthetic row's points (the fine grid or Algorithm 1's capacity)."""
-    return max(config.max_points, math.ceil(SYNTHETIC["length"] / config.fine_spacing - 1e-9) + 1)
+    fine = math.ceil(SYNTHETIC["length"] / config.fine_spacing - 1e-9) + 1
+    return max(config.options.max_points, fine)

@@ -340,7 +340,7 @@ def _report(config, M, quick):
         f"Scenario `scenarios.thin_wall()` (wall 0.008 thick up to y = 0.75), data seed "
         f"{config.data_seed}, GP `surface.THIN_OBSTACLE`. Evaluators: equidistant "
         f"{config.coarse_spacing:g} (coarse), equidistant {config.fine_spacing:g} (fine), "
-        f"Algorithm 1 with eps = {config.eps:g}, N = {config.n_samples} on "
+        f"Algorithm 1 with eps = {config.options.eps:g}, N = {config.options.n_samples} on "
         f"{config.crossing_candidates} / {config.edge_candidates} / {config.path_candidates} "
         f"candidates per crossing / edge / path. GP-PRM: n_V = {config.n_vertices}, k_NN = "
         f"{config.k_nn}, p_min = {config.p_min:g}, vertices by farthest-point sampling from the "

@@ -24,9 +24,7 @@ from experiments.seed2_thin_obstacle.problem import (
 )
 from safejax import geometry
 from safejax.planning import path_safety as ps
-from safejax.planning import prm, surface
-
-JIT_SIMULATE = False  # host-side: GP-PRM uses numpy / scipy, each piece jits itself
+from safejax.planning import prm, prm_graph, surface
 
 
 def mean_minimum(post, segments, spacing: float = PROBE_SPACING) -> np.ndarray:
@@ -49,7 +47,8 @@ def _pad(x, n, fill=np.nan):
 def _along(config, key, post, segments, method, kind):
     """Evaluate (B, 2, 2) segments with a method; returns (PathSafety, seconds)."""
     t0 = time.perf_counter()
-    res = prm.evaluate_paths(key, post, jnp.asarray(segments), **options(config, method, kind))
+    opts = options(config, method, kind)
+    res = prm.evaluate_paths(key, post, jnp.asarray(segments), options=opts)
     res = jax.tree.map(np.asarray, jax.block_until_ready(res))
     return res, time.perf_counter() - t0
 
@@ -59,28 +58,40 @@ def synthetic_row(config, key, method):
     points' positions)``."""
     if method == "adaptive":
         t, mean, cov = synthetic(config)
+        o = config.options
         res = ps.adaptive(
-            key, mean, cov, config.eps, n_samples=config.n_samples, max_points=config.max_points
+            key,
+            mean,
+            cov,
+            o.eps,
+            n_samples=o.n_samples,
+            max_points=o.max_points,
+            stop_rule=o.stop_rule,
+            selection=o.selection,
+            estimator=o.estimator,
+            qmc=o.qmc,
+            replicas=o.replicas,
         )
         s = np.where(res.order >= 0, np.asarray(t)[np.maximum(res.order, 0)], np.nan)
         return float(res.prob), int(res.n_points), s
     spacing = config.fine_spacing if method == "fine" else config.coarse_spacing
     t, mean, cov = synthetic_equidistant(config, spacing)
-    p, _ = ps.mc_orthant(key, mean, cov, config.n_samples)
+    p, _ = ps.mc_orthant(key, mean, cov, config.options.n_samples)
     return float(p), int(t.shape[0]), np.asarray(t)
 
 
 def simulate(config: Config, key, chunk, traced):
-    """One method (chunk index into ``METHODS``): crossing, offsets, synthetic, GP-PRM."""
+    """One method (a chunk, host-side: GP-PRM uses numpy / scipy, each piece jits itself):
+    crossing, offsets, synthetic, GP-PRM."""
     del traced
-    method = METHODS[int(chunk)]
+    method = chunk.value["method"]
     k_cross, k_off, k_syn, k_build, k_plan = jax.random.split(key, 5)
     sc, _, _, post, pool = problem(config)
 
     # 1. along one path
     res, _ = _along(config, k_cross, post, sc.crossing[None], method, "crossing")
     res, t_cross = _along(config, k_cross, post, sc.crossing[None], method, "crossing")  # warm
-    cap = max(config.max_points, *(capacity(config, m, "crossing") for m in METHODS))
+    cap = max(config.options.max_points, *(capacity(config, m, "crossing") for m in METHODS))
     fam = offset_family(config, sc.crossing)
     off, _ = _along(config, k_off, post, fam, method, "crossing")
     syn_p, syn_m, syn_s = synthetic_row(config, k_syn, method)
@@ -95,12 +106,12 @@ def simulate(config: Config, key, chunk, traced):
         n_vertices=config.n_vertices,
         k_nn=config.k_nn,
         p_min=config.p_min,
-        **opts_e,
+        options=opts_e,
     )
     t_build = time.perf_counter() - t0
     t0 = time.perf_counter()
     plan = prm.plan_waypoint(
-        k_plan, post, rm, sc.start, sc.goal, shuffle_seed=config.shuffle_seed, **opts_p
+        k_plan, post, rm, sc.start, sc.goal, shuffle_seed=config.shuffle_seed, options=opts_p
     )
     t_plan = time.perf_counter() - t0
 
@@ -128,7 +139,7 @@ def simulate(config: Config, key, chunk, traced):
     vid = used[plan.vertices] if len(plan.vertices) else np.zeros(0, int)
     plan_pairs = [lookup[tuple(sorted((int(u), int(w))))] for u, w in zip(vid[:-1], vid[1:])]
     # every scored candidate of Algorithm 3: called safe, and through the true obstacles
-    cands = prm.waypoint_candidates(rm, sc.start, sc.goal, shuffle_seed=config.shuffle_seed)
+    cands = prm_graph.waypoint_candidates(rm, sc.start, sc.goal, shuffle_seed=config.shuffle_seed)
     scores = np.zeros(0) if plan.scores is None else np.asarray(plan.scores)
     cand_hits = np.array(
         [bool(geometry.polyline_collides(sc.obstacles, rm.vertices[c])) for c in cands], bool

@@ -5,9 +5,10 @@ Ground truth ``g(x) = 0.3 + (x - 5) / 80 + sin(1000 / x^2) / 4``, 1000 noisy obs
 and the path ``t1 = 8 -> t2 = 17``. One data draw (``data_seed``), many Monte Carlo seeds, one
 chunk per seed. Per seed:
 
-* Algorithm 1 (``path_safety.adaptive``) with tolerance ``eps`` and N = ``n_samples`` on
-  ``num_candidates`` equally spaced candidates: the in-loop estimate ``xi_hat``, the number of
-  points, the points, the xi and residual-risk traces;
+* Algorithm 1 (``path_safety.adaptive``) with the settings ``options`` (an
+  ``EstimatorOptions``): tolerance ``options.eps`` and N = ``options.n_samples`` on
+  ``options.num_candidates`` equally spaced candidates: the in-loop estimate ``xi_hat``, the
+  number of points, the points, the xi and residual-risk traces;
 * a fresh re-estimate at the final points with ``n_fresh`` new samples (``mc_orthant`` on the
   selected sub-covariance, spec §5 B.11);
 * the bisection benchmark of A.4.3: the points ``8 + 9 * bisection_fractions(bisection_points)``
@@ -22,25 +23,17 @@ the bisection grid), :mod:`~experiments.seed2_toy.run` (simulate),
 :mod:`~experiments.seed2_toy.report` (summarize, metrics, figures, report text).
 """
 
-from experiments.seed2_toy.problem import (
-    DESCRIPTION,
-    TRACED,
-    Config,
-    bisection_positions,
-    num_chunks,
-    problem,
-)
+from experiments import Experiment
+from experiments.seed2_toy.problem import Config
 from experiments.seed2_toy.report import summarize
-from experiments.seed2_toy.run import fresh_estimate, simulate
+from experiments.seed2_toy.run import simulate
 
-__all__ = [
-    "DESCRIPTION",
-    "TRACED",
-    "Config",
-    "bisection_positions",
-    "fresh_estimate",
-    "num_chunks",
-    "problem",
-    "simulate",
-    "summarize",
-]
+EXPERIMENT = Experiment(
+    config_cls=Config,
+    simulate=simulate,
+    summarize=summarize,
+    description="Seed 2 A.4.3: toy path, Algorithm 1 vs bisection grid, Figs. A.13-A.15",
+    chunks=lambda config: config.n_seeds,
+    mode="traced",  # simulate is pure jax: one jit(vmap(simulate)) per chunk
+    traced=("options.eps",),
+)

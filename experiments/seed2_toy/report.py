@@ -86,7 +86,9 @@ def _metrics(config, s):
         for k in range(min(17, m[i], bis.shape[1]))
     ]
     resid = ad["residual"].astype(float)
-    resid_ucb = resid + 2 * np.sqrt(np.clip(resid * (1 - resid), 0, None) / config.n_samples)
+    resid_ucb = resid + 2 * np.sqrt(
+        np.clip(resid * (1 - resid), 0, None) / config.options.n_samples
+    )
     marks = [k for k in BISECTION_MARKS if k <= config.bisection_points]
     if config.bisection_points not in marks:
         marks.append(config.bisection_points)
@@ -96,8 +98,8 @@ def _metrics(config, s):
         "xi_reference_per_seed": ref_each.tolist(),
         "reference_method": (
             f"mc_orthant on the points t[::{config.reference_stride}] of the "
-            f"{config.num_candidates} equally spaced candidates, {config.n_reference} samples "
-            f"per seed, pooled over {n_seeds} seeds"
+            f"{config.options.num_candidates} equally spaced candidates, {config.n_reference} "
+            f"samples per seed, pooled over {n_seeds} seeds"
         ),
         "adaptive_points": m.tolist(),
         "adaptive_points_median": float(np.median(m)),
@@ -124,7 +126,7 @@ def _metrics(config, s):
         "added_points_near_minima_fraction": near,
         "bisection_ge_adaptive_equal_m_le17_fraction": float(np.mean(ge)) if ge else None,
         "residual_at_termination": resid.tolist(),
-        "residual_plus_2se_below_eps_fraction": float((resid_ucb < config.eps).mean()),
+        "residual_plus_2se_below_eps_fraction": float((resid_ucb < config.options.eps).mean()),
     }
 
 
@@ -196,14 +198,14 @@ def _fig_a15(config, s):
     ma = np.arange(1, ad["residual_trace"].shape[1] + 1)
     for i in range(ad["residual_trace"].shape[0]):
         r = ad["residual_trace"][i]
-        up = r + 2 * np.sqrt(np.clip(r * (1 - r), 0, None) / config.n_samples)
+        up = r + 2 * np.sqrt(np.clip(r * (1 - r), 0, None) / config.options.n_samples)
         alpha = 1.0 if i == 0 else 0.25
         ax.plot(ma, np.where(r > 0, r, np.nan), color="tab:red", marker=".", alpha=alpha, lw=1)
         ax.plot(ma, up, color="tab:blue", marker=".", alpha=alpha, lw=1)
-    ax.axhline(config.eps, color="k", lw=1.2)
+    ax.axhline(config.options.eps, color="k", lw=1.2)
     ax.plot([], [], color="tab:red", label="largest residual risk")
     ax.plot([], [], color="tab:blue", label="+ 2 MC std")
-    ax.plot([], [], color="k", label=f"eps = {config.eps:g}")
+    ax.plot([], [], color="k", label=f"eps = {config.options.eps:g}")
     ax.set_yscale("log")
     ax.set_xlabel("discretization points m")
     ax.set_ylabel("residual risk")
@@ -261,7 +263,7 @@ def _report(config, metrics, n_seeds, quick):
             "points at termination (median [min, max])",
             'adaptive "much fewer" than the 1000 of the grid',
             _range(M["adaptive_points"], 0),
-            f"eps = {config.eps:g}, N = {config.n_samples}",
+            f"eps = {config.options.eps:g}, N = {config.options.n_samples}",
         ),
         ("points at termination [P] (expected)", "10-14", _range(M["adaptive_points"], 0), ""),
         (
@@ -331,16 +333,17 @@ def _report(config, metrics, n_seeds, quick):
         ),
     ]
     scale = "quick" if quick else "paper-scale"
+    o = config.options
     lines = [
         "## Toy example of A.4.3: Algorithm 1 against the bisection grid",
         "",
         f"One data draw (`data_seed = {config.data_seed}`, {config.n_train} points, noise "
         f"variance {config.noise_var:g}), GP with the fixed hyper-parameters "
         f"`toy.HYPERPARAMETERS` = {toy.HYPERPARAMETERS}, path 8 -> 17, {n_seeds} Monte Carlo "
-        f"seeds ({scale} config). Algorithm 1: eps = {config.eps:g}, N = {config.n_samples}, "
-        f"{config.num_candidates} candidates, selection `{config.selection}`, stop rule "
-        f"`{config.stop_rule}`, estimator `{config.estimator}`. Bisection grid: "
-        f"{config.bisection_points} points, N = {config.n_samples}, one set of draws per seed "
+        f"seeds ({scale} config). Algorithm 1: eps = {o.eps:g}, N = {o.n_samples}, "
+        f"{o.num_candidates} candidates, selection `{o.selection}`, stop rule "
+        f"`{o.stop_rule}`, estimator `{o.estimator}`. Bisection grid: "
+        f"{config.bisection_points} points, N = {o.n_samples}, one set of draws per seed "
         "for the whole trace.",
         "",
         f"Reference: {M['reference_method']}.",

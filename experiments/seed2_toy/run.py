@@ -36,7 +36,8 @@ def fresh_estimate(key, mean, cov, order, n_samples: int):
 def simulate(config: Config, key, chunk, traced):
     """One Monte Carlo seed: Algorithm 1, its fresh re-estimate, the bisection trace, reference."""
     del chunk  # the runner already folded it into the key
-    eps = traced.get("eps", config.eps)
+    opts = config.options
+    eps = traced.get("options.eps", opts.eps)
     k_ad, k_fresh, k_bis, k_ref = jax.random.split(key, 4)
     X, z, post, t, mean, cov = problem(config)
 
@@ -45,18 +46,20 @@ def simulate(config: Config, key, chunk, traced):
         mean,
         cov,
         eps,
-        n_samples=config.n_samples,
-        max_points=config.max_points,
-        stop_rule=config.stop_rule,
-        selection=config.selection,
-        estimator=config.estimator,
+        n_samples=opts.n_samples,
+        max_points=opts.max_points,
+        stop_rule=opts.stop_rule,
+        selection=opts.selection,
+        estimator=opts.estimator,
+        qmc=opts.qmc,
+        replicas=opts.replicas,
     )
     fresh, fresh_se = fresh_estimate(k_fresh, mean, cov, res.order, config.n_fresh)
 
     tb = bisection_positions(config, t.dtype)
     _, mean_b, cov_b = ps.path_posterior(post, _edge(t.dtype), tb - toy.PATH[0])
     order_b = jnp.arange(config.bisection_points)
-    bis = ad.sequential_orthant(k_bis, mean_b, cov_b, order_b, n_samples=config.n_samples)
+    bis = ad.sequential_orthant(k_bis, mean_b, cov_b, order_b, n_samples=opts.n_samples)
 
     sl = slice(None, None, config.reference_stride)
     ref, ref_se = ps.mc_orthant(k_ref, mean[sl], cov[sl, sl], config.n_reference)

@@ -1,9 +1,11 @@
 """The Zermelo boat of Ch. 4 as a ``brax.envs.Env`` (single-robot goal reaching in wind).
 
 Brax's wrappers (``brax.envs.wrappers.training.wrap``: vmap, episode length, auto reset) and its
-trainers run on it unchanged. The step is ``envs.boat.step`` (the one single-boat step, also the
-masked boat family's in ``rl.meta_zermelo``); ``pipeline_state`` holds the ``zermelo.State`` and
-the index of the episode's wind field.
+trainers run on it unchanged. The reset and the step are ``envs.boat.reset`` / ``step`` (the one
+single-boat step, also the masked boat family's in ``rl.meta_zermelo``); ``pipeline_state`` holds
+the ``zermelo.State`` (``"team"``), the index of the episode's wind field in the bank
+(``"field"``) and the episode's start (``"start"``), from which the step rebuilds the episode's
+``boat.BoatParams``.
 
 * reset: a wind field drawn from the environment's bank of fields, a start uniform in the left
   third of the domain, heading uniform, the goal fixed.
@@ -50,7 +52,7 @@ class BoatEnv(brax_base.Env):
             raise ValueError(f"substeps: expected an int >= 1, got {substeps}")
         self._fields = fields
         goal = tuple(float(g) for g in goal)
-        self._spec = boat.BoatSpec(params, int(substeps), goal=goal, bonus=10.0, penalty=10.0)
+        self._spec = boat.BoatSpec(params, int(substeps), goal, bonus=10.0, penalty=10.0)
 
     @property
     def spec(self) -> boat.BoatSpec:
@@ -69,8 +71,11 @@ class BoatEnv(brax_base.Env):
     def backend(self) -> str:
         return "jax"
 
-    def _field(self, index):
-        return jax.tree.map(lambda a: a[index], self._fields)
+    def task(self, index, start) -> boat.BoatParams:
+        """The ``boat.BoatParams`` of an episode in the bank's field ``index`` from ``start``
+        (3,)."""
+        field = jax.tree.map(lambda a: a[index], self._fields)
+        return boat.BoatParams(field, start, self._spec)
 
     def reset(self, rng) -> brax_base.State:
         k_field, k_start, k_head = jax.random.split(rng, 3)
@@ -80,10 +85,11 @@ class BoatEnv(brax_base.Env):
             k_start, (2,), minval=jnp.array([5.0, 5.0]), maxval=jnp.array([35.0, 95.0])
         )
         theta = jax.random.uniform(k_head, (), minval=-math.pi, maxval=math.pi)
-        obs, team = boat.reset(self._spec, jnp.concatenate([q, theta[None]]))
+        start = jnp.concatenate([q, theta[None]])
+        obs, team = boat.reset(k_start, self.task(index, start))
         zero = jnp.zeros(())
         return brax_base.State(
-            pipeline_state={"team": team, "field": index},
+            pipeline_state={"team": team, "field": index, "start": start},
             obs=obs,
             reward=zero,
             done=zero,
@@ -94,11 +100,12 @@ class BoatEnv(brax_base.Env):
         """One step; ``action`` (1,) finite (a wrong shape raises always, a non-finite value
         eagerly, and in checked mode under ``jit``)."""
         action = _checks.as_array("action", action, shape=(1,))
-        team, index = state.pipeline_state["team"], state.pipeline_state["field"]
+        ps = state.pipeline_state
         u = 0.3 * math.pi * jnp.clip(action[0], -1.0, 1.0)
-        obs, team, reward, _, done, info = boat.step(self._spec, team, u, self._field(index))
+        task = self.task(ps["field"], ps["start"])
+        obs, team, reward, _, done, info = boat.step(None, ps["team"], u, task)
         return state.replace(
-            pipeline_state={"team": team, "field": index},
+            pipeline_state={**ps, "team": team},
             obs=obs,
             reward=reward,
             done=jnp.maximum(state.done, done.astype(jnp.float32)),

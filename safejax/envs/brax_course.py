@@ -2,15 +2,16 @@
 
 Brax's wrappers (``brax.envs.wrappers.training.wrap``: vmap, episode length, auto reset) and its
 trainers run on it unchanged. The model is kinematic with purely geometric collision and ray
-queries (spec ch5 §7.7), so this subclasses ``Env``, not ``PipelineEnv``. Its ``step`` is
-``obstacle_course.step`` (the transition that ``obstacle_course.rollout`` scans for FedGen's
-rollouts, one implementation) on the ``RobotState`` in ``pipeline_state["robot"]``, then
-``observe``.
+queries (spec ch5 §7.7), so this subclasses ``Env``, not ``PipelineEnv``. Its ``reset`` and
+``step`` are ``obstacle_course.reset`` / ``step`` (the pure step that ``obstacle_course.rollout``
+scans for FedGen's rollouts, one implementation) on the ``RobotState`` in
+``pipeline_state["robot"]``, with the episode's ``CourseParams`` rebuilt from the bank index
+``pipeline_state["course"]`` and the disturbances ``pipeline_state["d"]``.
 
-* reset: a course drawn uniformly from the environment's bank, the start ``cfg.x0``
-  (``obstacle_course.initial_state``), and the episode's i.i.d. disturbance sequence
-  (horizon,) drawn from the reset key
-  (``obstacle_course.disturbance_sequence``; zeros for the other disturbances).
+* reset: a course drawn uniformly from the environment's bank, the start ``cfg.x0``, and the
+  episode's i.i.d. disturbance sequence (horizon,) drawn from the reset key
+  (``obstacle_course.disturbance_sequence``; zeros for the other disturbances, and the von
+  Karman disturbance is the course's field).
 * action (1,), finite: as in ``obstacle_course.rollout`` (steering ``clip(u_max a, +-u_max)``,
   or the diff-drive heading rate ``5 clip(a, -1, 1)``). A wrong shape raises a ``ValueError``
   always, a non-finite value eagerly (and in checked mode under ``jit``).
@@ -29,6 +30,7 @@ import jax.numpy as jnp
 from brax.envs import base as brax_base
 
 from safejax import _checks
+from safejax.envs import courses as _courses
 from safejax.envs import obstacle_course as oc
 
 __all__ = ["CourseEnv"]
@@ -38,34 +40,34 @@ class CourseEnv(brax_base.Env):
     """The obstacle course with a bank of courses.
 
     Args:
-      courses: a batch of ``obstacle_course.Course`` (leading axis = bank size), e.g.
-        ``jax.vmap(lambda k: obstacle_course.sample_course(k, cfg))(keys)``; None draws
+      courses: a batch of ``envs.courses.Course`` (leading axis = bank size), e.g.
+        ``jax.vmap(lambda k: courses.sample_course(k, cfg))(keys)``; None draws
         ``n_courses`` of them from ``key``.
-      cfg: the ``obstacle_course.CourseConfig``.
+      cfg: the ``envs.courses.CourseConfig``.
       n_courses: bank size when ``courses`` is None.
       key: PRNG key of the bank when ``courses`` is None (default ``PRNGKey(0)``).
     """
 
     def __init__(self, courses=None, cfg=None, n_courses: int = 64, key=None):
-        cfg = oc.course_config() if cfg is None else cfg
-        if not isinstance(cfg, oc.CourseConfig):
+        cfg = _courses.course_config() if cfg is None else cfg
+        if not isinstance(cfg, _courses.CourseConfig):
             raise ValueError(f"cfg: expected a CourseConfig, got {type(cfg).__name__}")
         if courses is None:
             if isinstance(n_courses, bool) or not isinstance(n_courses, int) or n_courses < 1:
                 raise ValueError(f"n_courses: expected an int >= 1, got {n_courses!r}")
             keys = jax.random.split(jax.random.PRNGKey(0) if key is None else key, n_courses)
-            courses = jax.vmap(lambda k: oc.sample_course(k, cfg))(keys)
-        if not isinstance(courses, oc.Course) or jnp.ndim(courses.radii) != 2:
+            courses = jax.vmap(lambda k: _courses.sample_course(k, cfg))(keys)
+        if not isinstance(courses, _courses.Course) or jnp.ndim(courses.radii) != 2:
             raise ValueError("courses: expected a batch of Course (radii of shape (B, N_MAX))")
         self._courses = courses
         self._cfg = cfg
 
     @property
-    def cfg(self) -> oc.CourseConfig:
+    def cfg(self) -> _courses.CourseConfig:
         return self._cfg
 
     @property
-    def courses(self) -> oc.Course:
+    def courses(self) -> _courses.Course:
         return self._courses
 
     @property
@@ -80,23 +82,25 @@ class CourseEnv(brax_base.Env):
     def backend(self) -> str:
         return "kinematic"
 
-    def course(self, index) -> oc.Course:
+    def course(self, index) -> _courses.Course:
         """The bank's course ``index``."""
         return jax.tree.map(lambda a: a[index], self._courses)
+
+    def task(self, index, d) -> oc.CourseParams:
+        """The ``CourseParams`` of an episode on the bank's course ``index`` with the
+        disturbance sequence ``d`` (horizon,) (unused by the von Karman disturbance)."""
+        ds = None if self._cfg.disturbance == "vonkarman" else d
+        return oc.CourseParams(self.course(index), ds, self._cfg)
 
     def reset(self, rng) -> brax_base.State:
         k_course, k_dist = jax.random.split(rng)
         index = jax.random.randint(k_course, (), 0, self._courses.radii.shape[0])
-        robot = oc.initial_state(self._cfg)
+        d = oc.disturbance_sequence(k_dist, self._cfg)
+        obs, robot = oc.reset(k_dist, self.task(index, d))
         zero = jnp.zeros(())
         return brax_base.State(
-            pipeline_state={
-                "robot": robot,
-                "course": index,
-                "t": jnp.zeros((), jnp.int32),
-                "d": oc.disturbance_sequence(k_dist, self._cfg),
-            },
-            obs=oc.observe(robot.x, self.course(index), self._cfg),
+            pipeline_state={"robot": robot, "course": index, "d": d},
+            obs=obs,
             reward=zero,
             done=zero,
             metrics={"arrived": zero, "collided": zero},
@@ -106,19 +110,17 @@ class CourseEnv(brax_base.Env):
         """One step; ``action`` (1,) finite (a wrong shape raises always, a non-finite value
         eagerly, and in checked mode under ``jit``)."""
         action = _checks.as_array("action", action, shape=(oc.ACTION_SIZE,))
-        cfg, ps = self._cfg, state.pipeline_state
-        robot, t = ps["robot"], ps["t"]
-        course = self.course(ps["course"])
-        d = oc.step_disturbance(robot, ps["d"][jnp.minimum(t, cfg.horizon - 1)], course, cfg)
-        new, reward = oc.step(robot, action, d, course, cfg)
+        ps = state.pipeline_state
+        params = self.task(ps["course"], ps["d"])
+        obs, new, reward, _, done, info = oc.step(None, ps["robot"], action, params)
         return state.replace(
-            pipeline_state={**ps, "robot": new, "t": t + 1},
-            obs=oc.observe(new.x, course, cfg),
+            pipeline_state={**ps, "robot": new},
+            obs=obs,
             reward=reward.astype(jnp.float32),
-            done=new.done.astype(jnp.float32),
+            done=done.astype(jnp.float32),
             metrics={  # merged: wrappers (brax's eval) keep their own keys here
                 **state.metrics,
-                "arrived": (new.arrived & ~robot.arrived).astype(jnp.float32),
-                "collided": (new.collided & ~robot.collided).astype(jnp.float32),
+                "arrived": info["arrived"].astype(jnp.float32),
+                "collided": info["collided"].astype(jnp.float32),
             },
         )

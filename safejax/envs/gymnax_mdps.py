@@ -1,15 +1,19 @@
-"""Frozen Lake and Acrobot as gymnax environments (dissertation Sec. 6.7, problem (6.1)).
+"""Frozen Lake, Acrobot, the boat and the obstacle course as gymnax environments
+(dissertation Sec. 6.7, problem (6.1); Sec. 4.5; Sec. 5.5).
 
-``FrozenLake`` and ``Acrobot`` are ``gymnax.environments.environment.Environment`` subclasses
-whose ``step_env`` / ``reset_env`` call the pure functions of :mod:`safejax.envs.frozen_lake`
-and :mod:`safejax.envs.acrobot` (one implementation of the dynamics). gymnax adds the episode
-clock, the time limit and the auto-reset, so gymnax's wrappers (``LogWrapper``,
-``FlattenObservationWrapper``, ...) run on them.
+``FrozenLake``, ``Acrobot``, ``Boat`` and ``Course`` are
+``gymnax.environments.environment.Environment`` subclasses whose ``step_env`` / ``reset_env``
+call the pure functions of :mod:`safejax.envs.frozen_lake`, :mod:`safejax.envs.acrobot`,
+:mod:`safejax.envs.boat` and :mod:`safejax.envs.obstacle_course` (one implementation of the
+dynamics). gymnax adds the episode clock, the time limit and the auto-reset, so gymnax's
+wrappers (``LogWrapper``, ``FlattenObservationWrapper``, ...) run on them.
 
-- Params: ``FrozenLakeEnvParams`` / ``AcrobotEnvParams`` hold the task params pytree in
-  ``task`` (``FrozenLakeParams`` / ``AcrobotParams``) and gymnax's ``max_steps_in_episode``
-  (Frozen Lake 100, the horizon of the thesis's Ch. 6 configs; Acrobot 500, Gymnasium's
-  ``Acrobot-v1`` limit). A task family is a batch of ``task``: vmap ``env.step`` with
+- Params: ``FrozenLakeEnvParams`` / ``AcrobotEnvParams`` / ``BoatEnvParams`` /
+  ``CourseEnvParams`` hold the task params pytree in ``task`` (``FrozenLakeParams`` /
+  ``AcrobotParams`` / ``boat.BoatParams`` / ``obstacle_course.CourseParams``) and gymnax's
+  ``max_steps_in_episode`` (Frozen Lake 100, the horizon of the thesis's Ch. 6 configs; Acrobot
+  500, Gymnasium's ``Acrobot-v1`` limit; the boat 100, the Ch. 6 boat family's horizon; the
+  course 150, the thesis's). A task family is a batch of ``task``: vmap ``env.step`` with
   ``in_axes=(0, 0, 0, task_axes(params))``.
 - State: ``MDPState`` with gymnax's ``time`` () int32 (steps in the episode) and the module's
   state in ``inner``.
@@ -21,33 +25,45 @@ clock, the time limit and the auto-reset, so gymnax's wrappers (``LogWrapper``,
   is the last observation. ``info["cost"]`` () float is the module's cost, the indicator of
   entering the unsafe set of problem (6.1b) (Frozen Lake: a hole; Acrobot: the unsafe
   action); ``info["discount"]`` is 0 on ``terminated``, else 1 (gymnax's convention); the
-  module's own info (``slipped`` / ``height``) is kept. gymnax splits ``key`` into the step's
-  and the reset's key (``jax.random.split(key)``, in that order).
+  module's own info (``slipped`` / ``height`` / ``arrived``, ``unsafe`` / ``arrived``,
+  ``collided``, ``disturbance``) is kept. gymnax splits ``key`` into the step's and the reset's
+  key (``jax.random.split(key)``, in that order).
 - Observations: Frozen Lake the row-major state index () int32 in ``Discrete(n^2)`` (gymnax's
   own ``FrozenLake-misc`` convention; ``jax.nn.one_hot(obs, n * n)`` gives a one-hot); Acrobot
   Gymnasium's (6,) vector ``cos th1, sin th1, cos th2, sin th2, dth1, dth2`` in a ``Box``.
   Actions: ``Discrete(4)`` (LEFT, DOWN, RIGHT, UP) and ``Discrete(3)`` (torques -1, 0, +1); an
   eager out-of-range action raises a ``ValueError``, a traced one in checked mode (``step``).
+  The boat observes the (6,) vector of ``boat.observe`` and takes its steering angle () in rad
+  (``Box``, the range of Sec. 4.5's U, not clipped); the course observes the (24,) vector of
+  ``obstacle_course.observe`` and takes the (1,) action of ``obstacle_course.step`` (``Box``
+  [-1, 1], clipped by the dynamics). Both tasks are deterministic, so an episode of the same
+  params always restarts from the same state (the course's i.i.d. disturbances are the
+  params' sequence, one per episode step).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
 from gymnax.environments import environment, spaces
 
 from safejax import _checks
-from safejax.envs import acrobot, frozen_lake
+from safejax.envs import acrobot, boat, courses, frozen_lake, obstacle_course, wind, zermelo
 
 __all__ = [
     "MDPState",
     "FrozenLakeEnvParams",
     "AcrobotEnvParams",
+    "BoatEnvParams",
+    "CourseEnvParams",
     "FrozenLake",
     "Acrobot",
+    "Boat",
+    "Course",
     "task_axes",
 ]
 
@@ -84,6 +100,26 @@ class AcrobotEnvParams(environment.EnvParams):
     task: acrobot.AcrobotParams | None = None
 
 
+@struct.dataclass
+class BoatEnvParams(environment.EnvParams):
+    """Params of ``Boat``: the task (``boat.BoatParams``: wind field, start, ``BoatSpec``; one task
+    or a batch to vmap over) and the time limit ``max_steps_in_episode`` (100 steps, the horizon
+    of the Ch. 6 boat family)."""
+
+    max_steps_in_episode: int = 100
+    task: boat.BoatParams | None = None
+
+
+@struct.dataclass
+class CourseEnvParams(environment.EnvParams):
+    """Params of ``Course``: the task (``obstacle_course.CourseParams``: course, disturbances,
+    ``CourseConfig``; one task or a batch to vmap over) and the time limit
+    ``max_steps_in_episode`` (150 steps, the thesis's horizon)."""
+
+    max_steps_in_episode: int = 150
+    task: obstacle_course.CourseParams | None = None
+
+
 def task_axes(params, axis: int = 0):
     """``in_axes`` for ``params`` whose ``task`` leaves carry a batch of tasks on ``axis`` and
     whose ``max_steps_in_episode`` is shared: ``jax.vmap(env.step, in_axes=(0, 0, 0,
@@ -95,9 +131,10 @@ class _TaskMDP(environment.Environment):
     """A gymnax environment around a module with ``reset(key, task) -> (obs, state)`` and
     ``step(key, state, action, task) -> (obs, state, reward, cost, done, info)``."""
 
-    _mdp: Any  # the module (frozen_lake or acrobot)
+    _mdp: Any  # the module (frozen_lake, acrobot, boat or obstacle_course)
     _params_cls: type
     _task_cls: type
+    _discrete: bool = True  # integer actions in [0, num_actions), range-checked eagerly
 
     def _checked_params(self, params):
         """``params`` (or the default), after checking its type and its task's."""
@@ -131,8 +168,8 @@ class _TaskMDP(environment.Environment):
 
     def _check_concrete_action(self, action) -> None:
         """Eager range check of a concrete int ``action`` (any shape the module accepts); other
-        dtypes and shapes are left to the module's static check."""
-        if not _checks.is_concrete(action):
+        dtypes and shapes are left to the module's static check (continuous actions: all)."""
+        if not self._discrete or not _checks.is_concrete(action):
             return
         try:
             a = np.asarray(action)
@@ -254,3 +291,110 @@ class Acrobot(_TaskMDP):
         one = jnp.ones(())
         high = jnp.stack([one, one, one, one, task.max_vel1 * one, task.max_vel2 * one])
         return spaces.Box(-high.astype(jnp.float32), high.astype(jnp.float32), (6,), jnp.float32)
+
+
+class Boat(_TaskMDP):
+    """The single Zermelo boat steering to a goal disk (:mod:`safejax.envs.boat`) as a gymnax
+    environment, with a continuous steering angle.
+
+    The wind field and the start are params (``BoatEnvParams.task``), so a batch of fields is a
+    batch of params. Default params: a field of ``wind.sample`` with ``r_w = 0.4`` (the middle
+    of the Ch. 6 family's range) from ``PRNGKey(0)``, the start (20, 50, 0), the default
+    ``BoatSpec`` (goal (80, 50), 40 RK4 steps of 0.05 s per step), 100 steps.
+    """
+
+    _mdp = boat
+    _params_cls = BoatEnvParams
+    _task_cls = boat.BoatParams
+    _discrete = False
+
+    @property
+    def default_params(self) -> BoatEnvParams:
+        """The module doc's default task, ``max_steps_in_episode = 100``."""
+        spec = boat.BoatSpec()
+        field = wind.sample(jax.random.PRNGKey(0), 0.4, spec=spec.params.wind_spec)
+        start = jnp.asarray((20.0, 50.0, 0.0), jnp.float32)
+        return BoatEnvParams(task=boat.BoatParams(field, start, spec))
+
+    @property
+    def num_actions(self) -> int:
+        """1: the steering angle."""
+        return 1
+
+    def observe(self, key, state, action, params):
+        """``boat.observe`` of ``state.inner``."""
+        del key, action
+        return boat.observe(state.inner, self._checked_params(params).task)
+
+    def is_terminated(self, state: MDPState, params: BoatEnvParams):
+        """() bool: the boat has arrived, hit the obstacle or left the domain."""
+        del params
+        return state.inner.status[0] != zermelo.ACTIVE
+
+    def action_space(self, params=None) -> spaces.Box:
+        """``Box`` (): the steering angle in [-0.3 pi, 0.3 pi] (rad), the range of Sec. 4.5."""
+        del params
+        u = max(abs(c) for c in zermelo.CONTROLS)
+        return spaces.Box(-u, u, (), jnp.float32)
+
+    def observation_space(self, params: BoatEnvParams) -> spaces.Box:
+        """``Box`` (6,) in [-2, 2]: positions / D in [0, 1] (up to one RK4 step beyond on the
+        step that leaves the domain), cos and sin, (goal - position) / D."""
+        del params
+        return spaces.Box(-2.0, 2.0, (6,), jnp.float32)
+
+
+_sample_course = jax.jit(courses.sample_course, static_argnums=1)  # one program, not op by op
+
+
+class Course(_TaskMDP):
+    """The Ch. 5 obstacle course (:mod:`safejax.envs.obstacle_course`) as a gymnax environment.
+
+    The course and the episode's disturbances are params (``CourseEnvParams.task``), so a batch
+    of courses is a batch of params. Default params: one course of ``courses.sample_course``
+    from ``PRNGKey(0)`` with the thesis config (the von Karman disturbance, so no sequence),
+    150 steps.
+    """
+
+    _mdp = obstacle_course
+    _params_cls = CourseEnvParams
+    _task_cls = obstacle_course.CourseParams
+    _discrete = False
+
+    @property
+    def default_params(self) -> CourseEnvParams:
+        """The module doc's default task, ``max_steps_in_episode = 150``."""
+        cfg = courses.course_config("thesis")
+        course = _sample_course(jax.random.PRNGKey(0), cfg)
+        return CourseEnvParams(task=obstacle_course.course_params(course, None, cfg))
+
+    @property
+    def num_actions(self) -> int:
+        """1: the steering command."""
+        return obstacle_course.ACTION_SIZE
+
+    def observe(self, key, state, action, params):
+        """``obstacle_course.observe`` at the robot's pose."""
+        del key, action
+        task = self._checked_params(params).task
+        return obstacle_course.observe(state.inner.x, task.course, task.cfg)
+
+    def is_terminated(self, state: MDPState, params: CourseEnvParams):
+        """() bool: the robot has arrived or collided."""
+        del params
+        return state.inner.done
+
+    def action_space(self, params=None) -> spaces.Box:
+        """``Box`` (1,) in [-1, 1] (the dynamics clip to it)."""
+        del params
+        return spaces.Box(-1.0, 1.0, (obstacle_course.ACTION_SIZE,), jnp.float32)
+
+    def observation_space(self, params: CourseEnvParams) -> spaces.Box:
+        """``Box`` (24,): x1 between the side walls' outer faces, x2 from the bottom wall's
+        lower face to one step past the goal line, sin and cos, depths in [0, sensor_range]."""
+        cfg = self._checked_params(params).task.cfg
+        n = courses.N_BEAMS
+        low = np.array([-5.1, -0.1, -1.0, -1.0] + [0.0] * n, np.float32)
+        top = cfg.y_goal + cfg.v * cfg.dt
+        high = np.array([5.1, top, 1.0, 1.0] + [cfg.sensor_range] * n, np.float32)
+        return spaces.Box(jnp.asarray(low), jnp.asarray(high), (len(low),), jnp.float32)

@@ -1,363 +1,74 @@
-"""Ch. 5, eq. 5.1, Sec. 5.5: FedGen's obstacle course, a car-like robot crossing a random field
-of round obstacles, seen through 20 depth beams (spec ch5 §4.1-4.6).
+"""Ch. 5, eq. 5.1, Sec. 5.5: FedGen's obstacle course as a pure MDP, a car-like robot crossing a
+random field of round obstacles, seen through 20 depth beams (spec ch5 §4.2-4.5).
 
-The arena is [-5, 5] x [0, 10] with walls on the left, right and bottom; the top is open and the
-goal is the half-plane ``x2 > y_goal``. A course E has ``n_obs ~ UniformInt{n_obs_min..n_obs_max}``
-obstacles with centres ``U([-5, 5] x [2, 10])`` and radii ``U[radius_min, radius_max]`` (overlaps
-allowed), padded to ``N_MAX`` rows with a mask, and a disturbance ``d_E`` on x1-dot. The robot,
-a disk of radius ``r_robot``, drives at constant speed (eq. 5.1 with the Sec. 5.5.1 model):
+The courses, the sensor and the collision test are :mod:`safejax.envs.courses`'s. The robot, a
+disk of radius ``r_robot``, drives at constant speed from ``x0`` (eq. 5.1 with the Sec. 5.5.1
+model):
 
-    x_{t+1} = x_t + dt [v cos x3 + d_E(x_t), v sin x3, tan(u_t) / L],  u = clip(u_max a, +-u_max)
+    x_{t+1} = x_t + dt [v cos x3 + d_t, v sin x3, tan(u_t) / L],  u = clip(u_max a, +-u_max)
 
-(``dynamics="diffdrive_code"``: heading rate ``5 clip(a, -1, 1)`` rad/s instead). Per step
-(spec §4.4, ``step`` on a ``RobotState``: the one transition of ``rollout`` and of the brax
-``CourseEnv``): observe, act, Euler update, collision test, then arrival (``x2 > y_goal`` and
-not collided); the state freezes after either (``lax.scan`` over the horizon with ``where``). Costs
-(spec §4.5, A1, A8): ``J = 1 - exp(-alpha dt n_steps)`` on arrival and 1 otherwise (the Kruzkov
-transform of the arrival time, Sec. 5.2.1), ``rho = max(0, y_goal - x2_end)`` (0 on arrival),
-``J_hat = 0.1 rho + J`` (Sec. 5.5.1) and the code's ``cost_code = 0.1 rho_code + 0.1 collided``
-with ``rho_code = max(0, min_tau (10 - x2_tau))`` (what Table 5.2 reports as "0.1 E[rho]").
+(``dynamics="diffdrive_code"``: heading rate ``5 clip(a, -1, 1)`` rad/s instead), with the x1
+disturbance ``d_t`` the course's von Karman field at ``x_t`` ("vonkarman"), the code's i.i.d.
+``U(-d_uniform, d_uniform)`` draw of step t ("iid_uniform", drawn for the whole episode by
+``disturbance_sequence``) or 0 ("none"). The goal is the half-plane ``x2 > y_goal``.
 
-Disturbances (A6): "vonkarman" is a zero-mean field per course from ``envs.wind`` (isotropic,
-few modes, standardised to std ``sigma_d`` over the arena), looked up at the current position;
-"iid_uniform" is the code's ``U(-d_uniform, d_uniform)`` drawn every step from the rollout key;
-"none" is 0. Presets: ``course_config("thesis")`` (the text) and ``course_config("paper_code")``
-(the generator, dynamics, noise and index offset that reproduce Table 5.2).
+The pure step (``reset(key, params)``, ``step(key, state, action, params) -> (obs, state,
+reward, cost, done, info)``, the one transition of ``rollout``, of the brax ``CourseEnv`` and of
+the gymnax ``gymnax_mdps.Course``) on a ``RobotState`` with a ``CourseParams``: observe, act,
+Euler update, collision test, then arrival (``x2 > y_goal`` and not collided); the state
+freezes after either, so a scan over a fixed horizon is one episode. Costs of an episode
+(spec §4.5, A1, A8; ``outcome``): ``J = 1 - exp(-alpha dt n_steps)`` on arrival and 1 otherwise
+(the Kruzkov transform of the arrival time, Sec. 5.2.1), ``rho = max(0, y_goal - x2_end)`` (0 on
+arrival), ``J_hat = 0.1 rho + J`` (Sec. 5.5.1) and the code's ``cost_code = 0.1 rho_code + 0.1
+collided`` with ``rho_code = max(0, min_tau (10 - x2_tau))`` (what Table 5.2 reports as
+"0.1 E[rho]").
 """
 
 from __future__ import annotations
 
-import math
+import dataclasses
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from safejax import _checks
-from safejax import geometry as geo
-from safejax.envs import wind as _wind
+from safejax.envs import courses as _courses
 
 __all__ = [
-    "WALLS",
-    "N_MAX",
-    "N_BEAMS",
     "OBS_SIZE",
     "ACTION_SIZE",
-    "CourseConfig",
-    "course_config",
-    "wind_spec",
-    "Course",
-    "sample_course",
-    "make_course",
-    "depth",
-    "beam_depths",
     "observe",
-    "collides",
     "euler_step",
-    "field_disturbance",
     "disturbance_sequence",
+    "CourseParams",
+    "course_params",
     "RobotState",
-    "initial_state",
-    "step_disturbance",
+    "reset",
     "step",
     "outcome",
     "Rollout",
     "rollout",
 ]
 
-N_MAX = 30
-N_BEAMS = 20
-OBS_SIZE = 24
+OBS_SIZE = 4 + _courses.N_BEAMS
 ACTION_SIZE = 1
 
-# the three walls of the arena (left, right, bottom) (spec §4.1)
-WALLS = geo.make_obstacles(
-    lo=[[-5.1, 0.0], [4.9, 0.0], [-5.0, -0.1]], hi=[[-4.9, 10.0], [5.1, 10.0], [5.0, 0.1]]
-)
-
 _CODE_GOAL_LINE = 10.0  # the code measures rho_code to x2 = 10 (its arrival test uses 10.1)
-_PAD_CENTER = (0.0, -100.0)  # padding rows, far below the arena (masked anyway)
-_FIELD_SHIFT = (5.5, 0.5)  # arena + shift = the von Karman field's domain [0, 11]^2
-
-
-class CourseConfig(NamedTuple):
-    """Static course, robot and cost constants (hashable; pass as a static argument).
-
-    Build it with ``course_config`` (which validates). Defaults: the thesis (spec §4, A1-A6).
-    ``preset`` is only a label. ``arrival_index_offset`` is added to the number of Euler updates
-    to give ``n_steps`` (0: thesis definition, -1: the code's loop index, Table 5.2).
-    """
-
-    preset: str = "thesis"
-    n_obs_min: int = 15
-    n_obs_max: int = 30
-    radius_min: float = 0.1
-    radius_max: float = 0.25
-    dynamics: str = "thesis"
-    beam_layout: str = "symmetric"
-    disturbance: str = "vonkarman"
-    sigma_d: float = 0.1
-    d_uniform: float = 0.2
-    length_scale: float = 1.0
-    v: float = 2.5
-    L: float = 0.08
-    u_max: float = math.pi / 4
-    dt: float = 0.05
-    horizon: int = 150
-    y_goal: float = 10.1
-    r_robot: float = 0.27
-    sensor_range: float = 5.0
-    kruzkov_alpha: float = 0.1
-    arrival_index_offset: int = 0
-    x0: tuple = (0.0, 1.0, math.pi / 2)
-
-    def check(self) -> CourseConfig:
-        """This config, validated as ``course_config`` validates (``ValueError`` naming the
-        field)."""
-        fields = self._asdict()
-        return course_config(fields.pop("preset"), **fields)
-
-
-_PRESETS = {
-    "thesis": {},
-    "paper_code": dict(
-        n_obs_min=15,
-        n_obs_max=25,
-        radius_min=0.1,
-        radius_max=0.2,
-        dynamics="diffdrive_code",
-        disturbance="iid_uniform",
-        arrival_index_offset=-1,
-    ),
-}
-_CHOICES = {
-    "dynamics": ("thesis", "diffdrive_code"),
-    "beam_layout": ("symmetric", "literal"),
-    "disturbance": ("vonkarman", "iid_uniform", "none"),
-}
-_POSITIVE = ("length_scale", "v", "L", "u_max", "dt", "sensor_range", "kruzkov_alpha")
-_NONNEGATIVE = ("sigma_d", "d_uniform", "r_robot")
-
-
-def course_config(preset: str = "thesis", **overrides) -> CourseConfig:
-    """The preset's ``CourseConfig`` with keyword overrides, validated.
-
-    Args:
-      preset: "thesis" (defaults) or "paper_code" (15..25 obstacles, R in [0.1, 0.2],
-        diff-drive heading rate, i.i.d. U(-0.2, 0.2) noise, arrival index offset -1).
-      **overrides: any ``CourseConfig`` field.
-
-    Raises:
-      ValueError: naming the field, for an unknown preset or field or an invalid value.
-    """
-    if preset not in _PRESETS:
-        raise ValueError(f"preset: expected one of {tuple(_PRESETS)}, got {preset!r}")
-    unknown = set(overrides) - set(CourseConfig._fields)
-    if unknown:
-        raise ValueError(f"{sorted(unknown)[0]}: not a CourseConfig field")
-    fields = {**_PRESETS[preset], **overrides, "preset": preset}
-    for name, allowed in _CHOICES.items():
-        if name in fields and fields[name] not in allowed:
-            raise ValueError(f"{name}: expected one of {allowed}, got {fields[name]!r}")
-    for name in ("n_obs_min", "n_obs_max", "horizon"):
-        if name in fields:
-            fields[name] = _checks.count(name, fields[name], 1 if name == "horizon" else 0)
-    for name in _POSITIVE + _NONNEGATIVE + ("radius_min", "radius_max"):
-        if name in fields:
-            zero_ok = name in _NONNEGATIVE
-            fields[name] = _checks.host_positive(name, fields[name], allow_zero=zero_ok)
-    if "y_goal" in fields:
-        fields["y_goal"] = float(_checks.host_array("y_goal", fields["y_goal"], 0))
-    if "arrival_index_offset" in fields:
-        off = fields["arrival_index_offset"]
-        if isinstance(off, bool) or not isinstance(off, (int, np.integer)):
-            raise ValueError(f"arrival_index_offset: expected an int, got {off!r}")
-        fields["arrival_index_offset"] = int(off)
-    if "x0" in fields:
-        fields["x0"] = tuple(float(v) for v in _checks.host_array("x0", fields["x0"], 1))
-        if len(fields["x0"]) != 3:
-            raise ValueError(f"x0: expected 3 numbers (x1, x2, x3), got {fields['x0']!r}")
-    cfg = CourseConfig(**fields)
-    if cfg.n_obs_max > N_MAX:
-        raise ValueError(f"n_obs_max: expected <= N_MAX = {N_MAX}, got {cfg.n_obs_max}")
-    if cfg.n_obs_min > cfg.n_obs_max:
-        raise ValueError(f"n_obs_min: expected <= n_obs_max = {cfg.n_obs_max}, got {cfg.n_obs_min}")
-    if cfg.radius_min > cfg.radius_max:
-        raise ValueError(
-            f"radius_min: expected <= radius_max = {cfg.radius_max}, got {cfg.radius_min}"
-        )
-    return cfg
-
-
-def _cfg(cfg) -> CourseConfig:
-    if not isinstance(cfg, CourseConfig):
-        raise ValueError(f"cfg: expected a CourseConfig, got {type(cfg).__name__}")
-    return cfg
-
-
-def wind_spec(cfg: CourseConfig) -> _wind.WindSpec:
-    """The ``envs.wind.WindSpec`` of the von Karman disturbance: 8 frequencies (wavelengths
-    22 m .. 1 m) x 6 directions, Von Karman scale ``cfg.length_scale``, domain [0, 11]^2 (the
-    arena shifted by (5.5, 0.5)), standardised on a 23 x 23 lattice (0.5 m spacing).
-
-    Isotropic: the directions are spread uniformly over a half circle ("cos2s" with s = 0). For
-    a real field that is the same as the full circle (theta + pi with phase phi is theta with
-    phase -phi), with no direction evaluated twice, which halves the cost per lookup."""
-    return _wind.WindSpec(
-        n_omega=8,
-        n_theta=6,
-        omega_min=2 * math.pi / 22.0,
-        omega_max=2 * math.pi / 1.0,
-        length_scale=float(cfg.length_scale),
-        spreading="cos2s",
-        s=0.0,
-        domain=11.0,
-        lattice=23,
-    )
-
-
-class Course(NamedTuple):
-    """One course (a pytree; a batch has leading axes on every leaf).
-
-    Attributes:
-      centers: (N_MAX, 2) obstacle centres; padding rows are (0, -100).
-      radii: (N_MAX,) obstacle radii; padding 0.
-      mask: (N_MAX,) bool, True for the ``n_obs`` real obstacles.
-      field: ``envs.wind.WindField`` of the von Karman disturbance (std ``sigma_d``, mean 0);
-        for the other disturbances a zero field of the same shapes (so batches share one
-        structure), which evaluates to 0.
-    """
-
-    centers: jax.Array
-    radii: jax.Array
-    mask: jax.Array
-    field: Any
 
 
 def _dtype():
     return jnp.result_type(float)
 
 
-def _zero_field(cfg) -> _wind.WindField:
-    spec, dt = wind_spec(cfg), _dtype()
-    z, shape = jnp.zeros((), dt), (spec.n_omega, spec.n_theta)
-    coef, one = jnp.zeros((2,) + shape, dt), jnp.ones((), dt)
-    return _wind.WindField(jnp.zeros(shape, dt), z, z, one, z, coef)
-
-
-def _field(phases, cfg) -> _wind.WindField:
-    """The von Karman field with the given phases (n_omega, n_theta) in [0, 2 pi), standardised
-    to mean 0 and std ``sigma_d`` on its lattice (``envs.wind``'s spectral sum and lattice)."""
-    return _wind.from_phases(phases, 0.0, cfg.sigma_d, wind_spec(cfg))
-
-
-def sample_course(key, cfg: CourseConfig) -> Course:
-    """Draw one course from P_E (spec §4.1); ``jax.vmap(lambda k: sample_course(k, cfg))(keys)``
-    gives a batch.
-
-    One uniform draw feeds everything (the obstacle count, centres, radii and the field's
-    phases): each separate PRNG call costs a compilation of its own on CPU.
-    """
-    cfg = _cfg(cfg)
-    dt = _dtype()
-    spec = wind_spec(cfg)
-    n_phases = spec.n_omega * spec.n_theta if cfg.disturbance == "vonkarman" else 0
-    u = jax.random.uniform(key, (1 + 3 * N_MAX + n_phases,), dt)
-    span = cfg.n_obs_max - cfg.n_obs_min + 1
-    n = jnp.minimum(cfg.n_obs_min + jnp.floor(u[0] * span).astype(jnp.int32), cfg.n_obs_max)
-    mask = jnp.arange(N_MAX) < n
-    c = u[1 : 1 + 2 * N_MAX].reshape(N_MAX, 2) * jnp.array([10.0, 8.0], dt)
-    centers = c + jnp.array([-5.0, 2.0], dt)
-    radii = cfg.radius_min + (cfg.radius_max - cfg.radius_min) * u[1 + 2 * N_MAX : 1 + 3 * N_MAX]
-    if n_phases:
-        phases = 2 * math.pi * u[1 + 3 * N_MAX :].reshape(spec.n_omega, spec.n_theta)
-        field = _field(phases, cfg)
-    else:
-        field = _zero_field(cfg)
-    return Course(
-        centers=jnp.where(mask[:, None], centers, jnp.asarray(_PAD_CENTER, dt)),
-        radii=jnp.where(mask, radii, 0.0),
-        mask=mask,
-        field=field,
-    )
-
-
-def make_course(centers, radii, cfg: CourseConfig, key=None) -> Course:
-    """A course with the given obstacles (padded to N_MAX).
-
-    Args:
-      centers: (n, 2) centres, n <= N_MAX (n = 0 gives an empty arena).
-      radii: (n,) radii >= 0.
-      cfg: the config (its disturbance decides whether a field is drawn).
-      key: PRNG key of the von Karman field; None gives the zero field (no disturbance).
-    """
-    cfg = _cfg(cfg)
-    c = _checks.host_array("centers", centers)
-    if c.size == 0:
-        c = c.reshape(0, 2)
-    if c.ndim != 2 or c.shape[1] != 2:
-        raise ValueError(f"centers: expected shape (n, 2), got {c.shape}")
-    r = _checks.host_array("radii", radii, 1)
-    if c.shape[0] > N_MAX:
-        raise ValueError(f"centers: expected at most N_MAX = {N_MAX} obstacles, got {c.shape[0]}")
-    if r.shape[0] != c.shape[0]:
-        raise ValueError(f"radii: expected {c.shape[0]} entries, got shape {r.shape}")
-    if np.any(r < 0):
-        raise ValueError(f"radii: expected values >= 0, got min {r.min()!r}")
-    n, dt = c.shape[0], _dtype()
-    if cfg.disturbance == "vonkarman" and key is not None:
-        field = sample_course(key, cfg).field
-    else:
-        field = _zero_field(cfg)
-    pc = np.tile(np.asarray(_PAD_CENTER), (N_MAX, 1))
-    pc[:n] = c
-    pr = np.zeros(N_MAX)
-    pr[:n] = r
-    return Course(
-        centers=jnp.asarray(pc, dt),
-        radii=jnp.asarray(pr, dt),
-        mask=jnp.asarray(np.arange(N_MAX) < n),
-        field=field,
-    )
-
-
-def beam_depths(pos, dirs, course: Course, cfg: CourseConfig):
-    """Depth (n,) along given unit directions ``dirs`` (n, 2) from ``pos`` (2,): the first hit
-    with an active obstacle or a wall, clipped to [0, sensor_range] (spec §7.2)."""
-    t = jnp.minimum(
-        geo.ray_circles(pos, dirs, course.centers, course.radii, course.mask),
-        geo.ray_boxes(pos, dirs, WALLS.lo, WALLS.hi),
-    )
-    return jnp.clip(t, 0.0, cfg.sensor_range)
-
-
-def depth(pos, heading, course: Course, cfg: CourseConfig):
-    """The 20 depth readings h_1..h_20 (20,) (spec §4.3, §7.2): distance from ``pos`` (2,) along
-    each beam to the first obstacle or wall surface, clipped to [0, sensor_range] (no hit:
-    sensor_range); beams at ``heading + beam_offsets(cfg.beam_layout)``."""
-    pos = jnp.asarray(pos)
-    dirs = geo.beam_directions(heading, geo.beam_offsets(cfg.beam_layout, N_BEAMS))
-    return beam_depths(pos, dirs.astype(pos.dtype), course, cfg)
-
-
-def observe(x, course: Course, cfg: CourseConfig):
+def observe(x, course: _courses.Course, cfg: _courses.CourseConfig):
     """The network input (24,) ``[x1, x2, sin x3, cos x3, h_1..h_20]`` at x (3,) (spec §4.3)."""
     x = jnp.asarray(x)
-    h = depth(x[:2], x[2], course, cfg)
+    h = _courses.depth(x[:2], x[2], course, cfg)
     return jnp.concatenate([x[:2], jnp.sin(x[2:]), jnp.cos(x[2:]), h])
 
 
-def collides(pos, course: Course, cfg: CourseConfig):
-    """True when the robot disk at ``pos`` (2,) overlaps an active obstacle
-    (``||p - c|| < r_robot + R``) or a wall (``dist(p, box) < r_robot``) (spec §4.4)."""
-    pos = jnp.asarray(pos)
-    return geo.disk_hits_circles(
-        pos, cfg.r_robot, course.centers, course.radii, course.mask
-    ) | geo.disk_hits_boxes(pos, cfg.r_robot, WALLS.lo, WALLS.hi)
-
-
-def euler_step(x, action, d, cfg: CourseConfig):
+def euler_step(x, action, d, cfg: _courses.CourseConfig):
     """One explicit Euler step of the robot (spec §4.2): x (3,), action (1,), d the x1 disturbance.
 
     thesis: heading rate ``tan(u) / L``, ``u = clip(u_max a, +-u_max)``; diffdrive_code:
@@ -372,20 +83,60 @@ def euler_step(x, action, d, cfg: CourseConfig):
     return x + cfg.dt * dx.astype(x.dtype)
 
 
-def field_disturbance(pos, course: Course, cfg: CourseConfig):
-    """The von Karman disturbance d_E at ``pos`` (2,) (the course's field; 0 for the zero field)."""
-    shift = jnp.asarray(_FIELD_SHIFT, jnp.result_type(pos))
-    return _wind.speed(course.field, pos + shift, wind_spec(cfg))
-
-
-def disturbance_sequence(key, cfg: CourseConfig):
-    """The per-step x1 disturbances (horizon,) that ``rollout`` draws from ``key``:
+def disturbance_sequence(key, cfg: _courses.CourseConfig):
+    """The per-step x1 disturbances (horizon,) of one episode drawn from ``key``:
     ``U(-d_uniform, d_uniform)`` for "iid_uniform", zeros otherwise (the von Karman disturbance
     depends on the path; ``rollout(..., record=True).disturbances`` returns the values used)."""
-    cfg = _cfg(cfg)
+    cfg = _courses.as_config(cfg)
     if cfg.disturbance == "iid_uniform":
         return jax.random.uniform(key, (cfg.horizon,), _dtype(), -cfg.d_uniform, cfg.d_uniform)
     return jnp.zeros((cfg.horizon,), _dtype())
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class CourseParams:
+    """One episode's task (a pytree; a batch of episodes is a batch of params).
+
+    Build it with ``course_params``. Data fields (leaves): ``course`` (a ``Course``) and
+    ``disturbances``, the (horizon,) x1 disturbance of each step (``disturbance_sequence``'s
+    draw, or a recorded sequence to replay), or None: the course's von Karman field at the
+    robot. Static field (part of the tree structure, so one batch shares it): ``cfg``, the
+    ``CourseConfig`` (all its numbers stay Python constants of the compiled step).
+    """
+
+    course: Any
+    disturbances: Any = None
+    cfg: _courses.CourseConfig = dataclasses.field(
+        default=_courses.CourseConfig(), metadata=dict(static=True)
+    )
+
+    def replace(self, **changes) -> CourseParams:
+        """A copy with some fields changed."""
+        return dataclasses.replace(self, **changes)
+
+
+def course_params(
+    course: _courses.Course, key, cfg: _courses.CourseConfig, disturbances=None
+) -> CourseParams:
+    """The params of one episode on ``course``: its disturbances drawn from ``key`` by
+    ``disturbance_sequence`` ("iid_uniform", "none"; None for "vonkarman", whose field lives in
+    the course), or the given ``disturbances`` (horizon,), which replace the configured ones
+    (to replay an episode exactly, e.g. against a NumPy transcription; ``key`` is then unused).
+
+    Raises:
+      ValueError: naming ``cfg`` (not a ``CourseConfig``) or ``disturbances`` (wrong shape).
+    """
+    cfg = _courses.as_config(cfg)
+    if disturbances is not None:
+        ds = jnp.asarray(disturbances, _dtype())
+        if ds.shape != (cfg.horizon,):
+            raise ValueError(f"disturbances: expected shape ({cfg.horizon},), got {ds.shape}")
+    elif cfg.disturbance == "vonkarman":
+        ds = None
+    else:
+        ds = disturbance_sequence(key, cfg)
+    return CourseParams(course, ds, cfg)
 
 
 class RobotState(NamedTuple):
@@ -396,6 +147,8 @@ class RobotState(NamedTuple):
       done, collided, arrived: () bool (at most one of collided / arrived).
       n_live: () int32 Euler updates applied (they stop with ``done``).
       best: () ``min_tau (10 - x2_tau)`` over the applied states, from x0 (for ``rho_code``).
+      t: () int32 steps taken (also after the end): the index of the next step's entry of
+        ``CourseParams.disturbances``.
     """
 
     x: jax.Array
@@ -404,38 +157,79 @@ class RobotState(NamedTuple):
     arrived: jax.Array
     n_live: jax.Array
     best: jax.Array
+    t: jax.Array
 
 
-def initial_state(cfg: CourseConfig) -> RobotState:
-    """The episode's start: the pose ``cfg.x0``, nothing ended yet."""
-    x0 = jnp.asarray(_cfg(cfg).x0, _dtype())
-    false = jnp.zeros((), bool)
-    return RobotState(x0, false, false, false, jnp.zeros((), jnp.int32), _CODE_GOAL_LINE - x0[1])
+def _checked(params) -> CourseParams:
+    if not isinstance(params, CourseParams):
+        raise ValueError(f"params: expected CourseParams, got {type(params).__name__}")
+    cfg = _courses.as_config(params.cfg)
+    if params.disturbances is None:
+        if cfg.disturbance != "vonkarman":
+            raise ValueError(
+                f"params.disturbances: expected the ({cfg.horizon},) sequence of "
+                f"disturbance_sequence for disturbance={cfg.disturbance!r}, got None"
+            )
+    elif jnp.shape(params.disturbances) != (cfg.horizon,):
+        raise ValueError(
+            f"params.disturbances: expected shape ({cfg.horizon},), "
+            f"got {jnp.shape(params.disturbances)}"
+        )
+    return params
 
 
-def step_disturbance(state: RobotState, d, course: Course, cfg: CourseConfig):
-    """The x1 disturbance of the next step: the course's von Karman field at the robot for
-    ``cfg.disturbance == "vonkarman"``, else the given draw ``d`` (of ``disturbance_sequence``)."""
-    if cfg.disturbance == "vonkarman":
-        return field_disturbance(state.x[:2], course, cfg).astype(state.x.dtype)
+def reset(key, params: CourseParams):
+    """``(obs (24,), RobotState)`` at the pose ``cfg.x0``, nothing ended yet (``key`` is unused:
+    the start is fixed and the episode's disturbances are in ``params``)."""
+    del key
+    params = _checked(params)
+    x0 = jnp.asarray(params.cfg.x0, _dtype())
+    false, zero = jnp.zeros((), bool), jnp.zeros((), jnp.int32)
+    state = RobotState(x0, false, false, false, zero, _CODE_GOAL_LINE - x0[1], zero)
+    return observe(x0, params.course, params.cfg), state
+
+
+def _disturbance(state: RobotState, params: CourseParams):
+    """The x1 disturbance of the next step: ``params.disturbances[t]`` (clamped to the
+    horizon), or the course's von Karman field at the robot when there is no sequence."""
+    cfg = params.cfg
+    if params.disturbances is None:
+        d = _courses.field_disturbance(state.x[:2], params.course, cfg)
+        return d.astype(state.x.dtype)
+    d = params.disturbances[jnp.minimum(state.t, cfg.horizon - 1)]
     return jnp.asarray(d, state.x.dtype)
 
 
-def step(state: RobotState, action, d, course: Course, cfg: CourseConfig):
-    """One step of the robot (spec §4.4), the one transition of ``rollout`` and ``CourseEnv``.
+def step(key, state: RobotState, action, params: CourseParams):
+    """One step of the robot (spec §4.4), the one transition of ``rollout``, ``CourseEnv`` and
+    ``gymnax_mdps.Course`` (``key`` is unused: the step is deterministic given ``params``).
 
-    The Euler update with action (1,) and x1 disturbance ``d`` (``step_disturbance``), then the
-    collision test, then arrival (``x2 > y_goal`` and not collided). After either the state is
-    frozen (``where``), so a scan over a fixed horizon is one episode.
+    The Euler update with ``action`` (1,) and the step's x1 disturbance, then the collision
+    test, then arrival (``x2 > y_goal`` and not collided). After either the state is frozen
+    (``where``), so a scan over a fixed horizon is one episode.
 
     Returns:
-      ``(state, reward)``: the reward is ``x2' - x2 + 10 arrived - 10 collided`` on a live step
-      and 0 after the end (the ``CourseEnv`` reward; its episode sum is
-      ``x2_end - x2_0 + 10 arrived - 10 collided``).
+      ``(obs, state, reward, cost, done, info)``: ``obs`` (24,) at the new pose; ``reward`` ()
+      ``x2' - x2 + 10 arrived - 10 collided`` on a live step and 0 after the end (its episode
+      sum is ``x2_end - x2_0 + 10 arrived - 10 collided``); ``cost`` () 1 on the step that
+      collides, else 0; ``done`` () bool, the episode has ended (arrival or collision);
+      ``info = {"arrived", "collided"}`` () bools (events of this step) and ``"disturbance"``
+      () the x1 disturbance this step used.
+
+    Raises:
+      ValueError: at trace time, for ``params`` not a ``CourseParams`` (or disturbances of the
+        wrong shape) or an ``action`` not of shape (1,).
     """
+    del key
+    params = _checked(params)
+    course, cfg = params.course, params.cfg
     x = state.x
-    x_new = euler_step(x, jnp.asarray(action, x.dtype), d, cfg)
-    hit = collides(x_new[:2], course, cfg)
+    action = jnp.asarray(action, x.dtype)
+    if action.shape != (ACTION_SIZE,):
+        raise ValueError(f"action: expected shape ({ACTION_SIZE},), got {action.shape}")
+    d = _disturbance(state, params)
+    x_new = euler_step(x, action, d, cfg)
+    hit = _courses.collides(x_new[:2], course, cfg)
     goal = ~hit & (x_new[1] > cfg.y_goal)
     live = ~state.done
     x_new = jnp.where(live, x_new, x)
@@ -446,9 +240,12 @@ def step(state: RobotState, action, d, course: Course, cfg: CourseConfig):
         arrived=state.arrived | (live & goal),
         n_live=state.n_live + live.astype(state.n_live.dtype),
         best=jnp.where(live, jnp.minimum(state.best, _CODE_GOAL_LINE - x_new[1]), state.best),
+        t=state.t + 1,
     )
     reward = jnp.where(live, x_new[1] - x[1] + 10.0 * goal - 10.0 * hit, 0.0)
-    return new, reward
+    cost = (live & hit).astype(reward.dtype)
+    info = {"arrived": live & goal, "collided": live & hit, "disturbance": d}
+    return observe(x_new, course, cfg), new, reward, cost, new.done, info
 
 
 class Rollout(NamedTuple):
@@ -478,7 +275,7 @@ class Rollout(NamedTuple):
     disturbances: Any = None
 
 
-def outcome(state: RobotState, cfg: CourseConfig, traj=None, disturbances=None) -> Rollout:
+def outcome(state: RobotState, cfg: _courses.CourseConfig, traj=None, disturbances=None) -> Rollout:
     """The costs of an episode from its final ``RobotState`` (spec §4.5, A1, A8)."""
     dt = state.x.dtype
     arr, x_end = state.arrived, state.x
@@ -501,11 +298,17 @@ def outcome(state: RobotState, cfg: CourseConfig, traj=None, disturbances=None) 
 
 
 def rollout(
-    policy, course: Course, key, cfg: CourseConfig, record: bool = False, disturbances=None
+    policy,
+    course: _courses.Course,
+    key,
+    cfg: _courses.CourseConfig,
+    record: bool = False,
+    disturbances=None,
 ) -> Rollout:
-    """Run one episode of ``cfg.horizon`` steps from ``cfg.x0`` (spec §7.4): a ``lax.scan`` of
-    ``observe``, the policy and ``step`` (without ``record``, one that exits early when the
-    episode, or under ``vmap`` every episode of the batch, has ended).
+    """Run one episode of ``cfg.horizon`` steps from ``cfg.x0`` (spec §7.4): ``reset``, then a
+    ``lax.scan`` of the policy and ``step`` on ``course_params(course, key, cfg,
+    disturbances)`` (without ``record``, one that exits early when the episode, or under
+    ``vmap`` every episode of the batch, has ended).
 
     Args:
       policy: obs (24,) -> action (1,); the action is mapped to the steering by ``euler_step``.
@@ -522,39 +325,32 @@ def rollout(
     Raises:
       ValueError: at trace time if the policy's action is not of shape (1,).
     """
-    cfg = _cfg(cfg)
-    dt = _dtype()
-    use_field = disturbances is None and cfg.disturbance == "vonkarman"
-    if disturbances is None:
-        ds = disturbance_sequence(key, cfg)
-    else:
-        ds = jnp.asarray(disturbances, dt)
-        if ds.shape != (cfg.horizon,):
-            raise ValueError(f"disturbances: expected shape ({cfg.horizon},), got {ds.shape}")
+    params = course_params(course, key, cfg, disturbances)
+    course, cfg = params.course, params.cfg
 
-    def body(state, d):
+    def body(state, _):
+        # the observation of the stored pose (the step's own ``obs`` is not used here, so the
+        # compiled loop reads the pose exactly as the state carries it)
         a = policy(observe(state.x, course, cfg))
         if jnp.shape(a) != (ACTION_SIZE,):
             raise ValueError(
                 f"policy: expected an action of shape ({ACTION_SIZE},), got {jnp.shape(a)}"
             )
-        if use_field:
-            d = step_disturbance(state, d, course, cfg)
-        state, _ = step(state, a, d, course, cfg)
-        return state, ((state.x, d) if record else None)
+        _, state, _, _, _, info = step(key, state, a, params)
+        return state, ((state.x, info["disturbance"]) if record else None)
 
-    init = initial_state(cfg)
+    init = reset(key, params)[1]
     if not record:
-        return outcome(_run_until_done(body, init, ds), cfg)
-    end, (xs, used) = jax.lax.scan(body, init, ds)
+        return outcome(_run_until_done(body, init, cfg.horizon), cfg)
+    end, (xs, used) = jax.lax.scan(body, init, None, length=cfg.horizon)
     return outcome(end, cfg, jnp.concatenate([init.x[None], xs]), used)
 
 
 STEP_CHUNK = 10  # steps between the early-exit tests of ``rollout``
 
 
-def _run_until_done(body, state: RobotState, ds) -> RobotState:
-    """``lax.scan(body, state, ds)[0]`` that stops once the episode has ended.
+def _run_until_done(body, state: RobotState, horizon: int) -> RobotState:
+    """``lax.scan(body, state, None, length=horizon)[0]`` that stops once the episode has ended.
 
     A ``while_loop`` over chunks of ``STEP_CHUNK`` steps (a scan each) that exits when
     ``state.done``; the remainder of the horizon is one more scan. A finished state is frozen
@@ -562,12 +358,11 @@ def _run_until_done(body, state: RobotState, ds) -> RobotState:
     episode of the batch has ended: a batch stops paying for the horizon once its last robot
     arrived or collided (the full scan always runs ``horizon`` steps).
     """
-    n_full = ds.shape[0] // STEP_CHUNK
-    chunks = ds[: n_full * STEP_CHUNK].reshape(n_full, STEP_CHUNK)
+    n_full = horizon // STEP_CHUNK
 
     def chunk_body(carry):
         i, st = carry
-        st, _ = jax.lax.scan(body, st, chunks[i])
+        st, _ = jax.lax.scan(body, st, None, length=STEP_CHUNK)
         return i + 1, st
 
     def live(carry):
@@ -576,9 +371,12 @@ def _run_until_done(body, state: RobotState, ds) -> RobotState:
 
     init = (jnp.zeros((), jnp.int32), state)
     _, state = _checks.while_loop(live, chunk_body, init, max_iter=n_full)
-    rest = ds[n_full * STEP_CHUNK :]
-    if rest.shape[0]:
+    rest = horizon - n_full * STEP_CHUNK
+    if rest:
         state = jax.lax.cond(
-            state.done, lambda st: st, lambda st: jax.lax.scan(body, st, rest)[0], state
+            state.done,
+            lambda st: st,
+            lambda st: jax.lax.scan(body, st, None, length=rest)[0],
+            state,
         )
     return state

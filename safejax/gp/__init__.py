@@ -2,7 +2,8 @@
 
 =============== ==============================================================================
 ``exact``       exact regression, R&W Alg. 2.1 (``condition`` / ``predict`` are re-exported)
-``kernels``     RBF, Matern 3/2 and 5/2, sums / products, as pytrees (a new kernel goes here)
+``kernels``     RBF, Matern 3/2 and 5/2, sums / products, as pytrees; a new stationary kernel
+                subclasses ``kernels.Stationary`` and defines ``profile(r2)``
 ``means``       prior mean functions
 ``fit``         type-II maximum likelihood of the hyperparameters (``gp.fit`` is the function)
 ``nn``          1-NN GP regression on a fixed test set (LiDGPR's local model, Ch. 3 Alg. 2)
@@ -15,7 +16,7 @@ Typical use::
 
     from safejax import gp
     k = gp.kernels.RBF(variance=1.0, lengthscale=0.5)
-    post = gp.condition(k, X, y, noise=0.01)
+    post = gp.condition(k, X, y, noise_var=0.01)
     mean, var = gp.predict(post, Xs)
 """
 

@@ -1,7 +1,7 @@
 """Exact Gaussian-process regression (Rasmussen & Williams 2006, Algorithm 2.1).
 
-Model: ``f ~ GP(m, k)``, ``y_i = f(x_i) + e_i`` with ``e_i ~ N(0, noise_i)``. With
-``K_y = K(X, X) + diag(noise)`` and its lower Cholesky factor ``L``:
+Model: ``f ~ GP(m, k)``, ``y_i = f(x_i) + e_i`` with ``e_i ~ N(0, noise_var_i)``. With
+``K_y = K(X, X) + diag(noise_var)`` and its lower Cholesky factor ``L``:
 
 * ``alpha = K_y^{-1} (y - m(X)) = L^T \\ (L \\ (y - m(X)))``
 * posterior mean  ``mu(x*) = m(x*) + k(X, x*)^T alpha``                       (R&W eq. 2.25)
@@ -10,10 +10,10 @@ Model: ``f ~ GP(m, k)``, ``y_i = f(x_i) + e_i`` with ``e_i ~ N(0, noise_i)``. Wi
   ``-1/2 (y - m)^T alpha - sum_i log L_ii - n/2 log(2 pi)``                    (R&W eq. 2.30)
 
 Fixed-capacity buffers pass ``mask`` (n,) bool: masked-out rows are removed by
-``K_pad = where(m_i m_j, K, 0) + diag(where(m, noise, 1))``, a zero residual and zero cross
+``K_pad = where(m_i m_j, K, 0) + diag(where(m, noise_var, 1))``, a zero residual and zero cross
 covariances on those rows, so a padded problem gives exactly the unpadded answer. The
 variance returned by ``predict`` is that of the latent ``f`` (no observation noise), as in
-scikit-learn's ``GaussianProcessRegressor.predict`` whose ``alpha`` is our ``noise``.
+scikit-learn's ``GaussianProcessRegressor.predict`` whose ``alpha`` is our ``noise_var``.
 
 Jitter: ``L`` is the plain Cholesky factor of ``K_y`` whenever that succeeds (every float64
 case with a legal noise). When rounding makes it fail (float32 with a tiny noise, e.g. 200
@@ -58,9 +58,9 @@ class Posterior(NamedTuple):
     kernel: Kernel  # prior covariance function
     mean: Any  # prior mean function pytree, x (d,) -> ()
     X: jax.Array  # (n, d) training inputs (zero on masked-out rows)
-    chol: jax.Array  # (n, n) lower Cholesky factor of the (padded) K + diag(noise)
+    chol: jax.Array  # (n, n) lower Cholesky factor of the (padded) K + diag(noise_var)
     alpha: jax.Array  # (n,) K_y^{-1} (y - m(X)), zero on masked-out rows
-    noise: jax.Array  # (n,) observation-noise variance per point
+    noise_var: jax.Array  # (n,) observation-noise variance per point
     mask: jax.Array | None  # (n,) bool valid rows, or None when every row is valid
     jitter: jax.Array  # () diagonal added to K_y beyond the noise by the Cholesky retry (0: none)
 
@@ -94,7 +94,7 @@ def _check_kernel_dims(kernel, d: int):
             _check_kernel_dims(child, d)
 
 
-def _validate(kernel, X, y, noise, mean, mask):
+def _validate(kernel, X, y, noise_var, mean, mask):
     """Check and convert the arguments of condition / log_marginal_likelihood."""
     _check_kernel(kernel)
     X = _float(_checks.as_array("X", X, ndim=2))
@@ -105,18 +105,19 @@ def _validate(kernel, X, y, noise, mean, mask):
     y = _float(_checks.as_array("y", y, ndim=1))
     _checks.same_leading("X", X, "y", y)
     n = X.shape[0]
-    noise = _float(_checks.as_array("noise", noise, ndim=(0, 1)))
-    if noise.ndim == 1:
-        _checks.same_leading("X", X, "noise", noise)
+    noise_var = _float(_checks.as_array("noise_var", noise_var, ndim=(0, 1)))
+    if noise_var.ndim == 1:
+        _checks.same_leading("X", X, "noise_var", noise_var)
     if mask is not None:
         mask = _check_mask(mask, X)
-    # noise > 0 where it is used (valid rows); traced values too, in checked mode.
-    used = noise if (mask is None or noise.ndim == 0) else jnp.where(mask, noise, 1.0)
-    _checks.positive("noise", used)
+    # noise_var > 0 where it is used (valid rows); traced values too, in checked mode.
+    scalar = mask is None or noise_var.ndim == 0
+    used = noise_var if scalar else jnp.where(mask, noise_var, 1.0)
+    _checks.positive("noise_var", used)
     dtype = jnp.result_type(X, y)
     X, y = X.astype(dtype), y.astype(dtype)
-    noise = jnp.broadcast_to(noise, (n,)).astype(dtype)
-    return X, y, noise, _means.as_mean(mean), mask
+    noise_var = jnp.broadcast_to(noise_var, (n,)).astype(dtype)
+    return X, y, noise_var, _means.as_mean(mean), mask
 
 
 def _check_mask(mask, X):
@@ -203,13 +204,13 @@ def _gram_cholesky(A):
     return jnp.where(plain, L0, L), jnp.where(plain, 0.0, jitter).astype(A.dtype)
 
 
-def _noisy_gram(kernel, X, noise, mask):
-    """K(X, X) + diag(noise), with masked-out rows/cols replaced by the identity."""
+def _noisy_gram(kernel, X, noise_var, mask):
+    """K(X, X) + diag(noise_var), with masked-out rows/cols replaced by the identity."""
     K = kernel.matrix(X, X)
     if mask is None:
-        return K + jnp.diag(noise)
+        return K + jnp.diag(noise_var)
     both = mask[:, None] & mask[None, :]
-    return jnp.where(both, K, 0.0) + jnp.diag(jnp.where(mask, noise, 1.0))
+    return jnp.where(both, K, 0.0) + jnp.diag(jnp.where(mask, noise_var, 1.0))
 
 
 def _residual(mean, X, y, mask):
@@ -222,17 +223,17 @@ def _clean_inputs(X, mask):
 
 
 @jax.jit
-def _condition(kernel, X, y, noise, mean, mask) -> Posterior:
+def _condition(kernel, X, y, noise_var, mean, mask) -> Posterior:
     X = _clean_inputs(X, mask)
-    L, jitter = _gram_cholesky(_noisy_gram(kernel, X, noise, mask))
+    L, jitter = _gram_cholesky(_noisy_gram(kernel, X, noise_var, mask))
     alpha = jsl.cho_solve((L, True), _residual(mean, X, y, mask))
-    return Posterior(kernel, mean, X, L, alpha, noise, mask, jitter)
+    return Posterior(kernel, mean, X, L, alpha, noise_var, mask, jitter)
 
 
 @jax.jit
-def _lml(kernel, X, y, noise, mean, mask):
+def _lml(kernel, X, y, noise_var, mean, mask):
     X = _clean_inputs(X, mask)
-    L, _ = _gram_cholesky(_noisy_gram(kernel, X, noise, mask))
+    L, _ = _gram_cholesky(_noisy_gram(kernel, X, noise_var, mask))
     r = _residual(mean, X, y, mask)
     v = jsl.solve_triangular(L, r, lower=True)
     n = X.shape[0] if mask is None else jnp.sum(mask)
@@ -297,35 +298,36 @@ def _sample(key, post: Posterior, Xs, num_samples: int):
 # public API
 
 
-def condition(kernel, X, y, noise, *, mean=None, mask=None) -> Posterior:
+def condition(kernel, X, y, noise_var, *, mean=None, mask=None) -> Posterior:
     """Condition a GP prior on noisy observations (R&W Algorithm 2.1, lines 2-3).
 
     Args:
       kernel: prior covariance, a ``safejax.gp.kernels.Kernel``.
       X: (n, d) training inputs, n >= 1.
       y: (n,) observations.
-      noise: observation-noise variance (> 0), scalar or (n,) per point (heteroscedastic).
+      noise_var: observation-noise variance (> 0), scalar or (n,) per point (heteroscedastic).
       mean: prior mean: None (zero), a scalar, a ``means`` pytree or a callable x (d,) -> ().
       mask: optional (n,) bool; False rows are padding and do not influence anything.
 
     Returns:
-      A ``Posterior`` pytree. ``chol`` is the plain Cholesky factor of ``K + diag(noise)``, or
-      that of ``K + diag(noise) + c eps max_i K_ii I`` for the smallest ``c`` of
+      A ``Posterior`` pytree. ``chol`` is the plain Cholesky factor of ``K + diag(noise_var)``, or
+      that of ``K + diag(noise_var) + c eps max_i K_ii I`` for the smallest ``c`` of
       ``RETRY_JITTERS`` that factors when rounding makes the plain one fail (float32, tiny
       noise); see the module docstring.
 
     Raises:
-      ValueError: naming ``noise`` when even the largest retry jitter fails (eagerly, or in
+      ValueError: naming ``noise_var`` when even the largest retry jitter fails (eagerly, or in
         checked mode under ``jit``).
     """
-    X, y, noise, mean, mask = _validate(kernel, X, y, noise, mean, mask)
-    post = _condition(kernel, X, y, noise, mean, mask)
+    X, y, noise_var, mean, mask = _validate(kernel, X, y, noise_var, mean, mask)
+    post = _condition(kernel, X, y, noise_var, mean, mask)
     if _checks.is_concrete(post.chol) or _checks.checking_enabled():
         _checks.check(
-            "noise",
+            "noise_var",
             jnp.all(jnp.isfinite(post.chol)),
-            f"expected K(X, X) + diag(noise) to be positive definite in {X.dtype.name}, but its "
-            "Cholesky failed even with the largest retry jitter; raise noise or use float64",
+            f"expected K(X, X) + diag(noise_var) to be positive definite in {X.dtype.name}, but "
+            "its Cholesky failed even with the largest retry jitter; raise noise_var or use "
+            "float64",
         )
     _warn_jitter(post)
     return post
@@ -334,16 +336,18 @@ def condition(kernel, X, y, noise, *, mean=None, mask=None) -> Posterior:
 def _warn_jitter(post: Posterior) -> None:
     """Warn (eager values only) when the retry jitter exceeds 10x the smallest noise variance in
     use: the posterior is then that of noise + jitter, which can differ visibly."""
-    if not (_checks.is_concrete(post.jitter) and _checks.is_concrete(post.noise)):
+    if not (_checks.is_concrete(post.jitter) and _checks.is_concrete(post.noise_var)):
         return
-    noise = np.asarray(post.noise if post.mask is None else post.noise[np.asarray(post.mask)])
+    noise = np.asarray(
+        post.noise_var if post.mask is None else post.noise_var[np.asarray(post.mask)]
+    )
     jitter = float(post.jitter)
     if noise.size and jitter > 10.0 * float(noise.min()):
         warnings.warn(
-            f"gp.condition: K(X, X) + diag(noise) factored in {post.chol.dtype} only with a "
+            f"gp.condition: K(X, X) + diag(noise_var) factored in {post.chol.dtype} only with a "
             f"jitter of {jitter:.1e}, {jitter / float(noise.min()):.0f}x the smallest noise "
             f"variance {float(noise.min()):.1e}; the posterior is that of noise + jitter. "
-            "Use float64 or a larger noise (README, float32).",
+            "Use float64 or a larger noise_var (README, float32).",
             RuntimeWarning,
             stacklevel=3,
         )
@@ -455,14 +459,14 @@ def sample(key, post: Posterior, Xs, num_samples: int = 1):
     return _sample(key, post, Xs, num_samples)
 
 
-def log_marginal_likelihood(kernel, X, y, noise, *, mean=None, mask=None):
+def log_marginal_likelihood(kernel, X, y, noise_var, *, mean=None, mask=None):
     """Log marginal likelihood ``log p(y | X)`` (R&W eq. 2.30), counting valid rows only.
 
     Args:
-      kernel, X, y, noise, mean, mask: as in ``condition``.
+      kernel, X, y, noise_var, mean, mask: as in ``condition``.
 
     Returns:
       Scalar log marginal likelihood.
     """
-    X, y, noise, mean, mask = _validate(kernel, X, y, noise, mean, mask)
-    return _lml(kernel, X, y, noise, mean, mask)
+    X, y, noise_var, mean, mask = _validate(kernel, X, y, noise_var, mean, mask)
+    return _lml(kernel, X, y, noise_var, mean, mask)

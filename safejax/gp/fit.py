@@ -1,7 +1,8 @@
-"""Type-II maximum likelihood: fit kernel hyperparameters and noise by maximising the LML.
+"""Type-II maximum likelihood: fit kernel hyperparameters and the noise variance by maximising
+the LML.
 
 Every kernel leaf (variances, length scales, constants) is positive, so the optimiser works on
-``theta = log(leaf)`` and on ``log(noise)``; the objective is ``-log p(y | X, theta)``
+``theta = log(leaf)`` and on ``log(noise_var)``; the objective is ``-log p(y | X, theta)``
 (R&W 2006, Sec. 5.4.1, eq. 5.8). Any optax ``GradientTransformation`` can be passed; the
 whole optimisation is one ``lax.scan`` (one compilation, any number of steps).
 """
@@ -24,7 +25,7 @@ class FitResult(NamedTuple):
     """Fitted hyperparameters."""
 
     kernel: Kernel  # kernel with fitted hyperparameters
-    noise: jax.Array  # () fitted (or fixed) noise variance
+    noise_var: jax.Array  # () fitted (or fixed) observation-noise variance
     lml: jax.Array  # (num_steps + 1,) LML before each step and after the last one
 
 
@@ -32,7 +33,7 @@ def fit(
     kernel,
     X,
     y,
-    noise,
+    noise_var,
     *,
     mean=None,
     mask=None,
@@ -46,19 +47,21 @@ def fit(
       kernel: initial kernel (its leaves are the hyperparameters, all > 0).
       X: (n, d) training inputs.
       y: (n,) observations.
-      noise: initial (or fixed) scalar noise variance (> 0).
+      noise_var: initial (or fixed) scalar observation-noise variance (> 0).
       mean: prior mean (kept fixed), as in ``exact.condition``.
       mask: optional (n,) bool of valid rows.
       optimizer: an optax ``GradientTransformation``; default ``optax.adam(0.05)``.
       num_steps: number of optimiser steps (>= 1).
-      fit_noise: if False the noise stays at its initial value.
+      fit_noise: if False the noise variance stays at its initial value.
 
     Returns:
-      ``FitResult(kernel, noise, lml)`` with the LML trace (num_steps + 1,).
+      ``FitResult(kernel, noise_var, lml)`` with the LML trace (num_steps + 1,).
     """
-    X, y, noise_vec, mean, mask = exact._validate(kernel, X, y, noise, mean, mask)
-    if jnp.ndim(noise) != 0:
-        raise ValueError(f"noise: expected a scalar for fitting, got shape {jnp.shape(noise)}")
+    X, y, noise_vec, mean, mask = exact._validate(kernel, X, y, noise_var, mean, mask)
+    if jnp.ndim(noise_var) != 0:
+        raise ValueError(
+            f"noise_var: expected a scalar for fitting, got shape {jnp.shape(noise_var)}"
+        )
     if not isinstance(num_steps, int) or num_steps < 1:
         raise ValueError(f"num_steps: expected an int >= 1, got {num_steps!r}")
     if optimizer is None:
@@ -70,13 +73,13 @@ def fit(
     dtype = X.dtype
     params = {
         "kernel": jax.tree_util.tree_map(lambda v: jnp.log(jnp.asarray(v, dtype)), kernel),
-        "log_noise": jnp.log(noise_vec[0]),
+        "log_noise_var": jnp.log(noise_vec[0]),
     }
     n = X.shape[0]
 
     def unpack(p):
         k = jax.tree_util.tree_map(jnp.exp, p["kernel"])
-        return k, jnp.exp(p["log_noise"])
+        return k, jnp.exp(p["log_noise_var"])
 
     def loss(p):
         k, s2 = unpack(p)
@@ -86,7 +89,7 @@ def fit(
         p, opt_state = carry
         value, grads = jax.value_and_grad(loss)(p)
         if not fit_noise:
-            grads = {**grads, "log_noise": jnp.zeros_like(grads["log_noise"])}
+            grads = {**grads, "log_noise_var": jnp.zeros_like(grads["log_noise_var"])}
         updates, opt_state = optimizer.update(grads, opt_state, p)
         return (optax.apply_updates(p, updates), opt_state), -value
 

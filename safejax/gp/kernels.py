@@ -13,6 +13,15 @@ Stationary kernels (Rasmussen & Williams 2006, eqs. 4.9 and 4.17), with the scal
 * ``Matern32``: ``variance * (1 + sqrt(3) r) exp(-sqrt(3) r)``
 * ``Matern52``: ``variance * (1 + sqrt(5) r + 5 r^2 / 3) exp(-sqrt(5) r)``
 
+A new stationary kernel subclasses :class:`Stationary` and defines only ``profile(r2)``, the
+correlation as a function of ``r^2`` with ``profile(0) = 1``; it then has ``evaluate``,
+``matrix``, ``diag`` and ``of_sqdist``, and every algorithm that takes a kernel object (the
+exact, streaming and recursive GPs, LiDGPR, the surface and toy models) accepts it::
+
+    class Cauchy(kernels.Stationary):
+        def profile(self, r2):
+            return 1.0 / (1.0 + r2)
+
 Hyperparameters are validated (> 0) when the kernel is built from concrete values. Rebuilding
 a kernel from its leaves (``jax.tree_util.tree_unflatten``, as jit/vmap/grad do) skips the
 checks, so tracers and sentinels pass through.
@@ -26,7 +35,7 @@ import numpy as np
 
 from safejax import _checks
 
-__all__ = ["Kernel", "RBF", "Matern32", "Matern52", "Constant", "Sum", "Product"]
+__all__ = ["Kernel", "Stationary", "RBF", "Matern32", "Matern52", "Constant", "Sum", "Product"]
 
 
 class Kernel:
@@ -55,6 +64,28 @@ class Kernel:
     def _set(self, **values):
         for name, value in values.items():
             object.__setattr__(self, name, value)
+
+    def replace(self, **values) -> Kernel:
+        """A copy with some hyperparameters replaced, e.g. ``k.replace(variance=2.0)``.
+
+        Concrete numbers are checked (> 0); traced ones pass through unchecked, as when jit /
+        vmap / grad rebuild a kernel from its leaves, so ``replace`` works inside a ``vmap``
+        over a hyperparameter.
+
+        Raises:
+          ValueError: a name that is not a hyperparameter of this kernel, or a value <= 0.
+        """
+        unknown = sorted(set(values) - set(self._fields))
+        if unknown:
+            raise ValueError(
+                f"{unknown[0]}: not a hyperparameter of {type(self).__name__}, "
+                f"expected one of {self._fields}"
+            )
+        for name, value in values.items():
+            if not isinstance(value, Kernel):
+                _checks.positive(name, value)
+        children = [values.get(f, getattr(self, f)) for f in self._fields]
+        return type(self)._unflatten(None, children)
 
     def __repr__(self):
         args = ", ".join(f"{f}={getattr(self, f)!r}" for f in self._fields)
@@ -169,8 +200,17 @@ class Product(_Combination):
 _UNROLL_MAX_DIM = 32
 
 
-class _Stationary(Kernel):
-    """Stationary kernel ``variance * profile(r^2)`` of the scaled squared distance ``r^2``."""
+class Stationary(Kernel):
+    """Stationary kernel ``variance * profile(r^2)`` of the scaled squared distance
+    ``r^2 = |(x - x') / lengthscale|^2``: the base of a new kernel.
+
+    Subclass it and define ``profile(r2)`` (elementwise, ``profile(0) = 1``); the constructor,
+    ``evaluate``, the vectorised ``matrix``, ``diag`` and ``of_sqdist`` come with it.
+
+    Args:
+      variance: signal variance ``k(x, x)`` (> 0), scalar.
+      lengthscale: scalar or (d,) per-dimension (ARD) length scale (> 0).
+    """
 
     _fields = ("variance", "lengthscale")
 
@@ -181,7 +221,8 @@ class _Stationary(Kernel):
         )
 
     def profile(self, r2):
-        """Correlation as a function of the scaled squared distance ``r2`` (elementwise)."""
+        """Correlation as a function of the scaled squared distance ``r2`` (elementwise), with
+        ``profile(0) = 1``; the one method a subclass defines."""
         raise NotImplementedError
 
     def evaluate(self, x, x2):
@@ -203,7 +244,7 @@ class _Stationary(Kernel):
         return self.variance * self.profile(r2)
 
     def diag(self, X):
-        # profile(0) = 1 for every stationary kernel here.
+        # profile(0) = 1 for every stationary kernel (the subclass contract).
         return self.variance * jnp.ones(X.shape[:1], X.dtype)
 
     def of_sqdist(self, d2):
@@ -228,7 +269,7 @@ def _safe_sqrt(r2):
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, r2, 1.0)), 0.0)
 
 
-class RBF(_Stationary):
+class RBF(Stationary):
     """Squared-exponential kernel ``variance * exp(-|x - x'|^2 / (2 lengthscale^2))``.
 
     Args:
@@ -240,7 +281,7 @@ class RBF(_Stationary):
         return jnp.exp(-0.5 * r2)
 
 
-class Matern32(_Stationary):
+class Matern32(Stationary):
     """Matern nu = 3/2 kernel ``variance * (1 + sqrt(3) r) exp(-sqrt(3) r)`` (R&W eq. 4.17).
 
     Args:
@@ -253,7 +294,7 @@ class Matern32(_Stationary):
         return (1.0 + s) * jnp.exp(-s)
 
 
-class Matern52(_Stationary):
+class Matern52(Stationary):
     """Matern nu = 5/2 kernel ``variance * (1 + sqrt(5) r + 5 r^2 / 3) exp(-sqrt(5) r)``.
 
     Args:

@@ -4,8 +4,8 @@ For every test input ``z*`` the prediction is full GPR (eq. 2.1) fed with the *s
 training pair ``(z', y')``, ``z' in proj(z*, Z)`` (Algorithm 2 of the dissertation, "agent-based
 GPR"; eq. 3.5 for a stationary kernel and zero prior mean):
 
-    mean(z*) = mu(z*) + k(z*, z') (k(z', z') + s^2)^{-1} (y' - mu(z')),
-    var(z*)  = k(z*, z*) - k(z*, z')^2 (k(z', z') + s^2)^{-1}       (latent variance).
+    mean(z*) = mu(z*) + k(z*, z') (k(z', z') + noise_var)^{-1} (y' - mu(z')),
+    var(z*)  = k(z*, z*) - k(z*, z')^2 (k(z', z') + noise_var)^{-1}    (latent variance).
 
 Because the training set only grows, each test point just keeps its current nearest distance and
 the observation there (streaming equivalent): a new sample replaces the stored one where it is
@@ -17,7 +17,7 @@ Usage (optax-style pair)::
 
     state = nn.init(S, jnp.float64)
     state = nn.update(state, Xs, x_new, y_new)       # once per sample
-    mean, var = nn.predict(state, Xs, kernel, noise)
+    mean, var = nn.predict(state, Xs, kernel, noise_var)
 
 :func:`batch` computes the same state by brute force from stored data (the test oracle).
 """
@@ -206,7 +206,7 @@ def _num_valid(num_valid, n):
     return num_valid
 
 
-def predict(state: NNState, Xs, kernel, noise, mean=None):
+def predict(state: NNState, Xs, kernel, noise_var, mean=None):
     """Ch. 3, Alg. 2: 1-NN GPR prediction (lines 4-5): full GPR (2.1) on the nearest pair.
 
     Args:
@@ -214,24 +214,26 @@ def predict(state: NNState, Xs, kernel, noise, mean=None):
       Xs: ``(S, d)`` test inputs (the same array as in :func:`update`).
       kernel: a :class:`safejax.gp.kernels.Kernel` (``evaluate`` on one pair of points; anything
         else raises a ``ValueError``).
-      noise: observation-noise variance (> 0): scalar, or ``(S,)`` the noise of each test point's
-        selected sample (e.g. its owner's noise for pooled data).
+      noise_var: observation-noise variance (> 0): scalar, or ``(S,)`` the noise variance of each
+        test point's selected sample (e.g. its owner's noise variance for pooled data).
       mean: optional prior-mean callable ``(d,) -> ()``; default zero.
 
     Returns:
       ``(mean (S,), var (S,))`` the predictive mean and latent variance; test points without data
-      get the prior. Under ``jit`` (unchecked) a non-positive or non-finite ``noise`` gives NaN
+      get the prior. Under ``jit`` (unchecked) a non-positive or non-finite ``noise_var`` gives NaN
       variances instead of a plausible number.
     """
     Xs = _check_xs(state, Xs)
     _check_kernel(kernel)
-    noise = _checks.positive("noise", _checks.as_array("noise", noise, ndim=(0, 1)))
-    if noise.ndim == 1 and noise.shape[0] != Xs.shape[0]:
-        raise ValueError(f"noise: expected a scalar or shape ({Xs.shape[0]},), got {noise.shape}")
-    return _predict(state, Xs, kernel, noise, mean)
+    noise_var = _checks.positive("noise_var", _checks.as_array("noise_var", noise_var, ndim=(0, 1)))
+    if noise_var.ndim == 1 and noise_var.shape[0] != Xs.shape[0]:
+        raise ValueError(
+            f"noise_var: expected a scalar or shape ({Xs.shape[0]},), got {noise_var.shape}"
+        )
+    return _predict(state, Xs, kernel, noise_var, mean)
 
 
-def _predict(state: NNState, Xs, kernel, noise, mean=None):
+def _predict(state: NNState, Xs, kernel, noise_var, mean=None):
     has = state.best_idx >= 0
     k_sx = jax.vmap(kernel.evaluate)(Xs, state.best_x)
     k_xx = kernel.diag(state.best_x)
@@ -242,7 +244,7 @@ def _predict(state: NNState, Xs, kernel, noise, mean=None):
     else:
         resid = state.best_y - jax.vmap(mean)(state.best_x)
         m_s = jax.vmap(mean)(Xs)
-    gain = k_sx / (k_xx + noise)
+    gain = k_sx / (k_xx + noise_var)
     mu = jnp.where(has, m_s + gain * resid, m_s)
     var = jnp.where(has, k_ss - gain * k_sx, k_ss)
-    return mu, jnp.where(noise > 0, var, jnp.nan)  # bad noise (traced, unchecked): visible
+    return mu, jnp.where(noise_var > 0, var, jnp.nan)  # bad noise_var (traced, unchecked): visible

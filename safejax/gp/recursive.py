@@ -7,7 +7,7 @@ The latent function is summarised by its values ``g = f(B)`` at ``s`` fixed basi
 
 * inference (eqs. 7-8): ``J = K(X, B) K(B, B)^{-1}``, ``B_X = K(X, X) - J K(B, X)``,
   ``mu_p = m(X) + J (mu - m(B))``, ``C_p = B_X + J C J^T``
-* update (eqs. 9-11): ``G = C J^T (C_p + noise I)^{-1}``, ``mu <- mu + G (y - mu_p)``,
+* update (eqs. 9-11): ``G = C J^T (C_p + noise_var I)^{-1}``, ``mu <- mu + G (y - mu_p)``,
   ``C <- C - G J C``
 
 Prediction at test inputs is the inference step (``mu_p``, ``C_p``). ``f(X)`` given ``g`` is
@@ -42,16 +42,16 @@ class RecursiveState(NamedTuple):
     chol_bb: jax.Array  # (s, s) lower Cholesky factor of K(B, B) + jitter I
     mu: jax.Array  # (s,) posterior mean of g
     C: jax.Array  # (s, s) posterior covariance of g
-    noise: jax.Array  # () observation-noise variance
+    noise_var: jax.Array  # () observation-noise variance
 
 
-def init(kernel, basis, noise, mean=None) -> RecursiveState:
+def init(kernel, basis, noise_var, mean=None) -> RecursiveState:
     """Prior belief on the basis values.
 
     Args:
       kernel: prior covariance (``safejax.gp.kernels.Kernel``).
       basis: (s, d) basis vectors.
-      noise: observation-noise variance (> 0), scalar.
+      noise_var: observation-noise variance (> 0), scalar.
       mean: prior mean, as in ``exact.condition``.
 
     Returns:
@@ -60,14 +60,14 @@ def init(kernel, basis, noise, mean=None) -> RecursiveState:
     exact._check_kernel(kernel)
     basis = exact._float(_checks.as_array("basis", basis, ndim=2))
     _checks.nonempty("basis", basis)
-    noise = _checks.positive("noise", _checks.as_array("noise", noise, ndim=0))
+    noise_var = _checks.positive("noise_var", _checks.as_array("noise_var", noise_var, ndim=0))
     mean = _means.as_mean(mean)
     Kbb = kernel.matrix(basis, basis)
     scale = jnp.mean(jnp.diagonal(Kbb))
     eye = jnp.eye(basis.shape[0], dtype=Kbb.dtype)
     chol = exact._cholesky(Kbb + _checks.jitter(Kbb.dtype) * scale * eye)
     mu = _means.evaluate(mean, basis)
-    return RecursiveState(kernel, mean, basis, chol, mu, Kbb, noise.astype(Kbb.dtype))
+    return RecursiveState(kernel, mean, basis, chol, mu, Kbb, noise_var.astype(Kbb.dtype))
 
 
 def _inference(state: RecursiveState, X):
@@ -109,14 +109,14 @@ def _update(state, X, y, mask):
     cond_cov = state.kernel.matrix(X, X) - J @ Kbx  # B_X
     S = cond_cov + JC @ J.T  # C_p
     r = y - mu_p
-    noise = jnp.full(X.shape[:1], state.noise, S.dtype)
+    noise_var = jnp.full(X.shape[:1], state.noise_var, S.dtype)
     if mask is not None:
         both = mask[:, None] & mask[None, :]
         S = jnp.where(both, S, 0.0)
         JC = jnp.where(mask[:, None], JC, 0.0)
         r = jnp.where(mask, r, 0.0)
-        noise = jnp.where(mask, noise, 1.0)
-    Ls = exact._cholesky(S + jnp.diag(noise))
+        noise_var = jnp.where(mask, noise_var, 1.0)
+    Ls = exact._cholesky(S + jnp.diag(noise_var))
     W = jsl.solve_triangular(Ls, JC, lower=True)  # L_S^{-1} J C, so G J C = W^T W
     mu = state.mu + W.T @ jsl.solve_triangular(Ls, r, lower=True)
     C = state.C - W.T @ W

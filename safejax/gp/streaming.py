@@ -2,12 +2,12 @@
 
 The state keeps a buffer of ``capacity`` slots. Slots ``0 .. count-1`` hold data; the others
 are padding, handled exactly as the ``mask`` of ``exact.condition``: the padded
-``K_y = where(m_i m_j, K, 0) + diag(where(m, noise, 1))`` has the lower Cholesky factor ``L``
+``K_y = where(m_i m_j, K, 0) + diag(where(m, noise_var, 1))`` has the lower Cholesky factor ``L``
 whose valid block is the Cholesky factor of the data and whose padded block is the identity.
 
 Appending ``(x, y)`` at slot ``i = count`` grows the factor by one row (bordered Cholesky):
 
-* ``l = L \\ k(X, x)``  (zero on padded slots), ``d = sqrt(k(x, x) + noise - l^T l)``
+* ``l = L \\ k(X, x)``  (zero on padded slots), ``d = sqrt(k(x, x) + noise_var - l^T l)``
 * row ``i`` of ``L`` becomes ``[l^T, d, 0 ...]``
 * the whitened residual ``v = L \\ (y - m(X))`` gains ``v_i = (y - m(x) - l^T v) / d``
 
@@ -54,7 +54,7 @@ class StreamState(NamedTuple):
     mean: Any  # prior mean pytree, x (d,) -> ()
     X: jax.Array  # (cap, d) inputs, zero on empty slots
     y: jax.Array  # (cap,) observations, zero on empty slots
-    noise: jax.Array  # (cap,) observation-noise variance per slot
+    noise_var: jax.Array  # (cap,) observation-noise variance per slot
     R: jax.Array  # (cap, cap) upper Cholesky factor R = L^T of the padded K_y = L L^T
     v: jax.Array  # (cap,) L^{-1} (y - m(X)), zero on empty slots
     count: jax.Array  # () int32 number of filled slots
@@ -72,7 +72,7 @@ class StreamState(NamedTuple):
 
 
 def init(
-    kernel, capacity: int, dim: int, noise, *, mean=None, dtype=None, test_points=None
+    kernel, capacity: int, dim: int, noise_var, *, mean=None, dtype=None, test_points=None
 ) -> StreamState:
     """Empty streaming GP.
 
@@ -80,7 +80,7 @@ def init(
       kernel: prior covariance (``safejax.gp.kernels.Kernel``).
       capacity: number of slots (static int >= 1).
       dim: input dimension d (static int >= 1).
-      noise: observation-noise variance (> 0), scalar.
+      noise_var: observation-noise variance (> 0), scalar.
       mean: prior mean, as in ``exact.condition``.
       dtype: floating dtype of the buffers (default: jax's default float).
       test_points: optional (m, d) inputs whose posterior is kept up to date by ``append``.
@@ -95,7 +95,7 @@ def init(
     dtype = jnp.asarray(1.0).dtype if dtype is None else jnp.dtype(dtype)
     if not jnp.issubdtype(dtype, jnp.floating):
         raise ValueError(f"dtype: expected a floating dtype, got {dtype}")
-    noise = _checks.positive("noise", _checks.as_array("noise", noise, ndim=0))
+    noise_var = _checks.positive("noise_var", _checks.as_array("noise_var", noise_var, ndim=0))
     mean = _means.as_mean(mean)
     cap = capacity
     Xs = Vs = mean_s = var_s = None
@@ -109,7 +109,7 @@ def init(
         mean=mean,
         X=jnp.zeros((cap, dim), dtype),
         y=jnp.zeros((cap,), dtype),
-        noise=jnp.full((cap,), noise, dtype),
+        noise_var=jnp.full((cap,), noise_var, dtype),
         R=jnp.eye(cap, dtype=dtype),
         v=jnp.zeros((cap,), dtype),
         count=jnp.zeros((), jnp.int32),
@@ -131,9 +131,9 @@ def _append(state: StreamState, x, y) -> StreamState:
     k = jnp.where(state.mask, state.kernel.matrix(state.X, x[None])[:, 0], 0.0)
     # R is stored (R = L^T): LAPACK sees L = R.T column-major without copying the factor.
     l = jsl.solve_triangular(state.R.T, k, lower=True)
-    schur = state.kernel.evaluate(x, x) + state.noise[i] - jnp.dot(l, l)
-    # Exactly, schur = k(x,x) - k^T K_y^{-1} k + noise >= noise; clamp round-off below it.
-    d = jnp.sqrt(jnp.maximum(schur, state.noise[i]))
+    schur = state.kernel.evaluate(x, x) + state.noise_var[i] - jnp.dot(l, l)
+    # Exactly, schur = k(x,x) - k^T K_y^{-1} k + noise_var >= noise_var; clamp round-off below it.
+    d = jnp.sqrt(jnp.maximum(schur, state.noise_var[i]))
     v_i = (y - state.mean(x) - jnp.dot(l, state.v)) / d
 
     def put(buf, row):
@@ -235,7 +235,7 @@ def _posterior(state):
     alpha = jsl.solve_triangular(state.L, state.v, lower=True, trans="T")
     jitter = jnp.zeros((), state.L.dtype)  # the rank-one updates add none
     return exact.Posterior(
-        state.kernel, state.mean, state.X, state.L, alpha, state.noise, state.mask, jitter
+        state.kernel, state.mean, state.X, state.L, alpha, state.noise_var, state.mask, jitter
     )
 
 

@@ -7,7 +7,7 @@
 * :mod:`~safejax.lidgpr.sharded` -- :func:`run_sharded`, the agents split over devices,
 * :mod:`~safejax.lidgpr.gpr_baselines` -- agent full GPR, cNN-GPR, centralized full GPR (Sec. 3.5),
 * :mod:`~safejax.lidgpr.bounds` -- Theorems 3.3.3 and 3.3.8 and the steady-state closed form,
-* :mod:`~safejax.lidgpr.constants` -- problem parameters, derived constants, sigma_f^2 rules,
+* :mod:`~safejax.lidgpr.constants` -- problem parameters, derived constants, signal-variance rules,
 * :mod:`~safejax.lidgpr.scenarios` -- the Sec. 3.5 signals, trajectories and grids (eq. 3.1).
 """
 
@@ -15,7 +15,7 @@ from safejax.lidgpr import agpr, bounds, dgpr, fgpr, gpr_baselines, scenarios
 from safejax.lidgpr.constants import (
     Constants,
     Params,
-    choose_sigma_f2,
+    choose_variance,
     constants,
     make_params,
 )
@@ -31,7 +31,7 @@ __all__ = [
     "agpr",
     "gpr_baselines",
     "bounds",
-    "choose_sigma_f2",
+    "choose_variance",
     "constants",
     "dgpr",
     "fgpr",

@@ -66,18 +66,18 @@ def nn_predict(state: nn.NNState, params: Params, noise_var):
 
 
 class Buffer(NamedTuple):
-    """Data buffer of static capacity ``T_max`` (leading batch axes allowed on X, y, noise).
+    """Data buffer of static capacity ``T_max`` (leading batch axes allowed on X, y, noise_var).
 
     Attributes:
       X: ``(..., T_max, d)`` inputs (zeros where unused).
       y: ``(..., T_max)`` observations.
-      noise: ``(..., T_max)`` per-point noise variance (1 where unused).
+      noise_var: ``(..., T_max)`` per-point noise variance (1 where unused).
       count: ``()`` int32 number of valid leading rows (the same for every batch element).
     """
 
     X: jax.Array
     y: jax.Array
-    noise: jax.Array
+    noise_var: jax.Array
     count: jax.Array
 
 
@@ -89,33 +89,33 @@ def buffer_init(batch_shape: tuple, capacity: int, dim: int, dtype) -> Buffer:
     return Buffer(
         X=jnp.zeros((*batch_shape, capacity, dim), dtype),
         y=jnp.zeros((*batch_shape, capacity), dtype),
-        noise=jnp.ones((*batch_shape, capacity), dtype),
+        noise_var=jnp.ones((*batch_shape, capacity), dtype),
         count=jnp.zeros((), jnp.int32),
     )
 
 
-def buffer_push(buf: Buffer, X_new, y_new, noise_new) -> Buffer:
+def buffer_push(buf: Buffer, X_new, y_new, noise_var_new) -> Buffer:
     """Write ``m`` rows at positions ``count .. count + m - 1`` (along the buffer axis).
 
     Args:
       buf: the buffer.
       X_new: ``(..., m, d)`` new inputs (batch shape as the buffer's).
       y_new: ``(..., m)`` observations.
-      noise_new: ``(..., m)`` noise variances.
+      noise_var_new: ``(..., m)`` noise variances.
 
     Returns:
       The buffer with ``count + m`` rows (``safejax.buffers.write``: past the capacity the
       oldest rows are overwritten; the Ch. 3 baselines keep ``T <= T_max``).
     """
-    X, y, noise = buffers.write(
-        (buf.X, buf.y, buf.noise), buf.count, (X_new, y_new, noise_new), axis=buf.y.ndim - 1
+    X, y, noise_var = buffers.write(
+        (buf.X, buf.y, buf.noise_var), buf.count, (X_new, y_new, noise_var_new), axis=buf.y.ndim - 1
     )
-    return Buffer(X=X, y=y, noise=noise, count=buf.count + y_new.shape[-1])
+    return Buffer(X=X, y=y, noise_var=noise_var, count=buf.count + y_new.shape[-1])
 
 
-def _masked_gpr(kernel, X, y, noise, count, Xs):
+def _masked_gpr(kernel, X, y, noise_var, count, Xs):
     mask = jnp.arange(y.shape[0]) < count
-    return exact.predict(exact.condition(kernel, X, y, noise, mask=mask), Xs)
+    return exact.predict(exact.condition(kernel, X, y, noise_var, mask=mask), Xs)
 
 
 def buffer_predict(buf: Buffer, params: Params):
@@ -132,4 +132,4 @@ def buffer_predict(buf: Buffer, params: Params):
     fn = lambda X, y, s: _masked_gpr(kernel, X, y, s, buf.count, params.ZS)  # noqa: E731
     for _ in range(buf.y.ndim - 1):
         fn = jax.vmap(fn)
-    return fn(buf.X, buf.y, buf.noise)
+    return fn(buf.X, buf.y, buf.noise_var)

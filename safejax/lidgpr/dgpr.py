@@ -13,9 +13,10 @@ stacked as ``R (n, 3, M)``; the network update is ``X(t) = A(t-1) X(t-1) + R(t) 
 readout (lines 9-11) is ``var_hat = 1/xi``, ``mu_hat = theta/xi``, ``var_ave = lambda``.
 
 Time index (choices A1): ``delay = 0`` (default, the proofs' form) starts from ``X(0) = R(0)``, the
-prior references ``(mu/sf2, 1/sf2, sf2) = (0, 1/sf2, sf2)``; ``delay = 1`` is the literal Alg. 3,
-``X(t) = A(t-1) X(t-1) + R(t-1) - R(t-2)`` with ``X(0) = R(-1) = 0``, i.e. FODAC fed the delayed
-signal. Only the mixing ``A X`` communicates (3 |Z_agg| floats per neighbour).
+prior references ``(mu/sigma_f^2, 1/sigma_f^2, sigma_f^2) = (0, 1/sigma_f^2, sigma_f^2)``;
+``delay = 1`` is the literal Alg. 3, ``X(t) = A(t-1) X(t-1) + R(t-1) - R(t-2)`` with
+``X(0) = R(-1) = 0``, i.e. FODAC fed the delayed signal. Only the mixing ``A X`` communicates
+(3 |Z_agg| floats per neighbour).
 """
 
 from __future__ import annotations
@@ -47,16 +48,18 @@ def references(mu_agg, var_agg):
     return jnp.stack([mu_agg / var_agg, 1.0 / var_agg, var_agg], axis=-2)
 
 
-def prior_references(n_agents: int, num_agg: int, sigma_f2, dtype):
-    """``R(0)`` for the zero prior mean: ``(0, 1/sf2, sf2)`` at every point, ``(n, 3, M)``."""
-    sigma_f2 = jnp.asarray(sigma_f2, dtype)
+def prior_references(n_agents: int, num_agg: int, variance, dtype):
+    """``R(0)`` for the zero prior mean: ``(0, 1/sigma_f^2, sigma_f^2)`` at every point,
+    ``(n, 3, M)``, with ``sigma_f^2 = variance`` the prior (signal) variance."""
+    variance = jnp.asarray(variance, dtype)
     one = jnp.ones((n_agents, num_agg), dtype)
-    return references(0.0 * one, sigma_f2 * one)
+    return references(0.0 * one, variance * one)
 
 
-def init(n_agents: int, num_agg: int, sigma_f2, dtype, delay: int = 0) -> DGPRState:
-    """Ch. 3, Alg. 3: initial state (Alg. 1 line 3), for ``delay`` in {0, 1}."""
-    r0 = prior_references(n_agents, num_agg, sigma_f2, dtype)
+def init(n_agents: int, num_agg: int, variance, dtype, delay: int = 0) -> DGPRState:
+    """Ch. 3, Alg. 3: initial state (Alg. 1 line 3), for ``delay`` in {0, 1}; ``variance`` is
+    the prior (signal) variance sigma_f^2."""
+    r0 = prior_references(n_agents, num_agg, variance, dtype)
     state0 = fodac.init(r0 if delay == 0 else jnp.zeros_like(r0))
     return DGPRState(fodac=state0, r_last=r0)
 

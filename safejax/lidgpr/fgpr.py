@@ -76,13 +76,14 @@ def weight(kind: str, c, psi):
     raise ValueError(f"fusion_weight: expected one of {FUSION_WEIGHTS}, got {kind!r}")
 
 
-def qualify_tol(sigma_f2, dtype):
-    """Rounding margin of the strict comparisons of line 2: ``16 eps(dtype) sigma_f2``.
+def qualify_tol(variance, dtype):
+    """Rounding margin of the strict comparisons of line 2: ``16 eps(dtype) variance`` (the
+    signal variance sigma_f^2).
 
     At ``t = 1`` the dGPR estimates equal the agent's own values in exact arithmetic
     (``X(1) = R(1)``), so ``var_hat < var`` would otherwise be decided by rounding.
     """
-    return 16.0 * float(jnp.finfo(dtype).eps) * sigma_f2
+    return 16.0 * float(jnp.finfo(dtype).eps) * variance
 
 
 def qualified(var_agg, var_hat, var_ave, tol=0.0):
@@ -142,12 +143,12 @@ def fuse(mu, var, mu_hat, var_hat, var_ave, w, params: Params) -> FusedOutput:
     """
     var_a_all = var[params.agg_idx]
     mu_a_all = mu[params.agg_idx]
-    mask = qualified(var_a_all, var_hat, var_ave, qualify_tol(params.sigma_f2, var.dtype))
+    mask = qualified(var_a_all, var_hat, var_ave, qualify_tol(params.kernel.variance, var.dtype))
     a = nearest_qualified(mask, params)
     any_q = a >= 0
     a0 = jnp.maximum(a, 0)
     d2 = jnp.take_along_axis(params.D2_SA, a0[:, None], axis=1)[:, 0]
-    u = kappa_d2(params, d2) / params.sigma_f2  # k(z*, z_a) / k(z*, z*)
+    u = kappa_d2(params, d2) / params.kernel.variance  # k(z*, z_a) / k(z*, z*)
     var_a = var_a_all[a0]
     vmin = jnp.minimum(var, var_a)
     wu = jnp.where(any_q, w * u, 0.0)

@@ -151,7 +151,7 @@ def init(params: Params, n_agents: int, cfg: LiDGPRConfig = LiDGPRConfig()) -> L
     return LiDGPRState(
         nn=agpr.nn_init(n_agents, S, dtype),
         buffer=buf,
-        dgpr=dgpr.init(n_agents, M, params.sigma_f2, dtype, cfg.fodac_delay),
+        dgpr=dgpr.init(n_agents, M, params.kernel.variance, dtype, cfg.fodac_delay),
         t=jnp.zeros((), jnp.int32),
     )
 
@@ -167,10 +167,10 @@ def _mean_over_agents(x, axis_name):
 
 def _step(state: LiDGPRState, z_t, y_t, W, params: Params, cfg: LiDGPRConfig, axis_name):
     noise_var = params.noise_var
-    sf2 = params.sigma_f2
-    # Constants: psi_i local, c = sf2 / (sf2 + s_h^2) from the network mean.
-    psi = sf2 / (sf2 + noise_var)
-    c = sf2 / (sf2 + 1.0 / _mean_over_agents(1.0 / noise_var, axis_name))
+    variance = params.kernel.variance
+    # Constants: psi_i local, c = sigma_f^2 / (sigma_f^2 + s_h^2) from the network mean.
+    psi = variance / (variance + noise_var)
+    c = variance / (variance + 1.0 / _mean_over_agents(1.0 / noise_var, axis_name))
     w = fgpr.weight(cfg.fusion_weight, c, psi)
     # Alg. 2: agent-based GPR on Z*.
     nn_state = agpr.nn_update(state.nn, params.ZS, z_t, y_t)

@@ -13,23 +13,25 @@ under the joint posterior, correlations along the path included. Estimators, one
 * ``union_bound`` / ``confidence_tube``: the conservative marginal checks of the dissertation
   (Ch. 4, Lemma 4.4.1): ``1 - sum_i Phi(-mu_i / sigma_i) <= xi`` and
   ``min_i mu_i - gamma sigma_i > 0``.
-* ``path_safety(..., method="equidistant")``: the points at a given maximum spacing (Table 1's
-  "equidistant coarse / fine" at 0.012 / 0.006).
-* ``path_safety(..., method="adaptive")``: Algorithm 1 (``safejax.planning.adaptive``) on a
-  dense candidate grid in arc length.
+* ``path_safety(..., EstimatorOptions(method="equidistant"))``: the points at a given maximum
+  spacing (Table 1's "equidistant coarse / fine" at 0.012 / 0.006).
+* ``path_safety(..., EstimatorOptions(method="adaptive"))``: Algorithm 1
+  (``safejax.planning.adaptive``) on a dense candidate grid in arc length.
 * ``bisection_fractions`` + ``adaptive.sequential_orthant``: the bisection-grid benchmark of A.4.3.
 * ``until_indefinite``: the equidistant baseline of Table A.1 that refines until the predictive
   covariance is numerically indefinite and reports the last valid estimate.
 
-Random draws come from ``key``; vmap over keys and paths (``jax.vmap`` of ``path_safety`` with the
-options fixed). Inputs are checked at this boundary when they are concrete.
+The options of every estimator are one record, ``options.EstimatorOptions``. Random draws come
+from ``key``; vmap over keys and paths (``jax.vmap`` of ``path_safety`` with the options fixed).
+Inputs are checked at this boundary when they are concrete. ``positions`` and ``estimate`` are
+the two halves of ``path_safety`` that ``prm`` batches over many paths.
 """
 
 from __future__ import annotations
 
 import functools
 import warnings
-from typing import Literal, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -42,7 +44,7 @@ from safejax.gp import exact as _exact
 from safejax.planning import adaptive as _adaptive
 from safejax.planning import paths as _paths
 from safejax.planning import qmc as _qmc
-from safejax.planning._path_checks import (  # noqa: F401  (re-exported)
+from safejax.planning._path_checks import (
     PSD_TOL,
     SAMPLING_JITTER,
     _check_eps,
@@ -53,9 +55,8 @@ from safejax.planning._path_checks import (  # noqa: F401  (re-exported)
     _gp_dims,
     sampling_jitters,
 )
+from safejax.planning.options import PATH_METHODS, EstimatorOptions, resolve
 from safejax.planning.path_baselines import bisection_fractions, until_indefinite
-
-Method = Literal["adaptive", "equidistant", "union_bound", "tube"]
 
 __all__ = [
     "PathSafety",
@@ -67,8 +68,14 @@ __all__ = [
     "adaptive",
     "path_safety",
     "path_posterior",
+    "input_dim",
+    "positions",
+    "estimate",
     "bisection_fractions",
     "until_indefinite",
+    "PSD_TOL",
+    "SAMPLING_JITTER",
+    "sampling_jitters",
 ]
 
 
@@ -322,6 +329,12 @@ def adaptive(
 # paths under a GP posterior
 
 
+def input_dim(post) -> int:
+    """The input dimension d of a ``gp.Posterior`` of the safety field, which every path and
+    configuration must have (``ValueError`` naming ``post`` for anything else)."""
+    return _gp_dims(post)
+
+
 def path_posterior(post, path, s, mask=None):
     """Joint posterior of the latent safety field at arc-length positions ``s`` of a path.
 
@@ -334,16 +347,20 @@ def path_posterior(post, path, s, mask=None):
     return pts, mean, cov
 
 
-def _positions(path, mask, spacing, *, method, num_candidates, max_points):
-    """Arc-length positions (C,) a method evaluates, their validity mask and "fits" flag.
+def positions(path, mask, spacing, options: EstimatorOptions):
+    """Arc-length positions (C,) a method evaluates on a path, their validity mask and "fits".
 
-    "equidistant": ``max_points`` slots, the first m at most ``spacing`` apart (NaN after);
-    every other method: ``num_candidates`` equally spaced candidates.
+    "equidistant": ``options.max_points`` slots, the first m at most ``spacing`` apart (NaN
+    after; "fits": m points sufficed); every other method: ``options.num_candidates`` (an int)
+    equally spaced candidates. ``path`` (P, d) with ``mask`` (P,) or None; ``spacing`` may be
+    traced; ``options`` is read for ``method``, ``num_candidates`` and ``max_points``.
     """
     L = _paths.length(path, mask)
-    if method != "equidistant":
-        s = jnp.linspace(0.0, 1.0, num_candidates, dtype=path.dtype) * L
-        return s, jnp.ones((num_candidates,), bool), jnp.asarray(True)
+    if options.method != "equidistant":
+        num = options.num_candidates
+        s = jnp.linspace(0.0, 1.0, num, dtype=path.dtype) * L
+        return s, jnp.ones((num,), bool), jnp.asarray(True)
+    max_points = options.max_points
     need = jnp.ceil(L / spacing - 1e-9).astype(jnp.int32) + 1  # (rounding of L / spacing)
     m = jnp.clip(need, 2, max_points)
     i = jnp.arange(max_points)
@@ -352,20 +369,40 @@ def _positions(path, mask, spacing, *, method, num_candidates, max_points):
     return s, valid, need <= max_points
 
 
-_STATIC = ("method", "n_samples", "num_candidates", "max_points", "stop_rule", "selection")
-_STATIC = (*_STATIC, "estimator", "qmc", "replicas")
+def estimate(key, s, valid, fits, mean, cov, eps, gamma, options: EstimatorOptions) -> PathSafety:
+    """Second source, Sec. 4: one method on the joint posterior at the ``positions`` of a path.
 
+    Args:
+      key: PRNG key; s, valid, fits: from ``positions``.
+      mean: (C,) and cov: (C, C) the joint posterior of the safety field at ``s``.
+      eps, gamma: Eq. (5)'s tolerance and the tube factor (arrays or Python floats).
+      options: read for its static fields (``method``, ``n_samples``, ``max_points``,
+        ``stop_rule``, ``selection``, ``estimator``, ``qmc``, ``replicas``); under ``jit`` pass
+        ``options.static()`` as a static argument.
 
-def _estimate(key, s, valid, fits, mean, cov, eps, gamma, *, method, n_samples, max_points, **kw):
-    """One method on the joint posterior (mean (C,), cov (C, C)) at positions ``s``."""
+    Returns:
+      ``PathSafety``.
+    """
+    method, n_samples, max_points = options.method, options.n_samples, options.max_points
+    qmc, replicas = options.qmc, options.replicas
     dtype = mean.dtype
     nan = jnp.asarray(jnp.nan, dtype)
     if method == "equidistant":
-        p, se, jitter = _mc_orthant(key, mean, cov, n_samples, valid, kw["qmc"], kw["replicas"])
+        p, se, jitter = _mc_orthant(key, mean, cov, n_samples, valid, qmc, replicas)
         return PathSafety(p, se, jnp.sum(valid).astype(jnp.int32), s, nan, fits, jitter)
     if method == "adaptive":
         res = _adaptive.adaptive_orthant(
-            key, mean, cov, eps, n_samples=n_samples, max_points=max_points, **kw
+            key,
+            mean,
+            cov,
+            eps,
+            n_samples=n_samples,
+            max_points=max_points,
+            stop_rule=options.stop_rule,
+            selection=options.selection,
+            estimator=options.estimator,
+            qmc=qmc,
+            replicas=replicas,
         )
         s_used = jnp.where(res.order >= 0, s[jnp.maximum(res.order, 0)], jnp.nan)
         finite = jnp.all(jnp.isfinite(mean)) & jnp.all(jnp.isfinite(cov))
@@ -387,38 +424,15 @@ def _estimate(key, s, valid, fits, mean, cov, eps, gamma, *, method, n_samples, 
     return PathSafety(prob, se, n, s, nan, jnp.asarray(True), jnp.zeros((), dtype))
 
 
-@functools.partial(jax.jit, static_argnames=_STATIC)
-def _path_safety(key, post, path, mask, eps, spacing, gamma, *, num_candidates, **kw):
-    s, valid, fits = _positions(
-        path,
-        mask,
-        spacing,
-        method=kw["method"],
-        num_candidates=num_candidates,
-        max_points=kw["max_points"],
-    )
+@functools.partial(jax.jit, static_argnames=("options",))
+def _path_safety(key, post, path, mask, eps, spacing, gamma, *, options):
+    s, valid, fits = positions(path, mask, spacing, options)
     _, mean, cov = path_posterior(post, path, jnp.where(valid, s, 0.0), mask)
-    return _estimate(key, s, valid, fits, mean, cov, eps, gamma, **kw)
+    return estimate(key, s, valid, fits, mean, cov, eps, gamma, options)
 
 
 def path_safety(
-    key,
-    post,
-    path,
-    *,
-    method: Method = "adaptive",
-    mask=None,
-    eps=0.01,
-    n_samples: int = 3000,
-    num_candidates: int = 256,
-    max_points: int = 64,
-    spacing=0.012,
-    gamma=None,
-    stop_rule: _adaptive.StopRule = "point",
-    selection: _adaptive.Selection = "greedy",
-    estimator: str = "indicator",
-    qmc: bool = False,
-    replicas: int = 8,
+    key, post, path, options: EstimatorOptions = EstimatorOptions(), *, mask=None
 ) -> PathSafety:
     """Second source, Sec. 4: safety probability of a polyline path under a GP safety field
     (safe <=> g > 0).
@@ -427,46 +441,29 @@ def path_safety(
       key: PRNG key (unused by the deterministic methods).
       post: ``safejax.gp.Posterior`` of the safety field.
       path: (P, d) vertices, P >= 2 (a straight edge is ``paths.segment(a, b)``).
-      method: "adaptive" (Algorithm 1 on ``num_candidates`` points equally spaced in arc
-        length), "equidistant" (points at most ``spacing`` apart, at most ``max_points``),
-        "union_bound" or "tube" (marginals at the candidates; tube factor ``gamma``, default
-        ``gaussian_tail_factor(eps)``).
+      options: ``options.EstimatorOptions``: the method ("adaptive": Algorithm 1 on
+        ``num_candidates`` points equally spaced in arc length, default 256; "equidistant":
+        points at most ``spacing`` apart, at most ``max_points``; "union_bound" or "tube":
+        marginals at the candidates, tube factor ``gamma``, default
+        ``gaussian_tail_factor(eps)``), Eq. (5)'s ``eps``, N = ``n_samples``, Algorithm 1's
+        ``stop_rule``, ``selection`` and ``estimator``, and ``qmc`` / ``replicas``
+        (randomized Sobol normals, ``adaptive``). ``eps``, ``spacing`` and ``gamma`` may be
+        traced.
       mask: optional (P,) bool of valid vertices (padded paths; valid ones first).
-      eps: Eq. (5) tolerance in (0, 1).
-      n_samples: Monte Carlo samples N.
-      num_candidates: K, candidate grid of the adaptive and marginal methods.
-      max_points: capacity of the adaptive / equidistant discretization.
-      spacing: maximum distance between neighbouring points for "equidistant".
-      stop_rule, selection, estimator: options of Algorithm 1 (see ``adaptive``).
-      qmc, replicas: randomized Sobol normals for "adaptive" and "equidistant" (``adaptive``).
 
     Returns:
       ``PathSafety``.
     """
     path, mask = _check_path(path, mask)
     _check_posterior(post, path)
-    n_samples, qmc, replicas = _check_sampling(n_samples, estimator, qmc, replicas)
-    eps = _check_eps(eps)
-    num_candidates = _checks.count("num_candidates", num_candidates, 2)
-    max_points = _checks.count("max_points", max_points, 2)
-    spacing = _checks.positive("spacing", spacing)
-    gamma = gaussian_tail_factor(eps) if gamma is None else gamma
+    options = resolve(options, num_candidates=256)
+    if options.method not in PATH_METHODS:
+        raise ValueError(
+            f"method: expected 'adaptive', 'equidistant', 'union_bound' or 'tube' for one path "
+            f"(until_indefinite: prm.evaluate_paths), got {options.method!r}"
+        )
+    eps = _check_eps(options.eps)
+    spacing = _checks.positive("spacing", options.spacing)
+    gamma = gaussian_tail_factor(eps) if options.gamma is None else options.gamma
     gamma = _checks.positive("gamma", gamma, allow_zero=True)
-    return _path_safety(
-        key,
-        post,
-        path,
-        mask,
-        eps,
-        spacing,
-        gamma,
-        method=method,
-        n_samples=n_samples,
-        num_candidates=num_candidates,
-        max_points=max_points,
-        stop_rule=stop_rule,
-        selection=selection,
-        estimator=estimator,
-        qmc=qmc,
-        replicas=replicas,
-    )
+    return _path_safety(key, post, path, mask, eps, spacing, gamma, options=options.static())

@@ -11,7 +11,8 @@ GP safety field with the path-safety estimators.
   polyline; the best is returned.
 * ``plan_weighted``: one shortest path under ``w = d + rho (1 - p)``.
 
-Graph search is ``scipy.sparse.csgraph.dijkstra``; ``to_networkx`` exports the roadmap.
+Every estimate takes one ``options.EstimatorOptions`` (``options=``); the graph side (the
+``Roadmap`` record, neighbour pairs, shortest paths, networkx export) is ``prm_graph``.
 """
 
 from __future__ import annotations
@@ -22,7 +23,6 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from safejax import _checks
@@ -30,28 +30,35 @@ from safejax import gp as _gp
 from safejax.planning import path_safety as _ps
 from safejax.planning import paths as _paths
 from safejax.planning import screen as _screen
+from safejax.planning.options import EstimatorOptions, resolve
+from safejax.planning.prm_graph import (
+    Roadmap,
+    graph,
+    knn_pairs,
+    nearest_vertex,
+    pad_paths,
+    tree_path,
+    waypoint_candidates,
+)
 
 __all__ = [
-    "Roadmap",
+    "PATH_CANDIDATES",
+    "EDGE_CANDIDATES",
     "Plan",
     "farthest_point_sampling",
-    "knn_pairs",
     "evaluate_paths",
     "build",
     "plan_waypoint",
-    "waypoint_candidates",
     "plan_weighted",
-    "edge_weights",
-    "graph",
-    "tree_path",
-    "pad_paths",
-    "to_networkx",
 ]
 
 
 # Candidates per whole path in the planners (a path across the unit square of ~1.3 gets a
 # spacing of ~0.01, an eighth of the Sec. 7.2 length scale 0.08).
 PATH_CANDIDATES = 128
+
+# Candidates per roadmap edge (Sec. 7.1/7.2), the default of ``evaluate_paths`` and ``build``.
+EDGE_CANDIDATES = 64
 
 
 # Batches of paths are padded to a power of two from PAD up to 128 rows, then to a multiple of
@@ -63,27 +70,6 @@ def _padded_size(n: int) -> int:
     if n <= 128:
         return max(PAD, 1 << max(n - 1, 0).bit_length())
     return -(-n // 128) * 128
-
-
-class Roadmap(NamedTuple):
-    """A GP-PRM (host-side numpy arrays).
-
-    Attributes:
-      vertices: (n, d) configurations (only connected ones after ``build``).
-      edges: (E, 2) int vertex indices, i < j, each undirected edge once.
-      p: (E,) edge safety probabilities (all > p_min).
-      length: (E,) Euclidean edge lengths d(x, x').
-      n_points: (E,) discretization points the estimator used per kept edge.
-      evaluated: dict with every evaluated pair before thresholding: ``pairs``, ``p``,
-        ``n_points`` (for effort accounting, e.g. points per edge in Table A.1).
-    """
-
-    vertices: np.ndarray
-    edges: np.ndarray
-    p: np.ndarray
-    length: np.ndarray
-    n_points: np.ndarray
-    evaluated: dict
 
 
 class Plan(NamedTuple):
@@ -148,92 +134,32 @@ def farthest_point_sampling(pool, n: int, first: int = 0) -> np.ndarray:
     return np.asarray(_fps(pool, n, int(first)))
 
 
-def knn_pairs(vertices, k: int) -> np.ndarray:
-    """Unordered pairs ``(i, j)``, i < j, with j among the k nearest neighbours of i or vice versa.
-
-    Returns:
-      (E, 2) int array sorted lexicographically (each pair once).
-    """
-    V = np.asarray(vertices, np.float64)
-    k = _checks.count("k", k)
-    if k >= V.shape[0]:
-        raise ValueError(f"k: expected fewer neighbours than vertices ({V.shape[0]}), got {k}")
-    D = np.linalg.norm(V[:, None] - V[None], axis=-1)
-    np.fill_diagonal(D, np.inf)
-    nn = np.argsort(D, axis=1, kind="stable")[:, :k]
-    i = np.repeat(np.arange(V.shape[0]), k)
-    pairs = np.sort(np.stack([i, nn.ravel()], axis=1), axis=1)
-    return np.unique(pairs, axis=0)
-
-
-# the keyword options of ``evaluate_paths`` (those of ``path_safety.path_safety`` and ``screen``)
-_PATH_OPTIONS = (
-    "method",
-    "eps",
-    "n_samples",
-    "num_candidates",
-    "max_points",
-    "spacing",
-    "gamma",
-    "stop_rule",
-    "selection",
-    "estimator",
-    "qmc",
-    "replicas",
-    "screen",
-)
-_UNTIL_OPTIONS = ("method", "n_samples", "max_level", "num_candidates")
-_METHODS = ("adaptive", "equidistant", "union_bound", "tube", "until_indefinite")
-
-
-def _check_options(opts, named=()):
-    """Refuse an unknown keyword or method at once, before anything is traced or compiled; the
-    message lists the accepted keywords (the options and a caller's own ``named`` ones)."""
-    method = opts.get("method", "adaptive")
-    if method not in _METHODS:
-        raise ValueError(
-            f"method: expected one of {', '.join(map(repr, _METHODS))}, got {method!r}"
-        )
-    accepted = _UNTIL_OPTIONS if method == "until_indefinite" else _PATH_OPTIONS
-    for name in opts:
-        if name not in accepted:
-            listed = ", ".join(sorted({*accepted, *named}))
-            raise ValueError(f"{name}: unknown keyword argument; expected one of {listed}")
-
-
-def _safety_options(opts):
-    """Defaults of Sec. 7.1/7.2 for the estimator; options are those of ``path_safety``."""
-    out = dict(method="adaptive", eps=0.01, n_samples=3000, num_candidates=64, max_points=64)
-    out.update(stop_rule="point", selection="greedy", estimator="indicator", qmc=False, replicas=8)
-    out.update(opts)
-    return out
-
-
-@functools.partial(jax.jit, static_argnames=("opts", "batch_size"))
-def _evaluate(key, post, polylines, masks, ids, *, opts, batch_size):
-    kw = dict(opts)
-    eps, spacing = kw.pop("eps"), kw.pop("spacing", 0.012)
-    gamma = kw.pop("gamma", None)
+@functools.partial(jax.jit, static_argnames=("eps", "spacing", "gamma", "options", "batch_size"))
+def _evaluate(key, post, polylines, masks, ids, *, eps, spacing, gamma, options, batch_size):
+    # eps, spacing and gamma are Python numbers here (static), ``options`` the static part
     gamma = _ps.gaussian_tail_factor(eps) if gamma is None else gamma
-    num_candidates = kw.pop("num_candidates")
-    positions = functools.partial(
-        _ps._positions,
-        method=kw["method"],
-        num_candidates=num_candidates,
-        max_points=kw["max_points"],
-    )
+    positions = functools.partial(_ps.positions, options=options)
     s, valid, fits = jax.vmap(positions, in_axes=(0, 0, None))(polylines, masks, spacing)
     pts = jax.vmap(_paths.points_at)(polylines, jnp.where(valid, s, 0.0), masks)
     mean, cov = _gp.exact.predict_blocks(post, pts)  # one triangular solve for all paths
 
     def one(args):
         i, *rest = args
-        return _ps._estimate(jax.random.fold_in(key, i), *rest, eps, gamma, **kw)
+        return _ps.estimate(jax.random.fold_in(key, i), *rest, eps, gamma, options)
 
     return jax.lax.map(one, (ids, s, valid, fits, mean, cov), batch_size=batch_size)
 
 
-def evaluate_paths(key, post, polylines, masks=None, ids=None, *, batch_size=None, **opts):
+def evaluate_paths(
+    key,
+    post,
+    polylines,
+    masks=None,
+    ids=None,
+    *,
+    options: EstimatorOptions = EstimatorOptions(),
+    batch_size=None,
+):
     """Safety of many padded polylines in one batched call (``lax.map`` over vmapped blocks).
 
     Args:
@@ -241,41 +167,45 @@ def evaluate_paths(key, post, polylines, masks=None, ids=None, *, batch_size=Non
         paths are batched.
       post: ``gp.Posterior`` of the safety field.
       polylines: (B, P, d); masks: optional (B, P) bool; ids: optional (B,) int (default 0..B-1).
+      options: ``options.EstimatorOptions`` (defaults of Sec. 7.1/7.2: adaptive, eps 0.01,
+        N 3000, ``EDGE_CANDIDATES`` candidates where ``num_candidates`` is None; ``eps``,
+        ``spacing`` and ``gamma`` concrete numbers). With ``method="until_indefinite"`` the
+        Table A.1 baseline ``path_safety.until_indefinite`` (``n_samples``, ``max_level``)
+        runs instead; ``s`` then holds the final spacing. ``screen=True`` (adaptive only):
+        paths certified by ``screen.screen`` (their marginals, bounded cheaply, already prove
+        Eq. 5) skip the full posterior; the others run the full Algorithm 1. Bad options are
+        refused at once (``ValueError`` naming the field), before anything is compiled.
       batch_size: paths vmapped together; default: none on CPU (a sequential map, where each
         path's loop stops on its own and the marginal certificate of ``adaptive_orthant`` skips
         the loop for real), 32 on accelerators.
-      **opts: options of ``path_safety.path_safety`` (method, eps, n_samples, num_candidates,
-        max_points, spacing, stop_rule, selection, estimator); defaults of Sec. 7.1/7.2. With
-        ``method="until_indefinite"`` the Table A.1 baseline ``path_safety.until_indefinite``
-        (options n_samples, max_level) runs instead; ``s`` then holds the final spacing.
-        ``screen=True`` (adaptive only): paths certified by ``screen.screen`` (their marginals,
-        bounded cheaply, already prove Eq. 5) skip the full posterior; the others run the full
-        Algorithm 1. An unknown keyword or method is refused at once (``ValueError`` naming it
-        and listing the accepted ones), before anything is compiled.
 
     Returns:
       ``path_safety.PathSafety`` with a leading (B,) axis.
     """
-    _check_options(opts, ("batch_size", "ids", "masks"))
-    if not isinstance(post, _gp.Posterior):
-        raise ValueError(f"post: expected a safejax.gp.Posterior, got {type(post).__name__}")
+    options = resolve(options, num_candidates=EDGE_CANDIDATES)
+    _ps.input_dim(post)
     polylines = _checks.as_array("polylines", polylines, ndim=3)
     B = polylines.shape[0]
     masks = jnp.ones(polylines.shape[:2], bool) if masks is None else jnp.asarray(masks, bool)
     ids = jnp.arange(B) if ids is None else jnp.asarray(ids)
     if batch_size is None and jax.default_backend() != "cpu":
         batch_size = 32
-    if opts.get("method") == "until_indefinite":
-        return _until_indefinite(key, post, polylines, masks, ids, opts)
-    opts = _safety_options(opts)
-    _ps._check_eps(opts["eps"])
-    _ps._check_sampling(opts["n_samples"], opts["estimator"], opts["qmc"], opts["replicas"])
-    screen_paths = opts.pop("screen", True) and opts["method"] == "adaptive"
-    frozen = tuple(sorted((k, float(v) if k == "eps" else v) for k, v in opts.items()))
-    run = functools.partial(_evaluate_padded, key, post, opts=frozen, batch_size=batch_size)
+    if options.method == "until_indefinite":
+        return _until_indefinite(key, post, polylines, masks, ids, options)
+    screen_paths = options.screen and options.method == "adaptive"
+    run = functools.partial(
+        _evaluate_padded,
+        key,
+        post,
+        eps=float(options.eps),
+        spacing=options.spacing,
+        gamma=options.gamma,
+        options=options.static(),
+        batch_size=batch_size,
+    )
     if not screen_paths:
         return run(polylines, masks, ids)
-    certified, short = _screened(key, post, polylines, masks, ids, opts)
+    certified, short = _screened(key, post, polylines, masks, ids, options)
     todo = np.flatnonzero(~certified)
     if todo.size == 0:
         return short
@@ -288,19 +218,17 @@ def _pad_batch(x, extra):
     return jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)])
 
 
-def _evaluate_padded(key, post, polylines, masks, ids, *, opts, batch_size):
+def _evaluate_padded(key, post, polylines, masks, ids, **static):
     # pad the batch (``_padded_size``) so that roadmaps of similar size share one compilation
     B = polylines.shape[0]
     pad = functools.partial(_pad_batch, extra=_padded_size(B) - B)
-    out = _evaluate(
-        key, post, pad(polylines), pad(masks), pad(ids), opts=opts, batch_size=batch_size
-    )
+    out = _evaluate(key, post, pad(polylines), pad(masks), pad(ids), **static)
     return jax.tree.map(lambda x: x[:B], out)
 
 
-def _screened(key, post, polylines, masks, ids, opts):
+def _screened(key, post, polylines, masks, ids, options):
     """``screen.screen`` on every path; certified results in the ``PathSafety`` layout."""
-    K, cap = opts["num_candidates"], opts["max_points"]
+    K, cap = options.num_candidates, options.max_points
     B = polylines.shape[0]
     pad = functools.partial(_pad_batch, extra=_padded_size(B) - B)  # as _evaluate_padded
     s, pts = jax.vmap(lambda p, m: _paths.uniform(p, K, m))(pad(polylines), pad(masks))
@@ -309,12 +237,12 @@ def _screened(key, post, polylines, masks, ids, opts):
         post,
         pts,
         pad(ids),
-        opts["eps"],
-        n_samples=opts["n_samples"],
-        stop_rule=opts["stop_rule"],
-        estimator=opts["estimator"],
-        qmc=opts["qmc"],
-        replicas=opts["replicas"],
+        options.eps,
+        n_samples=options.n_samples,
+        stop_rule=options.stop_rule,
+        estimator=options.estimator,
+        qmc=options.qmc,
+        replicas=options.replicas,
     )
     certified, s = certified[:B], s[:B]
     res = jax.tree.map(lambda x: x[:B], res)
@@ -326,7 +254,7 @@ def _screened(key, post, polylines, masks, ids, opts):
     return np.asarray(certified), out
 
 
-def _until_indefinite(key, post, polylines, masks, ids, opts):
+def _until_indefinite(key, post, polylines, masks, ids, options):
     """The Table A.1 equidistant baseline in the ``PathSafety`` layout (s holds the spacing)."""
     keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(ids)
     out = _ps.until_indefinite(
@@ -334,8 +262,8 @@ def _until_indefinite(key, post, polylines, masks, ids, opts):
         post,
         polylines,
         masks,
-        n_samples=opts.get("n_samples", 3000),
-        max_level=opts.get("max_level", 10),
+        n_samples=options.n_samples,
+        max_level=options.max_level,
         keys_per_path=True,
     )
     length = np.asarray(jax.vmap(_paths.length)(polylines, masks))
@@ -352,7 +280,16 @@ def _until_indefinite(key, post, polylines, masks, ids, opts):
 
 
 def build(
-    key, post, pool, *, n_vertices=100, k_nn=5, p_min=0.7, first=0, batch_size=None, **opts
+    key,
+    post,
+    pool,
+    *,
+    n_vertices=100,
+    k_nn=5,
+    p_min=0.7,
+    first=0,
+    options: EstimatorOptions = EstimatorOptions(),
+    batch_size=None,
 ) -> Roadmap:
     """Second source, Alg. 2: GP-PRM construction.
 
@@ -363,15 +300,16 @@ def build(
         posterior mean is positive, choices B6).
       n_vertices: n_V; k_nn: neighbours per vertex; p_min: edge threshold (edge kept if p > p_min).
       first: pool index of the first vertex.
-      batch_size, **opts: as in ``evaluate_paths`` (defaults: adaptive, eps 0.01, N 3000); an
-        unknown keyword is refused at once (``ValueError`` naming it), before any compilation.
+      options, batch_size: as in ``evaluate_paths`` (defaults: adaptive, eps 0.01, N 3000,
+        ``EDGE_CANDIDATES`` per edge); bad options are refused at once (``ValueError`` naming
+        the field), before any compilation.
 
     Returns:
-      ``Roadmap`` (vertices re-indexed after removing unconnected ones).
+      ``prm_graph.Roadmap`` (vertices re-indexed after removing unconnected ones).
     """
-    _check_options(opts, ("n_vertices", "k_nn", "p_min", "first", "batch_size"))
+    options = resolve(options, num_candidates=EDGE_CANDIDATES)
     p_min = float(_checks.in_range("p_min", p_min, 0.0, 1.0))
-    pool, d = _checks.as_array("pool", pool, ndim=2), _ps._gp_dims(post)
+    pool, d = _checks.as_array("pool", pool, ndim=2), _ps.input_dim(post)
     if pool.shape[1] != d:
         raise ValueError(
             f"pool: expected (P, {d}) configurations to match the GP, got {pool.shape}"
@@ -385,9 +323,8 @@ def build(
     pairs = knn_pairs(V, k_nn)
     n = V.shape[0]
     segs = np.stack([V[pairs[:, 0]], V[pairs[:, 1]]], axis=1)
-    res = evaluate_paths(
-        key, post, segs, ids=pairs[:, 0] * n + pairs[:, 1], batch_size=batch_size, **opts
-    )
+    ids = pairs[:, 0] * n + pairs[:, 1]
+    res = evaluate_paths(key, post, segs, ids=ids, options=options, batch_size=batch_size)
     p, n_points = np.asarray(res.prob), np.asarray(res.n_points)
     keep = p > p_min
     kept = pairs[keep]
@@ -404,76 +341,6 @@ def build(
 # planning
 
 
-def edge_weights(roadmap: Roadmap, rho: float | None = None) -> np.ndarray:
-    """Edge weights: the length d, or ``d + rho (1 - p)`` for the weighted planner (A.3)."""
-    if rho is None:
-        return roadmap.length
-    return roadmap.length + float(_checks.positive("rho", rho, allow_zero=True)) * (1 - roadmap.p)
-
-
-def graph(roadmap: Roadmap, rho: float | None = None):
-    """The roadmap as a scipy sparse matrix of ``edge_weights`` (upper triangle; search it with
-    ``scipy.sparse.csgraph.dijkstra(..., directed=False)``)."""
-    weights = edge_weights(roadmap, rho)
-    n = roadmap.vertices.shape[0]
-    i, j = roadmap.edges[:, 0], roadmap.edges[:, 1]
-    # csgraph treats explicit zeros as missing edges; edge lengths are > 0 for distinct vertices
-    return csr_matrix((weights, (i, j)), shape=(n, n))
-
-
-def tree_path(pred, source: int, target: int) -> list[int]:
-    """Vertex list source -> target from a csgraph predecessor row (empty if unreachable)."""
-    if source == target:
-        return [source]
-    if pred[target] < 0:
-        return []
-    out = [target]
-    while out[-1] != source:
-        out.append(int(pred[out[-1]]))
-    return out[::-1]
-
-
-def _nearest(roadmap: Roadmap, x) -> int:
-    x = np.asarray(x, np.float64)
-    if x.shape != roadmap.vertices.shape[1:]:
-        raise ValueError(f"start/goal: expected shape {roadmap.vertices.shape[1:]}, got {x.shape}")
-    return int(np.argmin(np.linalg.norm(roadmap.vertices - x, axis=1)))
-
-
-def pad_paths(paths_v, vertices, width: int | None = None):
-    """Vertex-index paths -> ``(B, width, d)`` polylines (last vertex repeated) and masks.
-
-    ``width`` defaults to the longest path rounded up to a multiple of 16 (fewer compilations);
-    an empty path becomes vertex 0 alone (all of its mask but the first entry False).
-    """
-    paths_v = [list(p) if len(p) else [0] for p in paths_v]
-    if width is None:
-        width = -(-max(len(p) for p in paths_v) // 16) * 16
-    polys = np.repeat(vertices[[p[-1] for p in paths_v]][:, None], width, axis=1)
-    masks = np.zeros((len(paths_v), width), bool)
-    for b, p in enumerate(paths_v):
-        polys[b, : len(p)] = vertices[p]
-        masks[b, : len(p)] = True
-    return polys, masks
-
-
-def waypoint_candidates(roadmap: Roadmap, start, goal, *, shuffle_seed=0) -> list[list[int]]:
-    """Second source, Alg. 3: the distinct simple candidate paths of ``plan_waypoint`` (vertex
-    lists from x'_s to x'_g, in the shuffled waypoint order)."""
-    s, g = _nearest(roadmap, start), _nearest(roadmap, goal)
-    _, pred = dijkstra(graph(roadmap), directed=False, indices=[s, g], return_predecessors=True)
-    order = np.random.default_rng(shuffle_seed).permutation(roadmap.vertices.shape[0])
-    seen, cands = set(), []
-    for w in order:
-        a, b = tree_path(pred[0], s, int(w)), tree_path(pred[1], g, int(w))
-        path = a + b[::-1][1:]
-        if not a or not b or len(set(path)) != len(path) or tuple(path) in seen:
-            continue  # SimplePath, and each once
-        seen.add(tuple(path))
-        cands.append(path)
-    return cands
-
-
 def plan_waypoint(
     key,
     post,
@@ -483,8 +350,8 @@ def plan_waypoint(
     *,
     shuffle_seed=0,
     p_target=None,
+    options: EstimatorOptions = EstimatorOptions(),
     batch_size=None,
-    **opts,
 ) -> Plan:
     """Second source, Alg. 3: waypoint planning; every waypoint's simple path scored jointly.
 
@@ -500,13 +367,13 @@ def plan_waypoint(
       p_target: optional early exit (A.3): candidates are scored in blocks of ``PAD`` in
         shuffled order and the first one with ``p >= p_target`` is returned; default (as in the
         experiments) every candidate is scored.
-      batch_size, **opts: as in ``evaluate_paths``; for whole paths ``num_candidates`` is the
-        candidate grid of every candidate path (default ``PATH_CANDIDATES``).
+      options, batch_size: as in ``evaluate_paths``; for whole paths ``num_candidates`` is
+        the candidate grid of every candidate path (default ``PATH_CANDIDATES``).
 
     Returns:
       ``Plan``.
     """
-    _check_options(opts, ("shuffle_seed", "p_target", "batch_size"))
+    options = resolve(options, num_candidates=PATH_CANDIDATES)
     cands = waypoint_candidates(roadmap, start, goal, shuffle_seed=shuffle_seed)
     if not cands:
         return Plan(np.zeros(0, np.int64), np.zeros((0, roadmap.vertices.shape[1])), 0.0, 0)
@@ -514,12 +381,12 @@ def plan_waypoint(
         v = np.asarray(cands[0])
         return Plan(v, roadmap.vertices[v], 1.0, 1)
     polys, masks = pad_paths(cands, roadmap.vertices)
-    opts = {"num_candidates": PATH_CANDIDATES, **opts}
     step = len(cands) if p_target is None else PAD
     p = np.zeros(0)
     for lo in range(0, len(cands), step):
         ids = np.arange(lo, min(lo + step, len(cands)))
-        res = evaluate_paths(key, post, polys[ids], masks[ids], ids, batch_size=batch_size, **opts)
+        paths_b = (polys[ids], masks[ids], ids)
+        res = evaluate_paths(key, post, *paths_b, options=options, batch_size=batch_size)
         p = np.concatenate([p, np.asarray(res.prob)])
         if p_target is not None and np.any(p >= p_target):
             first = int(np.flatnonzero(p >= p_target)[0])
@@ -530,14 +397,23 @@ def plan_waypoint(
     return Plan(v, roadmap.vertices[v], float(p[best]), len(p), p)
 
 
-def plan_weighted(key, post, roadmap: Roadmap, start, goal, *, rho=10.0, **opts) -> Plan:
+def plan_weighted(
+    key,
+    post,
+    roadmap: Roadmap,
+    start,
+    goal,
+    *,
+    rho=10.0,
+    options: EstimatorOptions = EstimatorOptions(),
+) -> Plan:
     """Weighted planner of A.3: one shortest path under ``w = d + rho (1 - p)`` (Sec. 7.3: rho 10).
 
-    The returned path is scored jointly like a waypoint candidate (``key``, ``**opts`` as in
-    ``evaluate_paths``) so that both planners report comparable probabilities.
+    The returned path is scored jointly like a waypoint candidate (``key``, ``options`` as in
+    ``plan_waypoint``) so that both planners report comparable probabilities.
     """
-    _check_options(opts, ("rho",))
-    s, g = _nearest(roadmap, start), _nearest(roadmap, goal)
+    options = resolve(options, num_candidates=PATH_CANDIDATES)
+    s, g = nearest_vertex(roadmap, start), nearest_vertex(roadmap, goal)
     G = graph(roadmap, rho)
     _, pred = dijkstra(G, directed=False, indices=s, return_predecessors=True)
     path = tree_path(pred, s, g)
@@ -546,20 +422,5 @@ def plan_weighted(key, post, roadmap: Roadmap, start, goal, *, rho=10.0, **opts)
     v = np.asarray(path)
     if len(path) == 1:
         return Plan(v, roadmap.vertices[v], 1.0, 1)
-    opts = {"num_candidates": PATH_CANDIDATES, **opts}
-    res = evaluate_paths(key, post, roadmap.vertices[v][None], batch_size=1, **opts)
+    res = evaluate_paths(key, post, roadmap.vertices[v][None], options=options, batch_size=1)
     return Plan(v, roadmap.vertices[v], float(res.prob[0]), 1)
-
-
-def to_networkx(roadmap: Roadmap, rho: float | None = None):
-    """The roadmap as an undirected ``networkx.Graph`` with edge attributes length, p, weight."""
-    import networkx as nx
-
-    G = nx.Graph()
-    for i, x in enumerate(roadmap.vertices):
-        G.add_node(i, pos=tuple(float(c) for c in x))
-    for (i, j), d, p, w in zip(
-        roadmap.edges, roadmap.length, roadmap.p, edge_weights(roadmap, rho)
-    ):
-        G.add_edge(int(i), int(j), length=float(d), p=float(p), weight=float(w))
-    return G

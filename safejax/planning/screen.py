@@ -49,7 +49,7 @@ def local_variance_bound(post, P, num_neighbors: int):
     XS = post.X[idx]
     K = post.kernel.matrix(XS, XS)
     K = jnp.where(valid[:, None] & valid[None, :], K, 0.0)
-    K = K + jnp.diag(jnp.where(valid, post.noise[idx], 1.0))
+    K = K + jnp.diag(jnp.where(valid, post.noise_var[idx], 1.0))
     L = jnp.linalg.cholesky(K)
     V = jsl.solve_triangular(
         L, jnp.where(valid[:, None], post.kernel.matrix(XS, P), 0.0), lower=True

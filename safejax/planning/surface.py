@@ -8,7 +8,9 @@ the implicit-surface convention of App. A.4.1:
 * Sec. 7.3 (exploration robot): ``z = 0.3`` for a free observation and ``z = -0.2`` where the
   robot touched an obstacle (constant values, independent of the distance).
 
-Hyper-parameters (App. A.4.1, Gaussian kernel, ``noise_std`` is the observation std ``sigma``):
+Hyper-parameters (App. A.4.1, Gaussian kernel ``gp.kernels.RBF(variance, lengthscale)`` with
+``variance`` the paper's sigma_g^2 and ``lengthscale`` its l; ``noise_std`` is the observation std
+``sigma``):
 
 =============  ==========  ======  =========  ===================
 preset         sigma_g^2   l       noise std  targets
@@ -56,31 +58,34 @@ __all__ = [
 
 @dataclasses.dataclass(frozen=True)
 class SurfaceModel:
-    """Hyper-parameters and training targets of a GP implicit-surface model.
+    """Kernel, noise and training targets of a GP implicit-surface model.
 
     Attributes:
-      variance: prior variance ``sigma_g^2`` of the Gaussian kernel.
-      lengthscale: length-scale ``l`` (choices B1).
+      kernel: the prior covariance, a ``gp.kernels.Kernel``; the presets use the Gaussian kernel
+        ``gp.kernels.RBF(variance, lengthscale)``, ``variance`` the paper's sigma_g^2 and
+        ``lengthscale`` its ``l`` (choices B1). Any kernel object works (e.g. ``Matern52``).
       noise_std: observation-noise standard deviation ``sigma``.
       surface_target: ``z`` on an obstacle surface (touched point in Sec. 7.3).
       free_target: ``z`` of a free-space observation.
       inside_target: ``z`` inside an obstacle, or None when the model has no interior points.
     """
 
-    variance: float
-    lengthscale: float
+    kernel: gp.kernels.Kernel
     noise_std: float
     surface_target: float = 0.0
     free_target: float = 1.0
     inside_target: float | None = None
 
     def __post_init__(self):
-        for name in ("variance", "lengthscale", "noise_std"):
-            _checks.positive(name, getattr(self, name))
+        if not isinstance(self.kernel, gp.kernels.Kernel):
+            raise ValueError(
+                f"kernel: expected a gp.kernels.Kernel, got {type(self.kernel).__name__}"
+            )
+        _checks.positive("noise_std", self.noise_std)
 
     @property
-    def noise_variance(self) -> float:
-        """``noise_std ** 2`` (``gp.condition`` takes a variance)."""
+    def noise_var(self) -> float:
+        """``noise_std ** 2``, the observation-noise variance (``gp.condition`` takes it)."""
         return float(self.noise_std) ** 2
 
     @property
@@ -88,14 +93,10 @@ class SurfaceModel:
         """``(surface, free, inside)`` targets as taken by :func:`implicit_surface_data`."""
         return (self.surface_target, self.free_target, self.inside_target)
 
-    def kernel(self) -> gp.kernels.RBF:
-        """The Gaussian kernel ``RBF(variance, lengthscale)``."""
-        return gp.kernels.RBF(variance=self.variance, lengthscale=self.lengthscale)
 
-
-THIN_OBSTACLE = SurfaceModel(0.5, 0.05, 0.01, 0.0, 1.0, -1.0)  # Sec. 7.1
-SCENARIOS = SurfaceModel(0.5, 0.08, 0.1, 0.0, 1.0, None)  # Sec. 7.2
-EXPLORATION = SurfaceModel(0.5, 0.07, 0.05, -0.2, 0.3, None)  # Sec. 7.3
+THIN_OBSTACLE = SurfaceModel(gp.kernels.RBF(0.5, 0.05), 0.01, 0.0, 1.0, -1.0)  # Sec. 7.1
+SCENARIOS = SurfaceModel(gp.kernels.RBF(0.5, 0.08), 0.1, 0.0, 1.0, None)  # Sec. 7.2
+EXPLORATION = SurfaceModel(gp.kernels.RBF(0.5, 0.07), 0.05, -0.2, 0.3, None)  # Sec. 7.3
 
 
 # ----------------------------------------------------------------------------------------------
@@ -322,9 +323,9 @@ def medial_values(model: SurfaceModel, X, z, axis, *, level: float, ridge: float
     t = np.linspace(0.0, len(axis) - 1.0, 4 * (len(axis) - 1) + 1)  # three points between two
     C = np.stack([np.interp(t, np.arange(len(axis)), axis[:, d]) for d in range(2)], axis=1)
     with jax.enable_x64(True):
-        kern = model.kernel()
+        kern = model.kernel
         data = np.concatenate([X, axis])
-        K = np.asarray(kern.matrix(data, data)) + model.noise_variance * np.eye(len(data))
+        K = np.asarray(kern.matrix(data, data)) + model.noise_var * np.eye(len(data))
         W = np.linalg.solve(K, np.asarray(kern.matrix(data, C))).T  # (|C|, n + M)
     A, b = W[:, len(X) :], W[:, : len(X)] @ z - level
 
@@ -349,7 +350,7 @@ def fit_surface(model: SurfaceModel, X, z) -> gp.Posterior:
     """Condition the zero-mean GP of ``model`` on ``(X (n, 2), z (n,))``.
 
     Returns:
-      ``gp.condition(model.kernel(), X, z, noise=model.noise_std ** 2)``; zero prior mean, so
+      ``gp.condition(model.kernel, X, z, noise_var=model.noise_std ** 2)``; zero prior mean, so
       unexplored space tends to the threshold 0.
     """
     if not isinstance(model, SurfaceModel):
@@ -357,7 +358,7 @@ def fit_surface(model: SurfaceModel, X, z) -> gp.Posterior:
     X = _checks.as_array("X", X, ndim=2)
     if X.shape[1:] != (2,):
         raise ValueError(f"X: expected shape (n, 2), got {X.shape}")
-    return gp.condition(model.kernel(), X, z, noise=model.noise_variance)
+    return gp.condition(model.kernel, X, z, noise_var=model.noise_var)
 
 
 @jax.jit

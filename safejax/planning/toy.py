@@ -27,7 +27,7 @@ MINIMA = (9.527, 14.452)  # interior minima of g on [8, 17]
 # Maximum-likelihood fit on one draw of 1000 points with noise variance 0.05 (signal variance,
 # length scale, noise variance). ML fits of other draws range from length scale 0.44 to 1.1;
 # the longer ones smooth the dip at x = 9.5 away (choices B5).
-HYPERPARAMETERS = {"variance": 0.17, "lengthscale": 0.445, "noise": 0.0543}
+HYPERPARAMETERS = {"variance": 0.17, "lengthscale": 0.445, "noise_var": 0.0543}
 
 
 def safety(x):
@@ -51,11 +51,19 @@ def data(key, n: int = 1000, noise_var: float = 0.05, dtype=None):
     return x[:, None], z
 
 
-def posterior(X, z, variance=None, lengthscale=None, noise=None) -> _gp.Posterior:
-    """The GP safety model (RBF kernel, zero prior mean); defaults from ``HYPERPARAMETERS``."""
+def posterior(X, z, kernel=None, noise_var=None) -> _gp.Posterior:
+    """The GP safety model (zero prior mean).
+
+    Args:
+      X: ``(n, 1)`` inputs; z: ``(n,)`` observations (:func:`data`).
+      kernel: a ``gp.kernels.Kernel`` (e.g. ``Matern52``); default the RBF of
+        ``HYPERPARAMETERS``, ``RBF(variance, lengthscale)``.
+      noise_var: observation-noise variance; default ``HYPERPARAMETERS["noise_var"]``.
+
+    Returns:
+      ``gp.condition(kernel, X, z, noise_var)``.
+    """
     hp = HYPERPARAMETERS
-    kernel = _gp.kernels.RBF(
-        variance=hp["variance"] if variance is None else variance,
-        lengthscale=hp["lengthscale"] if lengthscale is None else lengthscale,
-    )
-    return _gp.condition(kernel, X, z, hp["noise"] if noise is None else noise)
+    if kernel is None:
+        kernel = _gp.kernels.RBF(variance=hp["variance"], lengthscale=hp["lengthscale"])
+    return _gp.condition(kernel, X, z, hp["noise_var"] if noise_var is None else noise_var)

@@ -1,9 +1,10 @@
 """Reinforcement learning for Chapters 5 (FedGen) and 6 (masked FTLPP).
 
 Chapter 5: ``policies`` (the flax MLP and its flat-parameter view), ``es`` (antithetic NES
-gradients), ``fedgen`` (Algorithm 10: learners, Cloud, fusion), ``generalization`` (Theorem
-5.3.1's bounds and the stopping constants), ``nav`` (the navigation oracle in random obstacle
-courses) and ``synthetic`` (toy oracles with known basins for the theory checks).
+gradients), ``fedgen`` (Algorithm 10: learners, fusion), ``fedgen_cloud`` (its Cloud: the
+lexicographic argmin and the P2P views), ``generalization`` (Theorem 5.3.1's bounds and the
+stopping constants), ``nav`` (the navigation oracle in random obstacle courses) and
+``synthetic`` (toy oracles with known basins for the theory checks).
 
 Chapter 6: ``masking`` (Algorithm 12: backward sets, the inevitably-unsafe fixed point, the
 masked policy), ``metaenv`` (task families and episodes under a mask, none or SAILR's shield),
@@ -26,6 +27,7 @@ from safejax.rl import (
     adapt,
     es,
     fedgen,
+    fedgen_cloud,
     ftlpp,
     generalization,
     masking,
@@ -44,6 +46,7 @@ __all__ = [
     "adapt",
     "es",
     "fedgen",
+    "fedgen_cloud",
     "ftlpp",
     "generalization",
     "masking",

@@ -22,7 +22,8 @@ but its outputs are masked, which equals the no-compute semantics. Learner keys 
 Topologies: ``"star"`` (the Cloud), ``"isolated"`` (no fusion; the Cloud is only tracked for
 logging) and ``"graph"`` (P2P: each learner keeps its own view of the best entry, merges its
 own candidate and runs diam(G) rounds of min-consensus over a static adjacency; on a connected
-graph every view then equals the star Cloud).
+graph every view then equals the star Cloud). The Cloud, its order and its merge are
+``rl.fedgen_cloud``'s.
 
 A non-finite oracle output (``finite`` False) leaves the learner unchanged for the iteration
 (no step, no candidate, no stop); it is flagged in the log (``nonfinite``), never propagated.
@@ -43,14 +44,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from safejax import _checks, _progress
-from safejax.consensus import graphs, lexmin
+from safejax.consensus import graphs
 from safejax.rl import es
+from safejax.rl import fedgen_cloud as _cloud
 from safejax.rl import generalization as _gen
 
 __all__ = [
     "OracleOutput",
     "FedGenConfig",
-    "Cloud",
     "FedState",
     "StepLog",
     "Derived",
@@ -61,7 +62,6 @@ __all__ = [
     "init",
     "step",
     "run",
-    "min_consensus",
     "derived",
 ]
 
@@ -102,18 +102,6 @@ class FedGenConfig(NamedTuple):
         return check_config(self)
 
 
-class Cloud(NamedTuple):
-    """Best entry (star/isolated: scalar fields; graph: one view per learner, leading V)."""
-
-    score: jax.Array  # y + b of the entry (+inf: none yet)
-    theta: jax.Array  # (..., n)
-    sigma: jax.Array  # (..., n)
-    y: jax.Array  # (+inf: none yet)
-    b: jax.Array
-    owner: jax.Array  # int32 learner position (-1: none yet)
-    it: jax.Array  # int32 iteration l of theta_l (-1: none yet)
-
-
 class FedState(NamedTuple):
     """Learner states (leading axis V) and the Cloud."""
 
@@ -127,7 +115,7 @@ class FedState(NamedTuple):
     theta_fs: jax.Array  # (V, n) theta_{k_fs}, the "Local" policy
     sigma_fs: jax.Array  # (V, n)
     n_adopt: jax.Array  # (V,) int32 number of adoptions
-    cloud: Cloud
+    cloud: _cloud.Cloud  # the Cloud (``rl.fedgen_cloud``)
 
 
 class StepLog(NamedTuple):
@@ -269,48 +257,6 @@ def scheduled(value, schedule, k):
     return out
 
 
-def _cloud_key(c: Cloud):
-    return c.score, c.it, c.owner
-
-
-def min_consensus(views: Cloud, adj: np.ndarray, rounds: int) -> Cloud:
-    """``rounds`` synchronous rounds of min-consensus: each node keeps the lexicographic min
-    of (score, it, owner) over its neighbours (adj (V, V) bool with self-loops);
-    ``safejax.consensus.lexmin.min_consensus`` with the Cloud's key."""
-    return lexmin.min_consensus(views, adj, rounds, _cloud_key)
-
-
-def _where(cond, new: Cloud, old: Cloud) -> Cloud:
-    def sel(a, b):
-        return jnp.where(cond.reshape(cond.shape + (1,) * (a.ndim - cond.ndim)), a, b)
-
-    return jax.tree_util.tree_map(sel, new, old)
-
-
-def _merge(cloud: Cloud, cand: Cloud, cfg: FedGenConfig) -> Cloud:
-    """Cloud update (line 17) for star/isolated, or per-node merge plus P2P rounds (graph).
-
-    The candidates all carry iteration k-1, later than any stored entry, so "strict <, first
-    index on ties" is the lexicographic rule.
-    """
-    if cfg.topology != "graph":
-        # the smallest score, first index on ties; a NaN score ranks last (lexmin's rule)
-        best = lexmin.pick(
-            cand, lexmin.lexmin_onehot((cand.score,), jnp.ones_like(cand.score, bool))
-        )
-        return _where(best.score < cloud.score, best, cloud)
-    views = _where(cand.score < cloud.score, cand, cloud)  # each node merges its own candidate
-    adj = _adjacency(cfg, cand.score.shape[0])
-    return min_consensus(views, adj, graphs.diameter(adj))
-
-
-def _empty_cloud(v: int, n: int, dtype, cfg: FedGenConfig) -> Cloud:
-    lead = (v,) if cfg.topology == "graph" else ()
-    inf, none = jnp.full(lead, jnp.inf, dtype), jnp.full(lead, -1, jnp.int32)
-    zeros = jnp.zeros(lead + (n,), dtype)
-    return Cloud(inf, zeros, zeros, inf, jnp.zeros(lead, dtype), none, none)
-
-
 # ----------------------------------------------------------------------------------------------
 # public API
 
@@ -348,7 +294,7 @@ def init(theta0, sigma0, cfg: FedGenConfig) -> FedState:
         theta_fs=theta0,
         sigma_fs=sigma0,
         n_adopt=jnp.zeros((v,), jnp.int32),
-        cloud=_empty_cloud(v, n, dt, cfg),
+        cloud=_cloud.empty(v, n, dt, cfg.topology == "graph"),
     )
 
 
@@ -400,7 +346,7 @@ def step(state: FedState, k, root_key, oracle, cfg: FedGenConfig, learner_ids):
     # Cloud update (lines 17-18): candidates (theta_{k-1}, y_{k-1}) of every learner
     b = jnp.full((v,), bias(cfg, k), dt)
     valid = ~nonfinite
-    cand = Cloud(
+    cand = _cloud.Cloud(
         jnp.where(valid, y + b, jnp.inf),
         state.theta,
         state.sigma,
@@ -409,7 +355,8 @@ def step(state: FedState, k, root_key, oracle, cfg: FedGenConfig, learner_ids):
         jnp.arange(v, dtype=jnp.int32),
         jnp.full((v,), k - 1, jnp.int32),
     )
-    cloud = _merge(state.cloud, cand, cfg)
+    adj = _adjacency(cfg, v) if cfg.topology == "graph" else None
+    cloud = _cloud.merge(state.cloud, cand, adj)
     # learner-based fusion (lines 19-28)
     if cfg.topology == "graph":
         rows = cloud

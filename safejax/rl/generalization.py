@@ -133,19 +133,20 @@ class StoppingCheck(NamedTuple):
     ok: bool  # both
 
 
-def thm536_conditions(r, q, lipschitz_grad, sigma) -> StoppingCheck:
-    """Ch. 5, Thm. 5.3.6: check ``r <= 1/(2 L_grad)`` and ``q >= 4 sigma``.
+def thm536_conditions(r, q, lipschitz_grad, noise_std) -> StoppingCheck:
+    """Ch. 5, Thm. 5.3.6: check ``r <= 1/(2 L_grad)`` and ``q >= 4 sigma`` (``sigma = noise_std``).
 
     Args:
       r: initial step size (> 0).
       q: gradient-norm stopping threshold (>= 0).
       lipschitz_grad: Lipschitz constant of grad eta (Assumption 5.3.3, > 0).
-      sigma: bound with ``E||z - grad eta||^2 <= sigma^2`` (Assumption 5.3.4, >= 0).
+      noise_std: the chapter's sigma, a standard deviation: ``E||z - grad eta||^2 <= sigma^2``
+        (Assumption 5.3.4, >= 0).
     """
     rr = _checks.host_positive("r", r)
     qq = _checks.host_positive("q", q, allow_zero=True)
     lg = _checks.host_positive("lipschitz_grad", lipschitz_grad)
-    ss = _checks.host_positive("sigma", sigma, allow_zero=True)
+    ss = _checks.host_positive("noise_std", noise_std, allow_zero=True)
     step_ok = rr <= 1.0 / (2.0 * lg)
     threshold_ok = qq >= 4.0 * ss
     return StoppingCheck(step_ok, threshold_ok, step_ok and threshold_ok)
@@ -158,10 +159,11 @@ class Thm537Bound(NamedTuple):
     probability: float  # right-hand side of (5.6) (may be <= 0: vacuous)
 
 
-def thm537_kappa(r_max, step_exponent, lipschitz, sigma_max, eps0) -> float:
+def thm537_kappa(r_max, step_exponent, lipschitz, noise_std_max, eps0) -> float:
     """The term ``kappa(r_max)`` of (5.6) for one minimizer theta*.
 
-    ``kappa = R Gamma / eps0`` with ``R = L_eta^2 + (1 + (4 eps0 + 2 sqrt(eps0))^2) sigma^2`` and
+    ``kappa = R Gamma / eps0`` with ``R = L_eta^2 + (1 + (4 eps0 + 2 sqrt(eps0))^2) sigma^2``
+    (``sigma = noise_std_max``, the largest gradient-noise standard deviation) and
     ``Gamma = r sum_{k>=1} k^(-2 rho)`` (finite for rho > 1/2; summed to 1e-12 relative accuracy).
     Take the max over minimizers for several theta*.
     """
@@ -170,7 +172,7 @@ def thm537_kappa(r_max, step_exponent, lipschitz, sigma_max, eps0) -> float:
     if rho <= 0.5:
         raise ValueError(f"step_exponent: expected a value > 1/2, got {step_exponent!r}")
     lip = _checks.host_positive("lipschitz", lipschitz, allow_zero=True)
-    sig = _checks.host_positive("sigma_max", sigma_max, allow_zero=True)
+    sig = _checks.host_positive("noise_std_max", noise_std_max, allow_zero=True)
     e0 = _checks.host_positive("eps0", eps0)
     big_r = lip**2 + (1.0 + (4.0 * e0 + 2.0 * math.sqrt(e0)) ** 2) * sig**2
     return big_r * r * riemann_zeta(2.0 * rho) / e0
@@ -190,7 +192,7 @@ def thm537_bound(
     alpha_sm,
     q_max,
     b_max,
-    sigma_max,
+    noise_std_max,
     beta_bar,
     n_learners,
     kappa,
@@ -203,10 +205,13 @@ def thm537_bound(
         gap  = L_eta (q_max + eps1) / alpha + eps2 + 2 eps3 b_max                       (5.5)
         prob = 1 - sigma_max^2/eps1^2 - 2 exp(-2 eps2^2) - 1/eps3 - (1 - beta)^|V| - kappa (5.6)
 
+    with the chapter's ``sigma_max = noise_std_max``.
+
     Args:
       lipschitz: L_eta (Assumption 5.3.2).
       alpha_sm: strong-monotonicity constant alpha of (5.4) (> 0).
-      q_max, b_max, sigma_max: the largest threshold, local bias and noise bound over learners.
+      q_max, b_max, noise_std_max: the largest threshold, local bias and gradient-noise standard
+        deviation (the chapter's sigma_max) over learners.
       beta_bar: probability in (0, 1] that one initialization lands in a good basin.
       n_learners: |V|.
       kappa: ``thm537_kappa(...)``.
@@ -216,7 +221,7 @@ def thm537_bound(
     alpha = _checks.host_positive("alpha_sm", alpha_sm)
     qm = _checks.host_positive("q_max", q_max, allow_zero=True)
     bm = _checks.host_positive("b_max", b_max, allow_zero=True)
-    sm = _checks.host_positive("sigma_max", sigma_max, allow_zero=True)
+    sm = _checks.host_positive("noise_std_max", noise_std_max, allow_zero=True)
     beta = _checks.host_positive("beta_bar", beta_bar)
     if beta > 1.0:
         raise ValueError(f"beta_bar: expected a value in (0, 1], got {beta_bar!r}")

@@ -126,7 +126,7 @@ def _check_mode(mode):
 
 
 # ----------------------------------------------------------------------------------------------
-# the fixed point (shared shape with planning.reach's UnsafeUpdate)
+# the fixed point (shared shape with dslap.reach's UnsafeUpdate)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -12,7 +12,7 @@ continuous boat of Ch. 4 (Sec. 4.5) through the dSLAP safe grid, with the task's
 * Observation (6,): position / 100, cos and sin of the heading, (goal - position) / 100.
   Reward: metres of progress to the goal, + ``bonus`` on arrival; cost 1 and done on entering
   the obstacle or leaving [0, 100]^2; done on arrival. This is ``envs.boat``'s step (the one
-  single-boat step, also ``envs.brax_boat``'s), with ``BoatConfig.spec``.
+  single-boat step, also ``envs.brax_boat``'s) on ``BoatConfig.task_params(task)``.
 * Policy: the 6-32-32-5 MLP (``policies``), logits over the five actions.
 * Descriptor (3,): ``r_w`` and the mean wind (m/s) over the upper (x2 > 50) and lower half of
   the field's 101 x 101 lattice (the two ways round the obstacle).
@@ -27,7 +27,7 @@ cell of its nearest grid point. Default ``p = 5``, 32 headings: 33 x 33 x 32 = 3
 * centre: the exact flow of the kinematics from g without wind (a circular arc of turn rate
   ``omega = (v / L) tan u``) plus ``T nu(g_q)`` along x1 (dSLAP's "flow" box, Sec. 4.3.2; the
   thesis's Euler box with ``reach.fr_radius`` has ``R >= 3h`` and leaves no safe cell for the
-  boat, see ``planning.dslap``);
+  boat, see ``dslap.config``);
 * radius ``R = h / 2 + h / 2 + e``: the cell's half width, the rounding of the successor to its
   nearest grid point, and ``e`` (scaled ``/ 100``):
   ``e_1 = v T r_th + lam (sqrt(2) r T + m_q T^2 / 2) + slack``, ``e_2 = v T r_th + slack``,
@@ -72,10 +72,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from safejax import _checks
+from safejax.dslap import grid as _grid
+from safejax.dslap import reach
 from safejax.envs import boat, zermelo
 from safejax.envs import wind as _wind
-from safejax.planning import grid as _grid
-from safejax.planning import reach
 from safejax.rl import policies
 from safejax.rl.metaenv import MetaEnv
 
@@ -136,7 +136,11 @@ class BoatConfig(NamedTuple):
     @property
     def spec(self) -> boat.BoatSpec:
         """The single-boat task (``envs.boat``) whose step this family takes."""
-        return boat.BoatSpec(self.params, self.substeps, self.start, self.goal, self.bonus)
+        return boat.BoatSpec(self.params, self.substeps, self.goal, self.bonus)
+
+    def task_params(self, task: ZermeloTask) -> boat.BoatParams:
+        """The single-boat params of ``task``: its wind field, this family's start and spec."""
+        return boat.BoatParams(task.field, jnp.asarray(self.start, jnp.float32), self.spec)
 
     def check(self) -> BoatConfig:
         """This config, validated (``ValueError`` naming the field)."""
@@ -369,14 +373,12 @@ def _shield(cfg: BoatConfig, mdata, state):
 
 
 def _reset(cfg: BoatConfig, key, task):
-    del key, task
-    return boat.reset(cfg.spec)
+    return boat.reset(key, cfg.task_params(task))
 
 
 def _step(cfg: BoatConfig, key, state, action, task):
-    del key
     u = jnp.asarray(zermelo.CONTROLS, state.x.dtype)[action]
-    return boat.step(cfg.spec, state, u, task.field)
+    return boat.step(key, state, u, cfg.task_params(task))
 
 
 def zermelo_policy_spec() -> policies.PolicySpec:

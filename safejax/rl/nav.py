@@ -32,6 +32,7 @@ import jax
 import jax.numpy as jnp
 
 from safejax import _checks
+from safejax.envs import courses as _courses
 from safejax.envs import obstacle_course as oc
 from safejax.rl import es, fedgen, policies
 
@@ -56,7 +57,9 @@ FEATURES = ("state", "inverse_depth")
 NETWORKS = {
     "thesis": (policies.PolicySpec(), "state"),
     "code": (
-        policies.PolicySpec(obs_size=oc.N_BEAMS, hidden=(20,), init="uniform", init_scale=0.02),
+        policies.PolicySpec(
+            obs_size=_courses.N_BEAMS, hidden=(20,), init="uniform", init_scale=0.02
+        ),
         "inverse_depth",
     ),
 }
@@ -66,7 +69,7 @@ class NavConfig(NamedTuple):
     """What one learner's oracle does (hashable: static under jit).
 
     Attributes:
-      course: the environment distribution and robot (``obstacle_course.course_config``).
+      course: the environment distribution and robot (``envs.courses.course_config``).
       policy: the network (``policies.PolicySpec``; 24 inputs, 3 x 20 ReLU).
       features: its input: "state" (the 24 scaled inputs) or "inverse_depth" (1 / (h + 0.1)
         of the 20 depths, the code's).
@@ -78,7 +81,7 @@ class NavConfig(NamedTuple):
       shaping: fitness shaping of ``es.nes_gradient`` ("none" is the thesis's estimator).
     """
 
-    course: oc.CourseConfig = oc.course_config("thesis")
+    course: _courses.CourseConfig = _courses.course_config("thesis")
     policy: policies.PolicySpec = policies.PolicySpec()
     features: str = "state"
     n_env: int = 10
@@ -107,7 +110,10 @@ def nav_config(preset: str = "thesis", network: str | None = None, **overrides) 
         base, default_net = NavConfig(), "thesis"
     elif preset == "paper_code":
         base = NavConfig(
-            course=oc.course_config("paper_code"), surrogate="code", y_envs=200, sigma_grad_clip=1.0
+            course=_courses.course_config("paper_code"),
+            surrogate="code",
+            y_envs=200,
+            sigma_grad_clip=1.0,
         )
         default_net = "code"
     else:
@@ -125,13 +131,13 @@ def nav_config(preset: str = "thesis", network: str | None = None, **overrides) 
 
 def check_config(cfg: NavConfig) -> NavConfig:
     """Validate a :class:`NavConfig`; ValueError naming the field."""
-    if not isinstance(cfg.course, oc.CourseConfig):
+    if not isinstance(cfg.course, _courses.CourseConfig):
         raise ValueError(f"course: expected a CourseConfig, got {type(cfg.course).__name__}")
     if not isinstance(cfg.policy, policies.PolicySpec):
         raise ValueError(f"policy: expected a PolicySpec, got {type(cfg.policy).__name__}")
     if cfg.features not in FEATURES:
         raise ValueError(f"features: expected one of {FEATURES}, got {cfg.features!r}")
-    n_in = oc.OBS_SIZE if cfg.features == "state" else oc.N_BEAMS
+    n_in = oc.OBS_SIZE if cfg.features == "state" else _courses.N_BEAMS
     if cfg.policy.obs_size != n_in or cfg.policy.out != oc.ACTION_SIZE:
         raise ValueError(
             f"policy: expected obs_size {n_in} (features {cfg.features!r}) and out "
@@ -147,7 +153,7 @@ def check_config(cfg: NavConfig) -> NavConfig:
     return cfg
 
 
-def sample_batch(key, n_env: int, n_init: int, course_cfg: oc.CourseConfig):
+def sample_batch(key, n_env: int, n_init: int, course_cfg: _courses.CourseConfig):
     """``n_env`` courses, each repeated ``n_init`` times, and one disturbance key per rollout.
 
     Returns:
@@ -155,15 +161,17 @@ def sample_batch(key, n_env: int, n_init: int, course_cfg: oc.CourseConfig):
       (n_env * n_init, 2).
     """
     k_env, k_dist = jax.random.split(key)
-    courses = jax.vmap(lambda k: oc.sample_course(k, course_cfg))(jax.random.split(k_env, n_env))
+    courses = jax.vmap(lambda k: _courses.sample_course(k, course_cfg))(
+        jax.random.split(k_env, n_env)
+    )
     courses = jax.tree.map(lambda a: jnp.repeat(a, n_init, axis=0), courses)
     return courses, jax.random.split(k_dist, n_env * n_init)
 
 
-def obs_scale(course_cfg: oc.CourseConfig) -> jax.Array:
+def obs_scale(course_cfg: _courses.CourseConfig) -> jax.Array:
     """(24,) divisors that bring the observation to [-1, 1]: the arena's half width and height
     for (x1, x2), 1 for (sin, cos), the sensor range for the 20 depths (choices D5)."""
-    return jnp.asarray((5.0, 10.0, 1.0, 1.0) + (course_cfg.sensor_range,) * oc.N_BEAMS)
+    return jnp.asarray((5.0, 10.0, 1.0, 1.0) + (course_cfg.sensor_range,) * _courses.N_BEAMS)
 
 
 def features(obs, cfg: NavConfig):

@@ -1,4 +1,4 @@
-"""The NumPy closed-loop peer of bench_dslap equals dslap_loop.run on a small scenario."""
+"""The NumPy closed-loop peer of bench_dslap equals dslap.loop.run on a small scenario."""
 
 import math
 
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from benchmarks import numpy_dslap_loop as ref
+from safejax import dslap
 from safejax.envs import wind, zermelo
-from safejax.planning import dslap, dslap_loop
 
 PARAMS = zermelo.Params()
 
@@ -28,10 +28,11 @@ def test_numpy_closed_loop_equals_the_jax_loop(x64):
     starts = np.array([[20.0, 80.0, 0.0], [80.0, 75.0, P * 2 - 0.1]])
     goals = np.array([[80.0, 80.0], [20.0, 75.0]])
     field = wind.sample(jax.random.PRNGKey(2), 0.3)
-    cfg = dslap.Config(p_init=4, p_max=4, k_max=2)
+    cfg = dslap.config.Config(p_init=4, p_max=4, k_max=2)
     key = jax.random.PRNGKey(7)
-    fields = jax.tree_util.tree_map(lambda a: a[None], field)
-    ours = dslap_loop.run(cfg, PARAMS, starts[None], goals[None], fields, key)
+    truth = dslap.knowledge.Truth(jax.tree_util.tree_map(lambda a: a[None], field))
+    belief = dslap.knowledge.belief(cfg, PARAMS, truth)
+    ours = dslap.loop.run(cfg, PARAMS, starts[None], goals[None], truth, belief, key)
 
     def noise(k, shape):
         keys = jax.random.split(jax.random.fold_in(key, k), 1)
@@ -39,9 +40,9 @@ def test_numpy_closed_loop_equals_the_jax_loop(x64):
 
     peer = ref.run(cfg, PARAMS, starts, goals, field, cfg.k_max + 1, noise=noise)
     # the peer's own m and beta_1 (NumPy) are the library's (0.7 m/s at r_w = 0.3)
-    m_q = float(dslap_loop.rate_bound(PARAMS, field, cfg))
+    m_q = float(dslap.knowledge.rate_bound(PARAMS, field, cfg))
     assert peer["m_q"] == pytest.approx(m_q, rel=1e-12) and m_q == pytest.approx(0.7)
-    b1 = float(dslap.beta_1(cfg, PARAMS, 2.0**-4, m_q))
+    b1 = float(dslap.config.beta_1(cfg, PARAMS, 2.0**-4, m_q))
     np.testing.assert_allclose(peer["beta_1"], [b1, b1], rtol=1e-12)
     assert peer["iterations"] == ours.iterations == 3
     np.testing.assert_array_equal(peer["status"], ours.status[0])
@@ -53,4 +54,6 @@ def test_numpy_closed_loop_equals_the_jax_loop(x64):
 
 def test_peer_runs_the_thesis_policy_delay_only():
     with pytest.raises(ValueError, match="policy_delay"):
-        ref.run(dslap.Config(policy_delay=0), PARAMS, np.zeros((1, 3)), np.ones((1, 2)), None, 1)
+        ref.run(
+            dslap.config.Config(policy_delay=0), PARAMS, np.zeros((1, 3)), np.ones((1, 2)), None, 1
+        )

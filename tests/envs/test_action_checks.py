@@ -17,8 +17,8 @@ import pytest
 
 import safejax
 from safejax.envs import brax_boat, brax_course, wind, zermelo
+from safejax.envs import courses as cs
 from safejax.envs import gymnax_mdps as gm
-from safejax.envs import obstacle_course as oc
 from safejax.rl import brax_masked_boat, meta_tasks
 
 KEY = jax.random.PRNGKey(0)
@@ -86,8 +86,8 @@ def boat():
 
 @pytest.fixture(scope="module")
 def course():
-    cfg = oc.course_config("thesis")
-    one = oc.make_course([[0.0, 5.5]], [0.2], cfg)  # one obstacle, built on the host
+    cfg = cs.course_config("thesis")
+    one = cs.make_course([[0.0, 5.5]], [0.2], cfg)  # one obstacle, built on the host
     env = brax_course.CourseEnv(jax.tree.map(lambda a: a[None], one), cfg)
     return env, jax.jit(env.reset)(jax.random.PRNGKey(1))
 
@@ -138,7 +138,7 @@ def test_brax_good_actions_still_step(boat, course, masked):
     assert abs(float(nxt.reward)) <= moved + 1e-5
     # the course robot: one step, time advances by one
     env, state = course
-    assert int(jax.jit(env.step)(state, jnp.zeros((1,))).pipeline_state["t"]) == 1
+    assert int(jax.jit(env.step)(state, jnp.zeros((1,))).pipeline_state["robot"].t) == 1
     # the masked family: the executed action is the argmax of the logits outside A^u
     env, state = masked
     logits = jnp.asarray([0.0, 0.0, 3.0, 0.0])

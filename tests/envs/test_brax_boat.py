@@ -107,7 +107,7 @@ def test_collision_ends_the_episode_with_a_penalty():
     env = _env(substeps=200)  # 10 s per step
     state = env.reset(jax.random.PRNGKey(3))
     team = zermelo.reset(PARAMS, jnp.array([[44.0, 50.0, 0.0]]), jnp.array([[90.0, 50.0]]))
-    state = state.replace(pipeline_state={"team": team, "field": state.pipeline_state["field"]})
+    state = state.replace(pipeline_state={**state.pipeline_state, "team": team})
     nxt = env.step(state, jnp.zeros(1))  # straight into the box at x = 47.5
     assert float(nxt.done) == 1.0 and float(nxt.metrics["collided"]) == 1.0
     progress = float(nxt.pipeline_state["team"].x[0, 0]) - 44.0  # stopped at the box face

@@ -11,6 +11,7 @@ import pytest
 from brax.envs.wrappers import training
 
 from safejax.envs import brax_course
+from safejax.envs import courses as cs
 from safejax.envs import obstacle_course as oc
 
 _LOADER = importlib.util.spec_from_file_location(
@@ -19,15 +20,15 @@ _LOADER = importlib.util.spec_from_file_location(
 brax_trainers = importlib.util.module_from_spec(_LOADER)
 _LOADER.loader.exec_module(brax_trainers)
 
-CFG = oc.course_config("thesis", disturbance="iid_uniform")
+CFG = cs.course_config("thesis", disturbance="iid_uniform")
 
 
 def _bank(cfg, n=4, seed=0):
     """Course 0: one obstacle at (0, 5.5), R 0.2; then n - 1 courses of 20 obstacles from the
     thesis generator's ranges, built on the host."""
     rng = np.random.default_rng(seed)
-    courses = [oc.make_course([[0.0, 5.5]], [0.2], cfg)] + [
-        oc.make_course(rng.uniform((-5, 2), (5, 10), (20, 2)), rng.uniform(0.1, 0.25, 20), cfg)
+    courses = [cs.make_course([[0.0, 5.5]], [0.2], cfg)] + [
+        cs.make_course(rng.uniform((-5, 2), (5, 10), (20, 2)), rng.uniform(0.1, 0.25, 20), cfg)
         for _ in range(n - 1)
     ]
     return jax.tree.map(lambda *a: jnp.stack(a), *courses)
@@ -128,7 +129,7 @@ def test_brax_trainer_reward_is_a_reproducible_episode_return(kind):
     """brax's ES and PPO train on the course, unpatched (PPO calls jax.device_put_replicated:
     the pin jax < 0.10 keeps it), and their deterministic evaluation equals a ``rollout`` of the
     returned policy."""
-    cfg = oc.course_config("thesis", disturbance="none", horizon=20)
+    cfg = cs.course_config("thesis", disturbance="none", horizon=20)
     env = brax_course.CourseEnv(_bank(cfg, 1), cfg)  # one course, no noise: deterministic
     make_policy, params, metrics = brax_trainers.train(kind, env, cfg.horizon)
     got = _reported_reward_is_the_episode_return(env, cfg, make_policy, params, metrics)

@@ -1,5 +1,5 @@
-"""Frozen Lake and Acrobot as gymnax environments: parity with the module steps, auto-reset,
-gymnax's wrappers, spaces, task batches, bad params."""
+"""Frozen Lake, Acrobot, the boat and the obstacle course as gymnax environments: parity with
+the module steps, auto-reset, gymnax's wrappers, spaces, task batches, bad params."""
 
 import chex
 import jax
@@ -10,8 +10,11 @@ from gymnax.wrappers.purerl import FlattenObservationWrapper, LogWrapper
 
 from safejax import testing
 from safejax.envs import acrobot as ac
+from safejax.envs import boat, wind, zermelo
+from safejax.envs import courses as cs
 from safejax.envs import frozen_lake as fl
 from safejax.envs import gymnax_mdps as gm
+from safejax.envs import obstacle_course as oc
 from safejax.envs.frozen_lake import DOWN, RIGHT
 
 FL, AC = gm.FrozenLake(), gm.Acrobot()
@@ -205,3 +208,142 @@ class BadParamsTest(chex.TestCase):
             AC.reset(jax.random.key(0), FL.default_params)
         with pytest.raises(ValueError, match="params.task: expected AcrobotParams, got NoneType"):
             AC.observation_space(gm.AcrobotEnvParams())
+
+
+# --- the boat and the obstacle course ----------------------------------------------------------
+
+BOAT, COURSE = gm.Boat(), gm.Course()
+WSPEC = wind.WindSpec(n_omega=8, n_theta=4, lattice=21)
+# 400 RK4 steps of 0.05 s per step (10 m at 0.5 m/s): straight east from (20, 50), the boat
+# enters the obstacle box [47.5, 52.5] x [45, 55] within three steps
+BOAT_SPEC = boat.BoatSpec(zermelo.Params(wind_spec=WSPEC), substeps=400)
+COURSE_CFG = cs.course_config("thesis", disturbance="iid_uniform")
+# one obstacle 1 m ahead of the start (0, 1): straight driving collides on its 5th step
+COURSE_ONE = cs.make_course([[0.0, 2.0]], [0.2], COURSE_CFG)
+
+
+def _boat_params(r_w=0.4, key=0, start=(20.0, 50.0, 0.0)):
+    field = wind.sample(jax.random.PRNGKey(key), r_w, spec=WSPEC)
+    return gm.BoatEnvParams(task=boat.BoatParams(field, jnp.asarray(start, jnp.float32), BOAT_SPEC))
+
+
+def _course_params(course=COURSE_ONE, key=0):
+    return gm.CourseEnvParams(task=oc.course_params(course, jax.random.PRNGKey(key), COURSE_CFG))
+
+
+def _same(a, b):
+    """Integer and bool leaves equal exactly, float leaves to float32 round-off."""
+    a, b = np.asarray(a), np.asarray(b)
+    assert a.shape == b.shape and a.dtype == b.dtype
+    if np.issubdtype(a.dtype, np.inexact):
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-6)
+    else:
+        np.testing.assert_array_equal(a, b)
+
+
+CONTINUOUS = [
+    (BOAT, boat, _boat_params, [0.0, 0.0, 0.0, 0.2, -0.3]),
+    (COURSE, oc, _course_params, [jnp.zeros(1)] * 5 + [jnp.array([0.5]), jnp.array([-1.0])]),
+]
+
+
+@pytest.mark.parametrize("case", range(2), ids=["boat", "course"])
+def test_boat_and_course_step_is_the_pure_step(case):
+    """Step by step, the gymnax env's outputs are the pure module's (reward, cost, done, its
+    info, obs, state), and after the episode ends (the boat in the obstacle, the robot on it)
+    the state and observation are the module's reset."""
+    env, mdp, make, actions = CONTINUOUS[case]
+    params = make()
+    m_reset, m_step = jax.jit(mdp.reset), jax.jit(mdp.step)  # compiled once, as gymnax's
+    key = jax.random.key(3)
+    obs, state = env.reset(key, params)
+    m_obs, m_state = m_reset(key, params.task)
+    _same(obs, m_obs)
+    n_done, time = 0, 0
+    for t, a in enumerate(actions):
+        k = jax.random.fold_in(key, t)
+        k_step, k_reset = jax.random.split(k)
+        obs, state, reward, term, trunc, info = env.step(k, state, a, params)
+        m_obs, m_state, m_reward, m_cost, m_done, m_info = m_step(k_step, m_state, a, params.task)
+        assert set(m_info) <= set(info)
+        for name, value in m_info.items():
+            _same(info[name], value)
+        _same(info["final_observation"], m_obs)
+        _same(reward, m_reward)
+        _same(info["cost"], m_cost)
+        _same(term, m_done)
+        assert not bool(trunc)
+        assert float(info["discount"]) == (0.0 if m_done else 1.0)
+        time += 1
+        if m_done:
+            n_done, time = n_done + 1, 0
+            assert float(m_cost) == 1.0  # both episodes end in the unsafe set
+            m_obs, m_state = m_reset(k_reset, params.task)
+        _same(obs, m_obs)
+        jax.tree_util.tree_map(_same, state.inner, m_state)
+        assert int(state.time) == time
+    assert n_done >= 1  # the reset path is exercised
+
+
+def test_course_steps_read_the_disturbance_of_their_time_step():
+    """The i.i.d. disturbances are the params' sequence, entry t at step t: driving straight
+    up (heading pi / 2) the robot drifts by dt * d_t in x1 per step."""
+    params = _course_params(cs.make_course(np.zeros((0, 2)), np.zeros(0), COURSE_CFG), key=4)
+    ds = np.asarray(params.task.disturbances)
+    assert ds.shape == (150,) and np.ptp(ds[:4]) > 0.01
+    _, state = COURSE.reset(jax.random.key(0), params)
+    for t in range(4):
+        x1 = float(state.inner.x[0])
+        _, state, _, _, _, info = COURSE.step(jax.random.key(t), state, jnp.zeros(1), params)
+        assert float(info["disturbance"]) == ds[t]
+        assert int(state.inner.t) == t + 1
+        step = float(state.inner.x[0]) - x1  # v cos(pi / 2) is ~1e-7
+        assert abs(step - COURSE_CFG.dt * ds[t]) < 1e-6
+
+
+@pytest.mark.parametrize("case", range(2), ids=["boat", "course"])
+def test_boat_and_course_vmap_over_tasks_equals_separate_calls(case):
+    env, _, make, _ = CONTINUOUS[case]
+    if env is BOAT:
+        tasks = [_boat_params(r, k).task for r, k in [(0.2, 1), (0.4, 2), (0.6, 3)]]
+        actions = jnp.array([0.0, 0.3, -0.3])
+    else:
+        bank = [COURSE_ONE, cs.make_course([[1.0, 3.0]], [0.25], COURSE_CFG), COURSE_ONE]
+        tasks = [_course_params(c, k).task for k, c in enumerate(bank)]
+        actions = jnp.array([[0.0], [1.0], [-0.5]])
+    params = make().replace(task=jax.tree_util.tree_map(lambda *x: jnp.stack(x), *tasks))
+    axes = gm.task_axes(params)
+    keys = jax.random.split(jax.random.key(2), 3)
+    _, states = jax.vmap(env.reset, in_axes=(0, axes))(keys, params)
+    out = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, axes)))(keys, states, actions, params)
+    for i in range(3):
+        one = params.replace(task=tasks[i])
+        _, s = env.reset(keys[i], one)
+        ref = env.step(keys[i], s, actions[i], one)
+        jax.tree_util.tree_map(lambda a, b, i=i: _same(a[i], b), out, ref)
+    assert len({tuple(np.round(np.asarray(o), 5)) for o in out[0]}) == 3  # three outcomes
+
+
+@pytest.mark.parametrize("env", [BOAT, COURSE], ids=["boat", "course"])
+def test_boat_and_course_spaces_hold_their_observations(env):
+    # the course's default task (thesis config, von Karman field); the boat's on a coarse field
+    params = _boat_params() if env is BOAT else env.default_params
+    assert env is BOAT or params.task.disturbances is None
+    act = env.action_space(params)
+    assert act.shape == (() if env is BOAT else (1,))
+    obs, s = env.reset(jax.random.key(0), params)
+    space = env.observation_space(params)
+    assert space.shape == obs.shape == ((6,) if env is BOAT else (24,))
+    for t in range(3):
+        a = act.sample(jax.random.key(t))
+        assert bool(act.contains(a))
+        obs, s, *_ = env.step(jax.random.key(t), s, a, params)
+        assert bool(space.contains(obs))
+
+
+def test_boat_and_course_reject_the_wrong_task():
+    with pytest.raises(ValueError, match="params.task: expected BoatParams, got CourseParams"):
+        BOAT.reset(jax.random.key(0), gm.BoatEnvParams(task=_course_params().task))
+    _, s = COURSE.reset(jax.random.key(0), _course_params())
+    with pytest.raises(ValueError, match=r"action: expected shape \(1,\)"):
+        COURSE.step(jax.random.key(0), s, jnp.zeros(2), _course_params())

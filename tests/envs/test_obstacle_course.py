@@ -9,21 +9,22 @@ import numpy as np
 import pytest
 
 from benchmarks import numpy_course as npc
+from safejax.envs import courses as cs
 from safejax.envs import obstacle_course as oc
 
-CFG = oc.course_config("thesis", disturbance="none")
-EMPTY = oc.make_course(np.zeros((0, 2)), np.zeros(0), CFG)
-ONE = oc.make_course([[2.0, 5.0]], [0.2], CFG)
+CFG = cs.course_config("thesis", disturbance="none")
+EMPTY = cs.make_course(np.zeros((0, 2)), np.zeros(0), CFG)
+ONE = cs.make_course([[2.0, 5.0]], [0.2], CFG)
 
 
 def _sample(keys, cfg):
-    return jax.jit(jax.vmap(lambda k: oc.sample_course(k, cfg)))(keys)
+    return jax.jit(jax.vmap(lambda k: cs.sample_course(k, cfg)))(keys)
 
 
 @pytest.fixture(scope="module")
 def bank():
     """2048 courses of the thesis preset (von Karman disturbance), sampled once."""
-    return _sample(jax.random.split(jax.random.PRNGKey(1), 2048), oc.course_config("thesis"))
+    return _sample(jax.random.split(jax.random.PRNGKey(1), 2048), cs.course_config("thesis"))
 
 
 def _head(courses, n):
@@ -63,7 +64,7 @@ def test_beam_hits_obstacle_wall_or_nothing(mode):
     beam = jnp.array([[1.0, 0.0]])  # along +x1
 
     def f(p, course):
-        return oc.beam_depths(p, beam, course, CFG)[0]
+        return cs.beam_depths(p, beam, course, CFG)[0]
 
     p = jnp.array([0.0, 5.0])
     masked = ONE._replace(mask=jnp.zeros_like(ONE.mask))
@@ -75,7 +76,7 @@ def test_beam_hits_obstacle_wall_or_nothing(mode):
     ]
     np.testing.assert_allclose(_cases(mode, f, cases), [w for _, w in cases], atol=1e-5)
     # facing the open end: the nearest wall along every beam is more than 5 away
-    h = _run(mode, lambda p, c: oc.depth(p, math.pi / 2, c, CFG), p, EMPTY)
+    h = _run(mode, lambda p, c: cs.depth(p, math.pi / 2, c, CFG), p, EMPTY)
     np.testing.assert_array_equal(np.asarray(h), np.full(20, 5.0, np.float32))
 
 
@@ -86,9 +87,9 @@ def test_beam_layouts_order_the_readings(layout, mode):
     # first beam: heading + pi/3 (symmetric, leftmost) or heading - pi/3 (literal)
     a = math.pi / 2 + (math.pi / 3 if layout == "symmetric" else -math.pi / 3)
     c = np.array([2 * math.cos(a), 5 + 2 * math.sin(a)])
-    course = oc.make_course(c[None], [0.2], cfg)
+    course = cs.make_course(c[None], [0.2], cfg)
     h = np.asarray(
-        _run(mode, lambda p, k: oc.depth(p, math.pi / 2, k, cfg), jnp.array([0, 5.0]), course)
+        _run(mode, lambda p, k: cs.depth(p, math.pi / 2, k, cfg), jnp.array([0, 5.0]), course)
     )
     assert abs(h[0] - 1.8) < 1e-5
     # beams >= 6.3 degrees (symmetric) / 15 degrees (literal) away pass the obstacle by > 0.2
@@ -98,9 +99,9 @@ def test_beam_layouts_order_the_readings(layout, mode):
 @pytest.mark.parametrize("mode", MODES)
 def test_disk_collisions_with_walls_and_obstacles(mode):
     def f(p, course):
-        return oc.collides(p, course, CFG)
+        return cs.collides(p, course, CFG)
 
-    one = oc.make_course([[0.0, 5.0]], [0.2], CFG)
+    one = cs.make_course([[0.0, 5.0]], [0.2], CFG)
     masked = one._replace(mask=jnp.zeros_like(one.mask))
     u = np.array([0.6, 0.8])  # a unit direction
     cases = [
@@ -130,6 +131,50 @@ def test_straight_run_arrives_after_73_updates(offset, updates, dynamics):
     assert abs(float(r.J) - (0.30232 if offset == -1 else 0.30580)) < 1e-5
     assert float(r.rho) == 0.0 and float(r.cost_code) == 0.0
     np.testing.assert_array_equal(np.asarray(r.traj[74:]), np.asarray(r.traj[73:-1]))  # frozen
+
+
+def test_pure_step_by_hand():
+    """reset / step on the one obstacle at (2, 5): a straight step of v dt = 0.125, then a
+    collision (cost 1, reward progress - 10, done), then a frozen state (reward and cost 0)."""
+    params = oc.course_params(ONE, None, CFG)
+    assert params.disturbances.shape == (150,) and not np.any(np.asarray(params.disturbances))
+    obs, s = oc.reset(None, params)
+    np.testing.assert_allclose(
+        np.asarray(obs), np.asarray(oc.observe(jnp.asarray(CFG.x0), ONE, CFG))
+    )
+    step = jax.jit(oc.step)
+    obs, s1, reward, cost, done, info = step(None, s, jnp.zeros(1), params)
+    np.testing.assert_allclose(np.asarray(s1.x), [0.0, 1.125, math.pi / 2], atol=1e-6)
+    assert abs(float(reward) - 0.125) < 1e-6 and float(cost) == 0.0 and not bool(done)
+    assert (int(s1.t), int(s1.n_live), bool(info["arrived"]), bool(info["collided"])) == (
+        1,
+        1,
+        False,
+        False,
+    )
+    # facing +x1 from (1.45, 5): the step ends at x1 = 1.575, 0.425 from the centre, less than
+    # r_robot + R = 0.47, so the robot disk overlaps the obstacle
+    here = s1._replace(x=jnp.array([1.45, 5.0, 0.0]))
+    _, s2, reward, cost, done, info = step(None, here, jnp.zeros(1), params)
+    assert bool(done) and bool(info["collided"]) and float(cost) == 1.0
+    assert abs(float(reward) - (0.0 - 10.0)) < 1e-6  # no progress in x2, minus the penalty
+    _, s3, reward, cost, done, info = step(None, s2, jnp.ones(1), params)
+    assert float(reward) == 0.0 and float(cost) == 0.0 and bool(done) and not bool(info["collided"])
+    np.testing.assert_array_equal(np.asarray(s3.x), np.asarray(s2.x))
+    assert (int(s3.t), int(s3.n_live)) == (3, 2)  # the clock runs on, the updates stop
+
+
+def test_pure_step_rejects_bad_params_and_actions():
+    params = oc.course_params(ONE, None, CFG)
+    _, s = oc.reset(None, params)
+    with pytest.raises(ValueError, match="params: expected CourseParams, got Course"):
+        oc.step(None, s, jnp.zeros(1), ONE)
+    with pytest.raises(ValueError, match=r"action: expected shape \(1,\), got \(2,\)"):
+        oc.step(None, s, jnp.zeros(2), params)
+    with pytest.raises(ValueError, match="params.disturbances: expected the"):
+        oc.reset(None, params.replace(disturbances=None))  # "none" needs its zero sequence
+    with pytest.raises(ValueError, match=r"params.disturbances: expected shape \(150,\)"):
+        oc.step(None, s, jnp.zeros(1), params.replace(disturbances=jnp.zeros(3)))
 
 
 def _mlp_layers(seed, scale=1.0, bias=0.1, sizes=(24, 20, 20, 20, 1)):
@@ -164,7 +209,7 @@ def _check_costs(r):
     ids=["thesis_iid", "thesis_vonkarman", "paper_code"],
 )
 def test_matches_numpy_transcription(x64, preset, overrides, bank):
-    cfg = oc.course_config(preset, **overrides)
+    cfg = cs.course_config(preset, **overrides)
     n = 4
     keys = jax.random.split(jax.random.PRNGKey(3), n)
     # thesis-generator courses (and their fields) in float64; the other presets ignore the field
@@ -204,11 +249,11 @@ def test_matches_numpy_transcription(x64, preset, overrides, bank):
 
 
 def test_paper_code_calibration_reproduces_table_5_2_init_rows():
-    cfg = oc.course_config("paper_code")
+    cfg = cs.course_config("paper_code")
     keys = jax.random.split(jax.random.PRNGKey(5), 10_000)
     r = jax.jit(
         jax.vmap(
-            lambda k: oc.rollout(straight, oc.sample_course(k, cfg), jax.random.fold_in(k, 1), cfg)
+            lambda k: oc.rollout(straight, cs.sample_course(k, cfg), jax.random.fold_in(k, 1), cfg)
         )
     )(keys)
     _check_costs(r)
@@ -227,10 +272,10 @@ def _straight_line_safe(centers, radii, r_robot=0.27):
 
 def test_thesis_generator_safe_rate_matches_an_independent_monte_carlo(bank):
     n = 10_000
-    cfg = oc.course_config("thesis", disturbance="none")
+    cfg = cs.course_config("thesis", disturbance="none")
 
     def run(k):
-        course = oc.sample_course(k, cfg)
+        course = cs.sample_course(k, cfg)
         return course.centers, course.radii, oc.rollout(straight, course, k, cfg).arrived
 
     c, rad, arr = map(
@@ -249,21 +294,21 @@ def test_thesis_generator_safe_rate_matches_an_independent_monte_carlo(bank):
     se = math.sqrt(p_np * (1 - p_np) * (1 / n + 1 / m))
     assert abs(arr.mean() - p_np) < 4 * se
     # the von Karman disturbance only jitters the path: the rate stays close (spec: ~0.136)
-    cfg_vk = oc.course_config("thesis")
+    cfg_vk = cs.course_config("thesis")
     keys = jax.random.split(jax.random.PRNGKey(7), 2048)
     arr_vk = jax.jit(jax.vmap(lambda c, k: oc.rollout(straight, c, k, cfg_vk).arrived))(bank, keys)
     assert abs(float(arr_vk.mean()) - p_np) < 0.035  # 4.5 standard errors at n = 2048
 
 
 def test_von_karman_disturbance_statistics(bank):
-    cfg = oc.course_config("thesis")  # sigma_d = 0.1
+    cfg = cs.course_config("thesis")  # sigma_d = 0.1
     courses = _head(bank, 200)
     # the standardisation lattice (0.5 m over [-5.5, 5.5] x [-0.5, 10.5]), then arena points
     g1, g2 = np.meshgrid(np.linspace(-5.5, 5.5, 23), np.linspace(-0.5, 10.5, 23), indexing="ij")
     pts = np.random.default_rng(8).uniform((-5.0, 0.0), (5.0, 10.0), (500, 2))
     pts = jnp.asarray(np.concatenate([np.stack([g1.ravel(), g2.ravel()], -1), pts]), jnp.float32)
     d = jax.jit(
-        jax.vmap(lambda c, p: jax.vmap(lambda q: oc.field_disturbance(q, c, cfg))(p), (0, None))
+        jax.vmap(lambda c, p: jax.vmap(lambda q: cs.field_disturbance(q, c, cfg))(p), (0, None))
     )(courses, pts)
     d, e = np.asarray(d[:, :529]), np.asarray(d[:, 529:])
     np.testing.assert_allclose(d.mean(1), 0.0, atol=1e-5)  # exact on the lattice
@@ -275,7 +320,7 @@ def test_von_karman_disturbance_statistics(bank):
     @jax.jit
     def run(course):
         r = oc.rollout(straight, course, jax.random.PRNGKey(0), cfg, record=True)
-        return r, jax.vmap(lambda x: oc.field_disturbance(x[:2], course, cfg))(r.traj[:-1])
+        return r, jax.vmap(lambda x: cs.field_disturbance(x[:2], course, cfg))(r.traj[:-1])
 
     r, want = run(jax.tree.map(lambda a: a[0], courses))
     n = int(r.n_steps)
@@ -287,7 +332,7 @@ def test_von_karman_disturbance_statistics(bank):
 def test_early_exit_rollout_equals_the_full_scan(horizon, bank):
     """Without ``record`` a vmapped batch stops once its last episode ended; its outcomes are
     the fixed-horizon scan's (record=True) for every episode: arrivals, collisions, timeouts."""
-    cfg = oc.course_config("thesis", horizon=horizon)
+    cfg = cs.course_config("thesis", horizon=horizon)
     steer = jnp.tile(jnp.asarray([0.0, 0.3, 1.0]), 86)[:256]  # full steer circles to a timeout
 
     def one(course, key, a, rec):
@@ -308,11 +353,11 @@ def test_early_exit_rollout_equals_the_full_scan(horizon, bank):
 
 def test_bad_inputs_raise():
     with pytest.raises(ValueError, match="centers"):
-        oc.make_course(np.zeros((31, 2)), np.full(31, 0.1), CFG)
+        cs.make_course(np.zeros((31, 2)), np.full(31, 0.1), CFG)
     with pytest.raises(ValueError, match="centers: expected shape"):
-        oc.make_course(np.zeros((2, 3)), np.full(2, 0.1), CFG)
+        cs.make_course(np.zeros((2, 3)), np.full(2, 0.1), CFG)
     with pytest.raises(ValueError, match="radii"):
-        oc.make_course(np.zeros((2, 2)), np.full(3, 0.1), CFG)
+        cs.make_course(np.zeros((2, 2)), np.full(3, 0.1), CFG)
     with pytest.raises(ValueError, match="policy: expected an action of shape"):
         oc.rollout(lambda o: jnp.zeros(2), EMPTY, jax.random.PRNGKey(0), CFG)
     with pytest.raises(ValueError, match="disturbances"):
@@ -331,12 +376,12 @@ def test_bad_inputs_raise():
         ({"speed": 1.0}, "speed"),
     ]:
         with pytest.raises(ValueError, match=field):
-            oc.course_config(**kwargs)
-    p = oc.course_config("paper_code", radius_max=0.3)
+            cs.course_config(**kwargs)
+    p = cs.course_config("paper_code", radius_max=0.3)
     assert (p.n_obs_max, p.radius_max, p.dynamics, p.arrival_index_offset) == (
         25,
         0.3,
         "diffdrive_code",
         -1,
     )
-    assert p.disturbance == "iid_uniform" and oc.course_config() == oc.CourseConfig()
+    assert p.disturbance == "iid_uniform" and cs.course_config() == cs.CourseConfig()

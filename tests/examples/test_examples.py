@@ -25,7 +25,7 @@ def test_gp_fit_recovers_sine_and_noise(tmp_path):
     out = _load("gp_fit").main(tmp_path / "fit.png")
     assert out["rmse"] < 0.15  # noise std is 0.2
     assert out["inside_2sigma"] > 0.9
-    assert 0.02 < out["noise"] < 0.08  # true noise variance 0.04
+    assert 0.02 < out["noise_var"] < 0.08  # true noise variance 0.04
     assert (tmp_path / "fit.png").stat().st_size > 1000
 
 

@@ -1,5 +1,5 @@
-"""A tiny host-side experiment for the runner's tests (``JIT_SIMULATE = False``): simulate uses
-NumPy and the chunk index as a Python int, as the GP-PRM reproductions do."""
+"""A tiny host-side experiment for the runner's tests (the default mode): simulate uses NumPy and
+the chunk index as a Python int, as the GP-PRM reproductions do."""
 
 from __future__ import annotations
 
@@ -7,11 +7,7 @@ import dataclasses
 
 import numpy as np
 
-from experiments import Results
-
-DESCRIPTION = "host-side NumPy experiment (test of the runner)"
-TRACED = ()
-JIT_SIMULATE = False
+from experiments import Experiment, Results
 
 
 @dataclasses.dataclass(frozen=True)
@@ -20,14 +16,19 @@ class Config:
     size: int = 4
 
 
-def num_chunks(config):
-    return config.chunks
-
-
 def simulate(config, key, chunk, traced):
-    rng = np.random.default_rng([int(chunk), *np.asarray(key).tolist()])
-    return {"x": rng.normal(size=config.size), "n": np.int64(int(chunk) * 10)}
+    rng = np.random.default_rng([chunk.index, *np.asarray(key).tolist()])
+    return {"x": rng.normal(size=config.size), "n": np.int64(chunk.index * 10)}
 
 
 def summarize(config, outputs, extras):
     return Results(metrics={"sum": float(np.sum(outputs["x"]))}, arrays=dict(outputs))
+
+
+EXPERIMENT = Experiment(
+    config_cls=Config,
+    simulate=simulate,
+    summarize=summarize,
+    description="host-side NumPy experiment (test of the runner)",
+    chunks=lambda config: config.chunks,
+)

@@ -121,12 +121,12 @@ def test_e7_timing_fit_and_thm333_part1(run):
 def test_the_timed_bruteforce_nn_is_the_streaming_nn_posterior(x64):
     """The O(t) scan timed against the paper's NN fit gives the variance of the streaming NN."""
     from experiments.ch3_lidgpr import run as ch3_run
-    from safejax import lidgpr
+    from safejax import gp, lidgpr
     from safejax.lidgpr import agpr, scenarios
 
     ZS = scenarios.grid(6, dtype=jnp.float64)
     noise = jnp.array([0.05, 0.1, 0.15, 0.2])
-    params = lidgpr.make_params(ZS, scenarios.subgrid_indices(6), 1.3, 0.9, noise)
+    params = lidgpr.make_params(ZS, scenarios.subgrid_indices(6), gp.kernels.RBF(1.3, 0.9), noise)
     Z = jax.random.uniform(jax.random.PRNGKey(0), (4, 7, 2), jnp.float64, 1.0, 10.0)
     state = agpr.nn_init(4, ZS.shape[0], jnp.float64)
     for t in range(7):

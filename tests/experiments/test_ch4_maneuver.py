@@ -8,8 +8,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from experiments import ch4_maneuver as exp
+from experiments.ch4_maneuver import EXPERIMENT
+from experiments.ch4_maneuver import problem as exp
 from experiments.framework import runner
+from experiments.framework.config import build_config
+from safejax.dslap.config import Config as PlannerConfig
 from safejax.envs import zermelo
 
 SMALL = {
@@ -18,9 +21,9 @@ SMALL = {
     "n_fields": 1,
     "n_configs": 2,
     "team_sizes": (1, 2),
-    "k_max": 5,
-    "p_init": 4,
-    "p_max": 4,
+    "planner.k_max": 5,
+    "planner.p_init": 4,
+    "planner.p_max": 4,
     "batch": 4,
 }
 
@@ -59,7 +62,7 @@ def test_metrics_match_the_saved_outcomes(run):
         # per-iteration counts add up to the robot-iterations flagged
         for key in ("empty_safe_grid", "ball_condition_failures"):
             d = met[key][method]
-            assert len(d["per_iteration"]) == SMALL["k_max"] + 1
+            assert len(d["per_iteration"]) == SMALL["planner.k_max"] + 1
             assert sum(d["per_iteration"]) == d["total"]
     assert np.all(status[:, 0, :, :, 1] == zermelo.ABSENT)  # the padding robot of n = 1
     for m, method in enumerate(SMALL["methods"]):
@@ -146,11 +149,14 @@ def test_bad_config():
         exp.Config(r_w=(0.0,))
     with pytest.raises(ValueError, match="^team_sizes"):
         exp.Config(team_sizes=(9,))
-    with pytest.raises(ValueError, match="^baseline_m"):
-        exp.Config(baseline_m="oracle")
-    with pytest.raises(ValueError, match="^eps: expected a divisor of xi"):
-        exp.Config(xi=3.0)
-    assert exp.Config(xi=2.0, k_max=800).planner("robust").xi == 2.0
+    with pytest.raises(ValueError, match="^planner.baseline_m"):
+        build_config(exp.Config, {"planner.baseline_m": "oracle"})
+    with pytest.raises(ValueError, match="^planner.eps: expected a divisor of xi"):
+        build_config(exp.Config, {"planner": {"xi": 3.0}})
+    with pytest.raises(ValueError, match="^planner.method: not a config key"):
+        build_config(exp.Config, {"planner.method": "known"})
+    cfg = build_config(exp.Config, {"planner": {"xi": 2.0, "k_max": 800}})
+    assert cfg.planner.xi == 2.0 and cfg.planner.k_max == 800 and cfg.planner.p_init == 5
 
 
 def test_ordering_from_paired_sign_tests_over_shared_scenarios():
@@ -230,7 +236,8 @@ def _outputs(config, arrivals):
     {method: (R, T, C, F) safe arrivals per scenario}; the first a robots of a scenario
     arrive, the other robots of the team hit the obstacle, the padding slots are absent."""
     R, T = len(config.r_w), len(config.team_sizes)
-    C, F, n_max, K = config.n_configs, config.n_fields, max(config.team_sizes), config.k_max + 1
+    C, F, n_max = config.n_configs, config.n_fields, max(config.team_sizes)
+    K = config.planner.k_max + 1
     status = np.full((len(config.methods) * R, T, C, F, n_max), zermelo.ABSENT)
     for m, method in enumerate(config.methods):
         for r, t, c, f in np.ndindex(R, T, C, F):
@@ -268,7 +275,7 @@ def test_report_claims_the_ordering_the_outcomes_show():
         n_fields=2,
         n_configs=3,
         team_sizes=(1, 2),
-        k_max=3,
+        planner=PlannerConfig(p_init=5, k_max=3),
     )
     size = np.array([1, 2])[None, :, None, None]
     known = np.broadcast_to(size, (2, 2, 3, 2)).copy()  # every robot arrives
@@ -329,22 +336,25 @@ def test_report_claims_the_ordering_the_outcomes_show():
 def _k0_plans(method, p, r_w=0.2, c=0, n=4):
     """Every robot's k = 0 plan (safe fractions, start inside the safe grid) for the first n
     robots of configuration c in the first field of r_w, at grid level p."""
-    from safejax.planning import al, dslap, dslap_loop
+    from safejax import dslap
 
     config = exp.Config(r_w=(r_w,), n_fields=1)
     params = zermelo.Params()
-    cfg = config.planner(method)
-    lev = dslap.level(cfg, params, p)
-    field = jax.tree_util.tree_map(lambda a: a[0], exp.fields(config, 0))
+    cfg = config.planner._replace(method=method)
+    truth = dslap.knowledge.Truth(jax.tree_util.tree_map(lambda a: a[0], exp.fields(config, 0)))
+    belief = dslap.knowledge.belief(cfg, params, truth)
+    lev = dslap.config.level(cfg, params, p, belief.kernel)
     rows = exp.SLOTS[exp.configuration(c)][:n]
     state = zermelo.reset(params, jnp.asarray(rows[:, :3]), jnp.asarray(rows[:, 3:]))
+    gp0 = dslap.plan.sl_init(cfg, belief)
     gp = jax.tree_util.tree_map(
-        lambda a: jnp.broadcast_to(jnp.asarray(a), (n,) + jnp.shape(a)), dslap.sl_init(cfg)
+        lambda a: jnp.broadcast_to(jnp.asarray(a), (n,) + jnp.shape(a)), gp0
     )
-    plan = jax.jit(dslap_loop.plan_team, static_argnums=(0, 1, 2))
-    plans = plan(cfg, params, lev, gp, field, state, jnp.asarray(0))
-    s = dslap_loop.scaled(params, state.x)
-    _, dist = jax.vmap(lambda safe, si: al.nearest_safe(lev.grid, safe, si))(plans.safe, s)
+    plan = jax.jit(dslap.loop.plan_team, static_argnums=(0, 1, 2))
+    plans = plan(cfg, params, lev, gp, truth, belief, state, jnp.asarray(0))
+    s = dslap.loop.scaled(params, state.x)
+    near = jax.vmap(lambda safe, si: dslap.al.nearest_safe(lev.grid, safe, si))
+    _, dist = near(plans.safe, s)
     frac = np.asarray(plans.safe).reshape(n, -1).mean(1)
     return frac, np.asarray(dist) <= cfg.offset * lev.grid.h * (1 + 1e-9)
 
@@ -353,7 +363,7 @@ def _k0_plans(method, p, r_w=0.2, c=0, n=4):
 def test_k0_safe_grids_hold_every_start_at_p5_but_flood_at_p4(x64, method):
     """The study starts at p = 5 (choices C15): at p = 4 (h = 6.25 m, the boat moves 1 m per
     step) ICA floods the grid of every lower-priority robot of the 4-robot ring."""
-    assert exp.Config().p_init == 5
+    assert exp.Config().planner.p_init == 5
     frac, inside = _k0_plans(method, 5)
     assert np.all(frac > 0.3) and np.all(inside)
     if method == "dslap":
@@ -366,8 +376,11 @@ def test_a_short_last_batch_is_padded_and_dropped(x64):
     one batch of 4 (Known does not learn, so the label noise cannot matter)."""
     out = {}
     for batch in (3, 4):
-        config = exp.Config(**dict(SMALL, batch=batch))
-        out[batch] = [exp.simulate(config, jax.random.PRNGKey(0), c, None) for c in range(2)]
+        config = build_config(exp.Config, dict(SMALL, batch=batch))
+        out[batch] = [
+            EXPERIMENT.simulate(config, jax.random.PRNGKey(0), EXPERIMENT.chunk(config, c), None)
+            for c in range(2)
+        ]
     for a, b in zip(out[3], out[4]):
         assert a["status"].shape == b["status"].shape == (2, 2, 1, 2)
         np.testing.assert_array_equal(a["status"], b["status"])

@@ -10,11 +10,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from experiments import ch4_safe_grid as sg
+from experiments.ch4_safe_grid import problem as sg
+from experiments.ch4_safe_grid.run import frozen_plan, nearest_table, run_rollouts
 from experiments.framework import runner
+from experiments.framework.config import build_config
+from safejax.dslap import al
+from safejax.dslap import grid as _grid
 from safejax.envs import zermelo
-from safejax.planning import al
-from safejax.planning import grid as _grid
 
 SMALL = {"p": 4, "n_region": 8, "t_roll": 10, "batch": 512}
 
@@ -93,7 +95,7 @@ def test_nearest_table_hand_case(x64):
     safe[0, 0, 7] = True  # reached from heading 0 through the wrap
     safe[4, 4, 3] = True
     safe[2, 0, 0] = True
-    table = sg.nearest_table(g, safe, chunk=7)
+    table = nearest_table(g, safe, chunk=7)
     # hand values: (0, 0, 0) is one wrap step from (0, 0, 7); (4, 4, 4) one step from (4, 4, 3);
     # (1, 0, 0) is at distance 1 from both (0, 0, 7) and (2, 0, 0): the lower flat index wins
     flat = np.ravel_multi_index
@@ -102,12 +104,12 @@ def test_nearest_table_hand_case(x64):
     assert table[flat((1, 0, 0), g.shape)] == flat((0, 0, 7), g.shape)
     for q in np.ndindex(*g.shape):
         assert table[flat(q, g.shape)] == _brute_nearest(g.shape, safe, q)
-    assert np.all(sg.nearest_table(g, np.zeros(g.shape, bool)) == -1)
+    assert np.all(nearest_table(g, np.zeros(g.shape, bool)) == -1)
 
 
 def test_nearest_table_equals_al_nearest_safe_on_grid_states(run, x64):
     config = sg.Config(**SMALL)
-    plan = sg.frozen_plan(config)
+    plan = frozen_plan(config)
     g = _grid.make_grid(config.p)
     safe = plan["safe"]
     pts = np.asarray(_grid.points(g)).reshape(-1, 3)
@@ -115,7 +117,7 @@ def test_nearest_table_equals_al_nearest_safe_on_grid_states(run, x64):
     cells = np.concatenate(
         [rng.choice(np.flatnonzero(~safe.ravel()), 12), rng.choice(np.flatnonzero(safe), 4)]
     )
-    u = np.asarray(sg.planner_config(config).controls)
+    u = np.asarray(config.planner.controls)
     for cell in cells:
         idx, _ = al.nearest_safe(g, jnp.asarray(safe), jnp.asarray(pts[cell]))
         want = int(np.ravel_multi_index(tuple(np.asarray(idx)), g.shape))
@@ -134,8 +136,8 @@ def test_rollouts_by_hand(x64):
         (30.0, 50.0, math.pi / 2),  # nothing within 4 s: still under way at the horizon
         (50.0, 50.0, 0.0),  # inside the obstacle: decided at once
     ]
-    long = sg.run_rollouts(dataclasses.replace(config, t_roll=12.0), plan, np.asarray(x0[:2]))
-    short = sg.run_rollouts(config, plan, np.asarray(x0))
+    long = run_rollouts(dataclasses.replace(config, t_roll=12.0), plan, np.asarray(x0[:2]))
+    short = run_rollouts(config, plan, np.asarray(x0))
     v, w = 0.5, 0.1  # boat speed, mean wind r_w v (the field varies by 0.01 m/s around it)
     # (w t)^2 + (10 - v t)^2 = 6^2 -> 0.26 t^2 - 10 t + 64 = 0
     t_goal = (10 - math.sqrt(100 - 4 * 0.26 * 64)) / (2 * 0.26)
@@ -149,6 +151,7 @@ def test_rollouts_by_hand(x64):
 
 
 def test_bad_config_values():
-    for bad in ({"method": "nope"}, {"t_roll": 3.0}, {"p": 2}, {"n_region": 1}, {"r_w": 0.0}):
+    bads = ({"planner.method": "nope"}, {"planner.exit_rule": "box"}, {"t_roll": 3.0}, {"p": 2})
+    for bad in bads + ({"n_region": 1}, {"r_w": 0.0}):
         with pytest.raises(ValueError, match=f"^{next(iter(bad))}"):
-            sg.Config(**bad)
+            build_config(sg.Config, bad)

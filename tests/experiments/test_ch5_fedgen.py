@@ -11,22 +11,23 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from experiments import ch5_fedgen
 from experiments.ch5_fedgen import metrics as ch5_fedgen_metrics
+from experiments.ch5_fedgen import problem as ch5_fedgen
 from experiments.framework import runner
+from experiments.framework.config import build_config
 
 SMALL = {
     "network": "thesis",  # its initial policies drive exactly straight
     "n_learners": 3,
     "team_sizes": (1, 3),
     "train_seeds": 1,
-    "K": 4,
-    "n_env": 2,
+    "fedgen.K": 4,
+    "fedgen.n_env": 2,
     "n_pairs": 2,
     "q": 1e6,
     "q_schedule": (),
-    "bias_scale": 0.02,
-    "bias_schedule": (),
+    "fedgen.bias_scale": 0.02,
+    "fedgen.bias_schedule": (),
     "y_envs": 40,
     "test_envs": 120,
     "curve_envs": 60,
@@ -67,8 +68,8 @@ def test_bounds_are_counted_against_the_y_sample(run):
     met = json.loads((run.out / "metrics.json").read_text())
     with np.load(run.out / "arrays.npz") as f:
         y, curve = f["y"], f["curve"]
-    ks = ch5_fedgen.checkpoints(ch5_fedgen.Config(**SMALL))
-    gamma = ch5_fedgen.Config().gamma
+    ks = ch5_fedgen.checkpoints(build_config(ch5_fedgen.Config, SMALL))
+    gamma = ch5_fedgen.Config().fedgen.gamma
     b = math.sqrt(math.log(2 / gamma) / (2 * SMALL["y_envs"]))  # Thm 5.3.1, N = 40 rollouts
     assert met["bound_b"] == pytest.approx(b, rel=1e-12)
     yk = y[ks]
@@ -97,9 +98,9 @@ def test_bound_violations_are_as_rare_as_the_confidence_allows(run):
     met = json.loads((run.out / "metrics.json").read_text())
     with np.load(run.out / "arrays.npz") as f:
         y, curve = f["y"], f["curve"]
-    cfg = ch5_fedgen.Config(**SMALL)
+    cfg = build_config(ch5_fedgen.Config, SMALL)
     yk = y[ch5_fedgen.checkpoints(cfg)]
-    b, gamma = met["bound_b"], cfg.gamma
+    b, gamma = met["bound_b"], cfg.fedgen.gamma
     n, m = SMALL["y_envs"], SMALL["curve_envs"]
     rate = math.exp(-2 * b**2 / (1 / n + 1 / m))
     assert gamma < rate < 0.05
@@ -115,8 +116,8 @@ def test_bound_violations_are_as_rare_as_the_confidence_allows(run):
 
 
 def test_config_refuses_bad_values():
-    with pytest.raises(ValueError, match="gamma"):
-        ch5_fedgen.Config(gamma=1.0)
+    with pytest.raises(ValueError, match="^fedgen.gamma: expected a value in"):
+        build_config(ch5_fedgen.Config, {"fedgen": {"gamma": 1.0}})
     with pytest.raises(ValueError, match="team_sizes"):
         ch5_fedgen.Config(team_sizes=(9,))
     with pytest.raises(ValueError, match="eval_chunk"):

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from experiments import ch6_acrobot, ch6_frozen_lake
 from experiments._ch6 import report as ch6_report
+from experiments.ch6_acrobot import problem as ch6_acrobot
+from experiments.ch6_frozen_lake import problem as ch6_frozen_lake
 from experiments.framework import runner
 
 TINY = {
@@ -23,8 +24,8 @@ TINY = {
     "n_test_episodes": 4,
     "horizon": 30,
     "methods": ("masked_ftlpp", "meta_srl"),
-    "ftlpp_hidden": (16, 16),
-    "ftlpp_q_hidden": (16, 16),
+    "ftlpp.hidden": (16, 16),
+    "ftlpp.q_hidden": (16, 16),
 }
 
 
@@ -188,7 +189,7 @@ def test_revisits_count_their_samples(tmp_path):
     """FTLPP + revisits re-runs min(k, R) past tasks x epochs in round k, each episode of H steps
     counted as meta samples; its reward_vs_samples curve starts at 0 and rises with them."""
     over = dict(TINY, train_seeds=1, methods=("ftlpp_revisits",))
-    over.update(revisit_tasks=2, revisit_epochs=1)
+    over.update({"revisit.tasks": 2, "revisit.epochs": 1})
     run = runner.run_experiment(
         "ch6_frozen_lake", quick=True, overrides=over, out=tmp_path / "r", progress=False
     )

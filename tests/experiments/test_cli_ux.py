@@ -25,6 +25,7 @@ import scipy
 import safejax
 from experiments.framework import rundir, runner, show
 from experiments.framework.cli import main
+from experiments.framework.config import config_keys
 
 REPO = Path(__file__).resolve().parents[2]
 TOY = Path(__file__).resolve().parent / "configs" / "toy.yaml"
@@ -271,7 +272,11 @@ def test_show_reads_the_attributes_of_an_experiment_and_its_base(configs, capsys
     text = capsys.readouterr().out
     assert lines(text)[1] == "config: none (the defaults)"
     rows = _rows(text)
-    assert list(rows) == [f.name for f in dataclasses.fields(Config)]
+    assert list(rows) == config_keys(Config)  # the library configs' fields dotted
+    # a library NamedTuple's field: the subclass's default, the trailing comment as help
+    assert rows["ftlpp.sigma0"] == ["float", "0.001", "initial std of zeta's pre-tanh Gaussian"]
+    assert rows["revisit.tasks"][:2] == ["int", "10"]
+    assert "ftlpp.capacity" not in rows and "ftml.adapt.lr" not in rows  # set by the protocol
     own = inspect.getdoc(Config)  # the subclass's own Attributes entry
     assert "task_scale: standard deviation of the task noise n." in own
     assert rows["task_scale"] == ["float", "0.2", "standard deviation of the task noise n."]

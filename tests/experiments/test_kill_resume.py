@@ -35,8 +35,9 @@ TINY = {
     + ["--set", "timing_full_points=[2,3]", "--set", "timing_reps=1"],
     # seed2_toy: 2 Monte Carlo seeds (chunks), 50 training points, 65 candidates.
     "seed2_toy": ["--quick", "--set", "n_seeds=2", "--set", "n_train=50"]
-    + ["--set", "n_samples=200", "--set", "n_fresh=400", "--set", "num_candidates=65"]
-    + ["--set", "max_points=16", "--set", "bisection_points=17", "--set", "n_reference=400"],
+    + ["--set", "options.n_samples=200", "--set", "n_fresh=400"]
+    + ["--set", "options.num_candidates=65", "--set", "options.max_points=16"]
+    + ["--set", "bisection_points=17", "--set", "n_reference=400"],
 }
 TIMED = ("ch3_lidgpr",)
 

@@ -163,7 +163,11 @@ def test_a_signal_to_a_running_process(tmp_path, capsys, sig, status, word):
     cmd = [sys.executable, "-m", "experiments", "run", str(config), "--out", str(out)]
     cmd += ["--allow-module", "--no-progress"]
     pipe = subprocess.PIPE
-    proc = subprocess.Popen(cmd, cwd=REPO, stdout=pipe, stderr=pipe, text=True)
+    # Without the suite's persistent compilation cache: XLA:CPU logs an error line to stderr for
+    # each executable it loads from a cache on some hosts (a CPU-feature mismatch report), and
+    # this test counts stderr's lines.
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_COMPILATION_CACHE")}
+    proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=pipe, stderr=pipe, text=True)
     try:
         deadline = time.monotonic() + 60
         while not (out / "checkpoints" / "chunk_00000").is_dir() and time.monotonic() < deadline:
@@ -209,7 +213,7 @@ def test_a_field_may_allow_non_finite_values():
 
 def test_undeclared_nan_metric_fails_the_run_naming_the_key(tmp_path, capsys, config):
     out = tmp_path / "ok"
-    assert cli(capsys, config, "--out", out)[0] == 0  # "declared" is nan, listed in NAN_METRICS
+    assert cli(capsys, config, "--out", out)[0] == 0  # "declared" is nan, listed in nan_metrics
     assert json.loads((out / "metrics.json").read_text())["declared"] == "nan"
 
     out = tmp_path / "bad"

@@ -8,17 +8,19 @@ import networkx as nx
 import numpy as np
 import pytest
 
-from experiments import seed2_exploration as ex
 from experiments.framework import runner
+from experiments.framework.config import build_config
+from experiments.seed2_exploration import problem as ex
+from experiments.seed2_exploration.run import collides, evaluate, target_paths, thin, threshold
 from safejax import geometry
-from safejax.planning import prm, scenarios, surface
+from safejax.planning import prm, prm_graph, scenarios, surface
 
 TINY = {
     "n_runs": 1,
     "n_iterations": 3,
     "n_vertices": 30,
-    "n_samples": 300,
-    "num_candidates": 32,
+    "options.n_samples": 300,
+    "options.num_candidates": 32,
     "path_candidates": 64,
     "pool_size": 600,
     "bucket": 64,
@@ -96,17 +98,17 @@ def _collision_free_target_paths(config, world, start, free, touched, seed=0):
     pool = pool[ex.predict(post, pool)[0] > 0.0]
     fps = pool[prm.farthest_point_sampling(pool, config.n_vertices - ex.N_TARGETS - 1)]
     V = np.concatenate([start[None], world.targets, fps])
-    pairs = prm.knn_pairs(V, config.k_nn)
+    pairs = prm_graph.knn_pairs(V, config.k_nn)
     segs = np.stack([V[pairs[:, 0]], V[pairs[:, 1]]], 1)
     ids = pairs[:, 0] * len(V) + pairs[:, 1]
     cap = -(-len(pairs) // TINY["bucket"]) * TINY["bucket"]  # the run's edge batch sizes
     ones = np.ones((len(pairs), 2), bool)
-    p = ex.evaluate(config, jax.random.PRNGKey(seed), post, segs, ones, ids, 32, cap)
-    rm = ex.threshold(V, pairs, p, config.p_min_eval)
-    paths = ex.target_paths(rm, config.rho, np.arange(1, ex.N_TARGETS + 1))
+    p = evaluate(config, jax.random.PRNGKey(seed), post, segs, ones, ids, 32, cap)
+    rm = threshold(V, pairs, p, config.p_min_eval)
+    paths = target_paths(rm, config.rho, np.arange(1, ex.N_TARGETS + 1))
     found = np.array([len(q) > 1 for q in paths])
-    polys, masks = prm.pad_paths(paths, V, 32)
-    hit = ex.collides(world.obstacles, polys[found], masks[found])
+    polys, masks = prm_graph.pad_paths(paths, V, 32)
+    hit = collides(world.obstacles, polys[found], masks[found])
     return polys[found], masks[found], hit, len(rm.edges)
 
 
@@ -127,7 +129,7 @@ def test_success_grows_with_data(x64, arrays):
     start, d0 = arrays["robot"][0, 0], arrays["X"][0][arrays["added"][0] == 0]
     assert len(d0) == ex.Config().n_start and np.all(arrays["z"][0][: len(d0)] > 0)
     cf0 = int(arrays["collision_free"][0, 0])  # the run's iteration 0, on D0
-    cfg = ex.Config(**{**TINY, "bucket": 256, "max_data": 256})  # D1 and D2: one GP size
+    cfg = build_config(ex.Config, {**TINY, "bucket": 256, "max_data": 256})  # one GP size
     g = np.arange(0.035, 1.0, 0.07)
     grid = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
     grid = grid[geometry.host_signed_distance(obs, grid) > 0.03]
@@ -169,28 +171,28 @@ def test_collides_hand_cases():
     # (0.1, 0.45) -> (0.75, 0.45) crosses the table [0.38, 0.62] x [0.4, 0.58]
     hit = np.array([[0.1, 0.45], [0.3, 0.45], [0.75, 0.45]])
     masks = np.array([[True, True, False], [True, True, True]])
-    np.testing.assert_array_equal(ex.collides(obs, np.stack([safe, hit]), masks), [False, True])
+    np.testing.assert_array_equal(collides(obs, np.stack([safe, hit]), masks), [False, True])
 
 
 def test_thin_hand_worked():
     pts = np.array([[0.0, 0.0], [0.01, 0.0], [0.05, 0.0], [0.9, 0.9]])
-    kept = ex.thin(pts, np.array([[0.91, 0.9]]), 0.03)
+    kept = thin(pts, np.array([[0.91, 0.9]]), 0.03)
     np.testing.assert_array_equal(kept, [[0.0, 0.0], [0.05, 0.0]])
 
 
 def test_target_paths_match_networkx():
     rng = np.random.default_rng(3)
     V = rng.uniform(0, 1, (25, 2))
-    pairs = prm.knn_pairs(V, 4)
+    pairs = prm_graph.knn_pairs(V, 4)
     p = rng.uniform(0.5, 1.0, len(pairs))
-    rm = ex.threshold(V, pairs, p, 0.6)
+    rm = threshold(V, pairs, p, 0.6)
     assert np.all(rm.p > 0.6) and len(rm.edges) == np.sum(p > 0.6)
     G = nx.Graph()
     G.add_nodes_from(range(25))
     for (i, j), d, q in zip(rm.edges, rm.length, rm.p):
         G.add_edge(int(i), int(j), w=d + 10.0 * (1 - q))
     ids = np.arange(1, 10)
-    for (a, b), path in zip(ex.PAIRS, ex.target_paths(rm, 10.0, ids)):
+    for (a, b), path in zip(ex.PAIRS, target_paths(rm, 10.0, ids)):
         s, t = int(ids[a]), int(ids[b])
         if not nx.has_path(G, s, t):
             assert path == []
@@ -200,8 +202,10 @@ def test_target_paths_match_networkx():
         assert cost == pytest.approx(nx.dijkstra_path_length(G, s, t, weight="w"), rel=1e-12)
 
 
-@pytest.mark.parametrize("bad", [{"n_vertices": 5}, {"eps": 0.0}, {"leg_length": -1.0}])
+@pytest.mark.parametrize(
+    "bad", [{"n_vertices": 5}, {"options.eps": 0.0}, {"leg_length": -1.0}, {"options.eps": "x"}]
+)
 def test_config_range_checks(bad):
     key = next(iter(bad))
     with pytest.raises(ValueError, match=f"^{key}:"):
-        ex.Config(**bad)
+        build_config(ex.Config, bad)

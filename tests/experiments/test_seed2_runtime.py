@@ -6,8 +6,9 @@ import json
 import numpy as np
 import pytest
 
-from experiments import seed2_runtime as rt
 from experiments.framework import runner
+from experiments.framework.config import build_config
+from experiments.seed2_runtime import problem as rt
 from safejax.planning import scenarios
 
 SMALL = {
@@ -16,9 +17,9 @@ SMALL = {
     "warmup": 0,
     "n_vertices": 20,
     "k_nn": 3,
-    "n_samples": 300,
-    "num_candidates": 32,
-    "max_level": 4,
+    "options.n_samples": 300,
+    "options.num_candidates": 32,
+    "options.max_level": 4,
     "pool_size": 800,
 }
 
@@ -74,10 +75,10 @@ def test_planned_paths_start_and_end_near_the_scenario_ends(run, arrays):
 
 
 def test_bad_config_values():
-    bads = ({"scenarios": ("nope",)}, {"k_nn": 200}, {"eps": 1.0}, {"n_runs": 0})
-    for bad in bads + ({"min_radius": -0.1},):
+    bads = ({"scenarios": ("nope",)}, {"k_nn": 200}, {"options.eps": 1.0}, {"n_runs": 0})
+    for bad in bads + ({"min_radius": -0.1}, {"options.method": "tube"}):
         with pytest.raises(ValueError, match=f"^{next(iter(bad))}"):
-            rt.Config(**bad)
+            build_config(rt.Config, bad)
 
 
 def test_planned_in_collision_counts_and_bounds(run):

@@ -7,14 +7,17 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from experiments import seed2_thin_obstacle as exp
+from experiments.framework.config import build_config
+from experiments.seed2_thin_obstacle import problem as exp
 from experiments.seed2_thin_obstacle import report as rep
+from experiments.seed2_thin_obstacle.run import mean_minimum, synthetic_row
 from safejax.planning import path_safety as ps
-from safejax.planning import prm
+from safejax.planning import prm, prm_graph
+from safejax.planning.options import EstimatorOptions
 
 SMALL = exp.Config(
     n_vertices=30,
-    n_samples=500,
+    options=EstimatorOptions(eps=0.01, n_samples=500, max_points=32),
     pool_size=1000,
     edge_candidates=64,
     path_candidates=256,
@@ -22,7 +25,6 @@ SMALL = exp.Config(
     path_capacity=256,
     n_offsets=4,
     synthetic_candidates=301,
-    max_points=32,
 )
 
 
@@ -45,7 +47,7 @@ def test_synthetic_dip(x64):
     t, mean, _ = exp.synthetic_equidistant(SMALL, SMALL.coarse_spacing)
     assert t.shape == (51,) and float(jnp.min(mean)) >= 0.3 - 0.4 * np.exp(-2.0) - 1e-12
     key = jax.random.PRNGKey(0)
-    rows = {m: exp.synthetic_row(SMALL, key, m) for m in exp.METHODS}
+    rows = {m: synthetic_row(SMALL, key, m) for m in exp.METHODS}
     assert rows["coarse"][0] > 0.9 and rows["coarse"][1] == 51
     assert rows["fine"][0] < 0.05 and rows["fine"][1] == 101
     p, m, s = rows["adaptive"]
@@ -66,7 +68,7 @@ def test_crossing_ordering_and_numpy_mean(model, x64):
     res = {
         meth: ps.path_safety(
             jax.random.PRNGKey(1), post, jnp.asarray(sc.crossing),
-            **exp.options(SMALL, meth, "crossing"),
+            exp.options(SMALL, meth, "crossing"),
         )
         for meth in exp.METHODS
     }  # fmt: skip
@@ -96,11 +98,11 @@ def test_small_roadmap_coarse_keeps_visible_wall_edges_adaptive_none(model, x64)
     sc, X, z, post, pool = model
     key = jax.random.PRNGKey(2)
     V = pool[prm.farthest_point_sampling(pool, SMALL.n_vertices)]
-    pairs = prm.knn_pairs(V, SMALL.k_nn)
+    pairs = prm_graph.knn_pairs(V, SMALL.k_nn)
     A, B = V[pairs[:, 0]], V[pairs[:, 1]]
     lo, hi = np.asarray(sc.obstacles.lo), np.asarray(sc.obstacles.hi)
     collides = np.any([_slab_hits(lo[i], hi[i], A, B) for i in range(len(lo))], axis=0)
-    mean_min = exp.mean_minimum(post, np.stack([A, B], axis=1))
+    mean_min = mean_minimum(post, np.stack([A, B], axis=1))
     probe = np.linspace(0, 1, 801)
     for e in np.flatnonzero(collides)[:5]:  # the dense probe agrees with the NumPy GP mean
         P = A[e] + probe[:, None] * (B[e] - A[e])
@@ -109,7 +111,7 @@ def test_small_roadmap_coarse_keeps_visible_wall_edges_adaptive_none(model, x64)
     for meth in ("coarse", "adaptive"):
         rm = prm.build(
             key, post, pool, n_vertices=SMALL.n_vertices, k_nn=SMALL.k_nn, p_min=SMALL.p_min,
-            **exp.options(SMALL, meth, "edge"),
+            options=exp.options(SMALL, meth, "edge"),
         )  # fmt: skip
         np.testing.assert_array_equal(rm.evaluated["pairs"], pairs)
         counts[meth] = rep.wall_crossing_counts(
@@ -145,9 +147,15 @@ def test_offset_family_geometry():
 
 @pytest.mark.parametrize(
     "bad",
-    [{"fine_spacing": 0.02}, {"eps": 0.0}, {"n_vertices": 5, "k_nn": 10}, {"max_points": 1}],
+    [
+        {"fine_spacing": 0.02},
+        {"options.eps": 0.0},
+        {"n_vertices": 5, "k_nn": 10},
+        {"options.max_points": 1},
+        {"options.spacing": 0.01},
+    ],
 )
 def test_config_range_checks(bad):
     key = next(k for k in bad if k != "k_nn")
     with pytest.raises(ValueError, match=f"^{key}:"):
-        exp.Config(**bad)
+        build_config(exp.Config, bad)

@@ -9,17 +9,19 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from experiments import seed2_toy as st
 from experiments.framework import runner
+from experiments.framework.config import build_config
+from experiments.seed2_toy import problem as st
 from experiments.seed2_toy import report as rep
+from experiments.seed2_toy.run import fresh_estimate
 from safejax.planning import path_safety as ps
 
 SMALL = {
     "n_seeds": 3,
-    "n_samples": 2000,
+    "options.n_samples": 2000,
     "n_fresh": 8000,
-    "num_candidates": 257,
-    "max_points": 32,
+    "options.num_candidates": 257,
+    "options.max_points": 32,
     "bisection_points": 65,
     "reference_stride": 2,
     "n_reference": 8000,
@@ -71,7 +73,7 @@ def test_bisection_trace_matches_scipy_orthants_and_is_monotone(x64, arrays):
     assert trace.shape == (SMALL["n_seeds"], SMALL["bisection_points"])
     assert np.all(np.diff(trace, axis=1) <= 0)  # common draws: adding points only lowers xi
     # the first three bisection points are 8, 17, 12.5: exact orthant probabilities from scipy
-    cfg = st.Config(**SMALL)
+    cfg = build_config(st.Config, SMALL)
     _, _, post, *_ = st.problem(cfg)
     edge, s = jnp.asarray([[8.0], [17.0]]), jnp.asarray([0.0, 9.0, 4.5])
     _, mean, cov = ps.path_posterior(post, edge, s)
@@ -79,7 +81,7 @@ def test_bisection_trace_matches_scipy_orthants_and_is_monotone(x64, arrays):
     for k in (1, 2, 3):
         mvn = scipy.stats.multivariate_normal(-mean[:k], cov[:k, :k])
         p = mvn.cdf(np.zeros(k)) if k > 1 else scipy.stats.norm.cdf(mean[0] / np.sqrt(cov[0, 0]))
-        se = np.sqrt(max(p * (1 - p), 1e-4) / SMALL["n_samples"])
+        se = np.sqrt(max(p * (1 - p), 1e-4) / SMALL["options.n_samples"])
         assert np.all(np.abs(trace[:, k - 1] - p) <= 4 * se + 1e-3)
 
 
@@ -110,7 +112,8 @@ def test_wilcoxon_and_match_metrics_from_saved_arrays(arrays, run):
 
 
 def test_helpers_hand_worked():
-    cfg = st.Config(num_candidates=9, max_points=9, bisection_points=6, reference_stride=1)
+    small = {"options": {"num_candidates": 9, "max_points": 9}, "bisection_points": 6}
+    cfg = build_config(st.Config, {**small, "reference_stride": 1})
     np.testing.assert_allclose(
         np.asarray(st.bisection_positions(cfg)), [8.0, 17.0, 12.5, 10.25, 14.75, 9.125]
     )
@@ -129,7 +132,7 @@ def test_fresh_estimate_ignores_padding(x64):
     cov = A @ A.T / 5 + 0.1 * np.eye(5)
     mean = np.array([0.5, 1.0, 0.2, -0.1, 0.8])
     order = jnp.asarray([4, 0, 2, -1, -1, -1])
-    p, se = st.fresh_estimate(jax.random.PRNGKey(0), mean, cov, order, 40000)
+    p, se = fresh_estimate(jax.random.PRNGKey(0), mean, cov, order, 40000)
     idx = [4, 0, 2]
     exact = scipy.stats.multivariate_normal(-mean[idx], cov[np.ix_(idx, idx)]).cdf(np.zeros(3))
     assert abs(float(p) - exact) <= 4 * float(se)
@@ -137,9 +140,15 @@ def test_fresh_estimate_ignores_padding(x64):
 
 @pytest.mark.parametrize(
     "bad",
-    [{"max_points": 300, "num_candidates": 257}, {"eps": 1.5}, {"n_seeds": 0}, {"match_tol": 0}],
+    [
+        {"options.max_points": 300, "options.num_candidates": 257},
+        {"options.eps": 1.5},
+        {"options.stop_rule": "never"},
+        {"n_seeds": 0},
+        {"match_tol": 0},
+    ],
 )
 def test_config_range_checks(bad):
     key = next(iter(bad))
     with pytest.raises(ValueError, match=f"^{key}:"):
-        st.Config(**bad)
+        build_config(st.Config, bad)

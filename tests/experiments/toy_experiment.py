@@ -2,7 +2,8 @@
 
 Each chunk draws ``num_samples`` values ``x = mean + scale * z`` with ``z ~ N(0, 1)`` from the
 chunk's key (``z`` and ``-z`` with ``method="antithetic"``) and returns their sum, sum of squares,
-the first four draws and, per probe ``p``, the count of draws ``x <= p``. ``scale`` is TRACED.
+the first four draws and, per probe ``p``, the count of draws ``x <= p``. ``scale`` is traced; the
+experiment runs in traced mode (one ``jit(vmap(simulate))`` per chunk).
 """
 
 from __future__ import annotations
@@ -15,11 +16,9 @@ import jax.numpy as jnp
 import numpy as np
 from matplotlib.figure import Figure
 
-from experiments import Results, paper_vs_ours_table
+from experiments import Experiment, Results, paper_vs_ours_table
 from experiments.framework import progress
 from safejax import _progress
-
-DESCRIPTION = "Monte Carlo estimate of a Gaussian mean (test experiment for the runner)"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,13 +40,6 @@ class Config:
             raise ValueError(f"chunks: must be >= 1, got {self.chunks}")
 
 
-TRACED = ("scale",)
-
-
-def num_chunks(config: Config) -> int:
-    return config.chunks
-
-
 def draws(config: Config, key, scale):
     """The chunk's samples, shape [num_samples] (or [2 num_samples] antithetic)."""
     z = jax.random.normal(key, (config.num_samples,))
@@ -59,14 +51,14 @@ def draws(config: Config, key, scale):
 def simulate(config: Config, key, chunk, traced):
     x = draws(config, key, traced["scale"])
     # its draws, reported to the runner's in-chunk bar (off: nothing is compiled in)
-    _progress.tick(progress.reporter("draws"), chunk * 0 + x.shape[0], x.shape[0])
+    _progress.tick(progress.reporter("draws"), chunk.index * 0 + x.shape[0], x.shape[0])
     probes = jnp.asarray(config.probes, dtype=x.dtype)
     return {
         "sum": jnp.sum(x),
         "sumsq": jnp.sum(x * x),
         "first": x[:4],
         "below": jnp.sum(x[:, None] <= probes[None, :], axis=0),
-        "chunk": chunk,
+        "chunk": chunk.index,
     }
 
 
@@ -104,3 +96,15 @@ def summarize(config: Config, outputs, extras) -> Results:
 
 def measure(config: Config) -> dict:
     return {"num_samples": config.num_samples}
+
+
+EXPERIMENT = Experiment(
+    config_cls=Config,
+    simulate=simulate,
+    summarize=summarize,
+    description="Monte Carlo estimate of a Gaussian mean (test experiment for the runner)",
+    chunks=lambda config: config.chunks,
+    mode="traced",
+    traced=("scale",),
+    measure=measure,
+)

@@ -1,9 +1,9 @@
-"""A host-side test experiment (``JIT_SIMULATE = False``) whose chunk outputs hold a tuple and a
+"""A host-side test experiment (the default mode) whose chunk outputs hold a tuple and a
 NamedTuple, for the runner's resume and run-folder tests.
 
 Chunk ``c`` returns ``{"pair": (c, c^2), "point": Point(x=c + u, y=-u)}`` with ``u`` uniform from
 the chunk's key, after sleeping ``sleep`` seconds (a slow chunk for the Ctrl-C test). The metrics
-always hold ``declared``, nan and listed in ``NAN_METRICS``; ``nan_metric=True`` adds an
+always hold ``declared``, nan and listed in ``nan_metrics``; ``nan_metric=True`` adds an
 undeclared nan under ``checks.bad``.
 """
 
@@ -17,13 +17,8 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
-from experiments import Results
+from experiments import Experiment, Results
 from experiments.framework.config import ALLOW_NONFINITE
-
-DESCRIPTION = "host-side experiment with tuple outputs (test of the runner)"
-TRACED = ()
-JIT_SIMULATE = False
-NAN_METRICS = ("declared",)
 
 
 class Point(NamedTuple):
@@ -39,13 +34,9 @@ class Config:
     limit: float = dataclasses.field(default=math.inf, metadata={ALLOW_NONFINITE: True})
 
 
-def num_chunks(config):
-    return config.chunks
-
-
 def simulate(config, key, chunk, traced):
     time.sleep(config.sleep)
-    c = int(chunk)
+    c = chunk.index
     u = np.asarray(jax.random.uniform(key, (3,)), np.float64)
     return {
         "pair": (np.int64(c), np.int64(c * c)),
@@ -66,3 +57,13 @@ def summarize(config, outputs, extras):
         metrics["checks"] = {"bad": [1.0, math.nan]}
     arrays = {"first": first, "second": second, "x": point.x, "y": point.y}
     return Results(metrics=metrics, arrays=arrays, timing={"sleep_s": config.sleep})
+
+
+EXPERIMENT = Experiment(
+    config_cls=Config,
+    simulate=simulate,
+    summarize=summarize,
+    description="host-side experiment with tuple outputs (test of the runner)",
+    chunks=lambda config: config.chunks,
+    nan_metrics=("declared",),
+)

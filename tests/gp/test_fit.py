@@ -30,9 +30,9 @@ def test_fit_reaches_sklearn_optimum(x64):
     np.testing.assert_allclose(res.lml[-1], ref.log_marginal_likelihood_value_, atol=1e-4)
     np.testing.assert_allclose(res.kernel.variance, const.constant_value, rtol=2e-2)
     np.testing.assert_allclose(res.kernel.lengthscale, rbf.length_scale, rtol=2e-2)
-    np.testing.assert_allclose(res.noise, white.noise_level + 1e-10, rtol=2e-2)
+    np.testing.assert_allclose(res.noise_var, white.noise_level + 1e-10, rtol=2e-2)
     # The trace is the LML of the returned hyperparameters.
-    lml = gp.log_marginal_likelihood(res.kernel, X, y, res.noise)
+    lml = gp.log_marginal_likelihood(res.kernel, X, y, res.noise_var)
     np.testing.assert_allclose(res.lml[-1], lml, rtol=1e-10)
 
 
@@ -41,7 +41,7 @@ def test_fit_custom_optimizer_fixed_noise_f32():
     X, y = jnp.asarray(X, jnp.float32), jnp.asarray(y, jnp.float32)
     k0 = gp.kernels.Matern52(0.5, 0.3) * gp.kernels.Constant(1.0)
     res = gp.fit(k0, X, y, 0.05, optimizer=optax.sgd(1e-3), num_steps=50, fit_noise=False)
-    assert res.noise == pytest.approx(0.05, rel=1e-6)
+    assert res.noise_var == pytest.approx(0.05, rel=1e-6)
     assert np.all(np.isfinite(res.lml)) and res.lml[-1] > res.lml[0]
     assert res.kernel.k2.value != pytest.approx(1.0)  # every kernel leaf is fitted
 
@@ -52,8 +52,8 @@ def test_fit_bad_inputs():
     for make, name in [
         (lambda: gp.fit(k, X, y, 0.1, num_steps=0), "num_steps"),
         (lambda: gp.fit(k, X, y, 0.1, optimizer="adam"), "optimizer"),
-        (lambda: gp.fit(k, X, y, np.full(5, 0.1)), "noise"),
-        (lambda: gp.fit(k, X, y, -0.1), "noise"),
+        (lambda: gp.fit(k, X, y, np.full(5, 0.1)), "noise_var"),
+        (lambda: gp.fit(k, X, y, -0.1), "noise_var"),
     ]:
         with pytest.raises(ValueError, match=f"^{name}"):
             make()

@@ -114,3 +114,46 @@ def test_pytree_jit_vmap_grad(x64):
 def test_bad_hyperparameters_raise(make, name):
     with pytest.raises(ValueError, match=f"^{name}"):
         make()
+
+
+class _RationalQuadratic1(K.Stationary):
+    """A kernel defined outside the library: ``variance / (1 + r^2 / 2)`` (rational quadratic,
+    alpha = 1), only ``profile`` written."""
+
+    def profile(self, r2):
+        return 1.0 / (1.0 + 0.5 * r2)
+
+
+def test_stationary_subclass_needs_only_profile(x64):
+    """``gp.kernels.Stationary`` is the public base: a subclass with only ``profile`` matches
+    scikit-learn's RationalQuadratic(alpha=1) and conditions like any kernel (sklearn's GPR)."""
+    from sklearn.gaussian_process import GaussianProcessRegressor
+
+    X1, X2 = _data(jnp.float64)
+    k = _RationalQuadratic1(1.4, 0.6)
+    peer = skk.ConstantKernel(1.4) * skk.RationalQuadratic(0.6, alpha=1.0)
+    np.testing.assert_allclose(k.matrix(X1, X2), peer(np.asarray(X1), np.asarray(X2)), rtol=1e-13)
+    np.testing.assert_allclose(k.diag(X1), 1.4, rtol=1e-15)
+    y = np.sin(np.asarray(X1).sum(1))
+    mu, var = gp.predict(gp.condition(k, X1, y, noise_var=0.05), X2)
+    fixed = skk.ConstantKernel(1.4, "fixed") * skk.RationalQuadratic(0.6, 1.0, "fixed", "fixed")
+    ref = GaussianProcessRegressor(fixed, alpha=0.05, optimizer=None).fit(np.asarray(X1), y)
+    m, s = ref.predict(np.asarray(X2), return_std=True)
+    np.testing.assert_allclose(mu, m, rtol=1e-10)
+    np.testing.assert_allclose(var, s**2, rtol=1e-10)
+
+
+def test_replace_hyperparameters(x64):
+    k = K.Matern52(1.0, 0.3)
+    k2 = k.replace(variance=2.5)
+    assert type(k2) is K.Matern52 and (k2.variance, k2.lengthscale) == (2.5, 0.3)
+    assert k.variance == 1.0  # the original is unchanged
+    X1, _ = _data(jnp.float64)
+    np.testing.assert_allclose(k2.matrix(X1, X1), 2.5 * k.matrix(X1, X1), rtol=1e-14)
+    # traced values pass through (a vmap over a hyperparameter)
+    ks = jax.vmap(lambda v: k.replace(lengthscale=v).matrix(X1, X1))(jnp.array([0.3, 0.9]))
+    np.testing.assert_allclose(ks[1], K.Matern52(1.0, 0.9).matrix(X1, X1), rtol=1e-14)
+    with pytest.raises(ValueError, match="^variance"):
+        k.replace(variance=-1.0)
+    with pytest.raises(ValueError, match="^value: not a hyperparameter of Matern52"):
+        k.replace(value=1.0)

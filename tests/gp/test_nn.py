@@ -70,7 +70,7 @@ def test_u1_predict_equals_one_point_gpr(dtype, with_mean):
     m_ref, v_ref = jax.vmap(one)(Xs, state.best_x, state.best_y)
     np.testing.assert_allclose(mu, m_ref, atol=tol, rtol=tol)
     np.testing.assert_allclose(var, v_ref, atol=tol, rtol=tol)
-    if not with_mean:  # eq. (3.5): var = sf2 - kappa(rho)^2 / phi, mean = kappa(rho) y' / phi
+    if not with_mean:  # eq. (3.5): var = sigma_f^2 - kappa(rho)^2 / phi, mean = kappa(rho) y' / phi
         kap = 2.5 * jnp.exp(-state.best_d2 / (2 * 0.7**2))
         np.testing.assert_allclose(var, 2.5 - kap**2 / 2.8, atol=tol, rtol=tol)
         np.testing.assert_allclose(mu, kap * state.best_y / 2.8, atol=tol, rtol=tol)
@@ -105,7 +105,7 @@ def test_bad_input():
         nn.update(state, Xs, jnp.zeros(2), jnp.inf)
     with pytest.raises(ValueError, match="y_new"):
         nn.update_many(state, Xs, jnp.zeros((3, 2)), jnp.zeros(2))
-    with pytest.raises(ValueError, match="noise"):
+    with pytest.raises(ValueError, match="noise_var"):
         nn.predict(state, Xs, gp.kernels.RBF(1.0, 1.0), 0.0)
-    with pytest.raises(ValueError, match="noise"):
+    with pytest.raises(ValueError, match="noise_var"):
         nn.predict(state, Xs, gp.kernels.RBF(1.0, 1.0), jnp.ones(3))

@@ -89,7 +89,7 @@ def test_bad_inputs():
     s = gp.recursive.init(k, basis, 0.1)
     cases = [
         (lambda: gp.recursive.init(k, basis[:, 0], 0.1), "basis"),
-        (lambda: gp.recursive.init(k, basis, -1.0), "noise"),
+        (lambda: gp.recursive.init(k, basis, -1.0), "noise_var"),
         (lambda: gp.recursive.update(s, X[:, :1], y), "X"),
         (lambda: gp.recursive.update(s, X, y[:3]), "y"),
         (lambda: gp.recursive.update(s, X, y, mask=np.ones(10)), "mask"),

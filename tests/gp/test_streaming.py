@@ -96,7 +96,7 @@ def test_bad_inputs():
     cases = [
         (lambda: gp.streaming.init(k, 0, 2, 0.1), "capacity"),
         (lambda: gp.streaming.init(k, 4, 0, 0.1), "dim"),
-        (lambda: gp.streaming.init(k, 4, 2, 0.0), "noise"),
+        (lambda: gp.streaming.init(k, 4, 2, 0.0), "noise_var"),
         (lambda: gp.streaming.init(k, 4, 2, 0.1, dtype=jnp.int32), "dtype"),
         (lambda: gp.streaming.init(k, 4, 2, 0.1, test_points=np.ones((3, 1))), "test_points"),
         (lambda: gp.streaming.append(s, np.ones(3), 1.0), "x"),

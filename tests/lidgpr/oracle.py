@@ -9,10 +9,10 @@ from __future__ import annotations
 import numpy as np
 
 
-def k(z1, z2, sf2, ell):
-    """SE kernel ``sf2 exp(-|z1 - z2|^2 / (2 ell^2))`` for one pair."""
+def k(z1, z2, variance, ell):
+    """SE kernel ``variance exp(-|z1 - z2|^2 / (2 ell^2))`` for one pair."""
     d = np.asarray(z1, float) - np.asarray(z2, float)
-    return sf2 * np.exp(-np.dot(d, d) / (2.0 * ell**2))
+    return variance * np.exp(-np.dot(d, d) / (2.0 * ell**2))
 
 
 def nearest(z, Z):
@@ -25,31 +25,31 @@ def nearest(z, Z):
     return best, best_d
 
 
-def agpr_nn(Zi, yi, ZS, s2, sf2, ell):
+def agpr_nn(Zi, yi, ZS, s2, variance, ell):
     """Algorithm 2: for each z*, full GPR on the single nearest pair."""
     mu, var = np.zeros(len(ZS)), np.zeros(len(ZS))
     for s, zs in enumerate(ZS):
         j, _ = nearest(zs, Zi)
         zp, yp = Zi[j], yi[j]
-        kk = k(zp, zp, sf2, ell) + s2
-        mu[s] = k(zs, zp, sf2, ell) / kk * yp
-        var[s] = k(zs, zs, sf2, ell) - k(zs, zp, sf2, ell) ** 2 / kk
+        kk = k(zp, zp, variance, ell) + s2
+        mu[s] = k(zs, zp, variance, ell) / kk * yp
+        var[s] = k(zs, zs, variance, ell) - k(zs, zp, variance, ell) ** 2 / kk
     return mu, var
 
 
-def full_gpr(Z, y, noise, ZS, sf2, ell):
+def full_gpr(Z, y, noise, ZS, variance, ell):
     """Eq. (2.1) with a diagonal of per-point noise; latent variance."""
     Z = np.asarray(Z, float)
-    K = np.array([[k(a, b, sf2, ell) for b in Z] for a in Z]) + np.diag(noise)
-    Ks = np.array([[k(a, b, sf2, ell) for b in Z] for a in ZS])
+    K = np.array([[k(a, b, variance, ell) for b in Z] for a in Z]) + np.diag(noise)
+    Ks = np.array([[k(a, b, variance, ell) for b in Z] for a in ZS])
     mu = Ks @ np.linalg.solve(K, np.asarray(y, float))
-    var = sf2 - np.einsum("sj,js->s", Ks, np.linalg.solve(K, Ks.T))
+    var = variance - np.einsum("sj,js->s", Ks, np.linalg.solve(K, Ks.T))
     return mu, var
 
 
-def fgpr(mu_c, var_c, mu_hat, var_hat, var_ave, ZS, agg_idx, w, sf2, ell):
-    """Algorithm 4 for one agent, printed form (strict comparisons beyond 16 eps sf2)."""
-    tol = 16 * np.finfo(float).eps * sf2
+def fgpr(mu_c, var_c, mu_hat, var_hat, var_ave, ZS, agg_idx, w, variance, ell):
+    """Algorithm 4 for one agent, printed form (strict comparisons beyond 16 eps variance)."""
+    tol = 16 * np.finfo(float).eps * variance
     qual = [m for m in range(len(agg_idx)) if var_hat[m] < var_c[agg_idx[m]] - tol]
     qual = [m for m in qual if var_ave[m] < var_c[agg_idx[m]] - tol]
     mask = np.zeros(len(agg_idx), bool)
@@ -63,29 +63,32 @@ def fgpr(mu_c, var_c, mu_hat, var_hat, var_ave, ZS, agg_idx, w, sf2, ell):
         m = qual[j]
         near[s] = m
         a = agg_idx[m]
-        g = min(var_c[s], var_c[a]) * w / k(zs, zs, sf2, ell)
-        gk = g * k(zs, ZS[a], sf2, ell)
+        g = min(var_c[s], var_c[a]) * w / k(zs, zs, variance, ell)
+        gk = g * k(zs, ZS[a], variance, ell)
         v = gk / var_c[a]
         mu_f[s] = mu_c[s] + v * (mu_hat[m] - mu_c[a])
         var_f[s] = var_c[s] + v**2 * (var_hat[m] - var_c[a])
     return mu_f, var_f, mask, near
 
 
-def lidgpr(ZS, agg_idx, Z_traj, Y, W_seq, noise, sf2, ell, weight="theory", delay=0, local="nn"):
+def lidgpr(
+    ZS, agg_idx, Z_traj, Y, W_seq, noise, variance, ell, weight="theory", delay=0, local="nn"
+):
     """Algorithm 1 for all agents and steps; returns a list (over t) of dicts of arrays."""
     ZS = np.asarray(ZS, float)
     T, n = np.asarray(Y).shape
     M = len(agg_idx)
     s2h = 1.0 / np.mean(1.0 / noise)
-    c = sf2 / (sf2 + s2h)
-    psi = sf2 / (sf2 + noise)
+    c = variance / (variance + s2h)
+    psi = variance / (variance + noise)
     if weight == "theory":
         w = np.maximum(0.0, c - psi)
     elif weight == "gated_unit":
         w = (c > psi).astype(float)
     else:
         w = np.ones(n)
-    r0 = np.stack([np.zeros(M), np.full(M, 1.0 / sf2), np.full(M, sf2)])  # theta, xi, lambda
+    # theta, xi, lambda
+    r0 = np.stack([np.zeros(M), np.full(M, 1.0 / variance), np.full(M, variance)])
     if delay == 0:
         x = np.stack([r0] * n)
         r_prev = np.stack([r0] * n)  # R(t-1)
@@ -104,10 +107,10 @@ def lidgpr(ZS, agg_idx, Z_traj, Y, W_seq, noise, sf2, ell, weight="theory", dela
             data[i][0].append(np.asarray(Z_traj[t][i], float))
             data[i][1].append(float(Y[t][i]))
             if local == "nn":
-                mu_c, var_c = agpr_nn(data[i][0], data[i][1], ZS, noise[i], sf2, ell)
+                mu_c, var_c = agpr_nn(data[i][0], data[i][1], ZS, noise[i], variance, ell)
             else:
                 mu_c, var_c = full_gpr(
-                    data[i][0], data[i][1], np.full(t + 1, noise[i]), ZS, sf2, ell
+                    data[i][0], data[i][1], np.full(t + 1, noise[i]), ZS, variance, ell
                 )
             loc.append((mu_c, var_c))
             va = var_c[agg_idx]
@@ -130,7 +133,7 @@ def lidgpr(ZS, agg_idx, Z_traj, Y, W_seq, noise, sf2, ell, weight="theory", dela
             mu_hat = var_hat * x[i, 0]
             var_ave = x[i, 2]
             mu_f, var_f, mask, near = fgpr(
-                loc[i][0], loc[i][1], mu_hat, var_hat, var_ave, ZS, agg_idx, w[i], sf2, ell
+                loc[i][0], loc[i][1], mu_hat, var_hat, var_ave, ZS, agg_idx, w[i], variance, ell
             )
             for key, val in zip(
                 ("mu_local", "var_local", "mu_hat", "var_hat", "var_ave", "mu", "var"),

@@ -18,7 +18,7 @@ _SPEC = importlib.util.spec_from_file_location(
 oracle = importlib.util.module_from_spec(_SPEC)
 _SPEC.loader.exec_module(oracle)
 
-T, N, SF2, ELL = 10, 4, 3.0, 0.5
+T, N, VARIANCE, ELL = 10, 4, 3.0, 0.5
 ZS = oracle.grid(8)
 AGG = np.arange(64).reshape(8, 8)[::2, ::2].ravel()
 NOISE = np.array([0.02, 0.2, 0.1, 0.05])
@@ -27,7 +27,7 @@ Y = oracle.signal(Z_TRAJ) + np.random.default_rng(0).normal(size=(T, N)) * np.sq
 
 
 def _params():
-    return lidgpr.make_params(ZS, AGG, SF2, ELL, NOISE)
+    return lidgpr.make_params(ZS, AGG, gp.kernels.RBF(VARIANCE, ELL), NOISE)
 
 
 def test_u19_padded_equals_unpadded(x64):
@@ -39,7 +39,7 @@ def test_u19_padded_equals_unpadded(x64):
         buf = push(buf, X[t : t + 1], Y[t : t + 1, 0], NOISE[:1])
         mu, var = predict(buf, p)
         mu_ref, var_ref = oracle.full_gpr(
-            X[: t + 1], Y[: t + 1, 0], np.full(t + 1, NOISE[0]), ZS, SF2, ELL
+            X[: t + 1], Y[: t + 1, 0], np.full(t + 1, NOISE[0]), ZS, VARIANCE, ELL
         )
         np.testing.assert_allclose(mu, mu_ref, rtol=1e-10, atol=1e-10)
         np.testing.assert_allclose(var, var_ref, rtol=1e-10, atol=1e-10)
@@ -54,7 +54,7 @@ def test_agent_full_equals_numpy(x64):
     for t in (0, 4, T - 1):
         for i in range(N):
             m, v = oracle.full_gpr(
-                Z_TRAJ[: t + 1, i], Y[: t + 1, i], np.full(t + 1, NOISE[i]), ZS, SF2, ELL
+                Z_TRAJ[: t + 1, i], Y[: t + 1, i], np.full(t + 1, NOISE[i]), ZS, VARIANCE, ELL
             )
             np.testing.assert_allclose(mu[t, i], m, rtol=1e-10, atol=1e-10)
             np.testing.assert_allclose(var[t, i], v, rtol=1e-10, atol=1e-10)
@@ -65,7 +65,7 @@ def test_central_full_heteroscedastic_equals_numpy(x64):
     for t in (0, 5, T - 1):
         Zp = Z_TRAJ[: t + 1].reshape(-1, 2)
         yp = Y[: t + 1].reshape(-1)
-        m, v = oracle.full_gpr(Zp, yp, np.tile(NOISE, t + 1), ZS, SF2, ELL)
+        m, v = oracle.full_gpr(Zp, yp, np.tile(NOISE, t + 1), ZS, VARIANCE, ELL)
         np.testing.assert_allclose(mu[t], m, rtol=1e-10, atol=1e-10)
         np.testing.assert_allclose(var[t], v, rtol=1e-10, atol=1e-10)
     # pooled data never hurts: central variance <= every agent's full-GPR variance
@@ -81,10 +81,10 @@ def test_cnn_owner_noise_equals_brute_force(x64):
         owner = np.tile(np.arange(N), t + 1)
         for s, zs in enumerate(ZS):
             j, d2 = oracle.nearest(zs, Zp)
-            kap = SF2 * np.exp(-d2 / (2 * ELL**2))
-            phi = SF2 + NOISE[owner[j]]
+            kap = VARIANCE * np.exp(-d2 / (2 * ELL**2))
+            phi = VARIANCE + NOISE[owner[j]]
             np.testing.assert_allclose(mu[t, s], kap / phi * yp[j], rtol=1e-12, atol=1e-14)
-            np.testing.assert_allclose(var[t, s], SF2 - kap**2 / phi, rtol=1e-12)
+            np.testing.assert_allclose(var[t, s], VARIANCE - kap**2 / phi, rtol=1e-12)
 
 
 def test_bad_input(x64):

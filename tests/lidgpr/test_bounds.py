@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from safejax import lidgpr
+from safejax import gp, lidgpr
 from safejax.lidgpr import bounds
 
 _SPEC = importlib.util.spec_from_file_location(
@@ -19,7 +19,8 @@ _SPEC = importlib.util.spec_from_file_location(
 oracle = importlib.util.module_from_spec(_SPEC)
 _SPEC.loader.exec_module(oracle)
 
-T, N, SF2, ELL = 12, 4, 3.0, 0.5
+T, N, VARIANCE, ELL = 12, 4, 3.0, 0.5
+KERNEL = gp.kernels.RBF(VARIANCE, ELL)
 NOISE = np.array([0.02, 0.2, 0.1, 0.05])
 Z_TRAJ = oracle.spiral(T)
 W_SEQ = oracle.alternating(T)
@@ -33,10 +34,10 @@ _thm338_part2_proxy = jax.jit(bounds.thm338_part2_proxy)
 
 def test_u3_lower_bound_attained_at_training_points(x64):
     ZS = np.concatenate([oracle.grid(6), Z_TRAJ[:, 0]])  # agent 0's inputs are test points
-    p = lidgpr.make_params(ZS, np.arange(9), SF2, ELL, NOISE)
+    p = lidgpr.make_params(ZS, np.arange(9), gp.kernels.RBF(VARIANCE, ELL), NOISE)
     Y = np.random.default_rng(0).normal(size=(T, N))
     _, out = lidgpr.run(p, Z_TRAJ, Y, W_SEQ)
-    lo, _ = _thm333_part1(jnp.asarray(NOISE), SF2, ELL, jnp.zeros(N))
+    lo, _ = _thm333_part1(jnp.asarray(NOISE), KERNEL, jnp.zeros(N))
     v = np.asarray(out.var_local[-1, 0, 36:])
     np.testing.assert_allclose(v, float(lo[0]), rtol=1e-12)
     assert np.all(np.asarray(out.var_local) >= np.asarray(lo)[None, :, None] - 1e-12)
@@ -53,7 +54,7 @@ def _runs(p, Y):
 
 def test_u17_thm338_part1_violation_frequency(x64):
     ZS = oracle.grid(8)
-    p = lidgpr.make_params(ZS, np.arange(0, 64, 4), SF2, ELL, NOISE)
+    p = lidgpr.make_params(ZS, np.arange(0, 64, 4), gp.kernels.RBF(VARIANCE, ELL), NOISE)
     rng = np.random.default_rng(3)
     alpha = rng.normal(0, 0.1, 10)
     w = rng.normal(0, 1, (10, 2))
@@ -78,7 +79,7 @@ def test_u17_thm338_part1_violation_frequency(x64):
     s_max = np.sqrt(NOISE.max())
     eps = 2 * s_max
     bound = np.asarray(
-        _thm338_part1(jnp.asarray(NOISE), SF2, ELL, jnp.asarray(disp), eps, ell_eta, norm_eta)
+        _thm338_part1(jnp.asarray(NOISE), KERNEL, jnp.asarray(disp), eps, ell_eta, norm_eta)
     )  # (T, n)
     viol = np.abs(mu - eta(ZS)[None, None, None]) > bound[None, :, :, None]
     freq = viol.mean(axis=0)  # per (t, agent, point)
@@ -87,38 +88,45 @@ def test_u17_thm338_part1_violation_frequency(x64):
     assert np.all(bound[-1] < bound[0])
 
 
-def _thm338_part1_by_hand(noise_var, sigma_f2, kappa, disp, eps, ell_eta, norm_eta):
-    """Thm 3.3.8 Part I as printed: ``(1 - kappa(d^i(t)) / (sf2 + (s_e^i)^2)) |eta|_Z
+def _thm338_part1_by_hand(noise_var, variance, kappa, disp, eps, ell_eta, norm_eta):
+    """Thm 3.3.8 Part I as printed: ``(1 - kappa(d^i(t)) / (sigma_f^2 + (s_e^i)^2)) |eta|_Z
     + ell_eta d^i(t) + eps`` for every ``(t, i)``, by loops."""
     out = np.zeros(disp.shape)
     for t in range(disp.shape[0]):
         for i in range(disp.shape[1]):
-            shrink = 1.0 - kappa(disp[t, i]) / (sigma_f2 + noise_var[i])
+            shrink = 1.0 - kappa(disp[t, i]) / (variance + noise_var[i])
             out[t, i] = shrink * norm_eta + ell_eta * disp[t, i] + eps
     return out
 
 
+def _matern52(r, variance, lengthscale):
+    """Matern 5/2 as printed in R&W eq. 4.17, ``kappa(r)``, NumPy."""
+    s = np.sqrt(5.0) * r / lengthscale
+    return variance * (1.0 + s + s**2 / 3.0) * np.exp(-s)
+
+
 @pytest.mark.parametrize(
-    "lengthscale, kappa",
+    "kernel, kappa",
     [
-        # Sec. 3.5: k(z, z') = sf2 exp(-2 |z - z'|^2), i.e. length scale 1/2
-        (0.5, lambda r: SF2 * np.exp(-2.0 * r**2)),
-        # another length scale, in the RBF form sf2 exp(-r^2 / (2 l^2)) of safejax.gp.kernels
-        (1.3, lambda r: SF2 * np.exp(-(r**2) / (2 * 1.3**2))),
+        # Sec. 3.5: k(z, z') = sigma_f^2 exp(-2 |z - z'|^2), i.e. length scale 1/2
+        (gp.kernels.RBF(VARIANCE, 0.5), lambda r: VARIANCE * np.exp(-2.0 * r**2)),
+        # another length scale, in the RBF form sigma_f^2 exp(-r^2 / (2 l^2)) of gp.kernels
+        (gp.kernels.RBF(VARIANCE, 1.3), lambda r: VARIANCE * np.exp(-(r**2) / (2 * 1.3**2))),
+        # another kernel of Assumption 3.3.1 (the theorem is not specific to the SE kernel)
+        (gp.kernels.Matern52(VARIANCE, 0.8), lambda r: _matern52(r, VARIANCE, 0.8)),
     ],
-    ids=["sec35_kernel", "lengthscale_1.3"],
+    ids=["sec35_kernel", "lengthscale_1.3", "matern52"],
 )
-def test_thm338_part1_matches_the_printed_formula(dtype, lengthscale, kappa):
+def test_thm338_part1_matches_the_printed_formula(dtype, kernel, kappa):
     rng = np.random.default_rng(7)
     disp = rng.uniform(0.0, 3.0, (5, N))
     disp[0] = 0.0  # a fully covered Z
     eps, ell_eta, norm_eta = 0.9, 1.7, 2.3
-    want = _thm338_part1_by_hand(NOISE, SF2, kappa, disp, eps, ell_eta, norm_eta)
+    want = _thm338_part1_by_hand(NOISE, VARIANCE, kappa, disp, eps, ell_eta, norm_eta)
     got = np.asarray(
         _thm338_part1(
             jnp.asarray(NOISE, dtype),
-            jnp.asarray(SF2, dtype),
-            jnp.asarray(lengthscale, dtype),
+            jax.tree_util.tree_map(lambda v: jnp.asarray(v, dtype), kernel),
             jnp.asarray(disp, dtype),
             jnp.asarray(eps, dtype),
             jnp.asarray(ell_eta, dtype),
@@ -128,8 +136,8 @@ def test_thm338_part1_matches_the_printed_formula(dtype, lengthscale, kappa):
     assert got.dtype == dtype and got.shape == disp.shape
     rtol = 1e-5 if dtype == jnp.float32 else 1e-12
     np.testing.assert_allclose(got, want, rtol=rtol)
-    # d = 0: the steady-state form s_i^2 / (sf2 + s_i^2) |eta|_Z + eps (Sec. 3.3.5)
-    np.testing.assert_allclose(got[0], NOISE / (SF2 + NOISE) * norm_eta + eps, rtol=rtol)
+    # d = 0: the steady-state form s_i^2 / (sigma_f^2 + s_i^2) |eta|_Z + eps (Sec. 3.3.5)
+    np.testing.assert_allclose(got[0], NOISE / (VARIANCE + NOISE) * norm_eta + eps, rtol=rtol)
 
 
 # A worst case of Thm 3.3.8 Part I: a ramp of slope L and depth H, every agent sampling the ray
@@ -168,7 +176,7 @@ def test_thm338_part1_tightness_worst_case(x64):
     error is 0.11 of the bound: those constants, not the theorem, are loose there.)
     """
     ZS = np.concatenate([Z_MIN[None], RAY])  # Z = Z*: the sup in d, |eta|_Z and ell_eta is exact
-    p = lidgpr.make_params(ZS, np.array([0]), SF2, ELL, NOISE)
+    p = lidgpr.make_params(ZS, np.array([0]), gp.kernels.RBF(VARIANCE, ELL), NOISE)
     rng = np.random.default_rng(5)
     draws = 400
     Y = _ramp(RAY)[None, :, None] + rng.normal(size=(draws + 1, len(DISTS), N)) * np.sqrt(NOISE)
@@ -190,9 +198,9 @@ def test_thm338_part1_tightness_worst_case(x64):
     assert norm_eta == pytest.approx(H, rel=1e-12) and ell_eta == pytest.approx(L, rel=1e-12)
     eps = 2 * np.sqrt(NOISE.max())
     disp_tn = np.repeat(disp[:, None], N, axis=1)
-    bound = np.asarray(_thm338_part1(jnp.asarray(NOISE), SF2, ELL, disp_tn, eps, ell_eta, H))
+    bound = np.asarray(_thm338_part1(jnp.asarray(NOISE), KERNEL, disp_tn, eps, ell_eta, H))
     # noise-free: the error at z* is (1 - a) H + a L d exactly
-    a = SF2 * np.exp(-(disp_tn**2) / (2 * ELL**2)) / (SF2 + NOISE)
+    a = VARIANCE * np.exp(-(disp_tn**2) / (2 * ELL**2)) / (VARIANCE + NOISE)
     np.testing.assert_allclose(err[0, :, :, 0], (1 - a) * H + a * L * disp_tn, rtol=1e-10)
     ratio_clean = err[0, :, :, 0] / bound
     # noisy draws: Chebyshev level and the 3/4-quantile
@@ -208,21 +216,21 @@ def test_part2_expressions_by_hand(x64):
     rng = np.random.default_rng(4)
     ZS = oracle.grid(4)
     agg = np.array([0, 5, 10, 15])
-    p = lidgpr.make_params(ZS, agg, SF2, ELL, NOISE)
+    p = lidgpr.make_params(ZS, agg, gp.kernels.RBF(VARIANCE, ELL), NOISE)
     nn_d2 = rng.uniform(0, 2, (N, 16))
     nearest = rng.integers(-1, 4, (N, 16))
     nearest[0] = -1
     v = rng.uniform(0, 0.2, (N, 16))
     lb = np.asarray(_thm333_part2_lb(jnp.asarray(nn_d2), jnp.asarray(nearest), p))
     px = np.asarray(_thm338_part2_proxy(jnp.asarray(v), jnp.asarray(nearest), p))
-    kap = lambda d2: SF2 * np.exp(-d2 / (2 * ELL**2))  # noqa: E731
-    phi = SF2 + NOISE
-    phi_max = SF2 + NOISE.max()
+    kap = lambda d2: VARIANCE * np.exp(-d2 / (2 * ELL**2))  # noqa: E731
+    phi = VARIANCE + NOISE
+    phi_max = VARIANCE + NOISE.max()
     beta_psi = np.mean(1 / phi) - 1 / phi
     s2h = 1 / np.mean(1 / NOISE)
-    c = SF2 / (SF2 + s2h)
-    psi = SF2 / phi
-    f2 = SF2 * NOISE / phi
+    c = VARIANCE / (VARIANCE + s2h)
+    psi = VARIANCE / phi
+    f2 = VARIANCE * NOISE / phi
     for i in range(N):
         for s in range(16):
             m = nearest[i, s]
@@ -236,5 +244,5 @@ def test_part2_expressions_by_hand(x64):
             want = k_sa**2 * NOISE[i] ** 4 / (phi[i] ** 3 * phi_max) * br * beta_psi[i]
             np.testing.assert_allclose(lb[i, s], want, rtol=1e-12, atol=1e-300)
             q1 = (psi[i] - 1) * (c - psi[i]) * k_sa
-            q2 = (c - psi[i]) ** 2 * SF2 + f2[i] * (c * SF2 - psi[i])
+            q2 = (c - psi[i]) ** 2 * VARIANCE + f2[i] * (c * VARIANCE - psi[i])
             np.testing.assert_allclose(px[i, s], v[i, s] * (2 * q1 + v[i, s] * q2), rtol=1e-12)

@@ -14,7 +14,7 @@ A1 = np.array([[0.5, 0, 0.5, 0], [0, 0.5, 0, 0.5], [0.5, 0, 0.5, 0], [0, 0.5, 0,
 A2 = np.array(
     [[0.5, 0.25, 0, 0.25], [0.25, 0.5, 0.25, 0], [0, 0.25, 0.5, 0.25], [0.25, 0, 0.25, 0.5]]
 )
-N, M, SF2 = 4, 5, 2.0
+N, M, VARIANCE = 4, 5, 2.0
 
 
 def _random_doubly_stochastic(rng, n):
@@ -27,12 +27,12 @@ def _random_doubly_stochastic(rng, n):
 
 def _signals(rng, T):
     mu = rng.normal(size=(T, N, M))
-    var = rng.uniform(0.1, SF2, (T, N, M))
+    var = rng.uniform(0.1, VARIANCE, (T, N, M))
     return mu, var
 
 
 def _run(mu, var, Ws, delay):
-    state = dgpr.init(N, M, SF2, jnp.float64, delay)
+    state = dgpr.init(N, M, VARIANCE, jnp.float64, delay)
     ests, reads = [], []
     upd = jax.jit(dgpr.update, static_argnames="delay")
     for t in range(mu.shape[0]):
@@ -50,7 +50,7 @@ def test_u5_sum_invariant(x64, delay):
     Ws = [_random_doubly_stochastic(rng, N) for _ in range(T)]
     X, _ = _run(mu, var, Ws, delay)
     R = np.asarray(dgpr.references(mu, var))  # (T, n, 3, M)
-    R0 = np.asarray(dgpr.prior_references(N, M, SF2, jnp.float64))
+    R0 = np.asarray(dgpr.prior_references(N, M, VARIANCE, jnp.float64))
     R_prev = np.concatenate([R0[None], R[:-1]])  # R(t-1)
     target = R if delay == 0 else R_prev
     np.testing.assert_allclose(X.sum(axis=1), target.sum(axis=1), rtol=1e-10, atol=1e-10)

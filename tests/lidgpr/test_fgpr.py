@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from safejax import lidgpr
+from safejax import gp, lidgpr
 from safejax.lidgpr import fgpr
 
 _SPEC = importlib.util.spec_from_file_location(
@@ -20,13 +20,13 @@ _SPEC.loader.exec_module(oracle)
 
 ZS = oracle.grid(8)
 AGG = np.arange(64).reshape(8, 8)[::2, ::2].ravel()
-SF2, ELL = 2.0, 0.5
+VARIANCE, ELL = 2.0, 0.5
 
 
 def _inputs(rng, p_qual=0.4):
     """Random aGPR/dGPR values; about ``p_qual`` of Z_agg qualified."""
     S, M = len(ZS), len(AGG)
-    var = rng.uniform(0.05, SF2, S)
+    var = rng.uniform(0.05, VARIANCE, S)
     mu = rng.normal(size=S)
     va = var[AGG]
     good = rng.uniform(size=M) < p_qual
@@ -39,7 +39,7 @@ def _inputs(rng, p_qual=0.4):
 @pytest.fixture(scope="module")
 def params64():
     with jax.enable_x64(True):
-        yield lidgpr.make_params(ZS, AGG, SF2, ELL, np.ones(4) * 0.1)
+        yield lidgpr.make_params(ZS, AGG, gp.kernels.RBF(VARIANCE, ELL), np.ones(4) * 0.1)
 
 
 def test_nearest_qualified_equals_masked_argmin(x64, params64):
@@ -68,7 +68,7 @@ def test_fuse_equals_oracle_and_u9(x64, params64, w):
         mu, var, mu_hat, var_hat, var_ave = _inputs(rng)
         out = _fuse(*map(jnp.asarray, (mu, var, mu_hat, var_hat, var_ave)), w, params64)
         mu_o, var_o, mask_o, near_o = oracle.fgpr(
-            mu, var, mu_hat, var_hat, var_ave, ZS, AGG, w, SF2, ELL
+            mu, var, mu_hat, var_hat, var_ave, ZS, AGG, w, VARIANCE, ELL
         )
         np.testing.assert_array_equal(np.asarray(out.qualified), mask_o)
         np.testing.assert_array_equal(np.asarray(out.nearest), near_o)
@@ -105,7 +105,9 @@ def test_u10_noop_bit_for_bit(x64, params64):
 def test_float32_positivity_extreme(kind):
     """Tiny dGPR variance under the unit weight at z* = z_a: the printed form var + v^2 (vh - va)
     cancels to 0 in float32; the factored form stays > 0."""
-    p = lidgpr.make_params(jnp.asarray(ZS, jnp.float32), AGG, 3.0, ELL, np.ones(4) * 0.1)
+    p = lidgpr.make_params(
+        jnp.asarray(ZS, jnp.float32), AGG, gp.kernels.RBF(3.0, ELL), np.ones(4) * 0.1
+    )
     var = jnp.full(len(ZS), 2.9, jnp.float32)
     mu = jnp.zeros(len(ZS), jnp.float32)
     var_hat = jnp.full(len(AGG), 1e-7, jnp.float32)

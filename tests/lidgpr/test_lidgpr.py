@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from safejax import distributed, lidgpr
+from safejax import distributed, gp, lidgpr
 from safejax.lidgpr import bounds
 
 _SPEC = importlib.util.spec_from_file_location(
@@ -24,7 +24,7 @@ ZS = oracle.grid(8)  # S = 64
 AGG = np.arange(64).reshape(8, 8)[::2, ::2].ravel()  # M = 16
 Z_TRAJ = oracle.spiral(T)
 W_SEQ = oracle.alternating(T)
-SF2, ELL = 3.0, 0.5
+VARIANCE, ELL = 3.0, 0.5
 FIELDS = ("mu_local", "var_local", "mu_hat", "var_hat", "var_ave", "mu", "var")
 
 
@@ -38,7 +38,7 @@ def _draws(num, seed=0):
 
 
 def _params(noise, dtype=jnp.float64):
-    return lidgpr.make_params(jnp.asarray(ZS, dtype), AGG, SF2, ELL, noise)
+    return lidgpr.make_params(jnp.asarray(ZS, dtype), AGG, gp.kernels.RBF(VARIANCE, ELL), noise)
 
 
 @functools.cache
@@ -71,15 +71,15 @@ def test_u18_run_equals_oracle(cfg, kw):
 
     The qualification test of Alg. 4 line 2 is discontinuous: where a variance gap
     ``var - var_hat`` or ``var - var_ave`` is within 4e-15 of the rounding margin (far from all data
-    every agent has ``var ~ sf2``), the two implementations may legitimately round to different
-    sides. The fused outputs of such (t, agent) pairs are skipped -- fusion never feeds back into
-    the state -- and they must be rare.
+    every agent has ``var ~ sigma_f^2``), the two implementations may legitimately round to
+    different sides. The fused outputs of such (t, agent) pairs are skipped -- fusion never feeds
+    back into the state -- and they must be rare.
     """
     noise, Y, out = _vmapped_runs(cfg)
-    tol = 16 * np.finfo(float).eps * SF2
+    tol = 16 * np.finfo(float).eps * VARIANCE
     n_border = 0
     for r in range(noise.shape[0]):
-        ref = oracle.lidgpr(ZS, AGG, Z_TRAJ, Y[r], W_SEQ, noise[r], SF2, ELL, **kw)
+        ref = oracle.lidgpr(ZS, AGG, Z_TRAJ, Y[r], W_SEQ, noise[r], VARIANCE, ELL, **kw)
         want = {key: np.stack([step[key] for step in ref]) for key in ref[0]}
         va = want["var_local"][:, :, AGG] - tol
         gap = np.minimum(np.abs(va - want["var_hat"]), np.abs(va - want["var_ave"]))
@@ -110,7 +110,7 @@ def test_fused_variance_pareto_on_runs(cfg):
 def test_u10_least_noisy_agent_unchanged_and_u4_u8():
     noise, _, out = _vmapped_runs(lidgpr.LiDGPRConfig())
     for r in range(noise.shape[0]):
-        k = lidgpr.constants(jnp.asarray(noise[r]), SF2)
+        k = lidgpr.constants(jnp.asarray(noise[r]), VARIANCE)
         for i in range(N):
             if float(k.c) <= float(k.psi[i]):  # includes the least-noisy agent
                 np.testing.assert_allclose(out.mu[r, :, i], out.mu_local[r, :, i], rtol=1e-13)
@@ -119,10 +119,10 @@ def test_u10_least_noisy_agent_unchanged_and_u4_u8():
         np.testing.assert_allclose(out.var[r, :, i_min], out.var_local[r, :, i_min], rtol=1e-13)
         # U4: NN variance non-increasing in t, hence r_xi non-decreasing
         assert np.all(np.diff(out.var_local[r], axis=0) <= 0)
-        # U8 (Claim 3.4.3.3): 1/sf2 <= xi <= n / f2(s_min^2) for t >= 1
+        # U8 (Claim 3.4.3.3): 1/sigma_f^2 <= xi <= n / f2(s_min^2) for t >= 1
         xi = 1.0 / out.var_hat[r]
-        f2min = SF2 * noise[r].min() / (SF2 + noise[r].min())
-        assert np.all(xi >= 1.0 / SF2 - 1e-12)
+        f2min = VARIANCE * noise[r].min() / (VARIANCE + noise[r].min())
+        assert np.all(xi >= 1.0 / VARIANCE - 1e-12)
         assert np.all(xi <= N / f2min + 1e-9)
 
 
@@ -134,7 +134,8 @@ def test_u3_thm333_part1_on_run():
         for t in range(T):
             Zt = Z_TRAJ[: t + 1]  # (t+1, n, 2)
             d_hat = np.sqrt(((G[:, None, None, :] - Zt[None]) ** 2).sum(-1).min(1).max(0))
-            lo, hi = bounds.thm333_part1(jnp.asarray(noise[r]), SF2, ELL, jnp.asarray(d_hat))
+            kernel = gp.kernels.RBF(VARIANCE, ELL)
+            lo, hi = bounds.thm333_part1(jnp.asarray(noise[r]), kernel, jnp.asarray(d_hat))
             v = out.var_local[r, t]  # (n, S)
             assert np.all(v >= np.asarray(lo)[:, None] - 1e-12)
             assert np.all(v <= np.asarray(hi)[:, None] + 1e-12)
@@ -151,13 +152,13 @@ def test_f32_positivity_and_agreement():
         assert bool(jnp.all(jnp.isfinite(out.mu)))
     # The continuous outputs agree with the float64 oracle. (The fused outputs are discontinuous
     # where a qualification gap is below float32 resolution, so they are not compared.)
-    ref = oracle.lidgpr(ZS, AGG, Z_TRAJ, Y[0], W_SEQ, noise[0], SF2, ELL, weight="unit")
+    ref = oracle.lidgpr(ZS, AGG, Z_TRAJ, Y[0], W_SEQ, noise[0], VARIANCE, ELL, weight="unit")
     for key in FIELDS[:5]:
         want = np.stack([s[key] for s in ref])
         np.testing.assert_allclose(getattr(out, key), want, atol=5e-4, rtol=5e-4)
 
 
-def test_step_equals_run_readout_and_sigma_f2_vmap(x64):
+def test_step_equals_run_readout_and_variance_vmap(x64):
     noise, Y = _draws(1, seed=7)
     p = _params(noise[0])
     cfg = lidgpr.LiDGPRConfig(fusion_weight="unit")
@@ -166,13 +167,13 @@ def test_step_equals_run_readout_and_sigma_f2_vmap(x64):
         state, out = lidgpr.step(state, Z_TRAJ[t], Y[0, t], W_SEQ[t], p, cfg)
     assert int(state.t) == 3
     eta = jnp.asarray(oracle.signal(ZS))
-    sf2s = jnp.array([SF2, 1.1])
+    variances = jnp.array([VARIANCE, 1.1])
 
-    def one(sf2):
-        q = p._replace(sigma_f2=sf2)
+    def one(variance):
+        q = p._replace(kernel=p.kernel.replace(variance=variance))
         return lidgpr.run(q, Z_TRAJ[:3], Y[0, :3], W_SEQ[:3], cfg, _metrics, readout_args=eta)[1]
 
-    var_m, err_m = jax.vmap(one)(sf2s)  # (2, 3, n) each
+    var_m, err_m = jax.vmap(one)(variances)  # (2, 3, n) each
     np.testing.assert_allclose(var_m[0, -1], out.var.mean(axis=1), rtol=1e-12)
     np.testing.assert_allclose(err_m[0, -1], ((out.mu - eta) ** 2).mean(axis=1), rtol=1e-12)
     ref = oracle.lidgpr(ZS, AGG, Z_TRAJ[:3], Y[0, :3], W_SEQ[:3], noise[0], 1.1, ELL, weight="unit")
@@ -209,23 +210,29 @@ def test_bad_input(x64):
     p = _params(noise)
     Y = np.zeros((T, N))
     with pytest.raises(ValueError, match="ZS"):
-        lidgpr.make_params(np.zeros((5, 3)), [0], SF2, ELL, noise)
+        lidgpr.make_params(np.zeros((5, 3)), [0], gp.kernels.RBF(VARIANCE, ELL), noise)
     with pytest.raises(ValueError, match="ZS"):
-        lidgpr.make_params(np.full((5, 2), np.nan), [0], SF2, ELL, noise)
+        lidgpr.make_params(np.full((5, 2), np.nan), [0], gp.kernels.RBF(VARIANCE, ELL), noise)
     with pytest.raises(ValueError, match="agg_idx"):
-        lidgpr.make_params(ZS, [0, 64], SF2, ELL, noise)
+        lidgpr.make_params(ZS, [0, 64], gp.kernels.RBF(VARIANCE, ELL), noise)
     with pytest.raises(ValueError, match="agg_idx"):
-        lidgpr.make_params(ZS[:3], [0, 1, 2, 0], SF2, ELL, noise)
+        lidgpr.make_params(ZS[:3], [0, 1, 2, 0], gp.kernels.RBF(VARIANCE, ELL), noise)
     with pytest.raises(ValueError, match="agg_idx"):
-        lidgpr.make_params(ZS, [1, 1], SF2, ELL, noise)
+        lidgpr.make_params(ZS, [1, 1], gp.kernels.RBF(VARIANCE, ELL), noise)
     with pytest.raises(ValueError, match="agg_idx"):
-        lidgpr.make_params(ZS, [0.5], SF2, ELL, noise)
-    with pytest.raises(ValueError, match="sigma_f2"):
-        lidgpr.make_params(ZS, AGG, 0.0, ELL, noise)
+        lidgpr.make_params(ZS, [0.5], gp.kernels.RBF(VARIANCE, ELL), noise)
+    with pytest.raises(ValueError, match="variance"):
+        lidgpr.make_params(ZS, AGG, gp.kernels.RBF(0.0, ELL), noise)
     with pytest.raises(ValueError, match="lengthscale"):
-        lidgpr.make_params(ZS, AGG, SF2, -1.0, noise)
+        lidgpr.make_params(ZS, AGG, gp.kernels.RBF(VARIANCE, -1.0), noise)
+    with pytest.raises(ValueError, match="kernel: expected a gp.kernels.Stationary"):
+        lidgpr.make_params(ZS, AGG, gp.kernels.RBF(VARIANCE, ELL) + 0.1, noise)
+    with pytest.raises(ValueError, match="kernel: expected a scalar lengthscale"):
+        lidgpr.make_params(ZS, AGG, gp.kernels.RBF(VARIANCE, np.array([ELL, ELL])), noise)
+    with pytest.raises(ValueError, match="kernel"):
+        lidgpr.make_params(ZS, AGG, VARIANCE, noise)
     with pytest.raises(ValueError, match="noise_var"):
-        lidgpr.make_params(ZS, AGG, SF2, ELL, [0.1, 0.0, 0.1, 0.1])
+        lidgpr.make_params(ZS, AGG, gp.kernels.RBF(VARIANCE, ELL), [0.1, 0.0, 0.1, 0.1])
     with pytest.raises(ValueError, match="Z_traj"):
         lidgpr.run(p, Z_TRAJ[:, :, :1], Y, W_SEQ)
     with pytest.raises(ValueError, match="Z_traj"):

@@ -8,10 +8,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from safejax import lidgpr
+from safejax import gp, lidgpr
 from safejax.lidgpr import bounds
 
-SIDE, SF2, ELL = 8, 2.0, 0.5
+SIDE, VARIANCE, ELL = 8, 2.0, 0.5
 NOISE = np.array([0.02, 0.2, 0.1, 0.05])
 N, T = 4, SIDE * SIDE + 3
 _g = 0.5 * np.arange(SIDE)
@@ -46,11 +46,11 @@ def test_u15_closed_form(x64, weight):
     rng = np.random.default_rng(1)
     eta = rng.normal(size=SIDE * SIDE)
     Y = eta[IDX] + rng.normal(size=(T, N)) * np.sqrt(NOISE)
-    p = lidgpr.make_params(ZS, AGG, SF2, ELL, NOISE)
+    p = lidgpr.make_params(ZS, AGG, gp.kernels.RBF(VARIANCE, ELL), NOISE)
     _, out = lidgpr.run(p, Z_TRAJ, Y, W_SEQ, lidgpr.LiDGPRConfig(fusion_weight=weight))
     last = jax.tree_util.tree_map(lambda x: np.asarray(x[-1]), out)
     u, same = _u_and_same(last.nearest)
-    ss = bounds.steady_state(jnp.asarray(NOISE), SF2, jnp.asarray(u), same, weight)
+    ss = bounds.steady_state(jnp.asarray(NOISE), VARIANCE, jnp.asarray(u), same, weight)
     np.testing.assert_allclose(
         last.var_local, np.broadcast_to(ss.var_local[:, None], (N, 64)), rtol=1e-12
     )
@@ -66,7 +66,7 @@ def test_u15_closed_form(x64, weight):
         np.testing.assert_array_equal(last.nearest[i], np.argmin(d2, axis=1))
     np.testing.assert_allclose(last.var, ss.var, rtol=1e-10, atol=1e-12)
     # mean at the visited points: mu = psi_i y_i(z)
-    psi = SF2 / (SF2 + NOISE)
+    psi = VARIANCE / (VARIANCE + NOISE)
     y_at = np.zeros((N, 64))
     for i in range(N):
         y_at[i, IDX[:64, i]] = Y[:64, i]
@@ -96,11 +96,11 @@ def test_u16_thm338_part2_monte_carlo(x64, weight):
     draws = 2000
     key_eta, key_e = jax.random.split(jax.random.PRNGKey(0))
     d2 = ((ZS[:, None] - ZS[None]) ** 2).sum(-1)
-    K = SF2 * np.exp(-d2 / (2 * ELL**2)) + 1e-10 * np.eye(64)
+    K = VARIANCE * np.exp(-d2 / (2 * ELL**2)) + 1e-10 * np.eye(64)
     L = jnp.asarray(np.linalg.cholesky(K))
     eta = jax.random.normal(key_eta, (draws, 64)) @ L.T
     e = jax.random.normal(key_e, (draws, 64, N)) * jnp.sqrt(jnp.asarray(NOISE))
-    p = lidgpr.make_params(ZS, AGG, SF2, ELL, NOISE)
+    p = lidgpr.make_params(ZS, AGG, gp.kernels.RBF(VARIANCE, ELL), NOISE)
     cfg = lidgpr.LiDGPRConfig(fusion_weight=weight)
     mu_f, mu_c = jax.vmap(_final, in_axes=(None, 0, 0, None))(p, eta, e, cfg)
     diff = np.asarray((mu_f - eta[:, None]) ** 2 - (mu_c - eta[:, None]) ** 2)  # (R, n, S)
@@ -108,7 +108,7 @@ def test_u16_thm338_part2_monte_carlo(x64, weight):
     d2a = ((ZS[:, None] - ZS[AGG][None]) ** 2).sum(-1)
     nearest = np.broadcast_to(np.argmin(d2a, axis=1), (N, 64))
     u, same = _u_and_same(nearest)
-    ss = bounds.steady_state(jnp.asarray(NOISE), SF2, jnp.asarray(u), same, weight)
+    ss = bounds.steady_state(jnp.asarray(NOISE), VARIANCE, jnp.asarray(u), same, weight)
     de = np.asarray(ss.delta_e)
     qual = np.asarray(ss.qualified)
     for i in range(N):

@@ -8,14 +8,15 @@ import pytest
 from scipy.special import ndtr
 
 from benchmarks import numpy_path_safety as ref
+from safejax import gp
 from safejax.planning import adaptive as ad
 from safejax.planning import path_safety as ps
 from safejax.planning import sequential, toy
 
 
-def _toy(noise_var=0.05, seed=2, K=513, hp=None):
+def _toy(noise_var=0.05, seed=2, K=513, kernel=None, model_noise_var=None):
     X, z = toy.data(jax.random.PRNGKey(seed), 1000, noise_var)
-    post = toy.posterior(X, z, **(hp or {}))
+    post = toy.posterior(X, z, kernel, model_noise_var)
     t = jnp.linspace(*toy.PATH, K)
     mean, cov = ps.path_posterior(post, jnp.asarray([[toy.PATH[0]], [toy.PATH[1]]]), t - 8.0)[1:]
     return t, mean, cov
@@ -158,10 +159,33 @@ def test_smaller_eps_never_stops_earlier_and_ucb_is_stricter(x64, toy_problem):
 
 def test_certain_toy_variant_stops_at_the_end_points(x64):
     # noise std 0.05 (the other reading of A.4.3) with its ML hyper-parameters: nothing to do
-    hp = {"variance": 0.17, "lengthscale": 0.29, "noise": 0.052**2}
-    _, mean, cov = _toy(noise_var=0.05**2, seed=0, K=257, hp=hp)
+    kernel = gp.kernels.RBF(variance=0.17, lengthscale=0.29)
+    _, mean, cov = _toy(noise_var=0.05**2, seed=0, K=257, kernel=kernel, model_noise_var=0.052**2)
     res = ps.adaptive(jax.random.PRNGKey(0), mean, cov, 1e-3, n_samples=3000)
     assert int(res.n_points) == 2 and float(res.prob) > 0.995 and bool(res.converged)
+
+
+def test_toy_posterior_takes_a_kernel_object(x64):
+    """``toy.posterior`` with a Matern 5/2 kernel equals the dense NumPy posterior (R&W eqs.
+    2.25-2.26 with the Matern formula of eq. 4.17); the default is the RBF of HYPERPARAMETERS."""
+    X, z = toy.data(jax.random.PRNGKey(5), 120, 0.05)
+    Xn, zn, P = np.asarray(X), np.asarray(z), np.linspace(8.0, 17.0, 7)[:, None]
+
+    def m52(A, B, variance=0.17, lengthscale=0.445):
+        s = np.sqrt(5.0) * np.abs(A[:, None, 0] - B[None, :, 0]) / lengthscale
+        return variance * (1.0 + s + s**2 / 3.0) * np.exp(-s)
+
+    Ky = m52(Xn, Xn) + 0.0543 * np.eye(len(Xn))
+    mu_ref = m52(P, Xn) @ np.linalg.solve(Ky, zn)
+    cov_ref = m52(P, P) - m52(P, Xn) @ np.linalg.solve(Ky, m52(Xn, P))
+    post = toy.posterior(X, z, gp.kernels.Matern52(0.17, 0.445), 0.0543)
+    mu, cov = gp.predict(post, P, full_cov=True)
+    np.testing.assert_allclose(mu, mu_ref, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(cov, cov_ref, rtol=1e-8, atol=1e-12)
+    default = toy.posterior(X, z)
+    assert type(default.kernel) is gp.kernels.RBF
+    assert (default.kernel.variance, default.kernel.lengthscale) == (0.17, 0.445)
+    np.testing.assert_allclose(default.noise_var, toy.HYPERPARAMETERS["noise_var"])
 
 
 def _thin_dip():

@@ -13,6 +13,7 @@ import pytest
 import safejax
 from safejax import gp
 from safejax.planning import orthant, path_safety, prm, qmc
+from safejax.planning.options import EstimatorOptions
 
 KEY = jax.random.PRNGKey(0)
 MEAN = np.zeros(2, np.float32)
@@ -108,7 +109,7 @@ def test_replica_stderr_checks_and_matches_numpy():
     np.testing.assert_allclose(float(qmc.replica_stderr(values, 3)), want, rtol=1e-6)
 
 
-# --- prm: unknown options before any compilation -----------------------------------------------
+# --- prm: bad options before any compilation ---------------------------------------------------
 
 
 @pytest.fixture(scope="module")
@@ -137,24 +138,38 @@ class _Compiles:
         jax.monitoring.unregister_event_duration_listener(self)
 
 
-def test_prm_unknown_option_is_refused_before_compiling(small_world):
+def test_prm_bad_options_are_refused_before_compiling(small_world):
     post, pool = small_world
     with _Compiles() as counter:
         jax.jit(lambda x: x + 1.0)(jnp.ones(5))  # the counter sees a compilation
     assert counter.events
+    segs = np.zeros((1, 2, 2))
+    bad = {
+        "method": (EstimatorOptions(method="bogus"), r"^method: expected one of 'adaptive', "),
+        "eps": (EstimatorOptions(eps=1.0), r"^eps: expected a value in \(0, 1\)"),
+        "n_samples": (EstimatorOptions(n_samples=0), "^n_samples: expected an int >= 1"),
+        "num_candidates": (EstimatorOptions(num_candidates=1), "^num_candidates: expected an int"),
+        "stop_rule": (EstimatorOptions(stop_rule="early"), "^stop_rule: expected 'point'"),
+        "replicas": (EstimatorOptions(qmc=True, n_samples=10, replicas=3), "^n_samples: expected"),
+        "screen": (EstimatorOptions(screen="yes"), "^screen: expected a bool"),
+        "options": ({"eps": 0.01}, "^options: expected a safejax.planning.options"),
+    }
     calls = {
-        "build": lambda: prm.build(KEY, post, pool, n_vertices=5, k_nn=2, foo=1),
-        "evaluate_paths": lambda: prm.evaluate_paths(KEY, post, np.zeros((1, 2, 2)), foo=1),
+        "build": lambda o: prm.build(KEY, post, pool, n_vertices=5, k_nn=2, options=o),
+        "evaluate_paths": lambda o: prm.evaluate_paths(KEY, post, segs, options=o),
+        "plan_weighted": lambda o: prm.plan_weighted(KEY, post, None, pool[0], pool[1], options=o),
+        "path_safety": lambda o: path_safety.path_safety(KEY, post, segs[0], o),
     }
     for name, call in calls.items():
-        with _Compiles() as counter, pytest.raises(ValueError) as err:
-            call()
-        message = str(err.value)
-        assert re.match(r"^foo: unknown keyword argument; expected one of ", message), message
-        for option in ("n_samples", "eps", "num_candidates", "method", "screen"):
-            assert option in message  # the accepted keywords are listed
-        if name == "build":
-            assert "n_vertices" in message and "k_nn" in message
-        assert counter.events == [], name  # nothing was traced or compiled
-    with pytest.raises(ValueError, match=r"^method: expected one of 'adaptive', "):
-        prm.evaluate_paths(KEY, post, np.zeros((1, 2, 2)), method="bogus")
+        for field, (options, match) in bad.items():
+            with _Compiles() as counter, pytest.raises(ValueError, match=match):
+                call(options)
+            assert counter.events == [], (name, field)  # nothing was traced or compiled
+    # a name that is no option is Python's TypeError naming it, in the record and the calls
+    with pytest.raises(TypeError, match="foo"):
+        EstimatorOptions(foo=1)
+    with pytest.raises(TypeError, match="foo"):
+        prm.build(KEY, post, pool, n_vertices=5, foo=1)
+    # until_indefinite is a batch method: one path refuses it, naming the method
+    with pytest.raises(ValueError, match="^method: expected 'adaptive', 'equidistant'"):
+        path_safety.path_safety(KEY, post, segs[0], EstimatorOptions(method="until_indefinite"))

@@ -13,6 +13,7 @@ from benchmarks import numpy_path_safety as ref
 from safejax import gp
 from safejax.planning import path_safety as ps
 from safejax.planning import paths
+from safejax.planning.options import EstimatorOptions
 
 
 def _within_3se(p, se, exact):
@@ -115,7 +116,9 @@ def test_equidistant_is_mc_orthant_at_the_spaced_points(x64, edge_gp):
     *_, post = edge_gp
     a, b = np.array([0.2, 0.5]), np.array([0.8, 0.5])
     key = jax.random.PRNGKey(5)
-    res = ps.path_safety(key, post, paths.segment(a, b), method="equidistant", spacing=0.05)
+    res = ps.path_safety(
+        key, post, paths.segment(a, b), EstimatorOptions(method="equidistant", spacing=0.05)
+    )
     m = int(res.n_points)
     assert m == 13 and bool(res.converged)  # ceil(0.6 / 0.05) + 1
     s = np.asarray(res.s[:m])
@@ -137,14 +140,16 @@ def test_vmapped_edges_equal_one_by_one_and_methods_are_ordered(x64, edge_gp):
     ends = jnp.array([[0.7, 0.6], [0.95, 0.1], [0.6, 0.5]])
     edges = jnp.stack([starts, ends], axis=1)
     keys = jax.random.split(jax.random.PRNGKey(0), 3)
-    opts = dict(eps=0.01, n_samples=2000, num_candidates=64)
-    batch = jax.vmap(lambda k, e: ps.path_safety(k, post, e, **opts))(keys, edges)
+    opts = EstimatorOptions(eps=0.01, n_samples=2000, num_candidates=64)
+    batch = jax.vmap(lambda k, e: ps.path_safety(k, post, e, opts))(keys, edges)
     for i in range(3):
-        one = ps.path_safety(keys[i], post, edges[i], **opts)
+        one = ps.path_safety(keys[i], post, edges[i], opts)
         assert float(one.prob) == float(batch.prob[i])
         assert int(one.n_points) == int(batch.n_points[i])
     assert float(batch.prob[2]) > 0.99 and float(batch.prob[1]) < 0.01  # centre vs corner
-    ub = jax.vmap(lambda e: ps.path_safety(None, post, e, method="union_bound", **opts))(edges)
+    ub = jax.vmap(lambda e: ps.path_safety(None, post, e, opts._replace(method="union_bound")))(
+        edges
+    )
     assert np.all(np.asarray(ub.prob) <= np.asarray(batch.prob) + 3 * np.asarray(batch.stderr))
 
 
@@ -154,8 +159,9 @@ def test_masked_polyline_equals_unpadded(x64, edge_gp):
     padded = jnp.concatenate([path, jnp.full((2, 2), 0.9)])
     mask = jnp.array([True, True, True, False, False])
     key = jax.random.PRNGKey(2)
-    a = ps.path_safety(key, post, path, num_candidates=48, n_samples=1000)
-    b = ps.path_safety(key, post, padded, mask=mask, num_candidates=48, n_samples=1000)
+    opts = EstimatorOptions(num_candidates=48, n_samples=1000)
+    a = ps.path_safety(key, post, path, opts)
+    b = ps.path_safety(key, post, padded, opts, mask=mask)
     assert float(a.prob) == float(b.prob)
     np.testing.assert_allclose(np.asarray(a.s), np.asarray(b.s), atol=1e-12)
 
@@ -227,10 +233,16 @@ def test_bad_input_raises_value_error_naming_the_argument(edge_gp):
         (lambda: ps.adaptive(key, np.zeros(3), np.eye(3), 0.0), "eps"),
         (lambda: ps.adaptive(key, np.zeros(3), np.eye(3), 1.5), "eps"),
         (lambda: ps.adaptive(key, np.zeros(3), -np.eye(3), 0.1), "cov"),
-        (lambda: ps.path_safety(key, post, np.zeros((3, 2)), n_samples=0), "n_samples"),
-        (lambda: ps.path_safety(key, post, np.zeros((3, 2)), eps=1.0), "eps"),
+        (
+            lambda: ps.path_safety(key, post, np.zeros((3, 2)), EstimatorOptions(n_samples=0)),
+            "n_samples",
+        ),
+        (lambda: ps.path_safety(key, post, np.zeros((3, 2)), EstimatorOptions(eps=1.0)), "eps"),
         (lambda: ps.path_safety(key, "post", np.zeros((3, 2))), "post"),
-        (lambda: ps.path_safety(key, post, np.zeros((3, 2)), method="grid"), "method"),
+        (
+            lambda: ps.path_safety(key, post, np.zeros((3, 2)), EstimatorOptions(method="grid")),
+            "method",
+        ),
     ]
     for fn, name in cases:
         with pytest.raises(ValueError, match=f"^{name}"):

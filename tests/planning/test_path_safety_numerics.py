@@ -15,6 +15,7 @@ from scipy.linalg import cho_factor, cho_solve
 from safejax import gp, testing
 from safejax.planning import path_safety as ps
 from safejax.planning import paths, prm
+from safejax.planning.options import EstimatorOptions
 
 
 def _data():
@@ -60,7 +61,10 @@ def test_equidistant_float32_matches_float64(dtype):
     # the float32 posterior covariance at 51 points 0.012 apart has eigenvalues down to
     # -1.6e-5 of its scale: the 1e-6 sampling jitter alone gave NaN samples and p = 0
     res = ps.path_safety(
-        jax.random.PRNGKey(0), _post(dtype), EDGE, method="equidistant", n_samples=2000
+        jax.random.PRNGKey(0),
+        _post(dtype),
+        EDGE,
+        EstimatorOptions(method="equidistant", n_samples=2000),
     )
     assert int(res.n_points) == 51 and bool(res.converged)
     np.testing.assert_allclose(np.asarray(res.s)[:51], S51, atol=1e-6)
@@ -85,10 +89,7 @@ def test_nan_input_under_jit_gives_nan_not_zero():
             jax.random.PRNGKey(0),
             post,
             path,
-            method=method,
-            n_samples=64,
-            num_candidates=8,
-            max_points=8,
+            EstimatorOptions(method=method, n_samples=64, num_candidates=8, max_points=8),
         ),
         static_argnums=1,
     )
@@ -126,7 +127,10 @@ class CheckedModeTest(chex.TestCase):
         post = _post(np.float32)
         f = self.variant(
             lambda eps: ps.path_safety(
-                jax.random.PRNGKey(0), post, EDGE, method="union_bound", eps=eps, num_candidates=4
+                jax.random.PRNGKey(0),
+                post,
+                EDGE,
+                EstimatorOptions(method="union_bound", eps=eps, num_candidates=4),
             )
         )
         testing.assert_rejects(self.variant, f, 1.5, match=r"eps: expected a value in \(0, 1\)")

@@ -7,6 +7,7 @@ import pytest
 
 from safejax import gp
 from safejax.planning import prm, screen
+from safejax.planning.options import EstimatorOptions
 
 
 def _gp(n=80, seed=0):
@@ -36,10 +37,10 @@ def test_screened_evaluation_equals_the_full_algorithm(x64, extra):
     a = rng.uniform(0.3, 0.7, (24, 2))
     b = np.clip(a + rng.normal(0, 0.25, (24, 2)), 0, 1)  # some edges leave the safe disc
     segs = np.stack([a, b], axis=1)
-    opts = {**dict(eps=0.01, n_samples=1000, num_candidates=32), **extra}
+    opts = EstimatorOptions(eps=0.01, n_samples=1000, num_candidates=32)._replace(**extra)
     key = jax.random.PRNGKey(0)
-    on = prm.evaluate_paths(key, post, segs, **opts)
-    off = prm.evaluate_paths(key, post, segs, screen=False, **opts)
+    on = prm.evaluate_paths(key, post, segs, options=opts)
+    off = prm.evaluate_paths(key, post, segs, options=opts._replace(screen=False))
     np.testing.assert_array_equal(np.asarray(on.n_points), np.asarray(off.n_points))
     np.testing.assert_allclose(np.asarray(on.prob), np.asarray(off.prob), atol=1e-12)
     pts = jax.vmap(lambda s: jnp.linspace(0, 1, 32)[:, None] * (s[1] - s[0]) + s[0])(segs)

@@ -21,18 +21,18 @@ def _world():
 
 def test_presets_are_appendix_a41():
     # (sigma_g^2, l, noise std, surface, free, inside) as stated in App. A.4.1
-    assert (S.THIN_OBSTACLE.variance, S.THIN_OBSTACLE.lengthscale) == (0.5, 0.05)
+    for model in (S.THIN_OBSTACLE, S.SCENARIOS, S.EXPLORATION):
+        assert type(model.kernel) is gp.kernels.RBF  # the Gaussian kernel
+    k = S.THIN_OBSTACLE.kernel
+    assert (k.variance, k.lengthscale) == (0.5, 0.05)
     assert S.THIN_OBSTACLE.noise_std == 0.01 and S.THIN_OBSTACLE.targets == (0.0, 1.0, -1.0)
-    assert (S.SCENARIOS.variance, S.SCENARIOS.lengthscale, S.SCENARIOS.noise_std) == (
-        0.5,
-        0.08,
-        0.1,
-    )
+    k = S.SCENARIOS.kernel
+    assert (k.variance, k.lengthscale, S.SCENARIOS.noise_std) == (0.5, 0.08, 0.1)
     assert S.SCENARIOS.targets == (0.0, 1.0, None)
-    assert (S.EXPLORATION.lengthscale, S.EXPLORATION.noise_std) == (0.07, 0.05)
+    assert (S.EXPLORATION.kernel.lengthscale, S.EXPLORATION.noise_std) == (0.07, 0.05)
     assert S.EXPLORATION.targets == (-0.2, 0.3, None)
-    assert S.SCENARIOS.noise_variance == pytest.approx(0.01)
-    k = S.THIN_OBSTACLE.kernel()
+    assert S.SCENARIOS.noise_var == pytest.approx(0.01)
+    k = S.THIN_OBSTACLE.kernel
     # choices B1: k = s^2 exp(-|x - x'|^2 / (2 l^2))
     x, y = jnp.array([0.1, 0.2]), jnp.array([0.13, 0.24])
     assert float(k.evaluate(x, y)) == pytest.approx(0.5 * np.exp(-(0.05**2) / (2 * 0.05**2)))
@@ -126,6 +126,44 @@ def test_fit_surface_equals_direct_solve(x64):
     assert np.median(mu_free) > 0.6
 
 
+def _matern52(A, B, variance, lengthscale):
+    """Matern 5/2 (R&W eq. 4.17) as a dense NumPy matrix."""
+    s = np.sqrt(5.0) * np.sqrt(((A[:, None] - B[None]) ** 2).sum(-1)) / lengthscale
+    return variance * (1.0 + s + s**2 / 3.0) * np.exp(-s)
+
+
+def test_surface_model_takes_a_kernel_object(x64):
+    """A Matern 5/2 surface model: ``fit_surface``, ``posterior_mean`` and ``medial_values``
+    use the model's kernel object, checked against the dense NumPy formulas."""
+    obs = _world()
+    X, z = S.implicit_surface_data(obs, 1, n_free=60, surface_spacing=0.05, free_margin=0.05)
+    model = S.SurfaceModel(gp.kernels.Matern52(0.5, 0.1), noise_std=0.1)
+    P = np.random.default_rng(1).random((25, 2))
+    Ky = _matern52(X, X, 0.5, 0.1) + 0.1**2 * np.eye(len(X))
+    Ks = _matern52(P, X, 0.5, 0.1)
+    mu_ref = Ks @ np.linalg.solve(Ky, z)
+    var_ref = 0.5 - np.einsum("ij,ji->i", Ks, np.linalg.solve(Ky, Ks.T))
+    post = S.fit_surface(model, X, z)
+    mu, var = gp.predict(post, P)
+    np.testing.assert_allclose(mu, mu_ref, atol=1e-9)
+    np.testing.assert_allclose(var, var_ref, atol=1e-9)
+    np.testing.assert_allclose(S.posterior_mean(post, P, chunk=8), mu_ref, atol=1e-9)
+    # medial_values: KKT conditions of its problem with A v + b, the mean on the densified
+    # axis, built from the dense Matern formula
+    _, Xm, zm, axis = _medial_case()
+    level, ridge = -0.05, 1e-4
+    v = S.medial_values(model, Xm, zm, axis, level=level, ridge=ridge)
+    data = np.concatenate([Xm, axis])
+    C = np.stack([0.03 + 0.03 * np.linspace(0.0, 2.0, 9), np.zeros(9)], axis=1)
+    Kd = _matern52(data, data, 0.5, 0.1) + 0.1**2 * np.eye(len(data))
+    W = np.linalg.solve(Kd, _matern52(data, C, 0.5, 0.1)).T  # (|C|, n + M)
+    A, b = W[:, len(Xm) :], W[:, : len(Xm)] @ zm - level
+    grad = 2 * (A.T @ np.maximum(A @ v + b, 0.0) + ridge * v)
+    free = v < -1e-9
+    assert np.all(v <= 0.0) and v.min() < -1e-3
+    assert np.all(np.abs(grad[free]) < 1e-6) and np.all(grad[~free] <= 1e-6)
+
+
 def test_stack_observations_exploration_targets():
     free = np.array([[0.1, 0.1], [0.2, 0.2]])
     touched = np.array([[0.5, 0.5]])
@@ -139,7 +177,11 @@ def test_stack_observations_exploration_targets():
 def test_validation():
     obs = _world()
     with pytest.raises(ValueError, match="^lengthscale:"):
-        S.SurfaceModel(variance=0.5, lengthscale=0.0, noise_std=0.1)
+        S.SurfaceModel(gp.kernels.RBF(variance=0.5, lengthscale=0.0), noise_std=0.1)
+    with pytest.raises(ValueError, match="^kernel:"):
+        S.SurfaceModel(0.5, noise_std=0.1)
+    with pytest.raises(ValueError, match="^noise_std:"):
+        S.SurfaceModel(gp.kernels.RBF(0.5, 0.08), noise_std=-0.1)
     with pytest.raises(ValueError, match="^targets:"):
         S.implicit_surface_data(
             obs,

@@ -16,8 +16,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from safejax.dslap import grid
 from safejax.envs import wind, zermelo
-from safejax.planning import grid
 from safejax.rl import brax_masked_boat, metaenv, policies
 from safejax.rl import meta_zermelo as mz
 

@@ -23,8 +23,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from safejax.dslap import grid as _grid
 from safejax.fixpoint import unsafe_fixed_point
-from safejax.planning import grid as _grid
 
 __all__ = [
     "SafeSet",

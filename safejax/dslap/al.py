@@ -22,7 +22,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from safejax.planning import grid as _grid
+from safejax.dslap import grid as _grid
 
 __all__ = [
     "goal_distance_inf",

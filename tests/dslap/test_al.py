@@ -5,7 +5,7 @@ import itertools
 import jax.numpy as jnp
 import numpy as np
 
-from safejax.planning import al, grid
+from safejax.dslap import al, grid
 
 
 def test_goal_distance_inf_equals_brute_force():

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from safejax.planning import grid, reach
+from safejax.dslap import grid, reach
 
 
 def _literal_alg6_alg7(shape, lo, hi, seed, exit_value):

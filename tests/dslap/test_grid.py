@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from safejax.planning import grid
+from safejax.dslap import grid
 
 
 def test_grid_levels_and_points():

@@ -2,12 +2,16 @@
 
 Iteration k covers ``[k xi, (k + 1) xi)``. The computation module updates every robot's GP with
 the data of the previous iteration (SL), broadcasts ``x_q^i(k xi)`` and ``beta_1``, and plans
-``pi_k`` at level ``p_k`` (``dslap.plan``, vmapped over robots). The control module executes
+``pi_k`` at level ``p_k`` (``plan.plan``, mapped over robots). The control module executes
 ``pi_{k-1}`` (``policy_delay = 1``, the thesis; ``pi_0`` covers ``[0, 2 xi)``, spec §2.1) or
 ``pi_k`` (``policy_delay = 0``): every ``eps`` it takes the nearest safe cell of the robot's
 state and holds that cell's control (Execute), integrating the boats with RK4
 (``envs.zermelo``). The first ``tau_bar`` states at spacing ``delta`` become the next batch of
-data, labelled with the residual ``dx_q1/dt - v cos x_r = nu(x_q)`` plus N(0, sigma_e^2) noise.
+data, labelled with the residual ``dx_q1/dt - v cos x_r = nu(x_q)`` plus N(0, noise_std^2) noise.
+
+The loop takes the world and the methods' knowledge apart (``knowledge``): the ``Truth`` (the
+true wind) is read by Execute (motion, measurements) and by the event log only; the planners
+read the ``Belief`` (the GP prior, the rate bound m, Known's wind) and their own data.
 
 Theorem 4.3.2's deterministic core (spec §5 C14) is checked in every iteration: when every
 active robot starts within ``offset * h`` of its executed safe grid (the ball condition) and
@@ -30,12 +34,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from safejax import _progress, distributed
+from safejax.dslap import al as _al
+from safejax.dslap import config, knowledge
+from safejax.dslap import plan as _plan
+from safejax.dslap.knowledge import Belief, Truth
 from safejax.envs import wind as _wind
 from safejax.envs import zermelo
-from safejax.planning import al as _al
-from safejax.planning import dslap
 
-__all__ = ["Result", "scaled", "rate_bound", "plan_team", "execute", "run"]
+__all__ = ["Result", "scaled", "TeamCache", "team_cache", "plan_team", "execute", "run"]
 
 
 class Result(NamedTuple):
@@ -73,90 +79,83 @@ def _active(state: zermelo.State):
     return state.status == zermelo.ACTIVE
 
 
-def rate_bound(params: zermelo.Params, field, cfg: dslap.Config | None = None):
-    """A priori bound m on |dx_q / dt| (Assumption 4.2.1, the m of Algorithms 6-8).
-
-    dSLAP and Known (and every method without ``cfg``, or with ``cfg.baseline_m ==
-    "true_wind"``): ``v + r_w v + 5 (0.02 v)`` from the field's nominal mean and standard
-    deviation (choice C6; spec §6 A5 uses the r_w = 1 value 1.05 m/s for all). With
-    ``cfg.baseline_m == "own_model"`` (default; Algorithm 5: m bounds the method's own dynamic
-    model, choice C14) Vanilla uses ``v`` (no wind) and Robust ``v (1 + r_w_hat)``.
-    """
-    true = params.speed + field.offset + 5 * field.scale
-    if cfg is None or cfg.baseline_m == "true_wind" or cfg.method in ("dslap", "known"):
-        return true
-    if cfg.method == "vanilla":
-        return jnp.full_like(true, params.speed)
-    return jnp.full_like(true, params.speed * (1 + cfg.r_w_hat))
-
-
 class TeamCache(NamedTuple):
     """What does not change between the iterations of one scenario at one grid level.
 
     Attributes:
-      wind: ``dslap.GridWind``, the true wind on the grid positions (the event (4.8) and
-        Known's provider).
+      wind: ``plan.GridWind``, the true wind on the grid positions (the event (4.8)).
       dist: the provider's ``(mu, sigma, sigma_bar)`` when it is the same for every robot and
         every iteration (Robust, Known, Vanilla; None for dSLAP).
-      fr: ``dslap.Discrete``, its Discrete + OCA (None for dSLAP).
+      fr: ``plan.Discrete``, its Discrete + OCA (None for dSLAP).
     """
 
-    wind: dslap.GridWind
+    wind: _plan.GridWind
     dist: tuple | None
-    fr: dslap.Discrete | None
+    fr: _plan.Discrete | None
 
 
 def _slim(cfg, boxes):
-    """The parts of a ``dslap.Discrete`` that ICA and AL read (the index and corners, the box
+    """The parts of a ``plan.Discrete`` that ICA and AL read (the index and corners, the box
     bounds only for the optimistic successor)."""
     if cfg.successor == "optimistic":
         return boxes._replace(centres=None)
     return boxes._replace(lo=None, hi=None, centres=None)
 
 
-def team_cache(cfg, params, lev: dslap.Level, field) -> TeamCache:
-    """The ``TeamCache`` of one scenario (``field``: its ``WindField``)."""
-    wind = dslap.GridWind(dslap.grid_wind(params, lev.grid, field))
+def team_cache(cfg, params, lev: config.Level, truth: Truth, belief: Belief) -> TeamCache:
+    """The ``TeamCache`` of one scenario (``truth``, ``belief``: its ``Truth`` and the method's
+    ``Belief``, ``m_q`` a scalar)."""
+    wind = _plan.GridWind(_plan.grid_wind(params, lev.grid, truth.field))
     if cfg.method == "dslap":
         return TeamCache(wind, None, None)
-    g0 = dslap.sl_init(cfg, wind.nu.dtype)  # unread: the shared providers do not learn
-    dist = dslap.disturbance(cfg, params, lev.grid, g0, wind)
-    m_q = rate_bound(params, field, cfg)
-    fr = dslap.discrete_oca(cfg, params, lev, dist[0], dist[2], m_q)
+    # the shared providers do not learn (no SL state is read); Known reads the wind it is given
+    dist = _plan.disturbance(cfg, params, lev.grid, None, belief.wind)
+    fr = _plan.discrete_oca(cfg, params, lev, dist[0], dist[2], belief.m_q)
     return TeamCache(wind, dist, _slim(cfg, fr))
 
 
-def plan_team(cfg, params, lev: dslap.Level, gp, field, state: zermelo.State, k, cache=None):
+def plan_team(
+    cfg,
+    params,
+    lev: config.Level,
+    gp,
+    truth: Truth,
+    belief: Belief,
+    state: zermelo.State,
+    k,
+    cache=None,
+):
     """Ch. 4, Alg. 5: broadcast and plan ``pi_k`` for each robot of a scenario (leading robot axis).
 
-    ``gp``: per-robot recursive-GP states (already updated with SL). ``cache``: the scenario's
-    ``TeamCache`` at this level (computed here when not given). With a provider that is the
-    same for every robot (Robust, Known, Vanilla) Discrete + OCA come from the cache. Robots
-    are planned one after another (``lax.map``): the fixed points' gathers run faster
-    unbatched on CPU than under ``vmap``.
+    ``gp``: per-robot SL states (already updated with SL). ``truth``: the scenario's ``Truth``
+    (one field; the event log). ``belief``: the method's ``Belief`` (``m_q`` a scalar).
+    ``cache``: the scenario's ``TeamCache`` at this level (computed here when not given). With
+    a provider that is the same for every robot (Robust, Known, Vanilla) Discrete + OCA come
+    from the cache. Robots are planned one after another (``lax.map``): the fixed points'
+    gathers run faster unbatched on CPU than under ``vmap``.
     """
     if cache is None:
-        cache = team_cache(cfg, params, lev, field)
+        cache = team_cache(cfg, params, lev, truth, belief)
     n = state.x.shape[0]
     active = _active(state)
     centres = state.x[:, :2] / params.domain
-    m_q = rate_bound(params, field, cfg)
-    b1 = jnp.full((n,), dslap.beta_1(cfg, params, lev.grid.h, m_q))
+    m_q = belief.m_q
+    b1 = jnp.full((n,), config.beta_1(cfg, params, lev.grid.h, m_q))
     higher = jnp.tril(jnp.ones((n, n), bool), k=-1) & active[None, :]
     goals = state.goals
     wind = cache.wind
 
     def rest(dist, oca, goal, mask):
-        return dslap.plan_after_oca(cfg, params, lev, dist, oca, wind, goal, k, centres, b1, mask)
+        return _plan.plan_after_oca(cfg, params, lev, dist, oca, wind, goal, k, centres, b1, mask)
 
     if cfg.method == "dslap":
 
         def first(g):
-            dist = dslap.disturbance(cfg, params, lev.grid, g, wind)
-            return dist, _slim(cfg, dslap.discrete(cfg, params, lev, dist[0], dist[2], m_q))
+            dist = _plan.disturbance(cfg, params, lev.grid, g, None)
+            return dist, _slim(cfg, _plan.discrete(cfg, params, lev, dist[0], dist[2], m_q))
 
         def second(dist, boxes, goal, mask):
-            return rest(dist, dslap.oca(cfg, lev, boxes), goal, mask)
+            return rest(dist, _plan.oca(cfg, lev, boxes), goal, mask)
 
         def one(g, goal, mask, act):
             # two branches: the boxes' index and corners cross a branch boundary, so XLA keeps
@@ -184,7 +183,7 @@ def _when(pred, fn, *args):
     return jax.lax.cond(pred, fn, zeros, *args)
 
 
-def _control(cfg, lev: dslap.Level, plans: dslap.Plan, s):
+def _control(cfg, lev: config.Level, plans: _plan.Plan, s):
     """Execute's control for each robot: the policy at the nearest safe cell (straight ahead
     when no cell is safe); also the distance to that cell."""
     idx, dist = jax.vmap(lambda safe, si: _al.nearest_safe(lev.grid, safe, si))(plans.safe, s)
@@ -194,8 +193,13 @@ def _control(cfg, lev: dslap.Level, plans: dslap.Plan, s):
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 2))
-def execute(cfg, params, lev: dslap.Level, plans: dslap.Plan, state: zermelo.State, field, key):
+def execute(
+    cfg, params, lev: config.Level, plans: _plan.Plan, state: zermelo.State, truth: Truth, key
+):
     """Ch. 4, Alg. 5: control module of one iteration for one scenario.
+
+    The boats move in ``truth.field`` (RK4, ``envs.zermelo``) and measure it with noise of std
+    ``cfg.noise_std``; no belief is read (the plans carry what the planners knew).
 
     Returns:
       ``(state, (Z (n, tau_bar, 2), y (n, tau_bar), mask (n, tau_bar)), log)`` with ``log`` a
@@ -215,7 +219,7 @@ def execute(cfg, params, lev: dslap.Level, plans: dslap.Plan, state: zermelo.Sta
         u, _ = _control(cfg, lev, plans, scaled(params, st.x))
 
         def substep(s, _):
-            s2, ev = zermelo.step(params, s, u, field)
+            s2, ev = zermelo.step(params, s, u, truth.field)
             return s2, (s2.x, s2.status, ev.obstacle | ev.robot | ev.exit)
 
         st2, (xs, status, bad) = jax.lax.scan(substep, st, None, length=sub)
@@ -227,8 +231,8 @@ def execute(cfg, params, lev: dslap.Level, plans: dslap.Plan, state: zermelo.Sta
     stat = jnp.concatenate([state.status[None], status.reshape(-1, n)])
     take = jnp.arange(cfg.tau_bar) * every
     q = traj[take, :, :2]  # (tau_bar, n, 2)
-    nu = _wind.speed(field, q, params.wind_spec)
-    y = nu + cfg.sigma_e * jax.random.normal(key, nu.shape, nu.dtype)
+    nu = _wind.speed(truth.field, q, params.wind_spec)
+    y = nu + cfg.noise_std * jax.random.normal(key, nu.shape, nu.dtype)
     mask = stat[take] == zermelo.ACTIVE
     data = (jnp.swapaxes(q / params.domain, 0, 1), y.T, mask.T)
     empty = ~jnp.any(plans.safe.reshape(n, -1), axis=1)
@@ -238,29 +242,29 @@ def execute(cfg, params, lev: dslap.Level, plans: dslap.Plan, state: zermelo.Sta
     return state2, data, log
 
 
-def _cache_batch(cfg, params, lev, fields):
-    return jax.lax.map(lambda f: team_cache(cfg, params, lev, f), fields)
+def _cache_batch(cfg, params, lev, truths, beliefs):
+    return jax.lax.map(lambda a: team_cache(cfg, params, lev, *a), (truths, beliefs))
 
 
-def _plan_batch(cfg, params, lev, gp, data, fields, states, k, caches):
-    gp = jax.vmap(jax.vmap(lambda g, Z, y, m: dslap.sl_update(cfg, g, Z, y, m)))(gp, *data)
+def _plan_batch(cfg, params, lev, gp, data, truths, beliefs, states, k, caches):
+    gp = jax.vmap(jax.vmap(lambda g, Z, y, m: _plan.sl_update(cfg, g, Z, y, m)))(gp, *data)
     plans = jax.lax.map(
-        lambda a: plan_team(cfg, params, lev, a[0], a[1], a[2], k, a[3]),
-        (gp, fields, states, caches),
+        lambda a: plan_team(cfg, params, lev, a[0], a[1], a[2], a[3], k, a[4]),
+        (gp, truths, beliefs, states, caches),
     )
     return gp, plans
 
 
-def _execute_batch(cfg, params, lev, plans, states, fields, keys):
-    return jax.vmap(lambda p, s, f, kk: execute(cfg, params, lev, p, s, f, kk))(
-        plans, states, fields, keys
+def _execute_batch(cfg, params, lev, plans, states, truths, keys):
+    return jax.vmap(lambda p, s, t, kk: execute(cfg, params, lev, p, s, t, kk))(
+        plans, states, truths, keys
     )
 
 
-def _execute_key(cfg: dslap.Config, lev: dslap.Level):
+def _execute_key(cfg: config.Config, lev: config.Level):
     """``(cfg, lev)`` with what Execute does not read reset (the method, its rate bound, the
     box padding and widths), so that every method shares one compiled control module."""
-    d = dslap.Config()
+    d = config.Config()
     cfg = cfg._replace(method=d.method, baseline_m=d.baseline_m, r_w_hat=d.r_w_hat)
     return cfg, lev._replace(pad=(), widths=())
 
@@ -285,7 +289,7 @@ def _plan_programs(cfg, params, lev, mesh):
     first axis."""
     plan = functools.partial(_plan_batch, cfg, params, lev)
     cache = functools.partial(_cache_batch, cfg, params, lev)
-    return _sharded(plan, mesh, (0, 0, 0, 0, None, 0)), _sharded(cache, mesh, 0)
+    return _sharded(plan, mesh, (0, 0, 0, 0, 0, None, 0)), _sharded(cache, mesh, 0)
 
 
 @functools.cache
@@ -295,11 +299,12 @@ def _execute_program(cfg, params, lev, mesh):
 
 
 def run(
-    cfg: dslap.Config,
+    cfg: config.Config,
     params: zermelo.Params,
     starts,
     goals,
-    fields,
+    truth: Truth,
+    belief: Belief,
     key,
     team=None,
     mesh=None,
@@ -308,10 +313,12 @@ def run(
     """Ch. 4, Alg. 5: the closed loop for a batch of scenarios.
 
     Args:
-      cfg: ``dslap.Config``; params: ``zermelo.Params``.
+      cfg: ``config.Config``; params: ``zermelo.Params``.
       starts: (S, n, 3) initial states (m, rad), priority = robot order.
       goals: (S, n, 2) goal centres (m).
-      fields: batch of S ``WindField`` s.
+      truth: ``knowledge.Truth`` of the S scenarios (``field``: a batch of S ``WindField`` s).
+      belief: the method's ``knowledge.Belief`` (``m_q`` (S,), Known's ``wind`` a batch of S;
+        one ``kernel`` and ``noise_var`` for all), e.g. ``knowledge.belief(cfg, params, truth)``.
       key: PRNG key of the measurement noise.
       team: optional (S, n) bool, the robots taking part (the others are ``zermelo.ABSENT``
         from the start: no motion, no broadcast, no collisions), so teams of several sizes
@@ -325,7 +332,7 @@ def run(
     Returns:
       ``Result``.
     """
-    dslap.check_config(cfg, params)
+    config.check_config(cfg, params)
     progress = _progress.check(progress)
     starts = jnp.asarray(starts)
     goals = jnp.asarray(goals)
@@ -334,12 +341,7 @@ def run(
             f"starts/goals: expected (S, n, 3) and (S, n, 2), got {starts.shape}, {goals.shape}"
         )
     S, n = starts.shape[:2]
-    field_shapes = {tuple(jnp.shape(x))[:1] for x in jax.tree.leaves(fields)}
-    if field_shapes != {(S,)}:
-        raise ValueError(
-            f"fields: expected a batch of S = {S} WindFields (one per scenario, leading axis "
-            f"{S} on every leaf), got leading axes {sorted(field_shapes)}"
-        )
+    knowledge.check(cfg, truth, belief, S)
     team = np.ones((S, n), bool) if team is None else np.asarray(team, bool)
     if team.shape != (S, n):
         raise ValueError(f"team: expected shape {(S, n)}, got {team.shape}")
@@ -348,10 +350,14 @@ def run(
     states = jax.vmap(lambda s, g: zermelo.reset(params, s, g))(starts, goals)
     absent = jnp.where(jnp.asarray(team), zermelo.ACTIVE, zermelo.ABSENT).astype(jnp.int32)
     states = states._replace(status=absent)
-    gp1 = dslap.sl_init(cfg, starts.dtype)
+    gp1 = _plan.sl_init(cfg, belief, starts.dtype)
     gp = jax.tree_util.tree_map(
         lambda a: jnp.broadcast_to(jnp.asarray(a), (S, n) + jnp.shape(a)), gp1
     )
+    # one belief per scenario (the programs map over the scenario axis; they read m_q and wind)
+    shared = (belief.kernel, belief.noise_var)
+    shared = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(jnp.asarray(a), (S,)), shared)
+    beliefs = belief._replace(kernel=shared[0], noise_var=shared[1])
     tau = cfg.tau_bar
     data = (
         jnp.zeros((S, n, tau, 2), starts.dtype),
@@ -360,16 +366,16 @@ def run(
     )
     logs, prev, caches = [], None, {}
     for k in range(cfg.k_max + 1):
-        lev = dslap.level(cfg, params, dslap.p_schedule(cfg, k))
+        lev = config.level(cfg, params, config.p_schedule(cfg, k), belief.kernel)
         plan_fn, cache_fn = _plan_programs(cfg, params, lev, mesh)
         if lev not in caches:  # once per level: the wind on the grid, the shared providers
-            caches = {lev: cache_fn(fields)}
-        gp, plans = plan_fn(gp, data, fields, states, jnp.asarray(k), caches[lev])
+            caches = {lev: cache_fn(truth, beliefs)}
+        gp, plans = plan_fn(gp, data, truth, beliefs, states, jnp.asarray(k), caches[lev])
         run_plan, run_lev = (plans, lev) if (k == 0 or cfg.policy_delay == 0) else prev
         keys = jax.random.split(jax.random.fold_in(key, k), S)
         cfg_x, lev_x = _execute_key(cfg, run_lev)
         exec_fn = _execute_program(cfg_x, params, lev_x, mesh)
-        states, data, log = exec_fn(run_plan, states, fields, keys)
+        states, data, log = exec_fn(run_plan, states, truth, keys)
         logs.append(jax.device_get(log))
         _progress.tick(progress, k + 1, cfg.k_max + 1)
         prev = (plans, lev)
