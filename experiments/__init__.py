@@ -102,10 +102,10 @@ which is all the registry reads (a package without it is an error)::
     from experiments.<name>.run import measure, simulate
 
     EXPERIMENT = Experiment(
-        config_cls=Config,             # frozen dataclass, typed fields with defaults (see below)
-        simulate=simulate,             # (config, key, chunk, traced) -> pytree of arrays
-        summarize=summarize,           # (config, outputs, extras) -> experiments.Results
-        description="one line shown by `python -m experiments list`",
+        Config,                        # frozen dataclass, typed fields with defaults (see below)
+        simulate,                      # (config, key, chunk, traced) -> pytree of arrays
+        summarize,                     # (config, outputs, extras) -> experiments.Results
+        description="one line shown by `python -m experiments list`",  # the rest: keywords
         chunks=Grid(method=lambda c: c.methods, r_w=lambda c: c.r_w),  # or config -> int
         mode="host",                   # the default; "traced": one jit(vmap(simulate)) per chunk
         traced=("snr",),               # fields simulate() reads from `traced` (default ())

@@ -19,9 +19,9 @@ from experiments.ch3_lidgpr.report import summarize
 from experiments.ch3_lidgpr.run import measure, simulate
 
 EXPERIMENT = Experiment(
-    config_cls=Config,
-    simulate=simulate,
-    summarize=summarize,
+    Config,
+    simulate,
+    summarize,
     description="Ch.3 Sec. 3.5: LiDGPR (NN) vs five benchmarks, 4 robots, Figs. 3.2-3.5",
     chunks=lambda config: config.n_signals,
     traced=("variance", "snr"),

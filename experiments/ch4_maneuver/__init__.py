@@ -26,9 +26,9 @@ from experiments.ch4_maneuver.report import summarize
 from experiments.ch4_maneuver.run import simulate
 
 EXPERIMENT = Experiment(
-    config_cls=Config,
-    simulate=simulate,
-    summarize=summarize,
+    Config,
+    simulate,
+    summarize,
     description="Ch.4 Figs. 4.4-4.5: dSLAP vs Robust / Vanilla / Known, multi-robot Monte Carlo",
     chunks=Grid(method=lambda config: config.methods, r_w=lambda config: config.r_w),
     nan_metrics=("mean_arrival_time.*",),  # nan where no robot of a team size arrived

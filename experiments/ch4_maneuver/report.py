@@ -280,30 +280,40 @@ def _figure_rates(config, met) -> Figure:
     """Fig. 4.5: (a) safe arrival rate vs n, (b) mean safe arrival time vs n, (c) rate vs r_w."""
     fig = Figure(figsize=(13, 4))
     ns = list(config.team_sizes)
-    ax = fig.add_subplot(1, 3, 1)
-    for m in config.methods:
-        ax.plot(ns, [met["safe_arrival_rate"][m][str(n)] for n in ns], label=LABELS[m], **STYLES[m])
-    ax.set_xlabel("number of robots")
-    ax.set_ylabel("safe arrivals (fraction of robots)")
-    ax.set_title("(a) percentage of safe arrivals")
-    ax.legend()
-    ax = fig.add_subplot(1, 3, 2)
-    for m in config.methods:
-        if m != "vanilla":
-            y = [met["mean_arrival_time"][m][str(n)] for n in ns]
-            ax.plot(ns, y, label=LABELS[m], **STYLES[m])
-    ax.set_xlabel("number of robots")
-    ax.set_ylabel("mean time of safe arrivals (s)")
-    ax.set_title("(b) average time of safe arrivals")
-    ax.legend()
-    ax = fig.add_subplot(1, 3, 3)
-    for m in config.methods:
-        rows = met["safe_arrival_rate_by_r_w"][m]
-        ax.plot(config.r_w, [rows[str(r)] for r in config.r_w], label=LABELS[m], **STYLES[m])
-    ax.set_xlabel("r_w (mean wind / boat speed)")
-    ax.set_ylabel("safe arrivals")
-    ax.set_title("safe arrivals against the wind ratio")
-    ax.legend()
+    rate, arrival = met["safe_arrival_rate"], met["mean_arrival_time"]
+    by_r_w = met["safe_arrival_rate_by_r_w"]
+    robots = "number of robots"
+    panels = [  # (x, {method: y}, x label, y label, title)
+        (
+            ns,
+            {m: [rate[m][str(n)] for n in ns] for m in config.methods},
+            robots,
+            "safe arrivals (fraction of robots)",
+            "(a) percentage of safe arrivals",
+        ),
+        (
+            ns,
+            {m: [arrival[m][str(n)] for n in ns] for m in config.methods if m != "vanilla"},
+            robots,
+            "mean time of safe arrivals (s)",
+            "(b) average time of safe arrivals",
+        ),
+        (
+            config.r_w,
+            {m: [by_r_w[m][str(r)] for r in config.r_w] for m in config.methods},
+            "r_w (mean wind / boat speed)",
+            "safe arrivals",
+            "safe arrivals against the wind ratio",
+        ),
+    ]
+    for i, (x, ys, xlabel, ylabel, title) in enumerate(panels):
+        ax = fig.add_subplot(1, 3, i + 1)
+        for m, y in ys.items():
+            ax.plot(x, y, label=LABELS[m], **STYLES[m])
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        ax.legend()
     fig.tight_layout()
     return fig
 

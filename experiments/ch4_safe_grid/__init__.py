@@ -44,9 +44,9 @@ from experiments.ch4_safe_grid.report import summarize
 from experiments.ch4_safe_grid.run import simulate
 
 EXPERIMENT = Experiment(
-    config_cls=Config,
-    simulate=simulate,
-    summarize=summarize,
+    Config,
+    simulate,
+    summarize,
     description="Ch. 4 Fig. 4.3: dSLAP safe grid X_safe,1 (p = 5) vs the rollout safe region",
     chunks=Grid(heading=lambda config: HEADINGS),
 )

@@ -26,9 +26,9 @@ from experiments.ch4_timing.report import summarize
 from experiments.ch4_timing.run import simulate
 
 EXPERIMENT = Experiment(
-    config_cls=Config,
-    simulate=simulate,
-    summarize=summarize,
+    Config,
+    simulate,
+    summarize,
     description="Ch.4 Tables 4.1-4.2: per-robot, per-iteration time of SL, Discrete+OCA, ICA, AL",
     chunks=Grid(team_size=lambda config: config.team_sizes),
     # [mean, std] is nan for a robot / team size with no timed iteration

@@ -32,9 +32,9 @@ from experiments.ch5_fedgen.report import summarize
 from experiments.ch5_fedgen.run import simulate
 
 EXPERIMENT = Experiment(
-    config_cls=Config,
-    simulate=simulate,
-    summarize=summarize,
+    Config,
+    simulate,
+    summarize,
     description="Ch.5 Tables 5.2-5.3, Figs. 5.3-5.5: FedGen, federated ES with zero-shot bounds",
     chunks=lambda config: config.train_seeds,
 )

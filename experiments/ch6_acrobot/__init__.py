@@ -17,9 +17,9 @@ from experiments.ch6_acrobot.report import summarize
 from experiments.ch6_acrobot.run import simulate
 
 EXPERIMENT = Experiment(
-    config_cls=Config,
-    simulate=simulate,
-    summarize=summarize,
+    Config,
+    simulate,
+    summarize,
     description="Ch.6 Fig. 6.1(b): masked FTLPP vs Meta SRL, masked FTML, SAILR on Acrobot",
     chunks=protocol.num_chunks,
     nan_metrics=protocol.NAN_METRICS,

@@ -16,9 +16,9 @@ from experiments.ch6_frozen_lake.report import summarize
 from experiments.ch6_frozen_lake.run import simulate
 
 EXPERIMENT = Experiment(
-    config_cls=Config,
-    simulate=simulate,
-    summarize=summarize,
+    Config,
+    simulate,
+    summarize,
     description="Ch.6 Fig. 6.1(a): masked FTLPP vs Meta SRL, masked FTML, SAILR on Frozen Lake",
     chunks=protocol.num_chunks,
     nan_metrics=protocol.NAN_METRICS,

@@ -19,9 +19,9 @@ from experiments.ch6_zermelo.report import summarize
 from experiments.ch6_zermelo.run import simulate
 
 EXPERIMENT = Experiment(
-    config_cls=Config,
-    simulate=simulate,
-    summarize=summarize,
+    Config,
+    simulate,
+    summarize,
     description="Ch.6 extension: masked FTLPP vs Meta SRL on the Zermelo boat (masks from dSLAP)",
     chunks=protocol.num_chunks,
     nan_metrics=protocol.NAN_METRICS,

@@ -111,13 +111,24 @@ class Grid:
 
 @dataclasses.dataclass(frozen=True)
 class Experiment:
-    """What the runner needs of a reproduction; its package sets ``EXPERIMENT = Experiment(...)``.
+    """What the runner needs of a reproduction; its package sets, e.g.::
+
+        EXPERIMENT = Experiment(
+            Config,
+            simulate,
+            summarize,
+            description="Seed 2 A.4.3: toy path, Algorithm 1 vs bisection grid",
+            chunks=lambda config: config.n_seeds,
+        )
+
+    The first three fields are passed by position, the others by keyword.
 
     Attributes:
       config_cls: the frozen ``Config`` dataclass (hashable: static under jit).
       simulate: ``simulate(config, key, chunk: Chunk, traced) -> pytree of arrays``, one chunk.
       summarize: ``summarize(config, outputs, extras) -> experiments.Results``, once at the end.
-      description: one line shown by ``python -m experiments list`` and ``show``.
+      description: one line shown by ``python -m experiments list`` and ``show`` (keyword, as
+        every field below).
       chunks: the units of checkpointed work: a :class:`Grid` of named axes, a function
         ``config -> int`` (a plain count), or None (one chunk).
       mode: ``"host"`` (the default): ``simulate`` is ordinary Python calling jitted pieces; the
@@ -136,6 +147,7 @@ class Experiment:
     config_cls: type
     simulate: Callable[..., Any]
     summarize: Callable[..., Any]
+    _: dataclasses.KW_ONLY
     description: str
     chunks: Grid | Callable[[Any], int] | None = None
     mode: Literal["host", "traced"] = "host"

@@ -400,25 +400,17 @@ def git_commit() -> str | None:
     """Short commit hash of the repository, ``+dirty`` with local changes; None without git."""
     env = {**os.environ, "GIT_OPTIONAL_LOCKS": "0"}
     cmd = ["git", "-C", str(REPO_ROOT)]
-    try:
-        head = subprocess.run(
-            [*cmd, "rev-parse", "--short=12", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            env=env,
-            check=False,
+
+    def git(*args):
+        return subprocess.run(
+            [*cmd, *args], capture_output=True, text=True, timeout=10, env=env, check=False
         )
+
+    try:
+        head = git("rev-parse", "--short=12", "HEAD")
         if head.returncode != 0:
             return None
-        status = subprocess.run(
-            [*cmd, "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            env=env,
-            check=False,
-        )
+        status = git("status", "--porcelain", "--untracked-files=no")
     except (OSError, subprocess.SubprocessError):
         return None
     return head.stdout.strip() + ("+dirty" if status.stdout.strip() else "")

@@ -39,9 +39,9 @@ from experiments.seed2_exploration.report import summarize
 from experiments.seed2_exploration.run import simulate
 
 EXPERIMENT = Experiment(
-    config_cls=Config,
-    simulate=simulate,
-    summarize=summarize,
+    Config,
+    simulate,
+    summarize,
     description=(
         "Seed 2 Sec. 7.3 / A.4.2: GP-PRM exploration robot, 36 target paths, Figs. A.4-A.12"
     ),

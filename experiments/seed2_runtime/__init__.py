@@ -27,9 +27,9 @@ from experiments.seed2_runtime.report import summarize
 from experiments.seed2_runtime.run import simulate
 
 EXPERIMENT = Experiment(
-    config_cls=Config,
-    simulate=simulate,
-    summarize=summarize,
+    Config,
+    simulate,
+    summarize,
     description="Seed 2 Table A.1: GP-PRM creation and planning time, adaptive vs equidistant",
     chunks=Grid(scenario=lambda config: config.scenarios),
 )

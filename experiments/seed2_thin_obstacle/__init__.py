@@ -39,9 +39,9 @@ from experiments.seed2_thin_obstacle.report import summarize
 from experiments.seed2_thin_obstacle.run import simulate
 
 EXPERIMENT = Experiment(
-    config_cls=Config,
-    simulate=simulate,
-    summarize=summarize,
+    Config,
+    simulate,
+    summarize,
     description="Seed 2 Sec. 7.1: thin obstacle, adaptive vs equidistant coarse / fine, GP-PRM",
     chunks=Grid(method=lambda config: METHODS),
 )

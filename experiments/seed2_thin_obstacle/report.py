@@ -166,6 +166,31 @@ def _fig_roadmaps(config, model, s):
     return fig
 
 
+def _band(ax, x, mean, sd, label):
+    """The mean (labelled ``label``), its +- 2 sd band and the safety threshold g = 0."""
+    ax.plot(x, mean, color="k", lw=1.2, label=label)
+    ax.fill_between(x, mean - 2 * sd, mean + 2 * sd, color="0.6", alpha=0.4, label="± 2 sd")
+    ax.axhline(0.0, color="k", lw=0.6)
+
+
+def _method_points(ax, s, kind, y0, dy, x0=0.0):
+    """One row of ticks per method at the points it used on ``kind`` ("crossing" or
+    "synthetic"), shifted by ``x0``; row k at height ``y0 - dy k``, labelled with the estimate
+    and the number of points."""
+    for k, m in enumerate(METHODS):
+        pts = s[m][kind]["s"]
+        pts = pts[np.isfinite(pts)]
+        ax.plot(
+            x0 + pts,
+            np.full(pts.shape, y0 - dy * k),
+            "|",
+            ms=9,
+            mew=1.4,
+            color=COLORS[m],
+            label=f"{m}: xi = {float(s[m][kind]['prob']):.3f}, {len(pts)} points",
+        )
+
+
 def _fig_crossing(config, model, s):
     sc, post = model["scenario"], model["post"]
     path = jnp.asarray(sc.crossing)
@@ -177,25 +202,10 @@ def _fig_crossing(config, model, s):
     axes = fig.subplots(1, 2)
     ax = axes[0]
     x0 = float(sc.crossing[0, 0])
-    ax.plot(x0 + np.asarray(grid), mean, color="k", lw=1.2, label="posterior mean")
-    ax.fill_between(
-        x0 + np.asarray(grid), mean - 2 * sd, mean + 2 * sd, color="0.6", alpha=0.4, label="± 2 sd"
-    )
-    ax.axhline(0.0, color="k", lw=0.6)
+    _band(ax, x0 + np.asarray(grid), mean, sd, "posterior mean")
     lo, hi = float(sc.obstacles.lo[0, 0]), float(sc.obstacles.hi[0, 0])
     ax.axvspan(lo, hi, color="violet", alpha=0.3, label="true wall")
-    for k, m in enumerate(METHODS):
-        pts = s[m]["crossing"]["s"]
-        pts = pts[np.isfinite(pts)]
-        ax.plot(
-            x0 + pts,
-            np.full(pts.shape, -0.25 - 0.1 * k),
-            "|",
-            ms=9,
-            mew=1.4,
-            color=COLORS[m],
-            label=f"{m}: xi = {float(s[m]['crossing']['prob']):.3f}, {len(pts)} points",
-        )
+    _method_points(ax, s, "crossing", -0.25, 0.1, x0)
     ax.set_xlim(0.47, 0.53)
     ax.set_ylim(-0.6, 0.6)
     ax.set_xlabel("x along the crossing (zoom on the wall)")
@@ -205,21 +215,8 @@ def _fig_crossing(config, model, s):
     ax = axes[1]
     t, mu, c = synthetic(config)
     t, mu, sd = np.asarray(t), np.asarray(mu), np.sqrt(np.diagonal(np.asarray(c)))
-    ax.plot(t, mu, color="k", lw=1.2, label="mean")
-    ax.fill_between(t, mu - 2 * sd, mu + 2 * sd, color="0.6", alpha=0.4, label="± 2 sd")
-    ax.axhline(0.0, color="k", lw=0.6)
-    for k, m in enumerate(METHODS):
-        pts = s[m]["synthetic"]["s"]
-        pts = pts[np.isfinite(pts)]
-        ax.plot(
-            pts,
-            np.full(pts.shape, -0.15 - 0.05 * k),
-            "|",
-            ms=9,
-            mew=1.4,
-            color=COLORS[m],
-            label=f"{m}: xi = {float(s[m]['synthetic']['prob']):.3f}, {len(pts)} points",
-        )
+    _band(ax, t, mu, sd, "mean")
+    _method_points(ax, s, "synthetic", -0.15, 0.05)
     ax.set_xlim(0.27, 0.34)
     ax.set_xlabel("t (zoom on the dip)")
     ax.legend(loc="upper left", fontsize=7)

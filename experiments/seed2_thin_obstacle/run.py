@@ -58,20 +58,7 @@ def synthetic_row(config, key, method):
     points' positions)``."""
     if method == "adaptive":
         t, mean, cov = synthetic(config)
-        o = config.options
-        res = ps.adaptive(
-            key,
-            mean,
-            cov,
-            o.eps,
-            n_samples=o.n_samples,
-            max_points=o.max_points,
-            stop_rule=o.stop_rule,
-            selection=o.selection,
-            estimator=o.estimator,
-            qmc=o.qmc,
-            replicas=o.replicas,
-        )
+        res = ps.adaptive(key, mean, cov, config.options)
         s = np.where(res.order >= 0, np.asarray(t)[np.maximum(res.order, 0)], np.nan)
         return float(res.prob), int(res.n_points), s
     spacing = config.fine_spacing if method == "fine" else config.coarse_spacing

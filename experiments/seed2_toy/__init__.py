@@ -29,9 +29,9 @@ from experiments.seed2_toy.report import summarize
 from experiments.seed2_toy.run import simulate
 
 EXPERIMENT = Experiment(
-    config_cls=Config,
-    simulate=simulate,
-    summarize=summarize,
+    Config,
+    simulate,
+    summarize,
     description="Seed 2 A.4.3: toy path, Algorithm 1 vs bisection grid, Figs. A.13-A.15",
     chunks=lambda config: config.n_seeds,
     mode="traced",  # simulate is pure jax: one jit(vmap(simulate)) per chunk

@@ -41,19 +41,7 @@ def simulate(config: Config, key, chunk, traced):
     k_ad, k_fresh, k_bis, k_ref = jax.random.split(key, 4)
     X, z, post, t, mean, cov = problem(config)
 
-    res = ps.adaptive(
-        k_ad,
-        mean,
-        cov,
-        eps,
-        n_samples=opts.n_samples,
-        max_points=opts.max_points,
-        stop_rule=opts.stop_rule,
-        selection=opts.selection,
-        estimator=opts.estimator,
-        qmc=opts.qmc,
-        replicas=opts.replicas,
-    )
+    res = ps.adaptive(k_ad, mean, cov, opts._replace(eps=eps))
     fresh, fresh_se = fresh_estimate(k_fresh, mean, cov, res.order, config.n_fresh)
 
     tb = bisection_positions(config, t.dtype)

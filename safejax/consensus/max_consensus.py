@@ -31,6 +31,16 @@ def _steps(steps) -> int:
     return steps
 
 
+def _check_inputs(name: str, x, W_seq, steps):
+    """The agents' values ``x`` (``n_local`` on axis 0, named ``name`` in errors), ``W_seq``
+    for those agents and ``steps``, checked: ``(x, W_seq, steps)``."""
+    x = as_array(name, x)
+    if x.ndim < 1:
+        raise ValueError(f"{name}: expected agents on axis 0, got shape {x.shape}")
+    steps = _steps(steps)
+    return x, _seq(W_seq, x.shape[0]), steps
+
+
 def _seq(W_seq, n_local: int):
     W = as_array("W_seq", W_seq, ndim=(2, 3))
     if W.shape[-2] != n_local:
@@ -76,12 +86,8 @@ def max_consensus(x0, W_seq, steps: int, *, t0=0, axis_name: str | None = None):
       ``(n, ...)`` the values after ``steps`` rounds; equal to ``max_i x0_i`` at every agent
       once the union graph of the rounds used has let every value reach every agent.
     """
-    x0 = as_array("x0", x0)
-    if x0.ndim < 1:
-        raise ValueError(f"x0: expected agents on axis 0, got shape {x0.shape}")
-    steps = _steps(steps)
+    x0, W_seq, steps = _check_inputs("x0", x0, W_seq, steps)
     n_local = x0.shape[0]
-    W_seq = _seq(W_seq, n_local)
     low = _lowest(x0.dtype)
 
     def body(x, t):
@@ -114,12 +120,8 @@ def floodset(values, W_seq, steps: int, *, t0=0, fill_value=0, axis_name: str | 
       holds ``values[j]``; ``known_values`` ``(n, n, ...)`` equal to ``values[j]`` where known,
       ``fill_value`` elsewhere.
     """
-    values = as_array("values", values)
-    if values.ndim < 1:
-        raise ValueError(f"values: expected agents on axis 0, got shape {values.shape}")
-    steps = _steps(steps)
+    values, W_seq, steps = _check_inputs("values", values, W_seq, steps)
     n_local = values.shape[0]
-    W_seq = _seq(W_seq, n_local)
     n = W_seq.shape[-1]
     known0 = _receives(jnp.zeros((n_local, n), W_seq.dtype), n_local, axis_name)
 

@@ -30,6 +30,7 @@ from brax.envs import base as brax_base
 from safejax import _checks
 from safejax.envs import boat, zermelo
 from safejax.envs import wind as _wind
+from safejax.envs._goal_state import reset_state, step_state
 
 __all__ = ["BoatEnv"]
 
@@ -87,14 +88,7 @@ class BoatEnv(brax_base.Env):
         theta = jax.random.uniform(k_head, (), minval=-math.pi, maxval=math.pi)
         start = jnp.concatenate([q, theta[None]])
         obs, team = boat.reset(k_start, self.task(index, start))
-        zero = jnp.zeros(())
-        return brax_base.State(
-            pipeline_state={"team": team, "field": index, "start": start},
-            obs=obs,
-            reward=zero,
-            done=zero,
-            metrics={"arrived": zero, "collided": zero},
-        )
+        return reset_state({"team": team, "field": index, "start": start}, obs)
 
     def step(self, state: brax_base.State, action) -> brax_base.State:
         """One step; ``action`` (1,) finite (a wrong shape raises always, a non-finite value
@@ -104,14 +98,6 @@ class BoatEnv(brax_base.Env):
         u = 0.3 * math.pi * jnp.clip(action[0], -1.0, 1.0)
         task = self.task(ps["field"], ps["start"])
         obs, team, reward, _, done, info = boat.step(None, ps["team"], u, task)
-        return state.replace(
-            pipeline_state={**ps, "team": team},
-            obs=obs,
-            reward=reward,
-            done=jnp.maximum(state.done, done.astype(jnp.float32)),
-            metrics={  # merged: wrappers (brax's eval) keep their own keys here
-                **state.metrics,
-                "arrived": info["arrived"].astype(jnp.float32),
-                "collided": info["unsafe"].astype(jnp.float32),
-            },
-        )
+        done = jnp.maximum(state.done, done.astype(jnp.float32))
+        ps = {**ps, "team": team}
+        return step_state(state, ps, obs, reward, done, info["arrived"], info["unsafe"])

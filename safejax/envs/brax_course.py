@@ -32,6 +32,7 @@ from brax.envs import base as brax_base
 from safejax import _checks
 from safejax.envs import courses as _courses
 from safejax.envs import obstacle_course as oc
+from safejax.envs._goal_state import reset_state, step_state
 
 __all__ = ["CourseEnv"]
 
@@ -97,14 +98,7 @@ class CourseEnv(brax_base.Env):
         index = jax.random.randint(k_course, (), 0, self._courses.radii.shape[0])
         d = oc.disturbance_sequence(k_dist, self._cfg)
         obs, robot = oc.reset(k_dist, self.task(index, d))
-        zero = jnp.zeros(())
-        return brax_base.State(
-            pipeline_state={"robot": robot, "course": index, "d": d},
-            obs=obs,
-            reward=zero,
-            done=zero,
-            metrics={"arrived": zero, "collided": zero},
-        )
+        return reset_state({"robot": robot, "course": index, "d": d}, obs)
 
     def step(self, state: brax_base.State, action) -> brax_base.State:
         """One step; ``action`` (1,) finite (a wrong shape raises always, a non-finite value
@@ -113,14 +107,6 @@ class CourseEnv(brax_base.Env):
         ps = state.pipeline_state
         params = self.task(ps["course"], ps["d"])
         obs, new, reward, _, done, info = oc.step(None, ps["robot"], action, params)
-        return state.replace(
-            pipeline_state={**ps, "robot": new},
-            obs=obs,
-            reward=reward.astype(jnp.float32),
-            done=done.astype(jnp.float32),
-            metrics={  # merged: wrappers (brax's eval) keep their own keys here
-                **state.metrics,
-                "arrived": info["arrived"].astype(jnp.float32),
-                "collided": info["collided"].astype(jnp.float32),
-            },
-        )
+        reward, done = reward.astype(jnp.float32), done.astype(jnp.float32)
+        ps = {**ps, "robot": new}
+        return step_state(state, ps, obs, reward, done, info["arrived"], info["collided"])

@@ -1,6 +1,7 @@
 """The options of the path-safety estimators, one record (second source, Secs. 4-6, A.3-A.4).
 
-``path_safety.path_safety`` (one path) and ``prm.evaluate_paths`` / ``build`` /
+``path_safety.path_safety`` (one path), ``path_safety.adaptive`` (Algorithm 1 on a given joint
+Gaussian), ``screen.screen`` (the marginal certificate) and ``prm.evaluate_paths`` / ``build`` /
 ``plan_waypoint`` / ``plan_weighted`` (batches of edges and paths) take one
 ``EstimatorOptions``; fields a method does not use are not read (``spacing`` outside
 "equidistant", ``max_level`` outside "until_indefinite", ...).
@@ -116,9 +117,10 @@ class EstimatorOptions(NamedTuple):
         return self._replace(eps=None, spacing=None, gamma=None, screen=None, max_level=None)
 
 
-def resolve(options, num_candidates: int) -> EstimatorOptions:
+def resolve(options, num_candidates: int | None) -> EstimatorOptions:
     """``options`` checked (``ValueError`` naming ``options`` for anything but an
-    ``EstimatorOptions``), with the caller's default candidate grid where it is None."""
+    ``EstimatorOptions``), with the caller's default candidate grid where it is None (None:
+    the caller is given its candidates and reads no grid)."""
     if not isinstance(options, EstimatorOptions):
         raise ValueError(
             f"options: expected a safejax.planning.options.EstimatorOptions, got "

@@ -270,18 +270,7 @@ def confidence_tube(mean, var, gamma):
 
 
 def adaptive(
-    key,
-    mean,
-    cov,
-    eps,
-    *,
-    n_samples: int = 3000,
-    max_points: int = 64,
-    stop_rule: _adaptive.StopRule = "point",
-    selection: _adaptive.Selection = "greedy",
-    estimator: str = "indicator",
-    qmc: bool = False,
-    replicas: int = 8,
+    key, mean, cov, options: EstimatorOptions = EstimatorOptions()
 ) -> _adaptive.AdaptiveResult:
     """Second source, Alg. 1: adaptive cost evaluation on K ordered candidates of a path.
 
@@ -290,39 +279,37 @@ def adaptive(
       mean: (K,) joint posterior mean of the safety field at the candidates, in path order
         (K >= 2; the end points are candidates 0 and K - 1).
       cov: (K, K) joint covariance, positive semi-definite (singular allowed).
-      eps: tolerance of Eq. (5) in (0, 1).
-      n_samples: Monte Carlo samples N (static).
-      max_points: capacity m_max of the discretization (static).
-      stop_rule: "point" (``r_hat < eps``) or "ucb" (``r_hat + 2 se < eps``, Fig. A.15).
-      selection: "greedy" (argmax over all candidates) or "intervals" (Fig. A.2 cache).
-      estimator: "indicator" (the paper), "rao_blackwell" (lower-variance residual risks) or
-        "genz" (Genz's separation of variables in the selection order: every estimate lower
-        variance; ``sequential``).
-      qmc, replicas: randomized Sobol normals in ``replicas`` shifts (``adaptive_orthant``).
+      options: ``options.EstimatorOptions``, read for Eq. (5)'s tolerance ``eps`` in (0, 1)
+        (may be traced), N = ``n_samples`` and the capacity m_max = ``max_points`` (static),
+        ``stop_rule`` ("point": ``r_hat < eps``; "ucb": ``r_hat + 2 se < eps``, Fig. A.15),
+        ``selection`` ("greedy": argmax over all candidates; "intervals": Fig. A.2 cache),
+        ``estimator`` ("indicator", the paper; "rao_blackwell", lower-variance residual
+        risks; "genz", Genz's separation of variables in the selection order, every estimate
+        lower variance: ``sequential``) and ``qmc`` / ``replicas`` (randomized Sobol normals in
+        ``replicas`` shifts, ``adaptive_orthant``); the other fields are not read. Bad options
+        raise a ``ValueError`` naming the field.
 
     Returns:
       ``adaptive.AdaptiveResult`` (probability, points, residual-risk trace, MC standard error,
       converged flag).
     """
-    n_samples, qmc, replicas = _check_sampling(n_samples, estimator, qmc, replicas)
-    eps = _check_eps(eps)
+    options = resolve(options, num_candidates=None)  # the candidates are the K given
+    eps = _check_eps(options.eps)
     mean, cov = _check_gaussian(mean, cov, definite=False)
     if mean.shape[0] < 2:
         raise ValueError(f"mean: expected at least two candidates, got {mean.shape[0]}")
-    max_points = _checks.count("max_points", max_points, 2)
-    return _adaptive.adaptive_orthant(
-        key,
-        mean,
-        cov,
-        eps,
-        n_samples=n_samples,
-        max_points=max_points,
-        stop_rule=stop_rule,
-        selection=selection,
-        estimator=estimator,
-        qmc=qmc,
-        replicas=replicas,
-    )
+    return _algorithm1(key, mean, cov, eps, options)
+
+
+# the fields of EstimatorOptions that are (static) keyword arguments of adaptive_orthant
+_ALGORITHM1 = ("n_samples", "max_points", "stop_rule", "selection", "estimator", "qmc", "replicas")
+
+
+def _algorithm1(key, mean, cov, eps, options: EstimatorOptions) -> _adaptive.AdaptiveResult:
+    """``adaptive.adaptive_orthant`` (no checks) with the settings ``_ALGORITHM1`` of
+    ``options``."""
+    settings = {name: getattr(options, name) for name in _ALGORITHM1}
+    return _adaptive.adaptive_orthant(key, mean, cov, eps, **settings)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -383,7 +370,7 @@ def estimate(key, s, valid, fits, mean, cov, eps, gamma, options: EstimatorOptio
     Returns:
       ``PathSafety``.
     """
-    method, n_samples, max_points = options.method, options.n_samples, options.max_points
+    method, n_samples = options.method, options.n_samples
     qmc, replicas = options.qmc, options.replicas
     dtype = mean.dtype
     nan = jnp.asarray(jnp.nan, dtype)
@@ -391,19 +378,7 @@ def estimate(key, s, valid, fits, mean, cov, eps, gamma, options: EstimatorOptio
         p, se, jitter = _mc_orthant(key, mean, cov, n_samples, valid, qmc, replicas)
         return PathSafety(p, se, jnp.sum(valid).astype(jnp.int32), s, nan, fits, jitter)
     if method == "adaptive":
-        res = _adaptive.adaptive_orthant(
-            key,
-            mean,
-            cov,
-            eps,
-            n_samples=n_samples,
-            max_points=max_points,
-            stop_rule=options.stop_rule,
-            selection=options.selection,
-            estimator=options.estimator,
-            qmc=qmc,
-            replicas=replicas,
-        )
+        res = _algorithm1(key, mean, cov, eps, options)
         s_used = jnp.where(res.order >= 0, s[jnp.maximum(res.order, 0)], jnp.nan)
         finite = jnp.all(jnp.isfinite(mean)) & jnp.all(jnp.isfinite(cov))
         prob, se = _nan_unless(finite, res.prob, res.stderr)

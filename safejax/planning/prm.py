@@ -232,18 +232,7 @@ def _screened(key, post, polylines, masks, ids, options):
     B = polylines.shape[0]
     pad = functools.partial(_pad_batch, extra=_padded_size(B) - B)  # as _evaluate_padded
     s, pts = jax.vmap(lambda p, m: _paths.uniform(p, K, m))(pad(polylines), pad(masks))
-    certified, res = _screen.screen(
-        key,
-        post,
-        pts,
-        pad(ids),
-        options.eps,
-        n_samples=options.n_samples,
-        stop_rule=options.stop_rule,
-        estimator=options.estimator,
-        qmc=options.qmc,
-        replicas=options.replicas,
-    )
+    certified, res = _screen.screen(key, post, pts, pad(ids), options)
     certified, s = certified[:B], s[:B]
     res = jax.tree.map(lambda x: x[:B], res)
     s_used = jnp.full((B, cap), jnp.nan, s.dtype).at[:, 0].set(s[:, 0]).at[:, 1].set(s[:, -1])

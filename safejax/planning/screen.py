@@ -28,6 +28,7 @@ import jax.scipy.linalg as jsl
 from safejax.gp import exact as _exact
 from safejax.planning import adaptive as _adaptive
 from safejax.planning import sequential
+from safejax.planning.options import EstimatorOptions, resolve
 
 __all__ = ["local_variance_bound", "screen"]
 
@@ -57,32 +58,33 @@ def local_variance_bound(post, P, num_neighbors: int):
     return post.kernel.diag(P) - jnp.sum(V * V, axis=0)
 
 
-_STATIC = ("n_samples", "num_neighbors", "stop_rule", "estimator", "qmc", "replicas")
-
-
-@functools.partial(jax.jit, static_argnames=_STATIC)
-def screen(
-    key,
-    post,
-    pts,
-    ids,
-    eps,
-    *,
-    n_samples,
-    num_neighbors=64,
-    stop_rule="point",
-    estimator="indicator",
-    qmc=False,
-    replicas=8,
-):
+def screen(key, post, pts, ids, options: EstimatorOptions, *, num_neighbors: int = 64):
     """Second source, Alg. 1 (certificate): certify paths (B, K, d candidates each) and estimate
     ``xi_hat_2`` for the certified ones.
+
+    Args:
+      key: PRNG key; path b draws from ``fold_in(key, ids[b])``.
+      post: ``gp.Posterior`` of the safety field.
+      pts: (B, K, d) candidates of each path, in path order (end points first and last).
+      ids: (B,) int path ids.
+      options: ``options.EstimatorOptions``, read for Eq. (5)'s ``eps``, N = ``n_samples``,
+        ``stop_rule``, ``estimator`` and ``qmc`` / ``replicas``, as Algorithm 1 reads them; bad
+        options raise a ``ValueError`` naming the field.
+      num_neighbors: J, the training points of the local variance bound.
 
     Returns:
       ``(certified (B,) bool, result)`` where ``result`` is an ``AdaptiveResult`` batch (only
       meaningful where certified) equal to what ``adaptive_orthant`` returns on a certified
       path, up to the nugget scale (the end points' variances instead of all candidates').
     """
+    options = resolve(options, num_candidates=None)  # the candidates are the K given
+    return _screen(key, post, pts, ids, options.eps, options.static(), num_neighbors)
+
+
+@functools.partial(jax.jit, static_argnames=("options", "num_neighbors"))
+def _screen(key, post, pts, ids, eps, options, num_neighbors):
+    n_samples, stop_rule, estimator = options.n_samples, options.stop_rule, options.estimator
+    qmc, replicas = options.qmc, options.replicas
     B, K, _ = pts.shape
     flat = pts.reshape(B * K, -1)
     mu = _exact.predict_mean(post, flat)

@@ -26,9 +26,9 @@ def summarize(config, outputs, extras):
 
 
 EXPERIMENT = Experiment(
-    config_cls=Config,
-    simulate=simulate,
-    summarize=summarize,
+    Config,
+    simulate,
+    summarize,
     description="host-side NumPy experiment (test of the runner)",
     chunks=lambda config: config.chunks,
 )

@@ -79,9 +79,9 @@ def summarize(config: Config, outputs, extras) -> Results:
 
 
 EXPERIMENT = Experiment(
-    config_cls=Config,
-    simulate=simulate,
-    summarize=summarize,
+    Config,
+    simulate,
+    summarize,
     description="Gaussian draws with nested configs (test experiment for the config builder)",
     chunks=lambda config: config.plan.chunks,
     mode="traced",

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from experiments.framework import runner
+from tests.experiments._run import reduced_run
 
 SMALL = {
     "n_signals": 2,
@@ -21,10 +21,7 @@ SMALL = {
 }
 
 
-@pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("ch3")
-    return runner.run_experiment("ch3_lidgpr", quick=True, overrides=SMALL, out=out, progress=False)
+run = reduced_run("ch3_lidgpr", SMALL)
 
 
 def test_metrics_keys_and_files(run):

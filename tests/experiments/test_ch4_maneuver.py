@@ -10,10 +10,10 @@ import pytest
 
 from experiments.ch4_maneuver import EXPERIMENT
 from experiments.ch4_maneuver import problem as exp
-from experiments.framework import runner
 from experiments.framework.config import build_config
 from safejax.dslap.config import Config as PlannerConfig
 from safejax.envs import zermelo
+from tests.experiments._run import reduced_run
 
 SMALL = {
     "methods": ("known", "vanilla"),
@@ -28,12 +28,7 @@ SMALL = {
 }
 
 
-@pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("ch4_maneuver")
-    return runner.run_experiment(
-        "ch4_maneuver", quick=True, overrides=SMALL, out=out, progress=False
-    )
+run = reduced_run("ch4_maneuver", SMALL)
 
 
 def test_metrics_match_the_saved_outcomes(run):

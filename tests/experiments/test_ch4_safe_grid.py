@@ -12,27 +12,17 @@ import pytest
 
 from experiments.ch4_safe_grid import problem as sg
 from experiments.ch4_safe_grid.run import frozen_plan, nearest_table, run_rollouts
-from experiments.framework import runner
 from experiments.framework.config import build_config
 from safejax.dslap import al
 from safejax.dslap import grid as _grid
 from safejax.envs import zermelo
+from tests.experiments._run import reduced_run, saved_arrays
 
 SMALL = {"p": 4, "n_region": 8, "t_roll": 10, "batch": 512}
 
 
-@pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("ch4_safe_grid")
-    return runner.run_experiment(
-        "ch4_safe_grid", quick=True, overrides=SMALL, out=out, progress=False
-    )
-
-
-@pytest.fixture(scope="module")
-def arrays(run):
-    with np.load(run.out / "arrays.npz") as f:
-        return dict(f)
+run = reduced_run("ch4_safe_grid", SMALL)
+arrays = saved_arrays()
 
 
 def _safe_label(status):

@@ -13,8 +13,8 @@ from scipy import stats
 
 from experiments.ch5_fedgen import metrics as ch5_fedgen_metrics
 from experiments.ch5_fedgen import problem as ch5_fedgen
-from experiments.framework import runner
 from experiments.framework.config import build_config
+from tests.experiments._run import reduced_run
 
 SMALL = {
     "network": "thesis",  # its initial policies drive exactly straight
@@ -38,10 +38,7 @@ SMALL = {
 }
 
 
-@pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("ch5_fedgen")
-    return runner.run_experiment("ch5_fedgen", quick=True, overrides=SMALL, out=out, progress=False)
+run = reduced_run("ch5_fedgen", SMALL)
 
 
 def test_tables_follow_the_state_machine(run):

@@ -27,19 +27,22 @@ from experiments.framework.checkpoint import ChunkStore
 from experiments.framework.cli import main
 
 REPO = Path(__file__).resolve().parents[2]
+HOST = REPO / "tests" / "experiments" / "configs" / "tuple_kill.yaml"
 TINY = {
-    # ch3_lidgpr: 2 signals (chunks) of 1 noise draw on a 4 x 4 grid, 4 iterations; its chunk
-    # outputs hold tuples (the (mean, variance) maps) and simulate is host-side.
-    "ch3_lidgpr": ["--quick", "--set", "n_signals=2", "--set", "n_reps=1", "--set", "T=4"]
-    + ["--set", "grid_per_side=4", "--set", "timing_points=[2,3]"]
-    + ["--set", "timing_full_points=[2,3]", "--set", "timing_reps=1"],
-    # seed2_toy: 2 Monte Carlo seeds (chunks), 50 training points, 65 candidates.
-    "seed2_toy": ["--quick", "--set", "n_seeds=2", "--set", "n_train=50"]
-    + ["--set", "options.n_samples=200", "--set", "n_fresh=400"]
-    + ["--set", "options.num_candidates=65", "--set", "options.max_points=16"]
-    + ["--set", "bisection_points=17", "--set", "n_reference=400"],
+    # The host-side tuple experiment (the default mode): 3 chunks whose outputs hold a tuple and
+    # a NamedTuple, and a timing.json.
+    "host": (str(HOST), ["--allow-module"]),
+    # seed2_toy, a real reproduction in the traced mode: 2 Monte Carlo seeds (chunks), 50
+    # training points, 65 candidates.
+    "seed2_toy": (
+        "seed2_toy",
+        ["--quick", "--set", "n_seeds=2", "--set", "n_train=50"]
+        + ["--set", "options.n_samples=200", "--set", "n_fresh=400"]
+        + ["--set", "options.num_candidates=65", "--set", "options.max_points=16"]
+        + ["--set", "bisection_points=17", "--set", "n_reference=400"],
+    ),
 }
-TIMED = ("ch3_lidgpr",)
+TIMED = ("host",)
 
 
 @pytest.fixture(scope="module")
@@ -91,9 +94,9 @@ def mtimes(directory: Path) -> dict[str, int]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", list(TINY))
-def test_kill_9_then_resume_equals_an_uninterrupted_run(tmp_path, env, name):
-    args, k = TINY[name], 1
+@pytest.mark.parametrize("case", list(TINY))
+def test_kill_9_then_resume_equals_an_uninterrupted_run(tmp_path, env, case):
+    (name, args), k = TINY[case], 1
     out = tmp_path / "killed"
     killed = run_cli(env, name, args, out, kill_before=f"chunk_{k:05d}")
     assert killed.returncode == -signal.SIGKILL, killed.stderr
@@ -115,8 +118,8 @@ def test_kill_9_then_resume_equals_an_uninterrupted_run(tmp_path, env, name):
 
     metrics = [json.loads((d / "metrics.json").read_text()) for d in (out, ref)]
     assert metrics[0] == metrics[1]
-    # wall-clock timings live in timing.json (ch3_lidgpr's step times), never in metrics.json
-    assert (out / "timing.json").is_file() == (ref / "timing.json").is_file() == (name in TIMED)
+    # wall-clock timings live in timing.json (the host experiment's sleep), never in metrics.json
+    assert (out / "timing.json").is_file() == (ref / "timing.json").is_file() == (case in TIMED)
     with np.load(out / "arrays.npz") as a, np.load(ref / "arrays.npz") as b:
         assert sorted(a.files) == sorted(b.files)
         for key in a.files:

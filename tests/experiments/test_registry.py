@@ -93,6 +93,16 @@ def _record(**kw):
     return Experiment(**{**base, **kw})
 
 
+def test_the_record_takes_its_first_three_fields_by_position_the_rest_by_keyword():
+    simulate = lambda config, key, chunk, traced: {}
+    summarize = lambda config, outputs, extras: None
+    record = Experiment(_Config, simulate, summarize, description="test record")
+    assert (record.config_cls, record.simulate, record.summarize) == (_Config, simulate, summarize)
+    assert record.chunks is None and record.mode == "host"
+    with pytest.raises(TypeError):
+        Experiment(_Config, simulate, summarize, "test record")
+
+
 def test_the_record_decodes_in_both_modes():
     host = _record(chunks=_grid_2x3())
     assert host.mode == "host" and host.num_chunks(_Config()) == 6

@@ -8,12 +8,12 @@ import networkx as nx
 import numpy as np
 import pytest
 
-from experiments.framework import runner
 from experiments.framework.config import build_config
 from experiments.seed2_exploration import problem as ex
 from experiments.seed2_exploration.run import collides, evaluate, target_paths, thin, threshold
 from safejax import geometry
 from safejax.planning import prm, prm_graph, scenarios, surface
+from tests.experiments._run import reduced_run, saved_arrays
 
 TINY = {
     "n_runs": 1,
@@ -28,18 +28,8 @@ TINY = {
 }
 
 
-@pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("seed2_exploration")
-    return runner.run_experiment(
-        "seed2_exploration", quick=True, overrides=TINY, out=out, progress=False
-    )
-
-
-@pytest.fixture(scope="module")
-def arrays(run):
-    with np.load(run.out / "arrays.npz") as f:
-        return dict(f)
+run = reduced_run("seed2_exploration", TINY)
+arrays = saved_arrays()
 
 
 def _on_polyline(p, path, tol=1e-9):

@@ -6,10 +6,10 @@ import json
 import numpy as np
 import pytest
 
-from experiments.framework import runner
 from experiments.framework.config import build_config
 from experiments.seed2_runtime import problem as rt
 from safejax.planning import scenarios
+from tests.experiments._run import reduced_run, saved_arrays
 
 SMALL = {
     "scenarios": ("fig2e",),
@@ -24,18 +24,8 @@ SMALL = {
 }
 
 
-@pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("seed2_runtime")
-    return runner.run_experiment(
-        "seed2_runtime", quick=True, overrides=SMALL, out=out, progress=False
-    )
-
-
-@pytest.fixture(scope="module")
-def arrays(run):
-    with np.load(run.out / "arrays.npz") as f:
-        return dict(f)
+run = reduced_run("seed2_runtime", SMALL)
+arrays = saved_arrays()
 
 
 def test_metric_keys_and_report(run, arrays):

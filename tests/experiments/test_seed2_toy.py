@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from experiments.framework import runner
 from experiments.framework.config import build_config
 from experiments.seed2_toy import problem as st
 from experiments.seed2_toy import report as rep
 from experiments.seed2_toy.run import fresh_estimate
 from safejax.planning import path_safety as ps
+from tests.experiments._run import reduced_run, saved_arrays
 
 SMALL = {
     "n_seeds": 3,
@@ -28,16 +28,8 @@ SMALL = {
 }
 
 
-@pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("seed2_toy")
-    return runner.run_experiment("seed2_toy", quick=True, overrides=SMALL, out=out, progress=False)
-
-
-@pytest.fixture(scope="module")
-def arrays(run):
-    with np.load(run.out / "arrays.npz") as f:
-        return dict(f)
+run = reduced_run("seed2_toy", SMALL)
+arrays = saved_arrays()
 
 
 def test_files_and_metric_keys(run):

@@ -99,9 +99,9 @@ def measure(config: Config) -> dict:
 
 
 EXPERIMENT = Experiment(
-    config_cls=Config,
-    simulate=simulate,
-    summarize=summarize,
+    Config,
+    simulate,
+    summarize,
     description="Monte Carlo estimate of a Gaussian mean (test experiment for the runner)",
     chunks=lambda config: config.chunks,
     mode="traced",

@@ -60,9 +60,9 @@ def summarize(config, outputs, extras):
 
 
 EXPERIMENT = Experiment(
-    config_cls=Config,
-    simulate=simulate,
-    summarize=summarize,
+    Config,
+    simulate,
+    summarize,
     description="host-side experiment with tuple outputs (test of the runner)",
     chunks=lambda config: config.chunks,
     nan_metrics=("declared",),

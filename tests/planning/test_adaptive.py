@@ -12,6 +12,7 @@ from safejax import gp
 from safejax.planning import adaptive as ad
 from safejax.planning import path_safety as ps
 from safejax.planning import sequential, toy
+from safejax.planning.options import EstimatorOptions
 
 
 def _toy(noise_var=0.05, seed=2, K=513, kernel=None, model_noise_var=None):
@@ -32,7 +33,7 @@ def toy_problem():
 def test_same_points_and_estimate_as_numpy_transcription(x64, toy_problem):
     t, mean, cov = toy_problem
     key, N = jax.random.PRNGKey(3), 800
-    res = ps.adaptive(key, mean, cov, 1e-2, n_samples=N)
+    res = ps.adaptive(key, mean, cov, EstimatorOptions(eps=1e-2, n_samples=N))
     K = mean.shape[0]
     k_init, k_rest = jax.random.split(key)  # the end points' normals come from their own key
     E = np.asarray(jax.random.normal(k_rest, (N, K), jnp.float32), np.float64)
@@ -48,7 +49,9 @@ def test_same_points_and_estimate_as_numpy_transcription(x64, toy_problem):
 def test_theorem1_identity_and_monotone_trace(x64, toy_problem):
     _, mean, cov = toy_problem
     for seed in range(3):
-        res = ps.adaptive(jax.random.PRNGKey(seed), mean, cov, 1e-3, n_samples=2000)
+        res = ps.adaptive(
+            jax.random.PRNGKey(seed), mean, cov, EstimatorOptions(eps=1e-3, n_samples=2000)
+        )
         m = int(res.n_points)
         xi, r = np.asarray(res.xi_trace[:m]), np.asarray(res.residual_trace[:m])
         # xi_m - xi_{m+1} = r_m(t_{m+1}) for every added point, exactly (same draws)
@@ -114,8 +117,10 @@ def test_interval_cache_agrees_with_greedy(x64, toy_problem):
     _, mean, cov = toy_problem
     for seed in range(3):
         key = jax.random.PRNGKey(seed)
-        g = ps.adaptive(key, mean, cov, 1e-3, n_samples=2000)
-        c = ps.adaptive(key, mean, cov, 1e-3, n_samples=2000, selection="intervals")
+        g = ps.adaptive(key, mean, cov, EstimatorOptions(eps=1e-3, n_samples=2000))
+        c = ps.adaptive(
+            key, mean, cov, EstimatorOptions(eps=1e-3, n_samples=2000, selection="intervals")
+        )
         assert bool(c.converged)
         assert abs(int(c.n_points) - int(g.n_points)) <= 2
         assert abs(float(c.prob) - float(g.prob)) < 0.01
@@ -132,7 +137,7 @@ def test_toy_adaptive_points_cluster_at_minima_and_fresh_estimate(x64, toy_probl
     m_final = []
     for seed in range(3):
         key = jax.random.PRNGKey(10 + seed)
-        res = ps.adaptive(key, mean, cov, 1e-3, n_samples=3000)
+        res = ps.adaptive(key, mean, cov, EstimatorOptions(eps=1e-3, n_samples=3000))
         m = int(res.n_points)
         m_final.append(m)
         added = np.asarray(res.order[2:m])
@@ -151,9 +156,12 @@ def test_toy_adaptive_points_cluster_at_minima_and_fresh_estimate(x64, toy_probl
 def test_smaller_eps_never_stops_earlier_and_ucb_is_stricter(x64, toy_problem):
     _, mean, cov = toy_problem
     key = jax.random.PRNGKey(4)
-    m = [int(ps.adaptive(key, mean, cov, e, n_samples=2000).n_points) for e in (0.02, 0.01, 1e-3)]
+    m = [
+        int(ps.adaptive(key, mean, cov, EstimatorOptions(eps=e, n_samples=2000)).n_points)
+        for e in (0.02, 0.01, 1e-3)
+    ]
     assert m[0] <= m[1] <= m[2] and m[0] < m[2]
-    ucb = ps.adaptive(key, mean, cov, 0.01, n_samples=2000, stop_rule="ucb")
+    ucb = ps.adaptive(key, mean, cov, EstimatorOptions(eps=0.01, n_samples=2000, stop_rule="ucb"))
     assert int(ucb.n_points) >= m[1]
 
 
@@ -161,7 +169,7 @@ def test_certain_toy_variant_stops_at_the_end_points(x64):
     # noise std 0.05 (the other reading of A.4.3) with its ML hyper-parameters: nothing to do
     kernel = gp.kernels.RBF(variance=0.17, lengthscale=0.29)
     _, mean, cov = _toy(noise_var=0.05**2, seed=0, K=257, kernel=kernel, model_noise_var=0.052**2)
-    res = ps.adaptive(jax.random.PRNGKey(0), mean, cov, 1e-3, n_samples=3000)
+    res = ps.adaptive(jax.random.PRNGKey(0), mean, cov, EstimatorOptions(eps=1e-3, n_samples=3000))
     assert int(res.n_points) == 2 and float(res.prob) > 0.995 and bool(res.converged)
 
 
@@ -202,7 +210,7 @@ def test_thin_obstacle_mechanism(x64):
     fine = np.arange(0, 1201, 12)  # spacing 0.006 -> 101 points
     p_coarse, _ = ps.mc_orthant(key, mean[coarse], cov[np.ix_(coarse, coarse)], 3000)
     p_fine, _ = ps.mc_orthant(key, mean[fine], cov[np.ix_(fine, fine)], 3000)
-    res = ps.adaptive(key, mean, cov, 0.01, n_samples=3000)
+    res = ps.adaptive(key, mean, cov, EstimatorOptions(eps=0.01, n_samples=3000))
     m = int(res.n_points)
     assert float(p_coarse) > 0.9 and float(p_fine) < 0.05
     assert float(res.prob) < 0.05 and m <= 5
@@ -245,7 +253,7 @@ def test_bisection_grid_stays_above_adaptive_at_equal_m(x64):
     _, mean, cov = ps.path_posterior(post, ends, jnp.asarray(t - 8.0))
     bis = np.asarray(ad.sequential_orthant(jax.random.PRNGKey(0), mean, cov, jnp.arange(17)))
     _, cm, cc = _toy()
-    res = ps.adaptive(jax.random.PRNGKey(1), cm, cc, 1e-3, n_samples=3000)
+    res = ps.adaptive(jax.random.PRNGKey(1), cm, cc, EstimatorOptions(eps=1e-3, n_samples=3000))
     m = min(17, int(res.n_points))
     ada = np.asarray(res.xi_trace[:m])
     assert np.all(bis[2:m] >= ada[2:m] - 0.02)

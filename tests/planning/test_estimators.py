@@ -11,6 +11,7 @@ from scipy import stats
 
 from safejax.planning import path_safety as ps
 from safejax.planning import sequential
+from safejax.planning.options import EstimatorOptions
 from tests.planning.gaussian_cases import case, scipy_orthant
 
 NUGGET = 1e-6  # sequential.JITTER, relative to max_i cov_ii
@@ -68,8 +69,10 @@ def test_algorithm_1_options_agree_with_the_paper_estimator(x64, estimator, qmc)
     mean = 1.6 + 1.2 * np.cos(2 * np.pi * t)  # a dip in the middle
     cov = 0.6 * np.exp(-0.5 * (t[:, None] - t[None]) ** 2 / 0.08**2)
     key = jax.random.PRNGKey(5)
-    paper = ps.adaptive(key, mean, cov, 0.01, n_samples=4096)
-    res = ps.adaptive(key, mean, cov, 0.01, n_samples=4096, estimator=estimator, qmc=qmc)
+    paper = ps.adaptive(key, mean, cov, EstimatorOptions(eps=0.01, n_samples=4096))
+    res = ps.adaptive(
+        key, mean, cov, EstimatorOptions(eps=0.01, n_samples=4096, estimator=estimator, qmc=qmc)
+    )
     assert int(res.n_points) >= 3 and bool(res.converged)
     assert abs(float(res.prob) - float(paper.prob)) <= 4 * np.hypot(res.stderr, paper.stderr)
     assert float(res.stderr) < float(paper.stderr)
@@ -99,8 +102,18 @@ def test_rqmc_mc_orthant_is_unbiased_and_shrinks_faster_than_monte_carlo(x64):
 def test_bad_estimator_options():
     mean, cov = jnp.zeros(3) + 1.0, jnp.eye(3)
     with pytest.raises(ValueError, match="estimator"):
-        ps.adaptive(jax.random.PRNGKey(0), mean, cov, 0.01, n_samples=64, estimator="sobol")
+        ps.adaptive(
+            jax.random.PRNGKey(0),
+            mean,
+            cov,
+            EstimatorOptions(eps=0.01, n_samples=64, estimator="sobol"),
+        )
     with pytest.raises(ValueError, match="n_samples"):
-        ps.adaptive(jax.random.PRNGKey(0), mean, cov, 0.01, n_samples=100, qmc=True, replicas=8)
+        ps.adaptive(
+            jax.random.PRNGKey(0),
+            mean,
+            cov,
+            EstimatorOptions(eps=0.01, n_samples=100, qmc=True, replicas=8),
+        )
     with pytest.raises(ValueError, match="replicas"):
         ps.mc_orthant(jax.random.PRNGKey(0), mean, cov, 64, qmc=True, replicas=1)

@@ -10,6 +10,7 @@ import pytest
 from benchmarks import numpy_path_safety as ref
 from safejax import fixpoint
 from safejax.planning import path_safety as ps
+from safejax.planning.options import EstimatorOptions
 
 
 def test_interval_cache_returns_when_every_cached_risk_is_zero(x64):
@@ -18,7 +19,9 @@ def test_interval_cache_returns_when_every_cached_risk_is_zero(x64):
     K, N, key = 16, 500, jax.random.PRNGKey(0)
     mean, cov = np.full((K,), 3.0), np.eye(K)
     t0 = time.perf_counter()
-    res = ps.adaptive(key, mean, cov, 1e-3, n_samples=N, selection="intervals")
+    res = ps.adaptive(
+        key, mean, cov, EstimatorOptions(eps=1e-3, n_samples=N, selection="intervals")
+    )
     assert time.perf_counter() - t0 < 60.0
     # the greedy NumPy transcription on the same normals: same points, same estimate
     k_init, k_rest = jax.random.split(key)

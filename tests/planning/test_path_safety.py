@@ -230,9 +230,14 @@ def test_bad_input_raises_value_error_naming_the_argument(edge_gp):
         (lambda: ps.mc_orthant(key, np.zeros(2), np.array([[1.0, 2.0], [2.0, 1.0]]), 10), "cov"),
         (lambda: ps.mc_orthant(key, np.zeros(2), np.eye(2), 0), "n_samples"),
         (lambda: ps.mc_orthant(key, np.zeros(3), np.eye(2), 10), "cov"),
-        (lambda: ps.adaptive(key, np.zeros(3), np.eye(3), 0.0), "eps"),
-        (lambda: ps.adaptive(key, np.zeros(3), np.eye(3), 1.5), "eps"),
-        (lambda: ps.adaptive(key, np.zeros(3), -np.eye(3), 0.1), "cov"),
+        (lambda: ps.adaptive(key, np.zeros(3), np.eye(3), EstimatorOptions(eps=0.0)), "eps"),
+        (lambda: ps.adaptive(key, np.zeros(3), np.eye(3), EstimatorOptions(eps=1.5)), "eps"),
+        (lambda: ps.adaptive(key, np.zeros(3), -np.eye(3), EstimatorOptions(eps=0.1)), "cov"),
+        (lambda: ps.adaptive(key, np.zeros(3), np.eye(3), 0.01), "options"),
+        (
+            lambda: ps.adaptive(key, np.zeros(3), np.eye(3), EstimatorOptions(selection="lazy")),
+            "selection",
+        ),
         (
             lambda: ps.path_safety(key, post, np.zeros((3, 2)), EstimatorOptions(n_samples=0)),
             "n_samples",

@@ -44,7 +44,20 @@ def test_screened_evaluation_equals_the_full_algorithm(x64, extra):
     np.testing.assert_array_equal(np.asarray(on.n_points), np.asarray(off.n_points))
     np.testing.assert_allclose(np.asarray(on.prob), np.asarray(off.prob), atol=1e-12)
     pts = jax.vmap(lambda s: jnp.linspace(0, 1, 32)[:, None] * (s[1] - s[0]) + s[0])(segs)
-    certified, _ = screen.screen(key, post, pts, jnp.arange(24), 0.01, n_samples=1000)
+    paper = EstimatorOptions(eps=0.01, n_samples=1000)
+    certified, _ = screen.screen(key, post, pts, jnp.arange(24), paper)
     certified = np.asarray(certified)
     assert 0 < certified.sum() < 24  # both kinds present
     assert np.all(np.asarray(off.n_points)[certified] == 2)
+
+
+def test_screen_refuses_bad_options():
+    post = _gp(n=10)
+    pts, ids = jnp.zeros((1, 4, 2)), jnp.arange(1)
+    key = jax.random.PRNGKey(0)
+    with pytest.raises(ValueError, match="options"):
+        screen.screen(key, post, pts, ids, {"eps": 0.01})
+    with pytest.raises(ValueError, match="eps"):
+        screen.screen(key, post, pts, ids, EstimatorOptions(eps=1.5))
+    with pytest.raises(ValueError, match="stop_rule"):
+        screen.screen(key, post, pts, ids, EstimatorOptions(stop_rule="lcb"))

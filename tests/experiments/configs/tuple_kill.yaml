@@ -1,0 +1,2 @@
+experiment: tests.experiments.tuple_experiment
+chunks: 3
