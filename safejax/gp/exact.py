@@ -359,13 +359,27 @@ def predict(post: Posterior, Xs, full_cov: bool = False):
     Args:
       post: a ``Posterior`` from ``condition`` (or ``streaming.posterior``).
       Xs: (m, d) test inputs.
-      full_cov: if True return the full (m, m) covariance, else the (m,) diagonal.
+      full_cov: if True return the full (m, m) covariance, else the (m,) diagonal. A Python
+        bool: it sets the output's shape, so under ``jit`` it is static,
+        ``jax.jit(gp.predict, static_argnames="full_cov")`` (or close over it with
+        ``functools.partial(gp.predict, full_cov=True)``).
 
     Returns:
       ``(mean (m,), var (m,))`` or ``(mean (m,), cov (m, m))``; no observation noise added.
+
+    Raises:
+      ValueError: ``full_cov`` traced (``jit`` without ``static_argnames``) or not a bool.
     """
     _check_posterior(post)
     Xs = _check_test_inputs("Xs", Xs, post.X.shape[1])
+    if isinstance(full_cov, jax.core.Tracer):
+        raise ValueError(
+            "full_cov: must be a Python bool, got a traced value; it sets the output's shape, "
+            'so jit gp.predict with static_argnames="full_cov" or close over it with '
+            "functools.partial(gp.predict, full_cov=True)"
+        )
+    if not isinstance(full_cov, (bool, np.bool_)):
+        raise ValueError(f"full_cov: expected a bool, got {full_cov!r}")
     return _predict(post, Xs, bool(full_cov))
 
 

@@ -240,3 +240,26 @@ def test_predict_blocks_equals_predict_per_block(x64):
         np.testing.assert_allclose(cov[b], c, atol=1e-12)
     with pytest.raises(ValueError, match="^Xs"):
         gp.predict_blocks(post, Xs[..., :1])
+
+
+def test_predict_full_cov_is_static_under_jit(x64):
+    """``jit(gp.predict)`` with a traced ``full_cov`` is a ValueError naming it and the fix; the
+    two documented forms (``static_argnames``, ``functools.partial``) give sklearn's covariance."""
+    import functools
+
+    rng = np.random.default_rng(0)
+    X, Xs = rng.uniform(0, 1, (12, 1)), rng.uniform(0, 1, (7, 1))
+    y = np.sin(6 * X[:, 0])
+    post = gp.condition(gp.kernels.RBF(1.3, 0.4), X, y, 0.01)
+    with pytest.raises(ValueError, match="^full_cov: must be a Python bool.*static_argnames"):
+        jax.jit(gp.predict)(post, Xs, full_cov=True)
+    with pytest.raises(ValueError, match="^full_cov: expected a bool"):
+        gp.predict(post, Xs, full_cov="yes")
+    sk = GaussianProcessRegressor(
+        skk.ConstantKernel(1.3, "fixed") * skk.RBF(0.4, "fixed"), alpha=0.01, optimizer=None
+    ).fit(X, y)
+    _, cov_sk = sk.predict(Xs, return_cov=True)
+    _, cov_static = jax.jit(gp.predict, static_argnames="full_cov")(post, Xs, full_cov=True)
+    _, cov_partial = jax.jit(functools.partial(gp.predict, full_cov=True))(post, Xs)
+    np.testing.assert_allclose(np.asarray(cov_static), cov_sk, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(cov_partial), cov_sk, atol=1e-9)
