@@ -172,7 +172,7 @@ def simulate(config: Config, key, chunk, traced):
             "collides": np.asarray(bool(plan_hits.any())),
             "arc_length": np.asarray(plan_len),
             "fits_capacity": np.asarray(
-                method == "adaptive" or plan_len <= (opts_p["max_points"] - 1) * opts_p["spacing"]
+                method == "adaptive" or plan_len <= (opts_p.max_points - 1) * opts_p.spacing
             ),
             "seconds": np.asarray(t_plan),
             "safe_candidates": np.asarray(int(safe.sum())),
