@@ -151,6 +151,16 @@ def options(config: Config, method: str, kind: str) -> EstimatorOptions:
     return common._replace(method="equidistant", spacing=spacing, max_points=cap)
 
 
+def fits_capacity(config: Config, method: str, length: float) -> bool:
+    """Whether a planned path of arc length ``length`` fits the method's path capacity: always
+    for "adaptive"; an equidistant method's ``max_points`` points at its ``spacing`` cover an arc
+    length of ``(max_points - 1) * spacing``."""
+    if method == "adaptive":
+        return True
+    opts = options(config, method, "path")
+    return bool(length <= (opts.max_points - 1) * opts.spacing)
+
+
 def capacity(config: Config, method: str, kind: str) -> int:
     """Largest number of points a method returns for a kind of path (the padding width)."""
     return options(config, method, kind).max_points

@@ -15,6 +15,7 @@ from experiments.seed2_thin_obstacle.problem import (
     PROBE_SPACING,
     Config,
     capacity,
+    fits_capacity,
     offset_family,
     options,
     problem,
@@ -171,9 +172,7 @@ def simulate(config: Config, key, chunk, traced):
             "candidates": np.asarray(plan.candidates),
             "collides": np.asarray(bool(plan_hits.any())),
             "arc_length": np.asarray(plan_len),
-            "fits_capacity": np.asarray(
-                method == "adaptive" or plan_len <= (opts_p.max_points - 1) * opts_p.spacing
-            ),
+            "fits_capacity": np.asarray(fits_capacity(config, method, plan_len)),
             "seconds": np.asarray(t_plan),
             "safe_candidates": np.asarray(int(safe.sum())),
             "safe_candidates_colliding": np.asarray(int((safe & cand_hits).sum())),

@@ -159,3 +159,16 @@ def test_config_range_checks(bad):
     key = next(k for k in bad if k != "k_nn")
     with pytest.raises(ValueError, match=f"^{key}:"):
         build_config(exp.Config, bad)
+
+
+def test_fits_capacity_hand_worked():
+    """The planned path's capacity check (``fits_capacity``, run on every equidistant chunk): fine
+    holds ``path_capacity`` points at ``fine_spacing``; coarse ``ceil(path_capacity * fine /
+    coarse)`` (at least 4) at ``coarse_spacing``; adaptive always fits."""
+    fine = (SMALL.path_capacity - 1) * SMALL.fine_spacing
+    n_coarse = max(4, int(np.ceil(SMALL.path_capacity * SMALL.fine_spacing / SMALL.coarse_spacing)))
+    coarse = (n_coarse - 1) * SMALL.coarse_spacing
+    for method, limit in (("fine", fine), ("coarse", coarse)):
+        assert exp.fits_capacity(SMALL, method, 0.999 * limit)
+        assert not exp.fits_capacity(SMALL, method, 1.001 * limit)
+    assert exp.fits_capacity(SMALL, "adaptive", 1e6)
